@@ -1,0 +1,317 @@
+"""Configuration: datasheet units in, SI out, one schema for YAML, Python and ROS parameters.
+
+`NavConfig` mirrors ``config/zupt.yaml`` (``zupt_node: ros__parameters:``). Every key is declared
+once here with its default, unit, description and allowed range; the ROS node declares its
+parameters from the same schema (`parameter_schema`). Values are stored in the datasheet units
+their names carry (``imu.gyro_arw_deg_rt_h``); the ``*_si`` / ``to_*`` accessors convert to SI,
+the only place the numerical core reads them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import units
+from .detectors import DETECTOR_TYPES, DetectorParams
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+
+def _p(default, description, unit="", lo=None, hi=None, read_only=False, choices=None):
+    return field(default=default, metadata=dict(description=description, unit=unit, min=lo,
+                                                max=hi, read_only=read_only, choices=choices))
+
+
+@dataclass
+class ImuConfig:
+    gyro_arw_deg_rt_h: float = _p(0.5, "gyro angle random walk", "deg/sqrt(h)", 0.0, 1000.0)
+    accel_vrw_mg_rt_hz: float = _p(0.1, "accelerometer velocity random walk", "mg/sqrt(Hz)",
+                                   0.0, 100.0)
+    gyro_bias_rw_deg_h_rt_h: float = _p(
+        10.0, "gyro bias random walk (15-state filter only)", "deg/h/sqrt(h)", 0.0, 1.0e5)
+    accel_bias_rw_ug_rt_h: float = _p(
+        1000.0, "accelerometer bias random walk (15-state filter only)", "micro-g/sqrt(h)",
+        0.0, 1.0e7)
+    gyro_bias_sigma_deg_h: float = _p(
+        100.0, "initial gyro bias uncertainty (15-state filter only)", "deg/h", 0.0, 1.0e6)
+    accel_bias_sigma_ug: float = _p(
+        5000.0, "initial accelerometer bias uncertainty (15-state filter only)", "micro-g",
+        0.0, 1.0e6)
+    gyro_range_rad_s: float = _p(34.9, "gyro saturation magnitude per axis (2000 deg/s)",
+                                 "rad/s", 0.1, 1000.0)
+    accel_range_m_s2: float = _p(156.9, "accelerometer saturation per axis (16 g)", "m/s^2",
+                                 1.0, 10000.0)
+
+    @property
+    def arw_rad_per_sqrt_s(self) -> float:
+        return units.arw_deg_per_sqrt_h_to_rad_per_sqrt_s(self.gyro_arw_deg_rt_h)
+
+    @property
+    def vrw_m_s_per_sqrt_s(self) -> float:
+        return units.vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s(self.accel_vrw_mg_rt_hz)
+
+    @property
+    def gyro_bias_rw_rad_s_per_sqrt_s(self) -> float:
+        return units.gyro_bias_deg_per_h_to_rad_per_s(self.gyro_bias_rw_deg_h_rt_h) / 60.0
+
+    @property
+    def accel_bias_rw_m_s2_per_sqrt_s(self) -> float:
+        return units.accel_bias_micro_g_to_m_s2(self.accel_bias_rw_ug_rt_h) / 60.0
+
+    @property
+    def gyro_bias_sigma_rad_s(self) -> float:
+        return units.gyro_bias_deg_per_h_to_rad_per_s(self.gyro_bias_sigma_deg_h)
+
+    @property
+    def accel_bias_sigma_m_s2(self) -> float:
+        return units.accel_bias_micro_g_to_m_s2(self.accel_bias_sigma_ug)
+
+
+@dataclass
+class DetectorConfig:
+    type: str = _p("shoe", "stance detector", "", choices=DETECTOR_TYPES)
+    window_s: float = _p(0.02, "trailing detector window", "s", 0.001, 1.0)
+    threshold: float = _p(3.0e4, "detector threshold on the statistic (fixed-threshold types; "
+                          "the adaptive type's fallback)", "", 1e-6, 1e12)
+    accel_sigma_m_s2: float = _p(0.01, "detector accelerometer noise scale", "m/s^2", 1e-6, 10.0)
+    gyro_sigma_deg_s: float = _p(0.1, "detector gyro noise scale", "deg/s", 1e-6, 100.0)
+    min_stance_s: float = _p(0.0, "minimum stance before ZUPTs start", "s", 0.0, 1.0)
+    min_swing_s: float = _p(0.1, "minimum swing before a new stance may start", "s", 0.0, 2.0)
+    adaptive_horizon_s: float = _p(3.0, "adaptive threshold: statistic history", "s", 0.5, 60.0)
+    adaptive_update_s: float = _p(0.1, "adaptive threshold: update period", "s", 0.001, 10.0)
+    adaptive_fraction: float = _p(0.3, "adaptive threshold position between the low and high "
+                                  "quantiles of log statistic", "", 0.0, 1.0)
+
+    def to_params(self, rate_hz: float, gravity_m_s2: float) -> DetectorParams:
+        """Detector settings in samples and SI at a sample rate."""
+        def samples(seconds):
+            return max(1, int(round(seconds * rate_hz)))
+        return DetectorParams(
+            type=self.type, window_samples=max(2, samples(self.window_s)),
+            threshold=self.threshold, accel_sigma_m_s2=self.accel_sigma_m_s2,
+            gyro_sigma_rad_s=self.gyro_sigma_deg_s * units.DEG_TO_RAD,
+            gravity_m_s2=gravity_m_s2, min_stance_samples=samples(self.min_stance_s),
+            min_swing_samples=samples(self.min_swing_s),
+            adaptive_horizon_samples=max(10, samples(self.adaptive_horizon_s)),
+            adaptive_every_samples=samples(self.adaptive_update_s),
+            adaptive_fraction=self.adaptive_fraction)
+
+
+@dataclass
+class ZuptConfig:
+    sigma_mps: float = _p(0.01, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
+                          1e-5, 10.0)
+    zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
+                    "(needs filter.states = 15)", "")
+    zaru_sigma_deg_s: float = _p(0.1, "ZARU angular rate noise", "deg/s", 1e-6, 100.0)
+
+
+@dataclass
+class FilterConfig:
+    states: int = _p(9, "error states: 9 (attitude, velocity, position, as in the paper) or 15 "
+                     "(+ gyro and accelerometer biases)", "", 9, 15, read_only=True, choices=(9, 15))
+    gravity_m_s2: float = _p(0.0, "gravity magnitude; 0 = estimate from the initial rest",
+                             "m/s^2", 0.0, 20.0)
+
+
+@dataclass
+class AlignmentConfig:
+    initial_yaw_deg: float = _p(0.0, "initial heading of the sensor x axis from north "
+                                "(NED yaw)", "deg", -360.0, 360.0)
+    initial_heading_sigma_deg: float = _p(0.0, "initial heading uncertainty (paper: 0)", "deg",
+                                          0.0, 180.0)
+    rest_s: float = _p(1.0, "initial rest used for alignment (at most)", "s", 0.05, 60.0)
+    min_rest_s: float = _p(0.2, "shortest rest accepted for alignment", "s", 0.01, 60.0)
+    tilt_sigma_floor_deg: float = _p(0.0, "lower bound of the initial roll/pitch sigma", "deg",
+                                     0.0, 10.0)
+    estimate_gyro_bias: bool = _p(False, "take the mean gyro at the initial rest as its bias", "")
+
+
+@dataclass
+class InputConfig:
+    max_gap_s: float = _p(0.1, "longest accepted gap between samples; longer gaps pause "
+                          "navigation until the next rest (re-alignment, position kept)", "s",
+                          0.001, 60.0)
+    nominal_rate_hz: float = _p(0.0, "expected IMU rate (0 = not checked)", "Hz", 0.0, 10000.0)
+
+
+@dataclass
+class NodeConfig:
+    """ROS-only settings (ignored by the numerical core)."""
+
+    world_frame: str = _p("odom", "world frame of the published pose (ENU, REP-105)", "",
+                          read_only=True)
+    base_frame: str = _p("imu_link", "child frame of the odometry", "", read_only=True)
+    publish_rate_hz: float = _p(50.0, "pose/odometry publication rate", "Hz", 0.1, 1000.0)
+    publish_on_stance: bool = _p(False, "also publish at each stance onset", "")
+    path_length: int = _p(2000, "poses kept in ~/path", "", 1, 100000)
+    diagnostics_period_s: float = _p(1.0, "diagnostics period", "s", 0.05, 60.0)
+
+
+SECTIONS = {"imu": ImuConfig, "detector": DetectorConfig, "zupt": ZuptConfig,
+            "filter": FilterConfig, "alignment": AlignmentConfig, "input": InputConfig,
+            "node": NodeConfig}
+
+
+@dataclass
+class NavConfig:
+    """Everything the navigator and the node need. ``NavConfig()`` gives the defaults."""
+
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    zupt: ZuptConfig = field(default_factory=ZuptConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    input: InputConfig = field(default_factory=InputConfig)
+    node: NodeConfig = field(default_factory=NodeConfig)
+
+    def __post_init__(self):
+        self.validate()
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_flat(cls, values: dict) -> NavConfig:
+        """From ``{"imu.gyro_arw_deg_rt_h": 0.2, ...}`` (ROS parameter names)."""
+        sections = {name: {} for name in SECTIONS}
+        for key, value in values.items():
+            section, _, name = key.partition(".")
+            if section not in SECTIONS or not name:
+                raise ConfigError(f"unknown configuration key {key!r}")
+            known = {f.name for f in dataclasses.fields(SECTIONS[section])}
+            if name not in known:
+                raise ConfigError(f"unknown configuration key {key!r}; {section} has "
+                                  f"{sorted(known)}")
+            sections[section][name] = value
+        built = {}
+        for section, kwargs in sections.items():
+            typed = {}
+            for f in dataclasses.fields(SECTIONS[section]):
+                if f.name in kwargs:
+                    typed[f.name] = _coerce(f"{section}.{f.name}", kwargs[f.name], f.default)
+            built[section] = SECTIONS[section](**typed)
+        return cls(**built)
+
+    @classmethod
+    def from_dict(cls, tree: dict) -> NavConfig:
+        """From a nested dict; accepts the ROS form ``{node_name: {ros__parameters: {...}}}``."""
+        if not isinstance(tree, dict):
+            raise ConfigError("configuration must be a mapping")
+        if len(tree) == 1:
+            (only,) = tree.values()
+            if isinstance(only, dict) and "ros__parameters" in only:
+                tree = only["ros__parameters"]
+        if "ros__parameters" in tree:
+            tree = tree["ros__parameters"]
+        flat = {}
+
+        def walk(prefix, node):
+            for k, v in node.items():
+                key = f"{prefix}.{k}" if prefix else str(k)
+                if isinstance(v, dict):
+                    walk(key, v)
+                else:
+                    flat[key] = v
+        walk("", tree)
+        return cls.from_flat(flat)
+
+    @classmethod
+    def from_yaml(cls, path) -> NavConfig:
+        """Read the node's own parameter file (``config/zupt.yaml``)."""
+        import yaml
+
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ConfigError(f"cannot read configuration {p}: {exc.strerror}") from None
+        try:
+            tree = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{p}: not valid YAML ({exc})") from None
+        return cls.from_dict(tree)
+
+    # -- export -------------------------------------------------------------------------------
+    def to_flat(self) -> dict:
+        out = {}
+        for section in SECTIONS:
+            obj = getattr(self, section)
+            for f in dataclasses.fields(obj):
+                out[f"{section}.{f.name}"] = getattr(obj, f.name)
+        return out
+
+    def replace(self, **flat) -> NavConfig:
+        """A copy with some keys changed: ``cfg.replace(**{"zupt.sigma_mps": 0.02})``."""
+        values = self.to_flat()
+        values.update(flat)
+        return NavConfig.from_flat(values)
+
+    # -- checks -------------------------------------------------------------------------------
+    def validate(self) -> None:
+        for key, value in self.to_flat().items():
+            meta = schema_entry(key)
+            _check_range(key, value, meta)
+        if self.alignment.min_rest_s > self.alignment.rest_s:
+            raise ConfigError("alignment.min_rest_s must not exceed alignment.rest_s")
+        if self.zupt.zaru and self.filter.states != 15:
+            raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
+                              "observes the gyro bias, which the 9-state filter does not have)")
+
+    # -- SI views -----------------------------------------------------------------------------
+    @property
+    def zupt_variance_m2_s2(self) -> float:
+        return self.zupt.sigma_mps**2
+
+
+def parameter_schema() -> dict:
+    """{flat key: dict(default, description, unit, min, max, read_only, choices)}."""
+    out = {}
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            out[f"{section}.{f.name}"] = dict(default=f.default, **f.metadata)
+    return out
+
+
+def schema_entry(key: str) -> dict:
+    section, _, name = key.partition(".")
+    for f in dataclasses.fields(SECTIONS[section]):
+        if f.name == name:
+            return dict(default=f.default, **f.metadata)
+    raise ConfigError(f"unknown configuration key {key!r}")
+
+
+def _coerce(key, value, default):
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+        return int(value)
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def _check_range(key, value, meta):
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{key} = {value!r} is not one of {list(choices)}")
+    if isinstance(value, bool) or isinstance(value, str):
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{key} must be finite, got {value!r}")
+    lo, hi, unit = meta.get("min"), meta.get("max"), meta.get("unit") or ""
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{key} = {value!r} {unit} is outside [{lo}, {hi}]".replace("  ", " "))

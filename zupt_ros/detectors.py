@@ -1,0 +1,252 @@
+"""Stance (zero-velocity) detectors on a trailing sliding window.
+
+Each detector turns IMU samples (gyro rad/s, specific force m/s^2, sensor frame) into a test
+statistic per sample, computed on the W most recent samples (a causal, trailing window: the
+decision for sample k uses samples k-W+1..k, so a streaming node can decide at once). Stance is
+declared where the statistic is below a threshold; a small state machine then enforces minimum
+swing and stance durations.
+
+Statistics (a = specific force, w = angular rate, g = gravity magnitude, bars: window means):
+- SHOE / GLRT: 1/W sum(|a_j - g abar/|abar||^2 / sigma_a^2 + |w_j|^2 / sigma_w^2)
+- ARE (angular-rate energy): 1/W sum |w_j|^2 / sigma_w^2
+- MV (acceleration moving variance): 1/W sum |a_j - abar|^2 / sigma_a^2
+- MAG (acceleration magnitude): 1/W sum (|a_j| - g)^2 / sigma_a^2
+- adaptive: the SHOE statistic with a threshold set from the recent distribution of the
+  statistic (between its low and high quantiles in log space), so it needs no per-recording
+  threshold.
+
+Two paths give identical decisions: `detect_batch` (vectorised over a whole recording) and
+`StreamingDetector.update` (a ring buffer, one sample at a time). Both build every window sum
+with the same additions in the same order, so the floating-point results agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+DETECTOR_TYPES = ("shoe", "are", "mv", "mag", "adaptive")
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Detector settings in SI (built by `config.DetectorConfig.to_params`)."""
+
+    type: str = "shoe"
+    window_samples: int = 5
+    threshold: float = 3.0e4
+    accel_sigma_m_s2: float = 0.01
+    gyro_sigma_rad_s: float = 0.1 * math.pi / 180.0
+    gravity_m_s2: float = 9.80665
+    min_stance_samples: int = 1
+    min_swing_samples: int = 1
+    adaptive_horizon_samples: int = 1000
+    adaptive_every_samples: int = 50
+    adaptive_low_quantile: float = 10.0
+    adaptive_high_quantile: float = 90.0
+    adaptive_fraction: float = 0.3
+    adaptive_min_threshold: float = 1.0e3
+    adaptive_max_threshold: float = 1.0e6
+    adaptive_min_ratio: float = 100.0
+
+    def __post_init__(self):
+        if self.type not in DETECTOR_TYPES:
+            raise ValueError(f"unknown detector type {self.type!r}; one of {DETECTOR_TYPES}")
+        if self.window_samples < 1:
+            raise ValueError("detector window must hold at least one sample")
+
+
+def _per_sample_terms(gyro: np.ndarray, accel: np.ndarray, p: DetectorParams):
+    """Per-sample quantities whose window sums make the statistics (vectorised).
+
+    Returns columns: |w|^2, |a|^2, ax, ay, az, (|a| - g)^2. Each element is computed with
+    left-to-right IEEE operations that `_terms_of_sample` repeats for one sample.
+    """
+    wx, wy, wz = gyro[:, 0], gyro[:, 1], gyro[:, 2]
+    ax, ay, az = accel[:, 0], accel[:, 1], accel[:, 2]
+    w2 = wx * wx + wy * wy + wz * wz
+    a2 = ax * ax + ay * ay + az * az
+    dmag = np.sqrt(a2) - p.gravity_m_s2
+    return np.stack([w2, a2, ax, ay, az, dmag * dmag], axis=1)
+
+
+def _terms_of_sample(gyro, accel, g):
+    wx, wy, wz = float(gyro[0]), float(gyro[1]), float(gyro[2])
+    ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
+    w2 = wx * wx + wy * wy + wz * wz
+    a2 = ax * ax + ay * ay + az * az
+    dmag = math.sqrt(a2) - g
+    return (w2, a2, ax, ay, az, dmag * dmag)
+
+
+def _statistic_from_sums(sums, n: int, p: DetectorParams):
+    """Statistic from window sums (arrays or floats). Same formula on both paths."""
+    s_w2, s_a2, s_ax, s_ay, s_az, s_dmag2 = sums
+    inv_sa2 = 1.0 / (p.accel_sigma_m_s2 * p.accel_sigma_m_s2)
+    inv_sw2 = 1.0 / (p.gyro_sigma_rad_s * p.gyro_sigma_rad_s)
+    t = p.type
+    if t == "are":
+        return s_w2 * inv_sw2 / n
+    if t == "mag":
+        return s_dmag2 * inv_sa2 / n
+    # |abar|^2 * n^2 = |sum a|^2
+    s_a_sq = s_ax * s_ax + s_ay * s_ay + s_az * s_az
+    if t == "mv":
+        # sum |a_j - abar|^2 = sum |a_j|^2 - |sum a|^2 / n
+        var = s_a2 - s_a_sq / n
+        return var * inv_sa2 / n
+    # shoe / adaptive: sum |a_j - g u|^2 = sum|a|^2 - 2 g |sum a| + n g^2  (u = abar / |abar|)
+    g = p.gravity_m_s2
+    if isinstance(s_a_sq, np.ndarray):
+        norm_sum = np.sqrt(s_a_sq)
+    else:
+        norm_sum = math.sqrt(s_a_sq)
+    acc_term = s_a2 - 2.0 * g * norm_sum + n * (g * g)
+    return (acc_term * inv_sa2 + s_w2 * inv_sw2) / n
+
+
+def statistic_batch(gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray,
+                    params: DetectorParams) -> np.ndarray:
+    """Detector statistic for every sample (vectorised). Early samples use the samples so far."""
+    gyro = np.asarray(gyro_rad_s, dtype=float)
+    accel = np.asarray(accel_m_s2, dtype=float)
+    n = gyro.shape[0]
+    terms = _per_sample_terms(gyro, accel, params)
+    w = params.window_samples
+    out = np.empty(n)
+    # Full windows: sum oldest-first, the same order the ring buffer uses.
+    if n >= w:
+        m = n - w + 1
+        acc = terms[0:m].copy()
+        for j in range(1, w):
+            acc += terms[j:j + m]
+        sums = [acc[:, i] for i in range(6)]
+        out[w - 1:] = _statistic_from_sums(sums, w, params)
+    # Warm-up: partial windows at the start.
+    for k in range(min(w - 1, n)):
+        acc = terms[0].copy()
+        for j in range(1, k + 1):
+            acc = acc + terms[j]
+        out[k] = _statistic_from_sums(list(acc), k + 1, params)
+    return out
+
+
+class AdaptiveThreshold:
+    """Threshold from the recent statistic distribution (identical in batch and streaming).
+
+    Every ``adaptive_every_samples`` samples, once the horizon holds at least half its length, the
+    threshold is exp(log q_low + fraction * (log q_high - log q_low)) over the last horizon of
+    statistics, clipped to [min, max]. If q_high / q_low < min_ratio (no clear gait: standing or
+    steady motion) the fixed threshold is used.
+    """
+
+    def __init__(self, params: DetectorParams):
+        self.p = params
+        self.history = deque(maxlen=params.adaptive_horizon_samples)
+        self.threshold = params.threshold
+        self.count = 0
+
+    def _recompute(self, values) -> float:
+        p = self.p
+        lo, hi = np.percentile(np.asarray(values), [p.adaptive_low_quantile,
+                                                    p.adaptive_high_quantile])
+        if not (lo > 0) or hi / lo < p.adaptive_min_ratio:
+            return p.threshold
+        log_t = math.log(lo) + p.adaptive_fraction * (math.log(hi) - math.log(lo))
+        return min(max(math.exp(log_t), p.adaptive_min_threshold), p.adaptive_max_threshold)
+
+    def update(self, statistic: float) -> float:
+        self.history.append(statistic)
+        self.count += 1
+        p = self.p
+        if (self.count % p.adaptive_every_samples == 0
+                and len(self.history) >= p.adaptive_horizon_samples // 2):
+            self.threshold = self._recompute(self.history)
+        return self.threshold
+
+
+def thresholds_batch(statistic: np.ndarray, params: DetectorParams) -> np.ndarray:
+    """Per-sample thresholds: constant, or the adaptive schedule (same as streaming)."""
+    n = statistic.shape[0]
+    if params.type != "adaptive":
+        return np.full(n, params.threshold)
+    out = np.full(n, params.threshold)
+    every, horizon = params.adaptive_every_samples, params.adaptive_horizon_samples
+    helper = AdaptiveThreshold(params)
+    current = params.threshold
+    for k in range(every - 1, n, every):
+        count = k + 1
+        filled = min(count, horizon)
+        if filled >= horizon // 2:
+            current = helper._recompute(statistic[count - filled:count])
+        out[k:k + every] = current
+    # Samples before the first recompute keep the fixed threshold; later ones are set above.
+    return out
+
+
+class DurationFilter:
+    """Minimum swing/stance durations (causal state machine, same code for both paths).
+
+    Stance starts only after ``min_stance_samples`` consecutive raw-stance samples and at least
+    ``min_swing_samples`` samples after the last stance ended; it ends at the first raw swing.
+    """
+
+    def __init__(self, min_stance_samples: int, min_swing_samples: int):
+        self.min_stance = max(1, int(min_stance_samples))
+        self.min_swing = max(1, int(min_swing_samples))
+        self.in_stance = False
+        self.run = 0
+        self.since_swing_start = 10**9
+
+    def update(self, raw_stance: bool) -> bool:
+        if self.in_stance:
+            if not raw_stance:
+                self.in_stance = False
+                self.run = 0
+                self.since_swing_start = 1
+            return self.in_stance
+        self.since_swing_start += 1
+        self.run = self.run + 1 if raw_stance else 0
+        if self.run >= self.min_stance and self.since_swing_start > self.min_swing:
+            self.in_stance = True
+        return self.in_stance
+
+
+def detect_batch(gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray, params: DetectorParams):
+    """Stance decisions for a whole recording. Returns (stance bool (N,), statistic (N,))."""
+    stat = statistic_batch(gyro_rad_s, accel_m_s2, params)
+    raw = stat < thresholds_batch(stat, params)
+    filt = DurationFilter(params.min_stance_samples, params.min_swing_samples)
+    stance = np.fromiter((filt.update(r) for r in raw.tolist()), dtype=bool, count=raw.size)
+    return stance, stat
+
+
+class StreamingDetector:
+    """One-sample-at-a-time detector with a ring buffer; decisions identical to `detect_batch`."""
+
+    def __init__(self, params: DetectorParams):
+        self.p = params
+        self.buffer = deque(maxlen=params.window_samples)
+        self.adaptive = AdaptiveThreshold(params) if params.type == "adaptive" else None
+        self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples)
+        self.last_statistic = float("nan")
+
+    def update(self, gyro_rad_s, accel_m_s2) -> bool:
+        """Add one sample; return the stance decision for it."""
+        self.buffer.append(_terms_of_sample(gyro_rad_s, accel_m_s2, self.p.gravity_m_s2))
+        it = iter(self.buffer)
+        s0, s1, s2, s3, s4, s5 = next(it)
+        for t0, t1, t2, t3, t4, t5 in it:
+            s0 += t0
+            s1 += t1
+            s2 += t2
+            s3 += t3
+            s4 += t4
+            s5 += t5
+        stat = float(_statistic_from_sums((s0, s1, s2, s3, s4, s5), len(self.buffer), self.p))
+        self.last_statistic = stat
+        threshold = self.adaptive.update(stat) if self.adaptive else self.p.threshold
+        return self.durations.update(stat < threshold)

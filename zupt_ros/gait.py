@@ -1,0 +1,79 @@
+"""Online gait estimation from stance detections.
+
+From the stance decisions and the filter's position (NED, m) it estimates, per completed stride:
+stride period (s, stance onset to stance onset), stance duration (s), stride length (m,
+horizontal displacement between consecutive stance onsets), mean speed (m/s) and the walking
+direction (unit NED horizontal vector of the last stride). Each reported value is the median of
+the last ``history`` strides, so one missed or split step does not swing it. These are the gait
+inputs of the analytic bounds, eqs. (11) and (12).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from statistics import median
+
+
+class GaitEstimator:
+    """Feed every sample with `update`; read the properties (NaN until a stride completes)."""
+
+    def __init__(self, history: int = 8, min_stride_s: float = 0.3, max_stride_s: float = 5.0):
+        self.min_stride_s = min_stride_s
+        self.max_stride_s = max_stride_s
+        self._periods = deque(maxlen=history)
+        self._stances = deque(maxlen=history)
+        self._lengths = deque(maxlen=history)
+        self._was_stance = False
+        self._onset_t = None
+        self._onset_xy = None
+        self.strides = 0
+        self.distance_m = 0.0
+        self.stance_samples = 0
+        self.samples = 0
+        self.direction_ne = (1.0, 0.0)
+        self.stride_period_s = math.nan
+        self.stance_s = math.nan
+        self.stride_length_m = math.nan
+        self.mean_speed_mps = math.nan
+
+    def update(self, t_s: float, stance: bool, north_m: float, east_m: float) -> None:
+        self.samples += 1
+        if stance:
+            self.stance_samples += 1
+        if stance and not self._was_stance:
+            if self._onset_t is not None:
+                period = t_s - self._onset_t
+                dn, de = north_m - self._onset_xy[0], east_m - self._onset_xy[1]
+                length = math.hypot(dn, de)
+                if self.min_stride_s <= period <= self.max_stride_s:
+                    self._periods.append(period)
+                    self._lengths.append(length)
+                    self.strides += 1
+                    self.distance_m += length
+                    if length > 0.05:
+                        self.direction_ne = (dn / length, de / length)
+                    self._refresh()
+            self._onset_t = t_s
+            self._onset_xy = (north_m, east_m)
+        elif not stance and self._was_stance and self._onset_t is not None:
+            self._stances.append(t_s - self._onset_t)
+            self._refresh()
+        self._was_stance = stance
+
+    def _refresh(self) -> None:
+        if self._periods:
+            self.stride_period_s = median(self._periods)
+            self.stride_length_m = median(self._lengths)
+            self.mean_speed_mps = self.stride_length_m / self.stride_period_s
+        if self._stances:
+            self.stance_s = median(self._stances)
+
+    @property
+    def stance_fraction(self) -> float:
+        return self.stance_samples / self.samples if self.samples else math.nan
+
+    @property
+    def ready(self) -> bool:
+        """True once stride period, stance duration and stride length are all known."""
+        return not (math.isnan(self.stride_period_s) or math.isnan(self.stance_s))

@@ -1,0 +1,409 @@
+"""The streaming navigation pipeline: the one object the ROS node and the bag tool both drive.
+
+`Navigator` takes IMU samples (time stamp s, gyro rad/s, specific force m/s^2, sensor frame),
+checks them, detects stance, aligns at the first rest, runs the ZUPT-EKF and the online gait
+estimate, and reports per sample the state with the filter's and the paper's analytic position
+uncertainty along and across the walking direction.
+
+Frames of every output: navigation frame NED (x north, y east, z down), origin at the sensor's
+position at alignment, north defined by ``alignment.initial_yaw_deg`` (the IMU has no heading
+reference). Attitude is C_bn of the sensor frame, reported as a quaternion (w, x, y, z).
+Conversion to ENU (REP-103) happens only in the ROS adapters (`frames`).
+
+`push` (one sample) and `run` (arrays) share the per-sample step; `run` only vectorises the
+detector, whose decisions are identical to the streaming one's. So both give the same numbers.
+`run` continues from the current state, so a long recording can be fed in chunks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import analytic_bridge
+from .config import NavConfig
+from .detectors import StreamingDetector, detect_batch
+from .ekf import ZuptEkf
+from .gait import GaitEstimator
+from .so3 import dcm_to_quaternion, euler_to_dcm
+
+REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
+
+
+@dataclass
+class NavState:
+    """The navigator's output for one sample (NED, SI). Arrays are copies."""
+
+    t_s: float
+    accepted: bool
+    rejection: str | None
+    aligned: bool
+    stance: bool
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    attitude_dcm: np.ndarray
+    covariance: np.ndarray
+    sigma_par_m: float
+    sigma_perp_m: float
+    sigma_par_analytic_m: float
+    sigma_perp_analytic_m: float
+    walking_direction_ne: tuple
+
+    @property
+    def attitude_q_wxyz(self) -> np.ndarray:
+        return dcm_to_quaternion(self.attitude_dcm)
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        return self.covariance[6:9, 6:9]
+
+
+@dataclass
+class NavResult:
+    """Per-sample arrays from `Navigator.run` (N rows; NED, SI)."""
+
+    t_s: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    attitude: np.ndarray  # quaternion (w, x, y, z) of C_bn
+    position_covariance: np.ndarray
+    velocity_covariance: np.ndarray
+    attitude_covariance: np.ndarray
+    stance: np.ndarray
+    aligned: np.ndarray
+    accepted: np.ndarray
+    sigma_par: np.ndarray
+    sigma_perp: np.ndarray
+    sigma_par_analytic: np.ndarray
+    sigma_perp_analytic: np.ndarray
+    rejections: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return self.t_s.shape[0]
+
+
+class Navigator:
+    """Streaming ZUPT navigation. ``push`` one sample, or ``run`` whole arrays."""
+
+    def __init__(self, cfg: NavConfig | None = None, rate_hz: float | None = None):
+        self.cfg = cfg or NavConfig()
+        self._rate_hint = rate_hz
+        self.rejections = {k: 0 for k in REJECTION_REASONS}
+        self.gaps = 0
+        self.realignments = 0
+        c = self.cfg
+        self.ekf = ZuptEkf(
+            n_states=c.filter.states, arw_rad_per_sqrt_s=c.imu.arw_rad_per_sqrt_s,
+            vrw_m_s_per_sqrt_s=c.imu.vrw_m_s_per_sqrt_s, zupt_sigma_mps=c.zupt.sigma_mps,
+            gyro_bias_rw_rad_s_per_sqrt_s=c.imu.gyro_bias_rw_rad_s_per_sqrt_s,
+            accel_bias_rw_m_s2_per_sqrt_s=c.imu.accel_bias_rw_m_s2_per_sqrt_s,
+            zaru_sigma_rad_s=math.radians(c.zupt.zaru_sigma_deg_s))
+        self.gait = GaitEstimator()
+        self._detector = None  # built at the first samples, once the rate is known
+        self._detector_params = None
+        self._pending = []  # samples held until the rate is known (streaming only)
+        self._t_last = None
+        self._t_first = None
+        self._accepted = 0
+        self._aligned = False
+        self._nav_start_t = None
+        self._align_reset()
+        self._position_keep = np.zeros(3)
+        self._yaw_keep = math.radians(c.alignment.initial_yaw_deg)
+        self._last_state = None
+        self._stance = False
+        self.gravity_m_s2 = c.filter.gravity_m_s2 or float("nan")
+
+    # -- public API ---------------------------------------------------------------------------
+    @property
+    def aligned(self) -> bool:
+        return self._aligned
+
+    @property
+    def rate_hz(self) -> float:
+        if self._accepted < 2 or self._t_last == self._t_first:
+            return self._rate_hint or float("nan")
+        return (self._accepted - 1) / (self._t_last - self._t_first)
+
+    def detector_params(self, rate_hz: float):
+        g = self.cfg.filter.gravity_m_s2 or 9.80665
+        return self.cfg.detector.to_params(rate_hz, g)
+
+    def push(self, t_s: float, gyro_rad_s, accel_m_s2, stance_velocity_mps=None,
+             stance: bool | None = None) -> NavState:
+        """Process one sample; return the state for it (a rejected sample returns the last
+        state, marked ``accepted=False`` with the reason). ``stance`` overrides the detector.
+        """
+        gyro = np.asarray(gyro_rad_s, dtype=float).reshape(3)
+        accel = np.asarray(accel_m_s2, dtype=float).reshape(3)
+        t = float(t_s)
+        reason = self._check(t, gyro, accel)
+        if reason is not None:
+            return self._rejected_state(t, reason)
+        if self._detector is None:
+            rate = self._rate_hint
+            if rate is None:
+                raise ValueError("Navigator.push needs the sample rate: Navigator(cfg, rate_hz=..)")
+            self._detector_params = self.detector_params(rate)
+            self._detector = StreamingDetector(self._detector_params)
+        decision = self._detector.update(gyro, accel)
+        if stance is not None:
+            decision = bool(stance)
+        self._step(t, gyro, accel, decision, stance_velocity_mps)
+        return self._state(t)
+
+    def run(self, t_s, gyro_rad_s, accel_m_s2, stance=None, stance_velocity_mps=None,
+            keep_full_covariance: bool = False) -> NavResult:
+        """Process arrays (N,), (N,3), (N,3); return per-sample arrays (`NavResult`).
+
+        ``stance`` (N,) bool overrides the detector (e.g. a simulator's true stance);
+        ``stance_velocity_mps`` (N,3) is what the ZUPT measures during stance (default zero).
+        """
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        gyro = np.asarray(gyro_rad_s, dtype=float)
+        accel = np.asarray(accel_m_s2, dtype=float)
+        n = t.shape[0]
+        if gyro.shape != (n, 3) or accel.shape != (n, 3):
+            raise ValueError(f"expected t (N,), gyro (N,3), accel (N,3); got {t.shape}, "
+                             f"{gyro.shape}, {accel.shape}")
+        # 1. Input checks (sequential: time order depends on the last accepted sample).
+        reasons = [self._check(float(t[k]), gyro[k], accel[k]) for k in range(n)]
+        ok = np.array([r is None for r in reasons], dtype=bool)
+        # 2. Stance detection on the accepted samples, vectorised, continuing the stream.
+        decisions = np.zeros(n, dtype=bool)
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            if self._detector is None:
+                rate = self._rate_hint or _median_rate(t[idx])
+                self._rate_hint = rate
+                self._detector_params = self.detector_params(rate)
+                self._detector = StreamingDetector(self._detector_params)
+                if self._accepted == idx.size:
+                    decisions[idx], _ = _detect_fresh(gyro[idx], accel[idx], self._detector)
+                else:  # pragma: no cover - the detector is always built by the first call
+                    raise RuntimeError("detector missing after samples were accepted")
+            else:
+                for k in idx:
+                    decisions[k] = self._detector.update(gyro[k], accel[k])
+        if stance is not None:
+            decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
+        svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
+
+        # 3. The filter, one sample at a time (the same step as `push`).
+        n_states = self.cfg.filter.states
+        out_pos = np.empty((n, 3))
+        out_vel = np.empty((n, 3))
+        out_c = np.empty((n, 3, 3))
+        out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
+        out_pcov = np.empty((n, 3, 3))
+        out_vcov = np.empty((n, 3, 3))
+        out_acov = np.empty((n, 3, 3))
+        out_aligned = np.zeros(n, dtype=bool)
+        out_stance = np.zeros(n, dtype=bool)
+        out_sig = np.empty((n, 4))
+        for k in range(n):
+            if ok[k]:
+                self._step(float(t[k]), gyro[k], accel[k], bool(decisions[k]),
+                           None if svel is None else svel[k])
+            ekf = self.ekf
+            out_pos[k] = ekf.p if self._aligned else self._position_keep
+            out_vel[k] = ekf.v if self._aligned else 0.0
+            out_c[k] = ekf.c_bn
+            cov = ekf.cov
+            out_pcov[k] = cov[6:9, 6:9]
+            out_vcov[k] = cov[3:6, 3:6]
+            out_acov[k] = cov[0:3, 0:3]
+            if out_cov is not None:
+                out_cov[k] = cov
+            out_aligned[k] = self._aligned
+            out_stance[k] = self._stance
+            out_sig[k] = self._sigmas(float(t[k]))
+        res = NavResult(
+            t_s=t, position=out_pos, velocity=out_vel, attitude=dcm_to_quaternion(out_c),
+            position_covariance=out_pcov, velocity_covariance=out_vcov,
+            attitude_covariance=out_acov, stance=out_stance, aligned=out_aligned, accepted=ok,
+            sigma_par=out_sig[:, 0], sigma_perp=out_sig[:, 1],
+            sigma_par_analytic=out_sig[:, 2], sigma_perp_analytic=out_sig[:, 3],
+            rejections=dict(self.rejections))
+        res.attitude_dcm = out_c
+        if out_cov is not None:
+            res.covariance = out_cov
+        return res
+
+    def reset(self) -> None:
+        """Re-initialise: navigation restarts at the next rest from the origin."""
+        self.__init__(self.cfg, self._rate_hint)
+
+    # -- internals ----------------------------------------------------------------------------
+    def _check(self, t, gyro, accel) -> str | None:
+        """Input guard: returns a rejection reason, or None (and advances the clock)."""
+        if not (math.isfinite(t) and math.isfinite(gyro[0] + gyro[1] + gyro[2])
+                and math.isfinite(accel[0] + accel[1] + accel[2])):
+            reason = "non_finite"
+        elif self._t_last is not None and t <= self._t_last:
+            reason = "time_not_increasing"
+        elif (max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) >= self.cfg.imu.gyro_range_rad_s
+              or max(abs(accel[0]), abs(accel[1]), abs(accel[2]))
+              >= self.cfg.imu.accel_range_m_s2):
+            reason = "saturated"
+        else:
+            if self._t_first is None:
+                self._t_first = t
+            self._accepted += 1
+            return None
+        self.rejections[reason] += 1
+        return reason
+
+    def _align_reset(self):
+        self._align_n = 0
+        self._align_sum_a = [0.0, 0.0, 0.0]
+        self._align_sum_w = [0.0, 0.0, 0.0]
+        self._align_t0 = None
+
+    def _step(self, t, gyro, accel, stance, stance_velocity) -> None:
+        dt = None if self._t_last is None else t - self._t_last
+        self._t_last = t
+        self._stance = stance
+        if self._aligned and dt is not None and dt > self.cfg.input.max_gap_s:
+            # A gap: the motion across it is unknown. Pause and re-align at the next rest,
+            # keeping position and heading (their covariance is kept too).
+            self.gaps += 1
+            self._position_keep = self.ekf.p.copy()
+            yaw = math.atan2(self.ekf.c_bn[1, 0], self.ekf.c_bn[0, 0])
+            self._yaw_keep = yaw
+            self._aligned = False
+            self.realignments += 1
+            self._align_reset()
+        if not self._aligned:
+            self._align(t, gyro, accel, stance)
+            return
+        ekf = self.ekf
+        ekf.propagate(dt, gyro, accel)
+        if stance:
+            ekf.zero_velocity_update(stance_velocity)
+            if self.cfg.zupt.zaru:
+                ekf.zero_angular_rate_update(gyro)
+        self.gait.update(t, stance, ekf.p[0], ekf.p[1])
+
+    def _align(self, t, gyro, accel, stance) -> None:
+        cfg = self.cfg.alignment
+        if stance:
+            if self._align_t0 is None:
+                self._align_t0 = t
+            self._align_n += 1
+            for i in range(3):
+                self._align_sum_a[i] += float(accel[i])
+                self._align_sum_w[i] += float(gyro[i])
+            if t - self._align_t0 >= cfg.rest_s:
+                self._initialize(gyro, accel, t)
+            return
+        if self._align_t0 is not None and self._align_n > 1 and (
+                self._t_last - self._align_t0 >= cfg.min_rest_s):
+            self._initialize(gyro, accel, t)
+        else:
+            self._align_reset()
+
+    def _initialize(self, gyro, accel, t) -> None:
+        """Level from the mean specific force at rest; yaw from config (or kept after a gap)."""
+        cfg = self.cfg
+        n = self._align_n
+        f = np.array(self._align_sum_a) / n
+        g_est = float(np.linalg.norm(f))
+        gravity = cfg.filter.gravity_m_s2 or g_est
+        self.gravity_m_s2 = gravity
+        roll = math.atan2(-f[1], -f[2])
+        pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
+        c_bn = euler_to_dcm(roll, pitch, self._yaw_keep)
+        rate = self._rate_hint or self.rate_hz
+        vrw_sample = cfg.imu.vrw_m_s_per_sqrt_s * math.sqrt(rate)
+        tilt_sigma = max(vrw_sample / (gravity * math.sqrt(n)),
+                         math.radians(cfg.alignment.tilt_sigma_floor_deg))
+        ns = cfg.filter.states
+        first = self._nav_start_t is None
+        cov0 = np.zeros((ns, ns)) if first else self.ekf.cov.copy()
+        cov0[0:2, :] = 0.0
+        cov0[:, 0:2] = 0.0
+        cov0[3:6, :] = 0.0
+        cov0[:, 3:6] = 0.0
+        cov0[0, 0] = cov0[1, 1] = tilt_sigma**2
+        if first:
+            cov0[2, 2] = math.radians(cfg.alignment.initial_heading_sigma_deg) ** 2
+        cov0[3, 3] = cov0[4, 4] = cov0[5, 5] = cfg.zupt.sigma_mps**2
+        bias = None
+        if ns == 15 and first:
+            cov0[9:12, 9:12] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2
+            cov0[12:15, 12:15] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
+        if cfg.alignment.estimate_gyro_bias and first:
+            bias = np.array(self._align_sum_w) / n
+        self.ekf.initialize(c_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
+                            gyro_bias_rad_s=bias)
+        self._aligned = True
+        if first:
+            self._nav_start_t = t
+        self._align_reset()
+
+    def _sigmas(self, t):
+        """(filter sigma_par, sigma_perp, analytic sigma_par, sigma_perp) at time t."""
+        if not self._aligned:
+            return (math.nan, math.nan, math.nan, math.nan)
+        un, ue = self.gait.direction_ne
+        c = self.ekf.cov
+        pnn, pne, pee = c[6, 6], c[6, 7], c[7, 7]
+        var_par = un * un * pnn + 2 * un * ue * pne + ue * ue * pee
+        var_perp = ue * ue * pnn - 2 * un * ue * pne + un * un * pee
+        a_par, a_perp = analytic_bridge.bounds(self, t - self._nav_start_t)
+        return (math.sqrt(max(var_par, 0.0)), math.sqrt(max(var_perp, 0.0)), a_par, a_perp)
+
+    def _state(self, t) -> NavState:
+        ekf = self.ekf
+        sig = self._sigmas(t)
+        st = NavState(
+            t_s=t, accepted=True, rejection=None, aligned=self._aligned, stance=self._stance,
+            position_m=(ekf.p if self._aligned else self._position_keep).copy(),
+            velocity_mps=ekf.v.copy() if self._aligned else np.zeros(3),
+            attitude_dcm=ekf.c_bn.copy(), covariance=ekf.cov.copy(), sigma_par_m=sig[0],
+            sigma_perp_m=sig[1], sigma_par_analytic_m=sig[2], sigma_perp_analytic_m=sig[3],
+            walking_direction_ne=self.gait.direction_ne)
+        self._last_state = st
+        return st
+
+    def _rejected_state(self, t, reason) -> NavState:
+        last = self._last_state
+        if last is None:
+            last = self._state(t)
+        out = NavState(**{**last.__dict__, "accepted": False, "rejection": reason})
+        return out
+
+
+def _median_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        raise ValueError("cannot infer the sample rate from fewer than two time stamps")
+    return float(1.0 / np.median(dt))
+
+
+def _detect_fresh(gyro, accel, streaming: StreamingDetector):
+    """Batch detection for a fresh stream, leaving ``streaming`` in the state it would have
+    after seeing the same samples one by one (so later `push` calls continue seamlessly)."""
+    stance, stat = detect_batch(gyro, accel, streaming.p)
+    w = streaming.p.window_samples
+    # Bring the streaming detector up to date cheaply: replay the tail for the ring buffer,
+    # and the full sequence for the duration filter / adaptive threshold state.
+    from .detectors import AdaptiveThreshold, DurationFilter, _terms_of_sample
+    for k in range(max(0, gyro.shape[0] - w), gyro.shape[0]):
+        streaming.buffer.append(_terms_of_sample(gyro[k], accel[k], streaming.p.gravity_m_s2))
+    if streaming.adaptive is not None:
+        streaming.adaptive = AdaptiveThreshold(streaming.p)
+        for s in stat.tolist():
+            streaming.adaptive.update(s)
+    durations = DurationFilter(streaming.p.min_stance_samples, streaming.p.min_swing_samples)
+    from .detectors import thresholds_batch
+    thr = thresholds_batch(stat, streaming.p)
+    for r in (stat < thr).tolist():
+        durations.update(r)
+    streaming.durations = durations
+    streaming.last_statistic = float(stat[-1]) if stat.size else float("nan")
+    return stance, stat

@@ -1,0 +1,322 @@
+"""Foot-mounted IMU simulator with exact truth (ROS-free core; bag writing is delegated).
+
+Frames and units: navigation frame NED (x north, y east, z down), metres, seconds. The foot frame
+is x forward, y right, z down (level foot = identity attitude, heading = yaw). The sensor frame is
+the foot frame rotated by a fixed mounting rotation, so any mounting can be simulated.
+
+A walk is a sequence of gait cycles. Each cycle: the foot rests (stance) for ``stance_s``, then
+swings to the next footfall in ``stride_period_s - stance_s``. During the swing the horizontal
+position follows a quintic (minimum-jerk) profile, the foot lifts and pitches with profiles whose
+first and second derivatives vanish at both ends, so velocity and acceleration are continuous and
+exactly zero during stance. The heading turns smoothly between footfalls. Angular rate and specific
+force are computed analytically (no numerical differentiation), so a noise-free simulation is exact
+up to the sample rate.
+
+Noise model (continuous-time densities, as on a datasheet after `units`): white gyro noise of
+density ``arw_rad_per_sqrt_s`` and white accelerometer noise ``vrw_m_s_per_sqrt_s`` give per-sample
+sigmas density * sqrt(rate_hz); optional constant biases and bias random walks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .so3 import dcm_to_quaternion, euler_to_dcm
+from .units import STANDARD_GRAVITY_M_S2
+
+
+@dataclass
+class GaitSpec:
+    """Gait timing and geometry.
+
+    stride_period_s: one full gait cycle of the instrumented foot (s).
+    stance_s: the part of it the foot is still (s).
+    stride_length_m: horizontal distance between consecutive footfalls of the same foot (m).
+    foot_lift_m: peak vertical lift during swing (m).
+    swing_pitch_rad: peak pitch amplitude during swing (rad, toe-off up then heel-strike).
+    """
+
+    stride_period_s: float = 1.1
+    stance_s: float = 0.45
+    stride_length_m: float = 1.4
+    foot_lift_m: float = 0.12
+    swing_pitch_rad: float = math.radians(35.0)
+
+    @property
+    def swing_s(self) -> float:
+        return self.stride_period_s - self.stance_s
+
+    @property
+    def mean_speed_mps(self) -> float:
+        return self.stride_length_m / self.stride_period_s
+
+
+@dataclass
+class ImuNoise:
+    """IMU error model in SI (see `units` for datasheet conversions)."""
+
+    arw_rad_per_sqrt_s: float = 0.0
+    vrw_m_s_per_sqrt_s: float = 0.0
+    gyro_bias_rad_s: tuple = (0.0, 0.0, 0.0)
+    accel_bias_m_s2: tuple = (0.0, 0.0, 0.0)
+    gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0
+    accel_bias_rw_m_s2_per_sqrt_s: float = 0.0
+
+
+@dataclass
+class SimulatedWalk:
+    """Samples and exact truth. Arrays have N rows, one per sample time ``t_s``.
+
+    gyro_rad_s, accel_m_s2: sensor-frame measurements (specific force, +g up at rest).
+    position_m, velocity_mps: truth in NED. attitude_q_wxyz: truth C_bn of the sensor frame.
+    stance: True where the foot is exactly still.
+    """
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    attitude_q_wxyz: np.ndarray
+    stance: np.ndarray
+    rate_hz: float
+    gait: GaitSpec
+    noise: ImuNoise
+    gravity_m_s2: float
+    footfalls_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    @property
+    def true_gyro_rad_s(self):  # pragma: no cover - convenience
+        return self._true_gyro
+
+    def distance_m(self) -> float:
+        """Horizontal path length of the truth."""
+        d = np.diff(self.position_m[:, :2], axis=0)
+        return float(np.sum(np.hypot(d[:, 0], d[:, 1])))
+
+
+def _quintic(tau):
+    """Minimum-jerk blend s(tau) and its first two derivatives w.r.t. tau, tau in [0, 1]."""
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    ds = 30 * tau**2 * (1 - tau) ** 2
+    dds = 60 * tau * (1 - tau) * (1 - 2 * tau)
+    return s, ds, dds
+
+
+def _bump(tau):
+    """64 tau^3 (1 - tau)^3 (peak 1 at 0.5) and its first two derivatives; flat to 2nd order."""
+    u = tau * (1 - tau)
+    b = 64 * u**3
+    du = 1 - 2 * tau
+    db = 192 * u**2 * du
+    ddb = 384 * u * du**2 - 384 * u**2
+    return b, db, ddb
+
+
+def _pitch_profile(tau):
+    """Swing pitch shape: toe-off (nose down, negative) then heel-strike (nose up), flat ends."""
+    b, db, ddb = _bump(tau)
+    w = math.pi * 2
+    s, c = np.sin(w * tau), np.cos(w * tau)
+    # -sin: pitch down first half (toe-off), up second half (heel strike).
+    p = -s * b
+    dp = -(w * c * b + s * db)
+    ddp = -(-w * w * s * b + 2 * w * c * db + s * ddb)
+    return p, dp, ddp
+
+
+def straight_footfalls(n_strides: int, stride_length_m: float, heading_rad: float = 0.0):
+    """Footfall positions (n+1, 2) NED and headings (n+1,) of a straight walk."""
+    d = np.arange(n_strides + 1) * stride_length_m
+    xy = np.stack([d * math.cos(heading_rad), d * math.sin(heading_rad)], axis=1)
+    return xy, np.full(n_strides + 1, heading_rad)
+
+
+def loop_footfalls(n_strides: int, stride_length_m: float, clockwise: bool = True):
+    """Footfalls of a closed loop: a circle of n strides starting and ending at the origin."""
+    n = max(int(n_strides), 4)
+    turn = (2 * math.pi / n) * (1 if clockwise else -1)
+    radius = stride_length_m / (2 * math.sin(abs(turn) / 2))
+    k = np.arange(n + 1)
+    ang = k * turn
+    # Chord k goes from angle k*turn to (k+1)*turn; heading of chord k is k*turn + turn/2.
+    sgn = 1 if clockwise else -1
+    xy = np.stack([radius * np.sin(ang) * sgn, radius * (1 - np.cos(ang))], axis=1) * sgn
+    xy[-1] = 0.0
+    headings = np.concatenate([[0.0], ang[:-1] + turn / 2])
+    headings[0] = headings[1]
+    return xy, headings
+
+
+def simulate_walk(
+    duration_s: float | None = None,
+    *,
+    n_strides: int | None = None,
+    rate_hz: float = 100.0,
+    gait: GaitSpec | None = None,
+    noise: ImuNoise | None = None,
+    path: str = "straight",
+    heading_rad: float = 0.0,
+    initial_rest_s: float = 2.0,
+    final_rest_s: float = 1.0,
+    mounting_rpy_rad: tuple = (0.0, 0.0, 0.0),
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2,
+    seed: int | None = 0,
+) -> SimulatedWalk:
+    """Simulate a walk (``path`` 'straight' along ``heading_rad``, or 'loop' closing at the start).
+
+    Give either ``duration_s`` (walking time after the initial rest; whole strides are used)
+    or ``n_strides``. Returns samples at t = k / rate_hz with exact truth.
+    """
+    gait = gait or GaitSpec()
+    noise = noise or ImuNoise()
+    if gait.stance_s <= 0 or gait.swing_s <= 0:
+        raise ValueError("gait needs 0 < stance_s < stride_period_s")
+    if n_strides is None:
+        if duration_s is None:
+            raise ValueError("give duration_s or n_strides")
+        n_strides = max(1, int(round(duration_s / gait.stride_period_s)))
+    if path == "straight":
+        xy, headings = straight_footfalls(n_strides, gait.stride_length_m, heading_rad)
+    elif path == "loop":
+        xy, headings = loop_footfalls(n_strides, gait.stride_length_m)
+        n_strides = len(xy) - 1
+    else:
+        raise ValueError(f"unknown path {path!r}; use 'straight' or 'loop'")
+
+    # Timeline: initial rest, then per stride: stance then swing; then a last stance + final rest.
+    walk_start = initial_rest_s
+    t_end = walk_start + n_strides * gait.stride_period_s + gait.stance_s + final_rest_s
+    n_samples = int(math.floor(t_end * rate_hz)) + 1
+    t = np.arange(n_samples) / rate_hz
+
+    pos = np.zeros((n_samples, 3))
+    vel = np.zeros((n_samples, 3))
+    acc = np.zeros((n_samples, 3))
+    yaw = np.zeros(n_samples)
+    yaw_rate = np.zeros(n_samples)
+    pitch = np.zeros(n_samples)
+    pitch_rate = np.zeros(n_samples)
+    stance = np.ones(n_samples, dtype=bool)
+
+    # Default: at footfall 0 before the walk.
+    pos[:, :2] = xy[0]
+    yaw[:] = headings[0]
+    rel = t - walk_start
+    cycle = np.floor(rel / gait.stride_period_s).astype(int)
+    phase = rel - cycle * gait.stride_period_s
+    for k in range(n_strides):
+        in_cycle = cycle == k
+        # Stance part of cycle k: at footfall k.
+        st = in_cycle & (phase < gait.stance_s)
+        pos[st, :2] = xy[k]
+        yaw[st] = headings[k]
+        sw = in_cycle & (phase >= gait.stance_s)
+        tau = (phase[sw] - gait.stance_s) / gait.swing_s
+        stance[sw] = False
+        s, ds, dds = _quintic(tau)
+        T = gait.swing_s
+        d_xy = xy[k + 1] - xy[k]
+        pos[sw, :2] = xy[k] + s[:, None] * d_xy
+        vel[sw, :2] = (ds / T)[:, None] * d_xy
+        acc[sw, :2] = (dds / T**2)[:, None] * d_xy
+        b, db, ddb = _bump(tau)
+        pos[sw, 2] = -gait.foot_lift_m * b
+        vel[sw, 2] = -gait.foot_lift_m * db / T
+        acc[sw, 2] = -gait.foot_lift_m * ddb / T**2
+        dpsi = math.remainder(headings[k + 1] - headings[k], 2 * math.pi)
+        yaw[sw] = headings[k] + s * dpsi
+        yaw_rate[sw] = ds / T * dpsi
+        p, dp, _ = _pitch_profile(tau)
+        pitch[sw] = gait.swing_pitch_rad * p
+        pitch_rate[sw] = gait.swing_pitch_rad * dp / T
+    after = cycle >= n_strides
+    pos[after, :2] = xy[-1]
+    yaw[after] = headings[-1]
+
+    # Foot attitude (roll 0): C_bn = Rz(yaw) Ry(pitch). Body rate for Z-Y-X with roll = 0.
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    c_foot = np.zeros((n_samples, 3, 3))
+    c_foot[:, 0, 0] = cy * cp
+    c_foot[:, 0, 1] = -sy
+    c_foot[:, 0, 2] = cy * sp
+    c_foot[:, 1, 0] = sy * cp
+    c_foot[:, 1, 1] = cy
+    c_foot[:, 1, 2] = sy * sp
+    c_foot[:, 2, 0] = -sp
+    c_foot[:, 2, 1] = 0.0
+    c_foot[:, 2, 2] = cp
+    omega_foot = np.stack([-yaw_rate * sp, pitch_rate, yaw_rate * cp], axis=1)
+
+    c_mount = euler_to_dcm(*mounting_rpy_rad)  # sensor -> foot
+    c_sensor = c_foot @ c_mount
+    omega_sensor = omega_foot @ c_mount  # (C_mount^T omega)^T
+    gravity_n = np.array([0.0, 0.0, gravity_m_s2])
+    f_nav = acc - gravity_n
+    f_sensor = np.einsum("nji,nj->ni", c_sensor, f_nav)
+
+    rng = np.random.default_rng(seed)
+    gyro = omega_sensor.copy()
+    accel = f_sensor.copy()
+    root_rate = math.sqrt(rate_hz)
+    if noise.arw_rad_per_sqrt_s > 0:
+        gyro += rng.standard_normal(gyro.shape) * noise.arw_rad_per_sqrt_s * root_rate
+    if noise.vrw_m_s_per_sqrt_s > 0:
+        accel += rng.standard_normal(accel.shape) * noise.vrw_m_s_per_sqrt_s * root_rate
+    gyro += np.asarray(noise.gyro_bias_rad_s, float)
+    accel += np.asarray(noise.accel_bias_m_s2, float)
+    if noise.gyro_bias_rw_rad_s_per_sqrt_s > 0:
+        steps = rng.standard_normal(gyro.shape) * noise.gyro_bias_rw_rad_s_per_sqrt_s / root_rate
+        gyro += np.cumsum(steps, axis=0)
+    if noise.accel_bias_rw_m_s2_per_sqrt_s > 0:
+        steps = rng.standard_normal(accel.shape) * noise.accel_bias_rw_m_s2_per_sqrt_s / root_rate
+        accel += np.cumsum(steps, axis=0)
+
+    walk = SimulatedWalk(
+        t_s=t, gyro_rad_s=gyro, accel_m_s2=accel, position_m=pos, velocity_mps=vel,
+        attitude_q_wxyz=dcm_to_quaternion(c_sensor), stance=stance, rate_hz=float(rate_hz),
+        gait=gait, noise=noise, gravity_m_s2=gravity_m_s2, footfalls_m=xy,
+    )
+    walk.attitude_dcm = c_sensor
+    walk.specific_force_nav_m_s2 = f_nav
+    walk.true_gyro_rad_s_values = omega_sensor
+    return walk
+
+
+def gait_cycle_profile(rate_hz: float, gait: GaitSpec | None = None, gravity_m_s2: float =
+                       STANDARD_GRAVITY_M_S2):
+    """One gait cycle of a straight walk north, sampled at ``rate_hz``.
+
+    Returns (t_s (M,), specific_force_nav_m_s2 (M, 3) NED, stance (M,) bool), starting at the
+    first stance sample of the cycle. This is the input of the exact covariance predictor.
+    """
+    gait = gait or GaitSpec()
+    walk = simulate_walk(n_strides=3, rate_hz=rate_hz, gait=gait, initial_rest_s=0.0,
+                         final_rest_s=0.0, gravity_m_s2=gravity_m_s2, seed=None)
+    m = int(round(gait.stride_period_s * rate_hz))
+    start = int(round(gait.stride_period_s * rate_hz))  # second cycle: away from the ends
+    sl = slice(start, start + m)
+    return walk.t_s[sl] - walk.t_s[start], walk.specific_force_nav_m_s2[sl], walk.stance[sl]
+
+
+def write_walk_bag(walk: SimulatedWalk, bag_path, truth_csv_path=None, *, storage: str = "mcap",
+                   topic: str = "/imu/data_raw", frame_id: str = "imu_link",
+                   stamp_offset_s: float = 0.0):
+    """Write the walk's IMU samples as a ROS 2 bag of sensor_msgs/msg/Imu (+ optional truth CSV).
+
+    The truth CSV has t, position NED (m), velocity NED (m/s), attitude quaternion wxyz, stance.
+    """
+    from . import bagio  # rosbags is only needed here
+
+    bagio.write_imu_bag(bag_path, walk.t_s + stamp_offset_s, walk.gyro_rad_s, walk.accel_m_s2,
+                        topic=topic, frame_id=frame_id, storage=storage)
+    if truth_csv_path is not None:
+        data = np.column_stack([walk.t_s + stamp_offset_s, walk.position_m, walk.velocity_mps,
+                                walk.attitude_q_wxyz, walk.stance.astype(float)])
+        header = "t,north_m,east_m,down_m,vn,ve,vd,qw,qx,qy,qz,stance"
+        np.savetxt(truth_csv_path, data, delimiter=",", header=header, comments="",
+                   fmt="%.9f")
