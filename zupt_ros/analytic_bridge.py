@@ -1,21 +1,27 @@
-"""Per-sample analytic bounds for the Navigator, from the online gait estimate (eqs. 11, 12)."""
+"""Per-sample uncertainty along and across the walking direction: filter and analytic.
+
+Works on floats (one sample, `Navigator.push`) and on arrays (`Navigator.run`) alike.
+"""
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
 
-def bounds(nav, time_s: float):
-    """(sigma_par, sigma_perp) of eqs. (11)/(12) at ``time_s`` after navigation start, or NaN
-    while the gait is not yet estimated."""
-    g = nav.gait
-    if not g.ready or time_s < 0:
-        return (math.nan, math.nan)
-    rate = nav.rate_hz
-    w = nav.cfg.zupt.sigma_mps
-    t_stride, t_stance = g.stride_period_s, g.stance_s
-    var_par = (2.0 - t_stride / 4.0) * t_stride * w * w / (t_stance * rate) * time_s
-    arw = nav.cfg.imu.arw_rad_per_sqrt_s
-    v = g.mean_speed_mps
-    var_perp = var_par + arw * arw * v * v * time_s**3 / 3.0
-    return (math.sqrt(max(var_par, 0.0)), math.sqrt(max(var_perp, 0.0)))
+def directional_sigmas(p_nn, p_ne, p_ee, dir_n, dir_e):
+    """Filter sigma along (par) and across (perp) a horizontal unit direction (NED), m."""
+    var_par = dir_n * dir_n * p_nn + 2.0 * dir_n * dir_e * p_ne + dir_e * dir_e * p_ee
+    var_perp = dir_e * dir_e * p_nn - 2.0 * dir_n * dir_e * p_ne + dir_n * dir_n * p_ee
+    return np.sqrt(np.maximum(var_par, 0.0)), np.sqrt(np.maximum(var_perp, 0.0))
+
+
+def analytic_sigmas(time_s, stride_period_s, stance_s, rate_hz, zupt_sigma_mps,
+                    arw_rad_per_sqrt_s, mean_speed_mps):
+    """Eqs. (11) and (12) as published, s_N read as the mean speed (m/s); NaN where the gait
+    is not yet estimated (NaN inputs) or before navigation started (time_s < 0)."""
+    var_par = ((2.0 - stride_period_s / 4.0) * stride_period_s * zupt_sigma_mps**2
+               / (stance_s * rate_hz) * time_s)
+    var_perp = var_par + arw_rad_per_sqrt_s**2 * mean_speed_mps**2 * time_s**3 / 3.0
+    valid = time_s >= 0
+    return (np.where(valid, np.sqrt(np.abs(var_par)), np.nan),
+            np.where(valid, np.sqrt(np.abs(var_perp)), np.nan))

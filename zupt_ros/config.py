@@ -114,7 +114,8 @@ class ZuptConfig:
 @dataclass
 class FilterConfig:
     states: int = _p(9, "error states: 9 (attitude, velocity, position, as in the paper) or 15 "
-                     "(+ gyro and accelerometer biases)", "", 9, 15, read_only=True, choices=(9, 15))
+                     "(+ gyro and accelerometer biases)", "", 9, 15, read_only=True,
+                     choices=(9, 15))
     gravity_m_s2: float = _p(0.0, "gravity magnitude; 0 = estimate from the initial rest",
                              "m/s^2", 0.0, 20.0)
 

@@ -1,21 +1,76 @@
 """Error-state EKF for a foot-mounted strapdown INS with zero-velocity updates.
 
-Nominal state (navigation frame NED, SI): attitude C_bn (sensor body to NED), velocity (m/s),
-position (m), and with 15 states gyro bias (rad/s) and accelerometer bias (m/s^2). The error
-state, its dynamics and its discretisation are those of `kalman` (paper Sec. II, eqs. 1-5).
+Nominal state (navigation frame NED, SI): attitude of the sensor body as a unit quaternion
+q_bn (w, x, y, z; C_bn maps body to NED), velocity (m/s), position (m), and with 15 states gyro
+bias (rad/s) and accelerometer bias (m/s^2). The error state, its dynamics and discretisation
+are those of `kalman` (paper Sec. II, eqs. 1-5).
 
 Mechanization per sample (second order): attitude by the exact exponential map of the mean
-angular rate over the step, velocity by the trapezoid of the specific force in NED plus gravity
-(0, 0, g), position by the trapezoid of velocity. After each update the estimated errors are fed
-back into the nominal state and the error mean is reset to zero.
+angular rate over the step (q <- q * exp(theta / 2)), velocity by the trapezoid of the specific
+force in NED plus gravity (0, 0, g), position by the trapezoid of velocity. After each update the
+estimated errors are fed back (q <- exp(phi / 2) * q, v += dv, p += dp, b += db) and the error
+mean is reset to zero.
+
+The nominal state is kept in plain Python floats: for 3- and 4-vectors that is several times
+faster than small numpy arrays, and the filter runs once per IMU sample.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kalman
-from .so3 import exp_so3
+
+
+def _rotation_quaternion(rx: float, ry: float, rz: float):
+    """exp of a rotation vector (rad) as a unit quaternion (w, x, y, z)."""
+    angle_sq = rx * rx + ry * ry + rz * rz
+    if angle_sq < 1e-12:
+        s = 0.5 - angle_sq / 48.0
+        return (1.0 - angle_sq / 8.0, rx * s, ry * s, rz * s)
+    angle = math.sqrt(angle_sq)
+    s = math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), rx * s, ry * s, rz * s)
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qnormalize(q):
+    w, x, y, z = q
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0:
+        n = -n
+    return (w * n, x * n, y * n, z * n)
+
+
+def _rotate(q, vx, vy, vz):
+    """C(q) @ v for a unit quaternion q (w, x, y, z)."""
+    w, x, y, z = q
+    # t = 2 * (q_vec x v); v' = v + w t + q_vec x t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+def quaternion_to_dcm_tuple(q) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 class ZuptEkf:
@@ -27,63 +82,85 @@ class ZuptEkf:
         if n_states not in (9, 15):
             raise ValueError("n_states must be 9 or 15")
         self.n = n_states
-        self.arw = arw_rad_per_sqrt_s
-        self.vrw = vrw_m_s_per_sqrt_s
-        self.bg_rw = gyro_bias_rw_rad_s_per_sqrt_s
-        self.ba_rw = accel_bias_rw_m_s2_per_sqrt_s
         self.zupt_var = zupt_sigma_mps**2
         self.zaru_var = zaru_sigma_rad_s**2
-        self._q_cache = (None, None)
+        self._q_rate = kalman.process_noise_diagonal_rate(
+            arw_rad_per_sqrt_s, vrw_m_s_per_sqrt_s, n_states, gyro_bias_rw_rad_s_per_sqrt_s,
+            accel_bias_rw_m_s2_per_sqrt_s)
+        self._q_per_s = np.diag(self._q_rate)
         self._phi = np.eye(n_states)
-        self.c_bn = np.eye(3)
-        self.v = np.zeros(3)
-        self.p = np.zeros(3)
-        self.bg = np.zeros(3)
-        self.ba = np.zeros(3)
+        self.q = (1.0, 0.0, 0.0, 0.0)
+        self.vel = [0.0, 0.0, 0.0]
+        self.pos = [0.0, 0.0, 0.0]
+        self.bg = [0.0, 0.0, 0.0]
+        self.ba = [0.0, 0.0, 0.0]
         self.cov = np.zeros((n_states, n_states))
-        self.gravity_n = np.zeros(3)
-        self._w_prev = np.zeros(3)
-        self._f_body_prev = np.zeros(3)
-        self._f_nav_prev = np.zeros(3)
+        self.gravity_m_s2 = 0.0
+        self._w_prev = (0.0, 0.0, 0.0)
+        self._f_body_prev = (0.0, 0.0, 0.0)
+        self._f_nav_prev = (0.0, 0.0, 0.0)
         self.last_nis = float("nan")
 
-    # -- set-up -------------------------------------------------------------------------------
-    def initialize(self, c_bn, gravity_m_s2: float, gyro_rad_s, accel_m_s2, cov0: np.ndarray,
-                   position_m=None, velocity_mps=None, gyro_bias_rad_s=None) -> None:
-        """Start the nominal state at rest with the last raw sample (for the trapezoid)."""
-        self.c_bn = np.array(c_bn, dtype=float)
-        self.gravity_n = np.array([0.0, 0.0, float(gravity_m_s2)])
-        self.p = np.zeros(3) if position_m is None else np.array(position_m, dtype=float)
-        self.v = np.zeros(3) if velocity_mps is None else np.array(velocity_mps, dtype=float)
-        if gyro_bias_rad_s is not None:
-            self.bg = np.array(gyro_bias_rad_s, dtype=float)
-        self.cov = np.array(cov0, dtype=float)
-        self._w_prev = np.asarray(gyro_rad_s, dtype=float) - self.bg
-        self._f_body_prev = np.asarray(accel_m_s2, dtype=float) - self.ba
-        self._f_nav_prev = self.c_bn @ self._f_body_prev
+    # -- views --------------------------------------------------------------------------------
+    @property
+    def c_bn(self) -> np.ndarray:
+        return quaternion_to_dcm_tuple(self.q)
 
-    def _process_noise(self, dt_s: float) -> np.ndarray:
-        key, q = self._q_cache
-        if key != dt_s:
-            q = kalman.process_noise(dt_s, self.arw, self.vrw, self.n, self.bg_rw, self.ba_rw)
-            self._q_cache = (dt_s, q)
-        return q
+    @property
+    def p(self) -> np.ndarray:
+        return np.array(self.pos)
+
+    @property
+    def v(self) -> np.ndarray:
+        return np.array(self.vel)
+
+    @property
+    def yaw_rad(self) -> float:
+        w, x, y, z = self.q
+        return math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+    # -- set-up -------------------------------------------------------------------------------
+    def initialize(self, q_bn, gravity_m_s2: float, gyro_rad_s, accel_m_s2, cov0: np.ndarray,
+                   position_m=None, velocity_mps=None, gyro_bias_rad_s=None) -> None:
+        """Start the nominal state with the last raw sample (the trapezoid's first point)."""
+        self.q = _qnormalize(tuple(float(c) for c in q_bn))
+        self.gravity_m_s2 = float(gravity_m_s2)
+        self.pos = [0.0] * 3 if position_m is None else [float(c) for c in position_m]
+        self.vel = [0.0] * 3 if velocity_mps is None else [float(c) for c in velocity_mps]
+        if gyro_bias_rad_s is not None:
+            self.bg = [float(c) for c in gyro_bias_rad_s]
+        self.cov = np.array(cov0, dtype=float)
+        self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
+        self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
+        self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
 
     # -- prediction ---------------------------------------------------------------------------
     def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2) -> None:
-        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eq. 1-5)."""
-        w = gyro_rad_s - self.bg
-        f_body = accel_m_s2 - self.ba
-        self.c_bn = self.c_bn @ exp_so3((self._w_prev + w) * (0.5 * dt_s))
-        f_nav = self.c_bn @ f_body
-        f_mid = (self._f_nav_prev + f_nav) * 0.5
-        v_new = self.v + (f_mid + self.gravity_n) * dt_s
-        self.p = self.p + (self.v + v_new) * (0.5 * dt_s)
-        self.v = v_new
-        phi = kalman.transition_matrix(f_mid, self.c_bn, dt_s, self.n, out=self._phi)
-        self.cov = phi @ self.cov @ phi.T + self._process_noise(dt_s)
-        self._w_prev = w
-        self._f_body_prev = f_body
+        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5)."""
+        gx, gy, gz = gyro_rad_s
+        ax, ay, az = accel_m_s2
+        bg, ba = self.bg, self.ba
+        wx, wy, wz = gx - bg[0], gy - bg[1], gz - bg[2]
+        fbx, fby, fbz = ax - ba[0], ay - ba[1], az - ba[2]
+        h = 0.5 * dt_s
+        pw = self._w_prev
+        self.q = _qnormalize(_qmul(self.q, _rotation_quaternion(
+            (pw[0] + wx) * h, (pw[1] + wy) * h, (pw[2] + wz) * h)))
+        f_nav = _rotate(self.q, fbx, fby, fbz)
+        pf = self._f_nav_prev
+        fmx, fmy, fmz = (pf[0] + f_nav[0]) * 0.5, (pf[1] + f_nav[1]) * 0.5, (
+            pf[2] + f_nav[2]) * 0.5
+        v, p = self.vel, self.pos
+        vx, vy, vz = v[0] + fmx * dt_s, v[1] + fmy * dt_s, v[2] + (fmz + self.gravity_m_s2) * dt_s
+        self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
+        self.vel = [vx, vy, vz]
+        c_bn = self.c_bn if self.n == 15 else None
+        phi = kalman.transition_matrix((fmx, fmy, fmz), c_bn, dt_s, self.n, out=self._phi)
+        cov = phi @ self.cov @ phi.T
+        cov += self._q_per_s * dt_s
+        self.cov = cov
+        self._w_prev = (wx, wy, wz)
+        self._f_body_prev = (fbx, fby, fbz)
         self._f_nav_prev = f_nav
 
     # -- updates ------------------------------------------------------------------------------
@@ -92,10 +169,14 @@ class ZuptEkf:
 
         Innovation y = z - v_est, H = [0 I 0 ...], R = w^2 I (Joseph form). Returns the NIS.
         """
-        z = 0.0 if stance_velocity_mps is None else stance_velocity_mps
-        innovation = z - self.v
+        v = self.vel
+        if stance_velocity_mps is None:
+            innovation = (-v[0], -v[1], -v[2])
+        else:
+            z = stance_velocity_mps
+            innovation = (z[0] - v[0], z[1] - v[1], z[2] - v[2])
         dx, self.cov, nis = kalman.velocity_update(self.cov, innovation, self.zupt_var)
-        self._apply(dx)
+        self._apply(dx.tolist())
         self.last_nis = nis
         return nis
 
@@ -103,20 +184,22 @@ class ZuptEkf:
         """ZARU (15 states): at rest the gyro reads its bias; y = gyro - b_g, H picks b_g."""
         h = np.zeros((3, self.n))
         h[:, kalman.GYRO_BIAS] = np.eye(3)
-        innovation = np.asarray(gyro_rad_s, dtype=float) - self.bg
+        innovation = np.asarray(gyro_rad_s, dtype=float) - np.array(self.bg)
         dx, self.cov, nis = kalman.joseph_update(self.cov, h, np.eye(3) * self.zaru_var,
                                                  innovation)
-        self._apply(dx)
+        self._apply(dx.tolist())
         return nis
 
-    def _apply(self, dx: np.ndarray) -> None:
-        """Feed the error estimate back (C <- exp([phi x]) C, v += dv, p += dp, b += db)."""
-        self.c_bn = exp_so3(dx[0:3]) @ self.c_bn
-        self.v = self.v + dx[3:6]
-        self.p = self.p + dx[6:9]
+    def _apply(self, dx) -> None:
+        """Feed the error estimate back into the nominal state."""
+        self.q = _qnormalize(_qmul(_rotation_quaternion(dx[0], dx[1], dx[2]), self.q))
+        v, p = self.vel, self.pos
+        self.vel = [v[0] + dx[3], v[1] + dx[4], v[2] + dx[5]]
+        self.pos = [p[0] + dx[6], p[1] + dx[7], p[2] + dx[8]]
         if self.n == 15:
-            self.bg = self.bg + dx[9:12]
-            self.ba = self.ba + dx[12:15]
-            self._w_prev = self._w_prev - dx[9:12]
-            self._f_body_prev = self._f_body_prev - dx[12:15]
-        self._f_nav_prev = self.c_bn @ self._f_body_prev
+            self.bg = [self.bg[i] + dx[9 + i] for i in range(3)]
+            self.ba = [self.ba[i] + dx[12 + i] for i in range(3)]
+            pw, pf = self._w_prev, self._f_body_prev
+            self._w_prev = (pw[0] - dx[9], pw[1] - dx[10], pw[2] - dx[11])
+            self._f_body_prev = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])
+        self._f_nav_prev = _rotate(self.q, *self._f_body_prev)

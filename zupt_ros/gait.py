@@ -36,6 +36,7 @@ class GaitEstimator:
         self.stance_s = math.nan
         self.stride_length_m = math.nan
         self.mean_speed_mps = math.nan
+        self.version = 0  # increments whenever an estimate changes
 
     def update(self, t_s: float, stance: bool, north_m: float, east_m: float) -> None:
         self.samples += 1
@@ -62,12 +63,17 @@ class GaitEstimator:
         self._was_stance = stance
 
     def _refresh(self) -> None:
+        self.version += 1
         if self._periods:
             self.stride_period_s = median(self._periods)
             self.stride_length_m = median(self._lengths)
             self.mean_speed_mps = self.stride_length_m / self.stride_period_s
         if self._stances:
             self.stance_s = median(self._stances)
+
+    def snapshot(self) -> tuple:
+        """(stride_period_s, stance_s, mean_speed_mps, direction_n, direction_e)."""
+        return (self.stride_period_s, self.stance_s, self.mean_speed_mps, *self.direction_ne)
 
     @property
     def stance_fraction(self) -> float:

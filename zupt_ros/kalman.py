@@ -27,40 +27,49 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
                       out: np.ndarray | None = None) -> np.ndarray:
     """Discrete error-state transition Phi = I + A dt (first order) for one sample.
 
-    specific_force_nav_m_s2: f in NED (m/s^2); c_bn: body-to-NED rotation; dt_s: step (s).
-    ``out`` may be a reused (n, n) array whose constant entries already hold the identity and
-    dt blocks; only the time-varying blocks are written then.
+    specific_force_nav_m_s2: f in NED (m/s^2, any 3-sequence); c_bn: body-to-NED rotation
+    (used by the 15-state model only); dt_s: step (s). ``out`` may be a reused (n, n) array that
+    already holds this matrix's constant entries (identity elsewhere); only the time-varying
+    entries are written then.
     """
     if out is None:
         out = np.eye(n_states)
-        out[POSITION, VELOCITY] = np.eye(3) * dt_s
-    f = specific_force_nav_m_s2
-    fx, fy, fz = f[0] * dt_s, f[1] * dt_s, f[2] * dt_s
-    # -[f x] dt
-    out[3, 0] = 0.0
+    fx, fy, fz = (float(specific_force_nav_m_s2[0]) * dt_s,
+                  float(specific_force_nav_m_s2[1]) * dt_s,
+                  float(specific_force_nav_m_s2[2]) * dt_s)
+    # velocity-from-attitude block: -[f x] dt
     out[3, 1] = fz
     out[3, 2] = -fy
     out[4, 0] = -fz
-    out[4, 1] = 0.0
     out[4, 2] = fx
     out[5, 0] = fy
     out[5, 1] = -fx
-    out[5, 2] = 0.0
-    out[POSITION, VELOCITY] = np.eye(3) * dt_s
+    # position-from-velocity block: I dt
+    out[6, 3] = out[7, 4] = out[8, 5] = dt_s
     if n_states == 15:
-        out[ATTITUDE, GYRO_BIAS] = -c_bn * dt_s
-        out[VELOCITY, ACCEL_BIAS] = -c_bn * dt_s
+        c_dt = np.asarray(c_bn) * (-dt_s)
+        out[ATTITUDE, GYRO_BIAS] = c_dt
+        out[VELOCITY, ACCEL_BIAS] = c_dt
     return out
+
+
+def process_noise_diagonal_rate(arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
+                                n_states: int = 9, gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
+                                accel_bias_rw_m_s2_per_sqrt_s: float = 0.0) -> np.ndarray:
+    """Diagonal of Q per second of propagation (Q = diag(rate) * dt)."""
+    diag = [arw_rad_per_sqrt_s**2] * 3 + [vrw_m_s_per_sqrt_s**2] * 3 + [0.0] * 3
+    if n_states == 15:
+        diag += [gyro_bias_rw_rad_s_per_sqrt_s**2] * 3 + [accel_bias_rw_m_s2_per_sqrt_s**2] * 3
+    return np.array(diag)
 
 
 def process_noise(dt_s: float, arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
                   n_states: int = 9, gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
                   accel_bias_rw_m_s2_per_sqrt_s: float = 0.0) -> np.ndarray:
     """Discrete process noise Q (first order) for one step of ``dt_s`` seconds."""
-    diag = [arw_rad_per_sqrt_s**2] * 3 + [vrw_m_s_per_sqrt_s**2] * 3 + [0.0] * 3
-    if n_states == 15:
-        diag += [gyro_bias_rw_rad_s_per_sqrt_s**2] * 3 + [accel_bias_rw_m_s2_per_sqrt_s**2] * 3
-    return np.diag(np.array(diag) * dt_s)
+    return np.diag(process_noise_diagonal_rate(
+        arw_rad_per_sqrt_s, vrw_m_s_per_sqrt_s, n_states, gyro_bias_rw_rad_s_per_sqrt_s,
+        accel_bias_rw_m_s2_per_sqrt_s) * dt_s)
 
 
 def propagate_covariance(p: np.ndarray, phi: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -85,20 +94,41 @@ def joseph_update(p: np.ndarray, h: np.ndarray, r: np.ndarray, innovation: np.nd
     return dx, p_new, nis
 
 
-def velocity_update(p: np.ndarray, innovation_mps: np.ndarray, variance_m2_s2: float):
+def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     """Joseph-form update for a direct velocity measurement (H = [0 I 0 ...], R = w^2 I).
 
     The same arithmetic as `joseph_update` for that H and R, written with the block structure
-    so one update costs a few small products. Returns (dx, P_posterior, nis).
+    (and a closed-form 3x3 inverse) so one update costs a few small products.
+    Returns (dx, P_posterior, nis).
     """
     n = p.shape[0]
-    s = p[VELOCITY, VELOCITY] + np.eye(3) * variance_m2_s2
-    s_inv = np.linalg.inv(s)
-    k = p[:, VELOCITY] @ s_inv
-    dx = k @ innovation_mps
-    i_kh = np.eye(n)
-    i_kh[:, VELOCITY] -= k
+    (a, b, c), (d, e, f), (g, h, i) = p[3:6, 3:6].tolist()
+    a += variance_m2_s2
+    e += variance_m2_s2
+    i += variance_m2_s2
+    # S^-1 by the adjugate (S is symmetric positive definite: R > 0).
+    co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
+    inv_det = 1.0 / (a * co_a + b * co_b + c * co_c)
+    s_inv = np.array([[co_a, c * h - b * i, b * f - c * e],
+                      [co_b, a * i - c * g, c * d - a * f],
+                      [co_c, b * g - a * h, a * e - b * d]]) * inv_det
+    k = p[:, 3:6] @ s_inv
+    y = np.asarray(innovation_mps, dtype=float)
+    dx = k @ y
+    i_kh = _identity(n)
+    i_kh[:, 3:6] -= k
     p_new = i_kh @ p @ i_kh.T + (variance_m2_s2 * k) @ k.T
-    p_new = 0.5 * (p_new + p_new.T)
-    nis = float(innovation_mps @ s_inv @ innovation_mps)
+    p_new += p_new.T
+    p_new *= 0.5
+    nis = float(y @ s_inv @ y)
     return dx, p_new, nis
+
+
+_IDENTITIES = {}
+
+
+def _identity(n: int) -> np.ndarray:
+    eye = _IDENTITIES.get(n)
+    if eye is None:
+        eye = _IDENTITIES[n] = np.eye(n)
+    return eye.copy()

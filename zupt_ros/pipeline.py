@@ -30,6 +30,7 @@ from .gait import GaitEstimator
 from .so3 import dcm_to_quaternion, euler_to_dcm
 
 REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -105,6 +106,8 @@ class Navigator:
         self._detector_params = None
         self._pending = []  # samples held until the rate is known (streaming only)
         self._t_last = None
+        self._t_last_checked = None
+        self._t_last_before_run = None
         self._t_first = None
         self._accepted = 0
         self._aligned = False
@@ -145,13 +148,16 @@ class Navigator:
         if self._detector is None:
             rate = self._rate_hint
             if rate is None:
-                raise ValueError("Navigator.push needs the sample rate: Navigator(cfg, rate_hz=..)")
+                raise ValueError("Navigator.push needs the sample rate: "
+                                 "Navigator(cfg, rate_hz=...)")
             self._detector_params = self.detector_params(rate)
             self._detector = StreamingDetector(self._detector_params)
         decision = self._detector.update(gyro, accel)
         if stance is not None:
             decision = bool(stance)
-        self._step(t, gyro, accel, decision, stance_velocity_mps)
+        if stance_velocity_mps is not None:
+            stance_velocity_mps = [float(c) for c in stance_velocity_mps]
+        self._step(t, gyro.tolist(), accel.tolist(), decision, stance_velocity_mps)
         return self._state(t)
 
     def run(self, t_s, gyro_rad_s, accel_m_s2, stance=None, stance_velocity_mps=None,
@@ -168,9 +174,8 @@ class Navigator:
         if gyro.shape != (n, 3) or accel.shape != (n, 3):
             raise ValueError(f"expected t (N,), gyro (N,3), accel (N,3); got {t.shape}, "
                              f"{gyro.shape}, {accel.shape}")
-        # 1. Input checks (sequential: time order depends on the last accepted sample).
-        reasons = [self._check(float(t[k]), gyro[k], accel[k]) for k in range(n)]
-        ok = np.array([r is None for r in reasons], dtype=bool)
+        # 1. Input checks (time order depends on the last accepted sample: sequential).
+        ok, reasons = self._check_batch(t, gyro, accel)
         # 2. Stance detection on the accepted samples, vectorised, continuing the stream.
         decisions = np.zeros(n, dtype=bool)
         idx = np.flatnonzero(ok)
@@ -195,39 +200,52 @@ class Navigator:
         n_states = self.cfg.filter.states
         out_pos = np.empty((n, 3))
         out_vel = np.empty((n, 3))
-        out_c = np.empty((n, 3, 3))
+        out_q = np.empty((n, 4))
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
         out_pcov = np.empty((n, 3, 3))
         out_vcov = np.empty((n, 3, 3))
         out_acov = np.empty((n, 3, 3))
         out_aligned = np.zeros(n, dtype=bool)
         out_stance = np.zeros(n, dtype=bool)
-        out_sig = np.empty((n, 4))
+        out_gait = np.zeros(n, dtype=np.int64)
+        out_nav_t = np.full(n, np.nan)
+        snapshots = {}
+        gait = self.gait
+        # Python floats: the per-sample scalar arithmetic is several times faster on them.
+        t_list, gyro_list, accel_list = t.tolist(), gyro.tolist(), accel.tolist()
+        ok_list, decision_list = ok.tolist(), decisions.tolist()
+        svel_list = None if svel is None else svel.tolist()
         for k in range(n):
-            if ok[k]:
-                self._step(float(t[k]), gyro[k], accel[k], bool(decisions[k]),
-                           None if svel is None else svel[k])
+            if ok_list[k]:
+                self._step(t_list[k], gyro_list[k], accel_list[k], decision_list[k],
+                           None if svel_list is None else svel_list[k])
             ekf = self.ekf
-            out_pos[k] = ekf.p if self._aligned else self._position_keep
-            out_vel[k] = ekf.v if self._aligned else 0.0
-            out_c[k] = ekf.c_bn
+            aligned = self._aligned
+            out_pos[k] = ekf.pos if aligned else self._position_keep
+            out_vel[k] = ekf.vel if aligned else _ZERO3
+            out_q[k] = ekf.q
             cov = ekf.cov
             out_pcov[k] = cov[6:9, 6:9]
             out_vcov[k] = cov[3:6, 3:6]
             out_acov[k] = cov[0:3, 0:3]
             if out_cov is not None:
                 out_cov[k] = cov
-            out_aligned[k] = self._aligned
+            out_aligned[k] = aligned
             out_stance[k] = self._stance
-            out_sig[k] = self._sigmas(float(t[k]))
+            if aligned:
+                out_nav_t[k] = self._nav_start_t
+            version = gait.version
+            out_gait[k] = version
+            if version not in snapshots:
+                snapshots[version] = gait.snapshot()
+        sig = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
         res = NavResult(
-            t_s=t, position=out_pos, velocity=out_vel, attitude=dcm_to_quaternion(out_c),
+            t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
             position_covariance=out_pcov, velocity_covariance=out_vcov,
             attitude_covariance=out_acov, stance=out_stance, aligned=out_aligned, accepted=ok,
-            sigma_par=out_sig[:, 0], sigma_perp=out_sig[:, 1],
-            sigma_par_analytic=out_sig[:, 2], sigma_perp_analytic=out_sig[:, 3],
+            sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
+            sigma_perp_analytic=sig[3],
             rejections=dict(self.rejections))
-        res.attitude_dcm = out_c
         if out_cov is not None:
             res.covariance = out_cov
         return res
@@ -242,7 +260,7 @@ class Navigator:
         if not (math.isfinite(t) and math.isfinite(gyro[0] + gyro[1] + gyro[2])
                 and math.isfinite(accel[0] + accel[1] + accel[2])):
             reason = "non_finite"
-        elif self._t_last is not None and t <= self._t_last:
+        elif self._t_last_checked is not None and t <= self._t_last_checked:
             reason = "time_not_increasing"
         elif (max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) >= self.cfg.imu.gyro_range_rad_s
               or max(abs(accel[0]), abs(accel[1]), abs(accel[2]))
@@ -252,9 +270,38 @@ class Navigator:
             if self._t_first is None:
                 self._t_first = t
             self._accepted += 1
+            self._t_last_checked = t
             return None
         self.rejections[reason] += 1
         return reason
+
+    def _check_batch(self, t, gyro, accel):
+        """`_check` for arrays: the same rules, vectorised except the time order."""
+        self._t_last_before_run = self._t_last_checked
+        finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            saturated = ((np.abs(gyro) >= self.cfg.imu.gyro_range_rad_s).any(axis=1)
+                         | (np.abs(accel) >= self.cfg.imu.accel_range_m_s2).any(axis=1))
+        reasons = np.zeros(t.shape[0], dtype=np.int8)  # 0 ok, 1.. REJECTION_REASONS
+        last = self._t_last_checked
+        for k, (tk, fin, sat) in enumerate(zip(t.tolist(), finite.tolist(),
+                                               saturated.tolist(), strict=True)):
+            if not fin:
+                reasons[k] = 1
+            elif last is not None and tk <= last:
+                reasons[k] = 2
+            elif sat:
+                reasons[k] = 3
+            else:
+                last = tk
+        self._t_last_checked = last
+        ok = reasons == 0
+        if ok.any() and self._t_first is None:
+            self._t_first = float(t[np.argmax(ok)])
+        self._accepted += int(ok.sum())
+        for i, name in enumerate(REJECTION_REASONS):
+            self.rejections[name] += int((reasons == i + 1).sum())
+        return ok, reasons
 
     def _align_reset(self):
         self._align_n = 0
@@ -271,8 +318,7 @@ class Navigator:
             # keeping position and heading (their covariance is kept too).
             self.gaps += 1
             self._position_keep = self.ekf.p.copy()
-            yaw = math.atan2(self.ekf.c_bn[1, 0], self.ekf.c_bn[0, 0])
-            self._yaw_keep = yaw
+            self._yaw_keep = self.ekf.yaw_rad
             self._aligned = False
             self.realignments += 1
             self._align_reset()
@@ -285,7 +331,7 @@ class Navigator:
             ekf.zero_velocity_update(stance_velocity)
             if self.cfg.zupt.zaru:
                 ekf.zero_angular_rate_update(gyro)
-        self.gait.update(t, stance, ekf.p[0], ekf.p[1])
+        self.gait.update(t, stance, ekf.pos[0], ekf.pos[1])
 
     def _align(self, t, gyro, accel, stance) -> None:
         cfg = self.cfg.alignment
@@ -315,7 +361,7 @@ class Navigator:
         self.gravity_m_s2 = gravity
         roll = math.atan2(-f[1], -f[2])
         pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
-        c_bn = euler_to_dcm(roll, pitch, self._yaw_keep)
+        q_bn = dcm_to_quaternion(euler_to_dcm(roll, pitch, self._yaw_keep))
         rate = self._rate_hint or self.rate_hz
         vrw_sample = cfg.imu.vrw_m_s_per_sqrt_s * math.sqrt(rate)
         tilt_sigma = max(vrw_sample / (gravity * math.sqrt(n)),
@@ -337,7 +383,7 @@ class Navigator:
             cov0[12:15, 12:15] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
         if cfg.alignment.estimate_gyro_bias and first:
             bias = np.array(self._align_sum_w) / n
-        self.ekf.initialize(c_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
+        self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
                             gyro_bias_rad_s=bias)
         self._aligned = True
         if first:
@@ -348,13 +394,40 @@ class Navigator:
         """(filter sigma_par, sigma_perp, analytic sigma_par, sigma_perp) at time t."""
         if not self._aligned:
             return (math.nan, math.nan, math.nan, math.nan)
-        un, ue = self.gait.direction_ne
         c = self.ekf.cov
-        pnn, pne, pee = c[6, 6], c[6, 7], c[7, 7]
-        var_par = un * un * pnn + 2 * un * ue * pne + ue * ue * pee
-        var_perp = ue * ue * pnn - 2 * un * ue * pne + un * un * pee
-        a_par, a_perp = analytic_bridge.bounds(self, t - self._nav_start_t)
-        return (math.sqrt(max(var_par, 0.0)), math.sqrt(max(var_perp, 0.0)), a_par, a_perp)
+        g = self.gait
+        par, perp = analytic_bridge.directional_sigmas(c[6, 6], c[6, 7], c[7, 7],
+                                                       *g.direction_ne)
+        a_par, a_perp = analytic_bridge.analytic_sigmas(
+            t - self._nav_start_t, g.stride_period_s, g.stance_s, self.rate_hz,
+            self.cfg.zupt.sigma_mps, self.cfg.imu.arw_rad_per_sqrt_s, g.mean_speed_mps)
+        return (float(par), float(perp), float(a_par), float(a_perp))
+
+    def _sigmas_batch(self, t, ok, pcov, nav_start_t, gait_version, snapshots):
+        """`_sigmas` for every sample of a `run` call, vectorised."""
+        versions = np.array(sorted(snapshots))
+        table = np.array([snapshots[v] for v in versions.tolist()])
+        g = table[np.searchsorted(versions, gait_version)]
+        par, perp = analytic_bridge.directional_sigmas(pcov[:, 0, 0], pcov[:, 0, 1],
+                                                       pcov[:, 1, 1], g[:, 3], g[:, 4])
+        # The rate estimate as `rate_hz` gives it sample by sample.
+        accepted = self._accepted - int(ok.sum()) + np.cumsum(ok)
+        t_last = np.maximum.accumulate(np.where(ok, t, -np.inf))
+        prior_last = self._t_last_before_run
+        if prior_last is not None:
+            t_last = np.maximum(t_last, prior_last)
+        t_first = self._t_first if self._t_first is not None else np.nan
+        with np.errstate(invalid="ignore", divide="ignore"):
+            span = t_last - t_first
+            rate = np.where((accepted >= 2) & (span > 0), (accepted - 1) / span,
+                            self._rate_hint or np.nan)
+            a_par, a_perp = analytic_bridge.analytic_sigmas(
+                t - nav_start_t, g[:, 0], g[:, 1], rate, self.cfg.zupt.sigma_mps,
+                self.cfg.imu.arw_rad_per_sqrt_s, g[:, 2])
+        nan = np.isnan(nav_start_t)
+        for arr in (par, perp, a_par, a_perp):
+            arr[nan] = np.nan
+        return par, perp, a_par, a_perp
 
     def _state(self, t) -> NavState:
         ekf = self.ekf

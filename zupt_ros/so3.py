@@ -2,7 +2,8 @@
 
 Conventions: a direction cosine matrix ``C_bn`` maps body-frame vectors into the navigation frame
 (``v_n = C_bn @ v_b``). Euler angles are roll, pitch, yaw (rad) in the aerospace Z-Y-X sequence,
-``C_bn = Rz(yaw) @ Ry(pitch) @ Rx(roll)``. Quaternions are (w, x, y, z) unless a name says ``xyzw``.
+``C_bn = Rz(yaw) @ Ry(pitch) @ Rx(roll)``. Quaternions are (w, x, y, z) unless a name
+says ``xyzw``.
 """
 
 from __future__ import annotations

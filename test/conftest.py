@@ -1,0 +1,53 @@
+"""Shared pytest set-up for zupt_ros.
+
+- makes this checkout's ``zupt_ros`` importable (only if it is not already the one found);
+- gives every test run a ROS domain of its own unless ROS_DOMAIN_ID is set (``make test``
+  sets one per run), so parallel runs on one machine do not hear each other;
+- ``repo_root`` and ``shared_data`` fixtures. The repository is cloned next to ``shared/``;
+  ``shared_data`` is ``<repo>/../shared/data`` and a test that asks for it FAILS (not skips)
+  when it is missing.
+"""
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA_DIR = REPO_ROOT.parent / 'shared' / 'data'
+
+
+def _checkout_package_is_importable():
+    """True if ``import zupt_ros`` would load this checkout's package directory."""
+    spec = importlib.util.find_spec('zupt_ros')
+    if spec is None:
+        return False
+    locations = spec.submodule_search_locations or []
+    return any(Path(p).resolve() == REPO_ROOT / 'zupt_ros' for p in locations)
+
+
+if not _checkout_package_is_importable():
+    sys.path.insert(0, str(REPO_ROOT))
+
+# Must happen before any test calls rclpy.init(). Domain IDs 1..100 (0 is everyone's default).
+os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+
+
+@pytest.fixture(scope='session')
+def repo_root():
+    """Path of the repository root (the directory holding package.xml)."""
+    return REPO_ROOT
+
+
+@pytest.fixture(scope='session')
+def shared_data():
+    """Path of the shared real recordings, ``<repo>/../shared/data``; fails if absent."""
+    if not (SHARED_DATA_DIR / 'README.md').is_file():
+        pytest.fail(
+            f'shared data not found at {SHARED_DATA_DIR}: clone zupt_ros next to the '
+            "'shared' directory (expected layout: <parent>/zupt_ros and <parent>/shared/data)",
+            pytrace=False,
+        )
+    return SHARED_DATA_DIR
