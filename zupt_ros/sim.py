@@ -6,9 +6,9 @@ the foot frame rotated by a fixed mounting rotation, so any mounting can be simu
 
 A walk is a sequence of gait cycles. Each cycle: the foot rests (stance) for ``stance_s``, then
 swings to the next footfall in ``stride_period_s - stance_s``. During the swing the horizontal
-position follows a quintic (minimum-jerk) profile, the foot lifts and pitches with profiles whose
-first and second derivatives vanish at both ends, so velocity and acceleration are continuous and
-exactly zero during stance. The heading turns smoothly between footfalls. Angular rate and specific
+position follows a 7th-order blend, the foot lifts and pitches with profiles whose first three
+derivatives vanish at both ends, so velocity, acceleration and jerk are continuous and exactly
+zero during stance. The heading turns smoothly between footfalls. Angular rate and specific
 force are computed analytically (no numerical differentiation), so a noise-free simulation is exact
 up to the sample rate.
 
@@ -98,21 +98,25 @@ class SimulatedWalk:
         return float(np.sum(np.hypot(d[:, 0], d[:, 1])))
 
 
-def _quintic(tau):
-    """Minimum-jerk blend s(tau) and its first two derivatives w.r.t. tau, tau in [0, 1]."""
-    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-    ds = 30 * tau**2 * (1 - tau) ** 2
-    dds = 60 * tau * (1 - tau) * (1 - 2 * tau)
+def _blend(tau):
+    """Smooth 0 -> 1 blend s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7 and its first two
+    derivatives w.r.t. tau. Velocity, acceleration and jerk vanish at both ends, as for a real
+    foot, so the motion has no jerk discontinuity at toe-off or heel-strike."""
+    t2 = tau * tau
+    t3 = t2 * tau
+    s = t2 * t2 * (35 - 84 * tau + 70 * t2 - 20 * t3)
+    ds = 140 * t3 * (1 - tau) ** 3
+    dds = 420 * t2 * (1 - tau) ** 2 * (1 - 2 * tau)
     return s, ds, dds
 
 
 def _bump(tau):
-    """64 tau^3 (1 - tau)^3 (peak 1 at 0.5) and its first two derivatives; flat to 2nd order."""
+    """256 tau^4 (1 - tau)^4 (peak 1 at 0.5) and its first two derivatives; flat to 3rd order."""
     u = tau * (1 - tau)
-    b = 64 * u**3
     du = 1 - 2 * tau
-    db = 192 * u**2 * du
-    ddb = 384 * u * du**2 - 384 * u**2
+    b = 256 * u**4
+    db = 1024 * u**3 * du
+    ddb = 3072 * u**2 * du**2 - 2048 * u**3
     return b, db, ddb
 
 
@@ -136,18 +140,21 @@ def straight_footfalls(n_strides: int, stride_length_m: float, heading_rad: floa
 
 
 def loop_footfalls(n_strides: int, stride_length_m: float, clockwise: bool = True):
-    """Footfalls of a closed loop: a circle of n strides starting and ending at the origin."""
+    """Footfalls of a closed loop: a regular polygon of n strides (a circle), starting at the
+    origin heading north (yaw 0) and ending at the origin. Returns (n+1, 2) NED and headings.
+    """
     n = max(int(n_strides), 4)
-    turn = (2 * math.pi / n) * (1 if clockwise else -1)
-    radius = stride_length_m / (2 * math.sin(abs(turn) / 2))
-    k = np.arange(n + 1)
-    ang = k * turn
-    # Chord k goes from angle k*turn to (k+1)*turn; heading of chord k is k*turn + turn/2.
-    sgn = 1 if clockwise else -1
-    xy = np.stack([radius * np.sin(ang) * sgn, radius * (1 - np.cos(ang))], axis=1) * sgn
+    turn = 2 * math.pi / n
+    radius = stride_length_m / (2 * math.sin(turn / 2))
+    # Vertex k on a circle through the origin; chord k (vertex k -> k+1) heads k*turn.
+    ang = np.arange(n + 1) * turn - turn / 2
+    xy = np.stack([radius * (np.sin(ang) + math.sin(turn / 2)),
+                   radius * (math.cos(turn / 2) - np.cos(ang))], axis=1)
+    headings = np.concatenate([[0.0], np.arange(n) * turn])
+    if not clockwise:
+        xy[:, 1] *= -1.0
+        headings = -headings
     xy[-1] = 0.0
-    headings = np.concatenate([[0.0], ang[:-1] + turn / 2])
-    headings[0] = headings[1]
     return xy, headings
 
 
@@ -217,7 +224,7 @@ def simulate_walk(
         sw = in_cycle & (phase >= gait.stance_s)
         tau = (phase[sw] - gait.stance_s) / gait.swing_s
         stance[sw] = False
-        s, ds, dds = _quintic(tau)
+        s, ds, dds = _blend(tau)
         T = gait.swing_s
         d_xy = xy[k + 1] - xy[k]
         pos[sw, :2] = xy[k] + s[:, None] * d_xy

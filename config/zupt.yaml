@@ -1,0 +1,83 @@
+zupt_node:
+  ros__parameters:
+    imu:
+      # gyro angle random walk [deg/sqrt(h)]
+      gyro_arw_deg_rt_h: 0.5
+      # accelerometer velocity random walk [mg/sqrt(Hz)]
+      accel_vrw_mg_rt_hz: 0.1
+      # gyro bias random walk (15-state filter only) [deg/h/sqrt(h)]
+      gyro_bias_rw_deg_h_rt_h: 10.0
+      # accelerometer bias random walk (15-state filter only) [micro-g/sqrt(h)]
+      accel_bias_rw_ug_rt_h: 1000.0
+      # initial gyro bias uncertainty (15-state filter only) [deg/h]
+      gyro_bias_sigma_deg_h: 100.0
+      # initial accelerometer bias uncertainty (15-state filter only) [micro-g]
+      accel_bias_sigma_ug: 5000.0
+      # gyro saturation magnitude per axis (2000 deg/s) [rad/s]
+      gyro_range_rad_s: 34.9
+      # accelerometer saturation per axis (16 g) [m/s^2]
+      accel_range_m_s2: 156.9
+    detector:
+      # stance detector
+      type: "shoe"
+      # trailing detector window [s]
+      window_s: 0.02
+      # detector threshold on the statistic (fixed-threshold types; the adaptive type's fallback)
+      threshold: 30000.0
+      # detector accelerometer noise scale [m/s^2]
+      accel_sigma_m_s2: 0.01
+      # detector gyro noise scale [deg/s]
+      gyro_sigma_deg_s: 0.1
+      # minimum stance before ZUPTs start [s]
+      min_stance_s: 0.0
+      # minimum swing before a new stance may start [s]
+      min_swing_s: 0.1
+      # adaptive threshold: statistic history [s]
+      adaptive_horizon_s: 3.0
+      # adaptive threshold: update period [s]
+      adaptive_update_s: 0.1
+      # adaptive threshold position between the low and high quantiles of log statistic
+      adaptive_fraction: 0.3
+    zupt:
+      # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
+      sigma_mps: 0.01
+      # also apply a zero-angular-rate update during stance (needs filter.states = 15)
+      zaru: false
+      # ZARU angular rate noise [deg/s]
+      zaru_sigma_deg_s: 0.1
+    filter:
+      # error states: 9 (attitude, velocity, position, as in the paper) or 15 (+ gyro and accelerometer biases) (read-only)
+      states: 9
+      # gravity magnitude; 0 = estimate from the initial rest [m/s^2]
+      gravity_m_s2: 0.0
+    alignment:
+      # initial heading of the sensor x axis from north (NED yaw) [deg]
+      initial_yaw_deg: 0.0
+      # initial heading uncertainty (paper: 0) [deg]
+      initial_heading_sigma_deg: 0.0
+      # initial rest used for alignment (at most) [s]
+      rest_s: 1.0
+      # shortest rest accepted for alignment [s]
+      min_rest_s: 0.2
+      # lower bound of the initial roll/pitch sigma [deg]
+      tilt_sigma_floor_deg: 0.0
+      # take the mean gyro at the initial rest as its bias
+      estimate_gyro_bias: false
+    input:
+      # longest accepted gap between samples; longer gaps pause navigation until the next rest (re-alignment, position kept) [s]
+      max_gap_s: 0.1
+      # expected IMU rate (0 = not checked) [Hz]
+      nominal_rate_hz: 0.0
+    node:
+      # world frame of the published pose (ENU, REP-105) (read-only)
+      world_frame: "odom"
+      # child frame of the odometry (read-only)
+      base_frame: "imu_link"
+      # pose/odometry publication rate [Hz]
+      publish_rate_hz: 50.0
+      # also publish at each stance onset
+      publish_on_stance: false
+      # poses kept in ~/path
+      path_length: 2000
+      # diagnostics period [s]
+      diagnostics_period_s: 1.0
