@@ -22,8 +22,8 @@ zupt_node:
       type: "shoe"
       # trailing detector window [s]
       window_s: 0.02
-      # detector threshold on the statistic (fixed-threshold types; the adaptive type's fallback)
-      threshold: 30000.0
+      # threshold on the detector statistic; 0 = the type's default (shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)
+      threshold: 0.0
       # detector accelerometer noise scale [m/s^2]
       accel_sigma_m_s2: 0.01
       # detector gyro noise scale [deg/s]

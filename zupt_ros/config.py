@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import units
-from .detectors import DETECTOR_TYPES, DetectorParams
+from .detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, DetectorParams
 
 
 class ConfigError(ValueError):
@@ -76,8 +76,9 @@ class ImuConfig:
 class DetectorConfig:
     type: str = _p("shoe", "stance detector", "", choices=DETECTOR_TYPES)
     window_s: float = _p(0.02, "trailing detector window", "s", 0.001, 1.0)
-    threshold: float = _p(3.0e4, "detector threshold on the statistic (fixed-threshold types; "
-                          "the adaptive type's fallback)", "", 1e-6, 1e12)
+    threshold: float = _p(0.0, "threshold on the detector statistic; 0 = the type's default "
+                          "(shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)", "",
+                          0.0, 1e12)
     accel_sigma_m_s2: float = _p(0.01, "detector accelerometer noise scale", "m/s^2", 1e-6, 10.0)
     gyro_sigma_deg_s: float = _p(0.1, "detector gyro noise scale", "deg/s", 1e-6, 100.0)
     min_stance_s: float = _p(0.0, "minimum stance before ZUPTs start", "s", 0.0, 1.0)
@@ -93,7 +94,8 @@ class DetectorConfig:
             return max(1, int(round(seconds * rate_hz)))
         return DetectorParams(
             type=self.type, window_samples=max(2, samples(self.window_s)),
-            threshold=self.threshold, accel_sigma_m_s2=self.accel_sigma_m_s2,
+            threshold=self.threshold or DEFAULT_THRESHOLDS[self.type],
+            accel_sigma_m_s2=self.accel_sigma_m_s2,
             gyro_sigma_rad_s=self.gyro_sigma_deg_s * units.DEG_TO_RAD,
             gravity_m_s2=gravity_m_s2, min_stance_samples=samples(self.min_stance_s),
             min_swing_samples=samples(self.min_swing_s),
@@ -316,3 +318,24 @@ def _check_range(key, value, meta):
     lo, hi, unit = meta.get("min"), meta.get("max"), meta.get("unit") or ""
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ConfigError(f"{key} = {value!r} {unit} is outside [{lo}, {hi}]".replace("  ", " "))
+
+
+def default_yaml(node_name: str = "zupt_node") -> str:
+    """The defaults as a ROS 2 parameter file, each key commented with unit and meaning."""
+    lines = [f"{node_name}:", "  ros__parameters:"]
+    for section, cls in SECTIONS.items():
+        lines.append(f"    {section}:")
+        for f in dataclasses.fields(cls):
+            meta = f.metadata
+            value = f.default
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, str):
+                text = f'"{value}"'
+            else:
+                text = repr(value)
+            unit = f" [{meta['unit']}]" if meta.get("unit") else ""
+            ro = " (read-only)" if meta.get("read_only") else ""
+            lines.append(f"      # {meta['description']}{unit}{ro}")
+            lines.append(f"      {f.name}: {text}")
+    return "\n".join(lines) + "\n"

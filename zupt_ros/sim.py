@@ -1,7 +1,8 @@
 """Foot-mounted IMU simulator with exact truth (ROS-free core; bag writing is delegated).
 
 Frames and units: navigation frame NED (x north, y east, z down), metres, seconds. The foot frame
-is x forward, y right, z down (level foot = identity attitude, heading = yaw). The sensor frame is
+is x forward, y right, z down (level foot = identity attitude, heading = yaw).
+Default gait: 1.1 s stride period, half of it stance, 1.4 m strides (1.27 m/s). The sensor frame is
 the foot frame rotated by a fixed mounting rotation, so any mounting can be simulated.
 
 A walk is a sequence of gait cycles. Each cycle: the foot rests (stance) for ``stance_s``, then
@@ -40,10 +41,10 @@ class GaitSpec:
     """
 
     stride_period_s: float = 1.1
-    stance_s: float = 0.45
+    stance_s: float = 0.55
     stride_length_m: float = 1.4
     foot_lift_m: float = 0.12
-    swing_pitch_rad: float = math.radians(35.0)
+    swing_pitch_rad: float = math.radians(30.0)
 
     @property
     def swing_s(self) -> float:
@@ -120,15 +121,18 @@ def _bump(tau):
     return b, db, ddb
 
 
+_PITCH_PEAK = 2.0 / (3.0 * math.sqrt(3.0))  # max of sin^2(pi tau) cos(pi tau)
+
+
 def _pitch_profile(tau):
-    """Swing pitch shape: toe-off (nose down, negative) then heel-strike (nose up), flat ends."""
-    b, db, ddb = _bump(tau)
-    w = math.pi * 2
-    s, c = np.sin(w * tau), np.cos(w * tau)
-    # -sin: pitch down first half (toe-off), up second half (heel strike).
-    p = -s * b
-    dp = -(w * c * b + s * db)
-    ddp = -(-w * w * s * b + 2 * w * c * db + s * ddb)
+    """Swing pitch shape -sin^2(pi tau) cos(pi tau) / peak: toe-off (nose down) then heel-strike
+    (nose up), peak magnitude 1. The angular rate starts and ends at zero but rises linearly, as a
+    real foot's does at heel-off, so stance ends sharply in the gyro."""
+    a = math.pi * tau
+    s, c = np.sin(a), np.cos(a)
+    p = -(s * s * c) / _PITCH_PEAK
+    dp = -math.pi * (2 * s * c * c - s**3) / _PITCH_PEAK
+    ddp = -math.pi**2 * (2 * c**3 - 7 * s * s * c) / _PITCH_PEAK
     return p, dp, ddp
 
 

@@ -1,0 +1,399 @@
+"""Specification of zupt_ros.datasets: real foot-IMU files into SI ImuRecordings.
+
+Every preset is loaded from the real recordings in ``<repo>/../shared/data`` and checked
+against the facts documented in their PROVENANCE.md files (sample counts, rates, duplicate
+rows, |accel| at rest, gyro peaks); the generic reader is checked on small files written to
+tmp_path; wrong unit declarations must fail loudly.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.io import savemat
+
+from zupt_ros import datasets
+from zupt_ros.datasets import (
+    DATASETS,
+    ImuRecording,
+    load_csv,
+    load_gaitmap_mocap,
+    load_koroglu_gcp,
+    load_mat,
+    load_preset,
+)
+from zupt_ros.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
+
+G = STANDARD_GRAVITY_M_S2
+
+# Mean |accel| over the initial rest, m/s^2, as documented in each PROVENANCE.md.
+DOCUMENTED_REST_NORM_M_S2 = {
+    'xio_short_walk': 1.0005 * G,
+    'xio_long_walk': 0.9930 * G,
+    'openshoe_figure8': 9.7896,
+    'gaitmap_walk_left': 9.852,
+    'gaitmap_walk_right': 9.823,
+    'gaitmap_stair_up_left': 9.78,
+    'gaitmap_stair_up_right': 9.49,
+    'gaitmap_stair_down_left': 9.78,
+    'gaitmap_stair_down_right': 9.49,
+    **{f'koroglu_{n}': 1.0020 * G for n in range(31, 37)},
+}
+# The NilsPod right-foot accelerometer of the stair samples reads ~3 % low (documented quirk).
+LOW_SCALE_KEYS = {'gaitmap_stair_up_right', 'gaitmap_stair_down_right'}
+
+
+@pytest.fixture(scope='module')
+def recordings(shared_data):
+    """Every DATASETS entry loaded once with its preset."""
+    return {entry.key: entry.load(shared_data) for entry in DATASETS}
+
+
+def _initial_rest_norm(rec):
+    first = rec.t_s < rec.t_s[0] + 0.5
+    return float(np.linalg.norm(rec.accel_m_s2[first], axis=1).mean())
+
+
+@pytest.mark.parametrize('key', [e.key for e in DATASETS])
+def test_every_preset_gives_si_arrays_with_plausible_magnitudes(recordings, key):
+    """Each shared recording loads as (N,3) SI arrays on a strictly increasing clock; |accel|
+    over the first 0.5 s (rest) is within 0.5 % of the documented value and within 3 % of
+    9.81 m/s^2 (3.5 % for the documented low-scale sensor); gyro peaks are 5-25 rad/s (a
+    walking foot; deg/s left unconverted would be ~600)."""
+    rec = recordings[key]
+    n = len(rec)
+    assert rec.gyro_rad_s.shape == (n, 3) and rec.accel_m_s2.shape == (n, 3)
+    assert rec.t_s.dtype == np.float64 and np.all(np.diff(rec.t_s) > 0)
+    rest = _initial_rest_norm(rec)
+    assert rest == pytest.approx(DOCUMENTED_REST_NORM_M_S2[key], rel=0.005)
+    assert rest == pytest.approx(9.81, rel=0.035 if key in LOW_SCALE_KEYS else 0.03)
+    peak = np.abs(rec.gyro_rad_s).max()
+    assert 5.0 < peak < 25.0
+    assert rec.notes['dropped_nonfinite'] == 0
+
+
+def test_xio_walks_drop_their_documented_duplicate_rows(recordings):
+    """short_walk.csv has 16539 rows of which 205 repeat the previous time stamp, long_walk.csv
+    28132 with 252; the device clock gives ~398.3 / 398.6 Hz; units deg/s and g convert."""
+    short, long_ = recordings['xio_short_walk'], recordings['xio_long_walk']
+    assert short.dropped_duplicates == 205 and len(short) == 16539 - 205
+    assert long_.dropped_duplicates == 252 and len(long_) == 28132 - 252
+    assert short.notes['dropped_time_reversals'] == 0
+    assert short.rate_hz == pytest.approx(398.3, abs=0.1)
+    assert long_.rate_hz == pytest.approx(398.6, abs=0.1)
+    assert short.duration_s == pytest.approx(41.62, abs=0.01)
+    # first data row: 0,-0.1428319,-0.7708032,-0.2320606,-0.4937814,0.2420433,0.8312204
+    assert short.t_s[0] == 0.0
+    np.testing.assert_allclose(
+        short.gyro_rad_s[0], np.array([-0.1428319, -0.7708032, -0.2320606]) * DEG_TO_RAD,
+        rtol=1e-15)
+    np.testing.assert_allclose(
+        short.accel_m_s2[0], np.array([-0.4937814, 0.2420433, 0.8312204]) * G, rtol=1e-15)
+
+
+def test_openshoe_has_no_time_column_so_t_is_index_over_820_hz(recordings):
+    """OpenShoeDataSet.txt: 51055 headerless rows, t = i / 820 exactly, accel columns first."""
+    rec = recordings['openshoe_figure8']
+    assert len(rec) == 51055
+    np.testing.assert_array_equal(rec.t_s, np.arange(51055) / 820.0)
+    assert rec.rate_hz == pytest.approx(820.0, rel=1e-9)
+    # first row: 0.19594386,-0.42454505,9.86250782,-0.00349064,-0.01745320,-0.02443448
+    np.testing.assert_array_equal(rec.accel_m_s2[0], [0.19594386, -0.42454505, 9.86250782])
+    np.testing.assert_array_equal(rec.gyro_rad_s[0], [-0.00349064, -0.01745320, -0.02443448])
+
+
+def test_gaitmap_index_column_is_samples_in_the_walk_and_seconds_in_the_stairs(recordings):
+    """imu_sample.csv counts samples (0, 1, 2...), the stair files count seconds (1/204.8);
+    both give 204.8 Hz and the documented durations 38.71 / 25.04 / 21.91 s."""
+    walk = recordings['gaitmap_walk_left']
+    up = recordings['gaitmap_stair_up_left']
+    down = recordings['gaitmap_stair_down_right']
+    for rec, duration_s in ((walk, 38.71), (up, 25.04), (down, 21.91)):
+        assert rec.rate_hz == pytest.approx(204.8, rel=1e-9)
+        assert rec.duration_s == pytest.approx(duration_s, abs=0.01)
+    assert len(walk) == 7928 and len(up) == 5130 and len(down) == 4488
+
+
+def test_gaitmap_feet_are_different_columns_and_foot_is_required(shared_data):
+    """Both feet share one file: left and right are different signals; omitting foot is an
+    error rather than a silent choice."""
+    path = shared_data / 'gaitmap' / 'imu_sample.csv'
+    left = load_preset('gaitmap', path, foot='left')
+    right = load_preset('gaitmap', path, foot='right')
+    # first data row: left acc_x 0.8808..., right acc_x 0.3115...
+    assert left.accel_m_s2[0, 0] == pytest.approx(0.8808107066241624, rel=1e-15)
+    assert right.accel_m_s2[0, 0] == pytest.approx(0.3115525903932168, rel=1e-15)
+    assert right.gyro_rad_s[0, 0] == pytest.approx(-0.3230373811130934 * DEG_TO_RAD, rel=1e-15)
+    with pytest.raises(ValueError, match='both feet'):
+        load_preset('gaitmap', path)
+
+
+def test_koroglu_scaled_variant_reads_g_and_rad_s(recordings):
+    """SensorConnectData_31.csv: 8549 samples at 200.03 Hz, accel in g, gyro in rad/s."""
+    rec = recordings['koroglu_31']
+    assert len(rec) == 8549 and rec.dropped_duplicates == 0
+    assert rec.rate_hz == pytest.approx(200.03, abs=0.01)
+    assert rec.notes['variant'] == 'scaled'
+    # first row: 0,0.580411494,0.159624532,-0.801277399,0.003722398,-0.002670883,0.0052455
+    np.testing.assert_allclose(rec.accel_m_s2[0], np.array([0.580411494, 0.159624532,
+                                                            -0.801277399]) * G, rtol=1e-15)
+    np.testing.assert_allclose(rec.gyro_rad_s[0], [0.003722398, -0.002670883, 0.0052455])
+
+
+def test_koroglu_estimated_variant_reads_m_s2_and_drops_invalid_rows(shared_data, tmp_path):
+    """The exp >= 41 layout (estCompensatedAccel m/s^2, estAngularRate rad/s, ':valid' flags)
+    built from exp 31's real samples reads back the same SI values; flagged rows are dropped."""
+    src = load_preset('koroglu', shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_31.csv')
+    n = 2000
+    prefix = 'inertial-6253.76535:'
+    cols = ['Time']
+    for field in ('estCompensatedAccel', 'estAngularRate'):
+        for axis in 'XYZ':
+            cols += [prefix + field + axis, prefix + field + axis + ':valid']
+    valid = np.ones(n)
+    valid[[10, 11, 500]] = 0
+    table = [src.t_s[:n]]
+    for arr in (src.accel_m_s2[:n], src.gyro_rad_s[:n]):
+        for j in range(3):
+            table += [arr[:, j], valid]
+    path = tmp_path / 'SensorConnectData_41.csv'
+    np.savetxt(path, np.column_stack(table), delimiter=',', header=','.join(cols), comments='',
+               fmt='%.17g')
+    rec = load_preset('koroglu', path)
+    assert rec.notes['variant'] == 'estimated'
+    assert rec.notes['dropped_invalid_flag'] == 3 and len(rec) == n - 3
+    keep = np.ones(n, dtype=bool)
+    keep[[10, 11, 500]] = False
+    np.testing.assert_array_equal(rec.accel_m_s2, src.accel_m_s2[:n][keep])
+    np.testing.assert_array_equal(rec.gyro_rad_s, src.gyro_rad_s[:n][keep])
+
+
+# --------------------------------------------------------------------------- generic reader
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+def _walk_like(n=400, seed=0):
+    """A synthetic 'walking foot': |a| ~ g at rest half the time, gyro up to ~6 rad/s."""
+    rng = np.random.default_rng(seed)
+    phase = np.arange(n) % 100 >= 50
+    gyro = rng.normal(0.0, 0.01, (n, 3))
+    gyro[phase] += rng.normal(0.0, 3.0, (phase.sum(), 3))
+    accel = np.tile([0.0, 0.0, G], (n, 1)) + rng.normal(0.0, 0.02, (n, 3))
+    accel[phase] += rng.normal(0.0, 8.0, (phase.sum(), 3))
+    return gyro, accel
+
+
+def test_load_csv_by_names_drops_duplicate_nonfinite_and_empty_rows(tmp_path):
+    """Named columns in any order; a repeated time stamp, a step back in time, a NaN, an inf
+    and an empty cell each drop one row and are counted separately."""
+    gyro, accel = _walk_like()
+    t_ms = np.arange(gyro.shape[0]) * 5.0
+    rows = [[repr(float(v)) for v in (*accel[i] / G, t_ms[i], *gyro[i] / DEG_TO_RAD)]
+            for i in range(len(t_ms))]
+    rows.insert(10, list(rows[9]))  # exact duplicate row (stamp 45 ms again)
+    rows[20][3] = '1.0'  # steps back in time
+    rows[30][0] = 'nan'
+    rows[40][5] = 'inf'
+    rows[50][1] = ''  # empty cell
+    lines = ['ax,ay,az,t_ms,gx,gy,gz'] + [','.join(r) for r in rows]
+    path = _write(tmp_path / 'log.csv', '\n'.join(lines) + '\n')
+    rec = load_csv(path, time_column='t_ms', time_units='ms', gyro_columns=['gx', 'gy', 'gz'],
+                   accel_columns=['ax', 'ay', 'az'], gyro_units='deg/s', accel_units='g')
+    assert rec.dropped_duplicates == 2
+    assert rec.notes['dropped_time_reversals'] == 1
+    assert rec.notes['dropped_nonfinite'] == 3
+    assert len(rec) == 400 + 1 - 2 - 3
+    assert rec.rate_hz == pytest.approx(200.0)
+    assert rec.t_s[0] == 0.0 and rec.t_s[1] == pytest.approx(0.005)
+    np.testing.assert_allclose(rec.gyro_rad_s[0], gyro[0], rtol=1e-14)
+    np.testing.assert_allclose(rec.accel_m_s2[0], accel[0], rtol=1e-14)
+
+
+def test_load_csv_without_time_column_needs_a_rate(tmp_path):
+    """Headerless whitespace text, integer columns: t = i / rate; no rate is an error."""
+    gyro, accel = _walk_like()
+    path = tmp_path / 'raw.txt'
+    np.savetxt(path, np.column_stack([gyro, accel]), fmt='%.17g', delimiter=' ')
+    rec = load_csv(path, gyro_columns=[0, 1, 2], accel_columns=[3, 4, 5], gyro_units='rad/s',
+                   accel_units='m/s2', rate_hz=100.0, delimiter=None)
+    np.testing.assert_array_equal(rec.t_s, np.arange(400) / 100.0)
+    np.testing.assert_array_equal(rec.gyro_rad_s, gyro)
+    with pytest.raises(ValueError, match='rate_hz'):
+        load_csv(path, gyro_columns=[0, 1, 2], accel_columns=[3, 4, 5], gyro_units='rad/s',
+                 accel_units='m/s2', delimiter=None)
+
+
+def test_unknown_column_and_out_of_range_index_are_named_in_the_error(shared_data):
+    """A misspelt header name lists the real columns; an index past the end says how many."""
+    path = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    kw = dict(gyro_units='deg/s', accel_units='g', time_column=0)
+    with pytest.raises(ValueError, match=r"'Gyro X' not found .*'Gyroscope X \(deg/s\)'"):
+        load_csv(path, gyro_columns=['Gyro X', 2, 3], accel_columns=[4, 5, 6], **kw)
+    with pytest.raises(ValueError, match='out of range: short_walk.csv has 7 columns'):
+        load_csv(path, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 9], **kw)
+    with pytest.raises(ValueError, match='exactly 3 columns'):
+        load_csv(path, gyro_columns=[1, 2], accel_columns=[4, 5, 6], **kw)
+
+
+def test_a_non_monotonic_time_column_is_rejected_not_cleaned(shared_data):
+    """Using a gyro column as time would 'drop' most rows: that is an error, not a quirk."""
+    path = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    with pytest.raises(ValueError, match='time stamps do not increase'):
+        load_csv(path, time_column=1, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
+                 gyro_units='deg/s', accel_units='g')
+
+
+# --------------------------------------------------------------------------- wrong units
+
+
+XIO_COLS = dict(time_column=0, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6])
+OPENSHOE_COLS = dict(rate_hz=820.0, gyro_columns=[3, 4, 5], accel_columns=[0, 1, 2])
+
+
+@pytest.mark.parametrize(
+    ('file', 'cols', 'gyro_units', 'accel_units', 'message'),
+    [
+        ('xio-gait-tracking/short_walk.csv', XIO_COLS, 'deg/s', 'm/s2',
+         "accel units 'm/s2' look wrong.*in g"),
+        ('xio-gait-tracking/short_walk.csv', XIO_COLS, 'rad/s', 'g',
+         "gyro units 'rad/s' look wrong.*in deg/s"),
+        ('openshoe-820hz/OpenShoeDataSet.txt', OPENSHOE_COLS, 'rad/s', 'g',
+         "accel units 'g' look wrong.*in m/s\\^2"),
+        ('openshoe-820hz/OpenShoeDataSet.txt', OPENSHOE_COLS, 'deg/s', 'm/s2',
+         "gyro units 'deg/s' look wrong.*in rad/s"),
+    ],
+)
+def test_wrong_unit_declarations_are_caught_with_the_fix(shared_data, file, cols, gyro_units,
+                                                          accel_units, message):
+    """Declaring g for m/s^2 (and back), or rad/s for deg/s (and back), on real walks raises
+    a ValueError naming the likely right unit."""
+    with pytest.raises(ValueError, match=message):
+        load_csv(shared_data / file, gyro_units=gyro_units, accel_units=accel_units, **cols)
+
+
+def test_swapped_gyro_and_accel_columns_are_caught(shared_data):
+    """Accel columns holding gyro data give |a| at rest ~0: implausible in any unit."""
+    with pytest.raises(ValueError, match='expected about 9.8 m/s'):
+        load_csv(shared_data / 'openshoe-820hz/OpenShoeDataSet.txt', rate_hz=820.0,
+                 gyro_columns=[0, 1, 2], accel_columns=[3, 4, 5], gyro_units='rad/s',
+                 accel_units='m/s2')
+
+
+def test_units_check_can_be_disabled_and_unknown_units_are_rejected(shared_data):
+    """check=False trusts the caller (values then scale by the declared factor); an unknown
+    unit string is an error."""
+    path = shared_data / 'xio-gait-tracking/short_walk.csv'
+    rec = load_csv(path, gyro_units='rad/s', accel_units='g', check=False, **XIO_COLS)
+    assert rec.gyro_rad_s[0, 0] == pytest.approx(-0.1428319)
+    with pytest.raises(ValueError, match='gyro units must be one of'):
+        load_csv(path, gyro_units='rpm', accel_units='g', **XIO_COLS)
+
+
+# --------------------------------------------------------------------------- .mat and presets
+
+
+def test_load_mat_reads_koroglu_llio_layout(shared_data, tmp_path):
+    """A .mat with imu_data (N x 6: accel m/s^2 then gyro rad/s) and timestamps reads back
+    exactly; without timestamps it needs a rate."""
+    src = load_preset('koroglu', shared_data / 'koroglu-gcp/own/SensorConnectData_31.csv')
+    path = tmp_path / 'walk_LLIO.mat'
+    savemat(path, {'imu_data': np.column_stack([src.accel_m_s2, src.gyro_rad_s]),
+                   'timestamps': src.t_s[None, :]})
+    rec = load_mat(path)
+    np.testing.assert_array_equal(rec.t_s, src.t_s)
+    np.testing.assert_array_equal(rec.accel_m_s2, src.accel_m_s2)
+    np.testing.assert_array_equal(rec.gyro_rad_s, src.gyro_rad_s)
+    savemat(path, {'imu_data': np.column_stack([src.accel_m_s2, src.gyro_rad_s])})
+    with pytest.raises(ValueError, match='no .timestamps.'):
+        load_mat(path)
+    assert load_mat(path, rate_hz=200.0).t_s[10] == pytest.approx(0.05)
+
+
+def test_unknown_preset_and_missing_file_are_clear_errors(tmp_path):
+    """Preset names are checked; a missing file is FileNotFoundError naming it."""
+    with pytest.raises(ValueError, match='unknown preset .*presets are: gaitmap, koroglu'):
+        load_preset('vicon', tmp_path / 'x.csv')
+    with pytest.raises(FileNotFoundError, match='x.csv'):
+        load_preset('xio', tmp_path / 'x.csv')
+    with pytest.raises(ValueError, match="preset 'xio': .*'foot'"):
+        load_preset('xio', tmp_path / 'x.csv', foot='left')
+
+
+def test_imu_recording_validates_its_arrays():
+    """The container refuses non-increasing time, wrong shapes and NaN; it derives the rate."""
+    t = np.array([0.0, 0.01, 0.02, 0.03])
+    ok = ImuRecording(t, np.zeros((4, 3)), np.ones((4, 3)))
+    assert ok.rate_hz == pytest.approx(100.0) and ok.n_samples == 4
+    with pytest.raises(ValueError, match='strictly increase'):
+        ImuRecording(t[[0, 1, 1, 3]], np.zeros((4, 3)), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match=r'shape \(4, 3\)'):
+        ImuRecording(t, np.zeros((4, 2)), np.zeros((4, 3)))
+    bad = np.zeros((4, 3))
+    bad[2, 1] = math.nan
+    with pytest.raises(ValueError, match='non-finite'):
+        ImuRecording(t, np.zeros((4, 3)), bad)
+
+
+# --------------------------------------------------------------------------- ground truth
+
+
+def test_koroglu_gcp_from_mat_has_floor_positions_and_imu_indices(shared_data, recordings):
+    """Walk 31: 34 footprints (strides 0..33) starting at (0, 0), with the IMU sample index and
+    time of each stride from the stride CSV; the index points at that time in the recording."""
+    gcp = load_koroglu_gcp(shared_data / 'koroglu-gcp/own/SensorConnectData_31.mat')
+    assert gcp.frame == 'gcp_mat' and gcp.exist_and_correct
+    np.testing.assert_array_equal(gcp.stride_number, np.arange(34))
+    np.testing.assert_array_equal(gcp.xy_m[0], [0.0, 0.0])
+    np.testing.assert_allclose(gcp.xy_m[1], [0.652, 0.018])
+    assert gcp.tile_edge_length_m == pytest.approx(0.597)
+    assert gcp.imu_index[:3].tolist() == [427, 615, 895]
+    rec = recordings['koroglu_31']
+    np.testing.assert_allclose(rec.t_s[gcp.imu_index], gcp.t_s, atol=1e-12)
+
+
+def test_koroglu_stride_csv_is_a_mirrored_rotation_of_the_mat_positions(shared_data):
+    """The stride CSV's x/y are GCP_meters rotated and mirrored (a 2x2 map with det = -1),
+    which an evaluation must know before fitting a rigid transform."""
+    for n in range(31, 37):
+        mat = load_koroglu_gcp(shared_data / f'koroglu-gcp/own/SensorConnectData_{n}.mat')
+        csv = load_koroglu_gcp(shared_data / 'koroglu-gcp/stride_gcp_csv/'
+                               f'SensorConnectData_{n}_strideIndex_timestamp_gcpX_gcpY.csv')
+        assert csv.frame == 'pyshoe_nav'
+        np.testing.assert_array_equal(csv.imu_index, mat.imu_index)
+        m, *_ = np.linalg.lstsq(mat.xy_m, csv.xy_m, rcond=None)
+        np.testing.assert_allclose(mat.xy_m @ m, csv.xy_m, atol=1e-9)
+        assert np.linalg.det(m) == pytest.approx(-1.0, abs=1e-9)
+
+
+def test_gaitmap_mocap_heel_positions_are_in_metres(shared_data):
+    """mocap_sample.csv (mm, 100 Hz): heel markers travel ~20.2-20.4 m out and return to
+    within 0.13 m of the start, as documented; 3870 frames = 38.69 s."""
+    for foot, excursion_m in (('left', 20.24), ('right', 20.36)):
+        mocap = load_gaitmap_mocap(shared_data / 'gaitmap/mocap_sample.csv', foot)
+        assert mocap.position_m.shape == (3870, 3) and mocap.t_s[-1] == pytest.approx(38.69)
+        horizontal = np.linalg.norm(mocap.position_m[:, :2] - mocap.position_m[0, :2], axis=1)
+        assert horizontal.max() == pytest.approx(excursion_m, abs=0.01)
+        assert 0.12 < horizontal[-1] < 0.14
+    with pytest.raises(ValueError, match="'left' or 'right'"):
+        load_gaitmap_mocap(shared_data / 'gaitmap/mocap_sample.csv', 'L')
+
+
+def test_registry_lists_existing_files_with_known_truth_kinds(shared_data):
+    """Every DATASETS entry names an existing file, a known preset and ground-truth kind, and
+    a truth file where the kind needs one."""
+    assert len({e.key for e in DATASETS}) == len(DATASETS)
+    kinds = {e.truth for e in DATASETS}
+    assert kinds <= {'closed_loop', 'mocap', 'gcp', 'none'}
+    assert {'closed_loop', 'mocap', 'gcp'} <= kinds
+    for entry in DATASETS:
+        assert entry.path(shared_data).is_file(), entry.relpath
+        assert entry.preset in datasets.PRESETS
+        if entry.truth in ('mocap', 'gcp'):
+            assert entry.truth_path(shared_data).is_file()
+        else:
+            assert entry.truth_path(shared_data) is None
+    assert datasets.default_data_root().resolve() == shared_data.resolve()

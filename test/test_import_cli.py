@@ -1,0 +1,215 @@
+"""Specification of ``zupt_import`` (zupt_ros.import_cli), run as ``python -m zupt_ros.import_cli``
+in a subprocess on the real recordings, plus the sample bag shipped in data/xio_short_walk/.
+
+Success: one summary line on stdout, exit 0, a bag that read_imu_bag reads back to exactly the
+samples the dataset loader gives. Failure: exit 2, one line on stderr, no traceback, no output
+left behind.
+"""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.io import savemat
+
+from zupt_ros.bagio import list_topics, read_imu_bag
+from zupt_ros.datasets import load_preset
+from zupt_ros.import_cli import main
+
+
+def _run(repo_root, *args):
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(repo_root), env.get('PYTHONPATH', '')])
+    return subprocess.run(
+        [sys.executable, '-m', 'zupt_ros.import_cli', *map(str, args)],
+        cwd=repo_root, env=env, capture_output=True, text=True, timeout=120,
+    )
+
+
+def _ok(result):
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == 1 and result.stderr == ''
+    return lines[0]
+
+
+def _fails(result, message):
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith('zupt_import: error: ') and message in lines[0], lines[0]
+    assert 'Traceback' not in result.stderr and result.stdout == ''
+
+
+def test_xio_preset_end_to_end(repo_root, shared_data, tmp_path):
+    """The x-io short walk becomes a compressed mcap bag of 16334 Imu messages (16539 rows less
+    205 duplicates); the summary line says so; values equal the dataset loader's exactly."""
+    src = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    out = tmp_path / 'walk_bag'
+    line = _ok(_run(repo_root, src, '--preset', 'xio', '--out', out, '--compress'))
+    assert '16334 samples' in line and '41.62 s' in line and '398.3 Hz' in line
+    assert 'dropped 205 duplicate' in line
+    rec = read_imu_bag(out)
+    ref = load_preset('xio', src)
+    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
+    np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
+    assert rec.notes['frame_id'] == 'imu_link' and rec.notes['topic'] == '/imu/data_raw'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['walk_bag']  # no staging left over
+
+
+def test_other_presets_storages_and_ros1_output(repo_root, shared_data, tmp_path):
+    """OpenShoe into sqlite3 with a custom topic/frame, gaitmap right foot, Koroglu into a
+    ROS 1 .bag: each reads back with the loader's sample count and values."""
+    openshoe = shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
+    _ok(_run(repo_root, openshoe, '--preset', 'openshoe', '--out', tmp_path / 'os',
+             '--storage', 'sqlite3', '--topic', '/foot/imu', '--frame-id', 'foot'))
+    rec = read_imu_bag(tmp_path / 'os')
+    assert len(rec) == 51055 and rec.notes['storage'] == 'sqlite3'
+    assert rec.notes['topic'] == '/foot/imu' and rec.notes['frame_id'] == 'foot'
+    gaitmap = shared_data / 'gaitmap' / 'imu_sample.csv'
+    _ok(_run(repo_root, gaitmap, '--preset', 'gaitmap', '--foot', 'right', '--out',
+             tmp_path / 'gm'))
+    np.testing.assert_array_equal(read_imu_bag(tmp_path / 'gm').gyro_rad_s,
+                                  load_preset('gaitmap', gaitmap, foot='right').gyro_rad_s)
+    koroglu = shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
+    line = _ok(_run(repo_root, koroglu, '--preset', 'koroglu', '--out', tmp_path / 'k34.bag'))
+    assert '(ros1)' in line and '5200 samples' in line
+    rec = read_imu_bag(tmp_path / 'k34.bag')
+    assert rec.notes['storage'] == 'ros1' and len(rec) == 5200
+
+
+def test_generic_columns_by_name_and_by_index_with_a_rate(repo_root, shared_data, tmp_path):
+    """Without a preset the layout comes from the options: header names with a time column, or
+    indices with --rate-hz for a headerless file."""
+    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    _ok(_run(repo_root, xio, '--out', tmp_path / 'named', '--time-column', 'Time (s)',
+             '--gyro-columns', 'Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s)',
+             '--accel-columns', '4,5,6', '--gyro-units', 'deg/s', '--accel-units', 'g'))
+    np.testing.assert_array_equal(read_imu_bag(tmp_path / 'named').accel_m_s2,
+                                  load_preset('xio', xio).accel_m_s2)
+    openshoe = shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
+    line = _ok(_run(repo_root, openshoe, '--out', tmp_path / 'idx', '--gyro-columns', '3,4,5',
+                    '--accel-columns', '0,1,2', '--gyro-units', 'rad/s', '--accel-units',
+                    'm/s2', '--rate-hz', '820'))
+    assert '51055 samples' in line and '820.0 Hz' in line
+
+
+def test_mat_input_with_imu_data_and_timestamps(repo_root, shared_data, tmp_path):
+    """A Koroglu-style .mat (imu_data N x 6 in m/s^2 and rad/s, timestamps) imports directly."""
+    src = load_preset('koroglu', shared_data / 'koroglu-gcp/own/SensorConnectData_35.csv')
+    mat = tmp_path / 'walk_LLIO.mat'
+    savemat(mat, {'imu_data': np.column_stack([src.accel_m_s2, src.gyro_rad_s]),
+                  'timestamps': src.t_s})
+    _ok(_run(repo_root, mat, '--out', tmp_path / 'mat_bag'))
+    rec = read_imu_bag(tmp_path / 'mat_bag')
+    np.testing.assert_array_equal(rec.gyro_rad_s, src.gyro_rad_s)
+    np.testing.assert_array_equal(rec.t_s, src.t_s)
+
+
+def test_existing_output_is_kept_unless_force(repo_root, shared_data, tmp_path):
+    """A second import to the same --out fails and leaves the first bag intact; --force
+    replaces it; --force never deletes something that is not a bag."""
+    koroglu = shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
+    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    out = tmp_path / 'bag'
+    _ok(_run(repo_root, koroglu, '--preset', 'koroglu', '--out', out))
+    _fails(_run(repo_root, xio, '--preset', 'xio', '--out', out), 'use --force')
+    assert len(read_imu_bag(out)) == 5200
+    _ok(_run(repo_root, xio, '--preset', 'xio', '--out', out, '--force'))
+    assert len(read_imu_bag(out)) == 16334
+    precious = tmp_path / 'precious'
+    precious.mkdir()
+    (precious / 'thesis.txt').write_text('do not delete')
+    _fails(_run(repo_root, xio, '--preset', 'xio', '--out', precious, '--force'),
+           'it is not a bag')
+    assert (precious / 'thesis.txt').read_text() == 'do not delete'
+
+
+BAD_INPUTS = {
+    'missing input': (['{tmp}/nope.csv', '--preset', 'xio'], 'input file not found'),
+    'bad column name': (['{xio}', '--time-column', '0', '--gyro-columns', 'gx,gy,gz',
+                         '--accel-columns', '4,5,6', '--gyro-units', 'deg/s',
+                         '--accel-units', 'g'], "column 'gx' not found"),
+    'two columns': (['{xio}', '--gyro-columns', '1,2'], 'expected 3 comma-separated columns'),
+    'index out of range': (['{xio}', '--time-column', '0', '--gyro-columns', '1,2,3',
+                            '--accel-columns', '4,5,17', '--gyro-units', 'deg/s',
+                            '--accel-units', 'g'], 'column index 17 out of range'),
+    'accel in g declared m/s2': (['{xio}', '--time-column', '0', '--gyro-columns', '1,2,3',
+                                  '--accel-columns', '4,5,6', '--gyro-units', 'deg/s',
+                                  '--accel-units', 'm/s2'], 'looks like it is in g'),
+    'gyro in deg/s declared rad/s': (['{xio}', '--time-column', '0', '--gyro-columns', '1,2,3',
+                                      '--accel-columns', '4,5,6', '--gyro-units', 'rad/s',
+                                      '--accel-units', 'g'], 'looks like it is in deg/s'),
+    'no units without preset': (['{xio}', '--time-column', '0', '--gyro-columns', '1,2,3',
+                                 '--accel-columns', '4,5,6'], 'without --preset give'),
+    'no time and no rate': (['{xio}', '--gyro-columns', '1,2,3', '--accel-columns', '4,5,6',
+                             '--gyro-units', 'deg/s', '--accel-units', 'g'],
+                            'give --time-column or --rate-hz'),
+    'preset plus columns': (['{xio}', '--preset', 'xio', '--gyro-columns', '1,2,3'],
+                            'drop --gyro-columns'),
+    'gaitmap without foot': (['{gaitmap}', '--preset', 'gaitmap'], 'give --foot left'),
+    'unknown preset': (['{xio}', '--preset', 'vicon'], "invalid choice: 'vicon'"),
+    'out dir missing': (['{xio}', '--preset', 'xio', '--out', '{tmp}/no/such/dir/bag'],
+                        'output directory does not exist'),
+    'out parent is a file': (['{xio}', '--preset', 'xio', '--out', '{xio}/bag'],
+                             'output directory does not exist'),
+    'storage with ros1': (['{xio}', '--preset', 'xio', '--out', '{tmp}/x.bag', '--storage',
+                           'mcap'], '--storage applies to ROS 2'),
+    'negative rate': (['{openshoe}', '--preset', 'openshoe', '--rate-hz', '-5'],
+                      'must be a positive number'),
+    'binary input': (['{mcap}', '--time-column', '0', '--gyro-columns', '1,2,3',
+                      '--accel-columns', '4,5,6', '--gyro-units', 'deg/s',
+                      '--accel-units', 'g'], 'not a text file'),
+}
+
+
+@pytest.mark.parametrize('case', list(BAD_INPUTS))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(repo_root, shared_data, tmp_path,
+                                                            case):
+    """Each bad input or option gives exit status 2 and one 'zupt_import: error:' line on
+    stderr naming the problem, and leaves nothing in the output directory."""
+    args, message = BAD_INPUTS[case]
+    paths = {
+        'tmp': tmp_path,
+        'xio': shared_data / 'xio-gait-tracking' / 'short_walk.csv',
+        'gaitmap': shared_data / 'gaitmap' / 'imu_sample.csv',
+        'openshoe': shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt',
+        'mcap': repo_root / 'data' / 'xio_short_walk' / 'bag' / 'bag.mcap',
+    }
+    args = [a.format(**paths) for a in args]
+    if '--out' not in args:
+        args += ['--out', str(tmp_path / 'out_bag')]
+    _fails(_run(repo_root, *args), message)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_main_returns_the_exit_status_in_process(shared_data, tmp_path, capsys):
+    """main(argv) returns 0 or 2 instead of exiting, for use from other tools."""
+    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    assert main([str(xio), '--preset', 'xio', '--out', str(tmp_path / 'b')]) == 0
+    assert main([str(xio), '--preset', 'xio', '--out', str(tmp_path / 'b')]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.count('\n') == 1 and captured.err.count('\n') == 1
+
+
+def test_shipped_sample_bag_is_the_converted_short_walk(repo_root, shared_data):
+    """data/xio_short_walk/bag: a compressed mcap bag (< 3 MB) with one Imu topic holding the
+    16334 samples of short_walk.csv, exactly as the xio preset loads them, next to the MIT
+    licence and a README naming the source commit."""
+    sample = repo_root / 'data' / 'xio_short_walk'
+    bag = sample / 'bag'
+    assert sum(p.stat().st_size for p in sample.rglob('*') if p.is_file()) < 3_000_000
+    assert list_topics(bag) == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
+    rec = read_imu_bag(bag)
+    assert len(rec) == 16539 - 205 and rec.notes['storage'] == 'mcap'
+    ref = load_preset('xio', shared_data / 'xio-gait-tracking' / 'short_walk.csv')
+    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
+    np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
+    licence = (sample / 'LICENSE').read_text()
+    assert 'MIT License' in licence and 'Copyright (c) 2022 x-io Technologies' in licence
+    readme = (sample / 'README.md').read_text()
+    assert 'ac0dbf6271d1ceb3d6ea90cec09976ec4bd9dc76' in readme and 'closed loop' in readme.lower()

@@ -1,0 +1,853 @@
+"""ROS bag input/output with rosbags (no ROS install needed): IMU in, any message out.
+
+- :func:`write_imu_bag` / :func:`write_ros1_imu_bag`: ``sensor_msgs/msg/Imu`` from arrays
+  (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145).
+- :func:`read_imu_bag` -> :class:`~zupt_ros.datasets.ImuRecording` (header stamps, not receive
+  time) and :func:`iter_imu_messages`, a streaming reader in stamp order.
+- :class:`BagWriter`: a small writer for other message types, with builders for
+  ``geometry_msgs/msg/PoseWithCovarianceStamped``, ``nav_msgs/msg/Odometry`` and
+  ``std_msgs/msg/Bool``.
+
+ROS 2 bags are directories (mcap or sqlite3 storage); paths ending in ``.bag`` are ROS 1.
+Every failure to read a bag raises :class:`BagError` (a ValueError) with a one-line message.
+
+Speed: Imu messages are encoded and decoded with numpy on their fixed CDR / ROS 1 layout (the
+rosbags serializer is the fallback for anything unusual, e.g. big-endian CDR); tests check the
+fast path byte-for-byte against the rosbags serializer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from functools import cache
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer as Ros1Writer
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Ros2Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.typesys import Stores, get_typestore
+
+from .datasets import ImuRecording
+
+__all__ = [
+    'BAG_STORAGES',
+    'IMU_MSGTYPE',
+    'BagError',
+    'BagWriter',
+    'ImuMessageStream',
+    'iter_imu_messages',
+    'list_imu_topics',
+    'list_topics',
+    'make_bool',
+    'make_odometry',
+    'make_pose_with_covariance_stamped',
+    'read_imu_bag',
+    'ros1_typestore',
+    'ros2_typestore',
+    'write_imu_bag',
+    'write_recording_bag',
+    'write_ros1_imu_bag',
+]
+
+IMU_MSGTYPE = 'sensor_msgs/msg/Imu'
+BAG_STORAGES = ('mcap', 'sqlite3')
+_ROS1_MAGIC = b'#ROSBAG V2.0\n'
+_N_IMU_DOUBLES = 37  # orientation 4, its covariance 9, gyro 3 + 9, accel 3 + 9
+_BATCH = 4096
+_NS_PER_S = 1_000_000_000
+
+
+class BagError(ValueError):
+    """A bag cannot be read or written as asked (missing, corrupt, wrong topic or type...)."""
+
+
+@cache
+def ros2_typestore():
+    """The ROS 2 Jazzy typestore (message classes: ``ros2_typestore().types[name]``)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+@cache
+def ros1_typestore():
+    """The ROS 1 Noetic typestore, for ``.bag`` files."""
+    return get_typestore(Stores.ROS1_NOETIC)
+
+
+def _is_ros1_path(path: Path) -> bool:
+    return path.suffix == '.bag'
+
+
+# ---------------------------------------------------------------------------------------------
+# Time stamps
+# ---------------------------------------------------------------------------------------------
+
+
+def _offset_ns(stamp_offset_s: float) -> int:
+    """Offset in integer ns, exact for the float's whole seconds (no 1e9 * epoch rounding)."""
+    if not math.isfinite(stamp_offset_s):
+        raise ValueError(f'stamp_offset_s must be finite, got {stamp_offset_s!r}')
+    whole_s = math.floor(stamp_offset_s)
+    return whole_s * _NS_PER_S + round((stamp_offset_s - whole_s) * 1e9)
+
+
+def _stamps_ns(t_s: np.ndarray, stamp_offset_s: float, *, ros1: bool) -> np.ndarray:
+    """int64 ns = round(t_s * 1e9) + offset; checked against the header's sec field range."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    if t_s.ndim != 1 or t_s.size == 0:
+        raise ValueError(f't_s must be a non-empty 1-D array, got shape {t_s.shape}')
+    if not np.isfinite(t_s).all():
+        raise ValueError('t_s holds non-finite values')
+    stamps_ns = np.rint(t_s * 1e9).astype(np.int64) + np.int64(_offset_ns(stamp_offset_s))
+    max_sec = 2**32 - 1 if ros1 else 2**31 - 1
+    if stamps_ns.min() < 0 or stamps_ns.max() // _NS_PER_S > max_sec:
+        raise ValueError(
+            'header stamps must lie in [0, 2^31) s (ROS 2) or [0, 2^32) s (ROS 1); '
+            'use stamp_offset_s to shift them'
+        )
+    return stamps_ns
+
+
+def _ns_to_s(stamps_ns: np.ndarray) -> np.ndarray:
+    """int64 ns -> float64 s, correctly rounded (ns / 1e9) below 2^53 ns (104 days), else
+    whole seconds plus the fraction (epoch stamps: float64 resolves ~0.2 us there)."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    small = np.abs(stamps_ns) < 2**53
+    t_s = stamps_ns.astype(np.float64) / 1e9
+    if not small.all():
+        big = stamps_ns[~small]
+        t_s[~small] = (big // _NS_PER_S).astype(np.float64) + (big % _NS_PER_S) / 1e9
+    return t_s
+
+
+def _ns_to_s_scalar(stamp_ns: int) -> float:
+    """As :func:`_ns_to_s` for one Python int (bit-identical results)."""
+    if abs(stamp_ns) < 2**53:
+        return float(stamp_ns) / 1e9
+    return float(stamp_ns // _NS_PER_S) + (stamp_ns % _NS_PER_S) / 1e9
+
+
+def _stamp_to_ns(stamp) -> int:
+    return int(stamp.sec) * _NS_PER_S + int(stamp.nanosec)
+
+
+# ---------------------------------------------------------------------------------------------
+# Fixed-layout Imu encoding / decoding
+# ---------------------------------------------------------------------------------------------
+
+
+def _cov9(cov, label: str) -> np.ndarray:
+    """A 9-element row-major covariance from None (zeros = unknown), (9,), (3, 3) or (3,) diag."""
+    if cov is None:
+        return np.zeros(9)
+    arr = np.asarray(cov, dtype=np.float64)
+    if arr.shape == (3,):
+        arr = np.diag(arr)
+    if arr.size != 9 or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape != (3, 3)):
+        raise ValueError(f'{label} must be 9 values, a 3x3 matrix or 3 variances; got {arr.shape}')
+    arr = arr.reshape(9)
+    if not np.isfinite(arr).all():
+        raise ValueError(f'{label} holds non-finite values')
+    return arr
+
+
+def _imu_doubles(gyro, accel, av_cov, la_cov) -> np.ndarray:
+    """(N, 37) float64 payload: orientation (0,0,0,1) with covariance[0] = -1 (REP-145: not
+    provided), angular velocity + covariance, linear acceleration + covariance."""
+    n = gyro.shape[0]
+    doubles = np.zeros((n, _N_IMU_DOUBLES))
+    doubles[:, 3] = 1.0
+    doubles[:, 4] = -1.0
+    doubles[:, 13:16] = gyro
+    doubles[:, 16:25] = av_cov
+    doubles[:, 25:28] = accel
+    doubles[:, 28:37] = la_cov
+    return doubles
+
+
+def _cdr_doubles_offset(strlen_with_nul: int) -> int:
+    """Offset of the first double in the CDR body (after the 4-byte encapsulation header)."""
+    return (12 + strlen_with_nul + 7) & ~7
+
+
+def _encode_imu_cdr(stamps_ns, doubles, frame_id: str) -> np.ndarray:
+    """(N, L) uint8 little-endian CDR ``sensor_msgs/msg/Imu`` messages, identical to rosbags'
+    serialize_cdr output."""
+    fid = frame_id.encode('utf-8') + b'\x00'
+    off = _cdr_doubles_offset(len(fid))
+    n = stamps_ns.shape[0]
+    buf = np.zeros((n, 4 + off + 8 * _N_IMU_DOUBLES), dtype=np.uint8)
+    buf[:, 1] = 1  # CDR_LE encapsulation
+    sec = (stamps_ns // _NS_PER_S).astype('<i4')
+    nsec = (stamps_ns % _NS_PER_S).astype('<u4')
+    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.uint32(len(fid)).astype('<u4').tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    buf[:, 4 + off :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
+    return buf
+
+
+def _encode_imu_ros1(stamps_ns, doubles, frame_id: str) -> np.ndarray:
+    """(N, L) uint8 ROS 1 ``sensor_msgs/Imu`` messages (seq = 0), as rosbags serialize_ros1."""
+    fid = frame_id.encode('utf-8')
+    n = stamps_ns.shape[0]
+    buf = np.zeros((n, 16 + len(fid) + 8 * _N_IMU_DOUBLES), dtype=np.uint8)
+    sec = (stamps_ns // _NS_PER_S).astype('<u4')
+    nsec = (stamps_ns % _NS_PER_S).astype('<u4')
+    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.uint32(len(fid)).astype('<u4').tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    buf[:, 16 + len(fid) :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
+    return buf
+
+
+class _Decoded(NamedTuple):
+    stamps_ns: np.ndarray  # (n,) int64
+    doubles: np.ndarray  # (n, 37) float64
+    frame_ids: np.ndarray  # (n,) object (str)
+
+
+def _decode_fixed(raws: Sequence[bytes], ros1: bool, fallback) -> _Decoded:
+    """Decode Imu messages with numpy where the layout is the plain one, else via ``fallback``
+    (a callable raw -> (stamp_ns, doubles(37,), frame_id))."""
+    n = len(raws)
+    stamps_ns = np.empty(n, dtype=np.int64)
+    doubles = np.empty((n, _N_IMU_DOUBLES))
+    frame_ids = np.empty(n, dtype=object)
+    lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+    short = lengths < 16
+    heads = np.zeros((n, 16), dtype=np.uint8)
+    ok_idx = np.flatnonzero(~short)
+    if ok_idx.size:
+        heads[ok_idx] = np.frombuffer(
+            b''.join(bytes(raws[i][:16]) for i in ok_idx), np.uint8
+        ).reshape(-1, 16)
+    strlen = heads[:, 12:16].copy().view('<u4').ravel().astype(np.int64)
+    if ros1:
+        expected = 16 + strlen + 8 * _N_IMU_DOUBLES
+        plain = ~short & (lengths == expected)
+        dbl_off = 16 + strlen
+        str_len = strlen
+    else:
+        dbl_off = 4 + ((12 + strlen + 7) & ~7)
+        expected = dbl_off + 8 * _N_IMU_DOUBLES
+        plain = ~short & (heads[:, 0] == 0) & (heads[:, 1] == 1) & (lengths == expected)
+        plain &= strlen >= 1
+        str_len = strlen - 1  # drop the NUL
+    for length in np.unique(strlen[plain]):
+        idx = np.flatnonzero(plain & (strlen == length))
+        arr = np.frombuffer(b''.join(raws[i] for i in idx), np.uint8).reshape(idx.size, -1)
+        sec_dtype = '<u4' if ros1 else '<i4'
+        sec = arr[:, 4:8].copy().view(sec_dtype).ravel().astype(np.int64)
+        nsec = arr[:, 8:12].copy().view('<u4').ravel().astype(np.int64)
+        stamps_ns[idx] = sec * _NS_PER_S + nsec
+        o = int(dbl_off[idx[0]])
+        doubles[idx] = arr[:, o : o + 8 * _N_IMU_DOUBLES].copy().view('<f8')
+        s = int(str_len[idx[0]])
+        names = arr[:, 16 : 16 + s]
+        if (names == names[0]).all():
+            frame_ids[idx] = bytes(names[0]).decode('utf-8', 'replace')
+        else:
+            frame_ids[idx] = [bytes(row).decode('utf-8', 'replace') for row in names]
+    for i in np.flatnonzero(~plain):
+        stamps_ns[i], doubles[i], frame_ids[i] = fallback(raws[i])
+    return _Decoded(stamps_ns, doubles, frame_ids)
+
+
+def _generic_fields(msg) -> tuple[int, np.ndarray, str]:
+    """(stamp_ns, doubles(37,), frame_id) of a deserialized Imu message object."""
+    d = np.empty(_N_IMU_DOUBLES)
+    o = msg.orientation
+    d[0:4] = (o.x, o.y, o.z, o.w)
+    d[4:13] = msg.orientation_covariance
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    d[13:16] = (w.x, w.y, w.z)
+    d[16:25] = msg.angular_velocity_covariance
+    d[25:28] = (a.x, a.y, a.z)
+    d[28:37] = msg.linear_acceleration_covariance
+    return _stamp_to_ns(msg.header.stamp), d, str(msg.header.frame_id)
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic writer
+# ---------------------------------------------------------------------------------------------
+
+
+class BagWriter:
+    """Write messages of any known type to a new bag; a context manager.
+
+    ``path`` ending in ``.bag`` writes ROS 1 (lz4 chunks when compress=True); otherwise a ROS 2
+    bag directory with ``storage`` 'mcap' (the default; zstd chunk compression when
+    compress=True) or 'sqlite3' (zstd per message). Messages are objects of
+    ``writer.typestore.types[name]`` (see the ``make_*`` builders); ``t_ns`` is the bag
+    (receive) time in ns.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        storage: str | None = None,
+        compress: bool = False,
+        custom_data: Mapping[str, str] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.ros1 = _is_ros1_path(self.path)
+        if self.ros1 and storage is not None:
+            raise ValueError(f'storage {storage!r} applies to ROS 2 bags; {self.path} is ROS 1')
+        if storage is not None and storage not in BAG_STORAGES:
+            raise ValueError(f'storage must be one of {BAG_STORAGES}, got {storage!r}')
+        self.storage = 'ros1' if self.ros1 else (storage or 'mcap')
+        self.compress = bool(compress)
+        self.custom_data = dict(custom_data or {})
+        self.typestore = ros1_typestore() if self.ros1 else ros2_typestore()
+        self._writer = None
+        self._connections: dict[str, object] = {}
+        self._types: dict[str, str] = {}
+        self.message_count = 0
+
+    def open(self) -> BagWriter:
+        """Create the bag; refuses an existing path."""
+        if self.path.exists():
+            raise BagError(f'output bag already exists: {self.path}')
+        if not self.path.parent.is_dir():
+            raise BagError(f'output directory does not exist: {self.path.parent}')
+        if self.ros1:
+            writer = Ros1Writer(self.path)
+            if self.compress:
+                writer.set_compression(Ros1Writer.CompressionFormat.LZ4)
+        else:
+            plugin = StoragePlugin.MCAP if self.storage == 'mcap' else StoragePlugin.SQLITE3
+            writer = Ros2Writer(self.path, version=9, storage_plugin=plugin)
+            if self.compress:
+                # mcap: zstd chunks (standard, read by ros2 bag); sqlite3: zstd per message.
+                mcap = self.storage == 'mcap'
+                mode = CompressionMode.STORAGE if mcap else CompressionMode.MESSAGE
+                writer.set_compression(mode, CompressionFormat.ZSTD)
+            for key, value in self.custom_data.items():
+                writer.set_custom_data(str(key), str(value))
+        try:
+            writer.open()
+        except OSError as err:
+            raise BagError(f'cannot create bag {self.path}: {err.strerror or err}') from None
+        self._writer = writer
+        return self
+
+    def _connection(self, topic: str, msgtype: str):
+        if self._writer is None:
+            raise BagError('BagWriter is not open')
+        known = self._types.get(topic)
+        if known is None:
+            if msgtype not in self.typestore.types:
+                raise BagError(f'unknown message type {msgtype!r}')
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=self.typestore
+            )
+            self._types[topic] = msgtype
+        elif known != msgtype:
+            raise BagError(f'topic {topic!r} already carries {known}, cannot write {msgtype}')
+        return self._connections[topic]
+
+    def add_topic(self, topic: str, msgtype_name: str) -> None:
+        """Declare a topic before (or without) writing to it."""
+        self._connection(topic, msgtype_name)
+
+    def write(self, topic: str, msgtype_name: str, msg, t_ns: int) -> None:
+        """Serialize ``msg`` (a typestore message object) and write it at bag time ``t_ns``."""
+        conn = self._connection(topic, msgtype_name)
+        if self.ros1:
+            data = self.typestore.serialize_ros1(msg, msgtype_name)
+        else:
+            data = self.typestore.serialize_cdr(msg, msgtype_name)
+        self._writer.write(conn, int(t_ns), data)
+        self.message_count += 1
+
+    def write_serialized(self, topic: str, msgtype_name: str, data, t_ns: int) -> None:
+        """Write already-serialized bytes (CDR for ROS 2, ROS 1 wire format for .bag)."""
+        conn = self._connection(topic, msgtype_name)
+        self._writer.write(conn, int(t_ns), data)
+        self.message_count += 1
+
+    def close(self) -> None:
+        """Finish the bag (index, metadata)."""
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self.open()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+
+def _header(typestore, stamp_ns: int, frame_id: str):
+    types = typestore.types
+    stamp = types['builtin_interfaces/msg/Time'](
+        sec=int(stamp_ns) // _NS_PER_S, nanosec=int(stamp_ns) % _NS_PER_S
+    )
+    header_cls = types['std_msgs/msg/Header']
+    if 'seq' in {f.name for f in dataclasses.fields(header_cls)}:
+        return header_cls(seq=0, stamp=stamp, frame_id=frame_id)
+    return header_cls(stamp=stamp, frame_id=frame_id)
+
+
+def _cov36(cov, label: str) -> np.ndarray:
+    arr = np.zeros(36) if cov is None else np.asarray(cov, dtype=np.float64).reshape(-1)
+    if arr.size != 36:
+        raise ValueError(f'{label} must be a 6x6 (36-value row-major) matrix, got {arr.size}')
+    return np.ascontiguousarray(arr)
+
+
+def _pose(typestore, position_m, orientation_xyzw):
+    types = typestore.types
+    px, py, pz = (float(v) for v in position_m)
+    qx, qy, qz, qw = (float(v) for v in orientation_xyzw)
+    return types['geometry_msgs/msg/Pose'](
+        position=types['geometry_msgs/msg/Point'](x=px, y=py, z=pz),
+        orientation=types['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw),
+    )
+
+
+def make_pose_with_covariance_stamped(
+    stamp_ns: int,
+    frame_id: str,
+    position_m,
+    orientation_xyzw,
+    covariance=None,
+    *,
+    typestore=None,
+):
+    """``geometry_msgs/msg/PoseWithCovarianceStamped``; covariance 6x6 row-major over
+    (x, y, z, rot x, rot y, rot z), m^2 and rad^2 (zeros when None)."""
+    ts = typestore or ros2_typestore()
+    types = ts.types
+    return types['geometry_msgs/msg/PoseWithCovarianceStamped'](
+        header=_header(ts, stamp_ns, frame_id),
+        pose=types['geometry_msgs/msg/PoseWithCovariance'](
+            pose=_pose(ts, position_m, orientation_xyzw),
+            covariance=_cov36(covariance, 'covariance'),
+        ),
+    )
+
+
+def make_odometry(
+    stamp_ns: int,
+    frame_id: str,
+    child_frame_id: str,
+    position_m,
+    orientation_xyzw,
+    pose_covariance=None,
+    linear_velocity_m_s=(0.0, 0.0, 0.0),
+    angular_velocity_rad_s=(0.0, 0.0, 0.0),
+    twist_covariance=None,
+    *,
+    typestore=None,
+):
+    """``nav_msgs/msg/Odometry``: pose in ``frame_id``, twist in ``child_frame_id`` (REP-105);
+    velocities m/s and rad/s, covariances 6x6 row-major (zeros when None)."""
+    ts = typestore or ros2_typestore()
+    types = ts.types
+    vec = types['geometry_msgs/msg/Vector3']
+    vx, vy, vz = (float(v) for v in linear_velocity_m_s)
+    wx, wy, wz = (float(v) for v in angular_velocity_rad_s)
+    return types['nav_msgs/msg/Odometry'](
+        header=_header(ts, stamp_ns, frame_id),
+        child_frame_id=child_frame_id,
+        pose=types['geometry_msgs/msg/PoseWithCovariance'](
+            pose=_pose(ts, position_m, orientation_xyzw),
+            covariance=_cov36(pose_covariance, 'pose_covariance'),
+        ),
+        twist=types['geometry_msgs/msg/TwistWithCovariance'](
+            twist=types['geometry_msgs/msg/Twist'](
+                linear=vec(x=vx, y=vy, z=vz), angular=vec(x=wx, y=wy, z=wz)
+            ),
+            covariance=_cov36(twist_covariance, 'twist_covariance'),
+        ),
+    )
+
+
+def make_bool(value: bool, *, typestore=None):
+    """``std_msgs/msg/Bool``."""
+    ts = typestore or ros2_typestore()
+    return ts.types['std_msgs/msg/Bool'](data=bool(value))
+
+
+# ---------------------------------------------------------------------------------------------
+# Imu bag writing
+# ---------------------------------------------------------------------------------------------
+
+
+def _imu_arrays(t_s, gyro_rad_s, accel_m_s2):
+    gyro = np.asarray(gyro_rad_s, dtype=np.float64)
+    accel = np.asarray(accel_m_s2, dtype=np.float64)
+    n = np.asarray(t_s).shape[0] if np.ndim(t_s) == 1 else -1
+    for label, arr in (('gyro_rad_s', gyro), ('accel_m_s2', accel)):
+        if arr.shape != (n, 3):
+            raise ValueError(f'{label} must have shape (N, 3) matching t_s, got {arr.shape}')
+        if not np.isfinite(arr).all():
+            raise ValueError(f'{label} holds non-finite values')
+    return gyro, accel
+
+
+def write_imu_bag(
+    path: str | Path,
+    t_s,
+    gyro_rad_s,
+    accel_m_s2,
+    *,
+    topic: str = '/imu/data_raw',
+    frame_id: str = 'imu_link',
+    storage: str | None = None,
+    angular_velocity_covariance=None,
+    linear_acceleration_covariance=None,
+    compress: bool = False,
+    stamp_offset_s: float = 0.0,
+    custom_data: Mapping[str, str] | None = None,
+) -> Path:
+    """Write ``sensor_msgs/msg/Imu`` messages to a new bag and return its path.
+
+    Header stamp and bag time = t_s + stamp_offset_s, rounded to the ns. Angular velocity in
+    rad/s and linear acceleration (specific force) in m/s^2, sensor frame ``frame_id``;
+    orientation not provided (orientation_covariance[0] = -1, REP-145); covariances as given
+    ((9,), (3, 3) or (3,) variances) else zeros (= unknown). ``storage``: 'mcap' (default) or
+    'sqlite3'. A path ending in ``.bag`` writes ROS 1 (see :func:`write_ros1_imu_bag`).
+    """
+    path = Path(path)
+    ros1 = _is_ros1_path(path)
+    gyro, accel = _imu_arrays(t_s, gyro_rad_s, accel_m_s2)
+    stamps_ns = _stamps_ns(t_s, stamp_offset_s, ros1=ros1)
+    doubles = _imu_doubles(
+        gyro,
+        accel,
+        _cov9(angular_velocity_covariance, 'angular_velocity_covariance'),
+        _cov9(linear_acceleration_covariance, 'linear_acceleration_covariance'),
+    )
+    encode = _encode_imu_ros1 if ros1 else _encode_imu_cdr
+    with BagWriter(path, storage=storage, compress=compress, custom_data=custom_data) as bag:
+        for start in range(0, stamps_ns.size, _BATCH):
+            stop = start + _BATCH
+            buf = encode(stamps_ns[start:stop], doubles[start:stop], frame_id)
+            for row, stamp in zip(buf, stamps_ns[start:stop].tolist(), strict=True):
+                bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), stamp)
+    return path
+
+
+def write_ros1_imu_bag(path: str | Path, t_s, gyro_rad_s, accel_m_s2, **kw) -> Path:
+    """As :func:`write_imu_bag` for a ROS 1 bag file (``path`` must end in ``.bag``)."""
+    path = Path(path)
+    if not _is_ros1_path(path):
+        raise ValueError(f'a ROS 1 bag path must end in .bag, got {path}')
+    return write_imu_bag(path, t_s, gyro_rad_s, accel_m_s2, **kw)
+
+
+def write_recording_bag(path: str | Path, rec: ImuRecording, **kw) -> Path:
+    """Write an :class:`ImuRecording` with :func:`write_imu_bag`."""
+    return write_imu_bag(path, rec.t_s, rec.gyro_rad_s, rec.accel_m_s2, **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------
+
+
+def _bag_path(path: str | Path) -> Path:
+    """Validate a bag path: a ROS 1 ``.bag`` file or a ROS 2 directory with metadata.yaml
+    (a storage file inside such a directory is accepted too)."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'bag not found: {path}')
+    if path.is_dir():
+        if _is_ros1_path(path):
+            raise BagError(
+                f'{path} is a directory ending in .bag: rosbags reads such paths as ROS 1 '
+                'files; rename the ROS 2 bag directory'
+            )
+        if not (path / 'metadata.yaml').is_file():
+            raise BagError(
+                f'not a ROS 2 bag: directory {path} has no metadata.yaml '
+                '(ROS 1 bags are files ending in .bag)'
+            )
+        return path
+    if _is_ros1_path(path):
+        with path.open('rb') as fh:
+            magic = fh.read(len(_ROS1_MAGIC))
+        if magic != _ROS1_MAGIC:
+            raise BagError(f'not a ROS 1 bag (bad file header): {path}')
+        return path
+    if path.suffix in ('.mcap', '.db3') and (path.parent / 'metadata.yaml').is_file():
+        return path.parent
+    raise BagError(
+        f'not a bag: {path} (ROS 2 bags are directories with metadata.yaml, ROS 1 bags are '
+        'files ending in .bag)'
+    )
+
+
+def _open_reader(path: Path) -> AnyReader:
+    reader = AnyReader([path], default_typestore=ros2_typestore())
+    try:
+        reader.open()
+    except Exception as err:  # rosbags raises many kinds for damaged files
+        detail = _describe(err)
+        raise BagError(f'cannot read bag {path}: corrupt or truncated ({detail})') from None
+    return reader
+
+
+def _describe(err: BaseException) -> str:
+    text = ' '.join(str(a) for a in err.args) if err.args else ''
+    return f'{type(err).__name__}: {text}'.strip().rstrip(':').replace('\n', ' ')
+
+
+def _topics_of(reader: AnyReader) -> dict[str, str]:
+    return {c.topic: c.msgtype for c in reader.connections}
+
+
+def list_topics(path: str | Path) -> dict[str, str]:
+    """All topics of a bag and their message types."""
+    bag = _bag_path(path)
+    reader = _open_reader(bag)
+    try:
+        return dict(sorted(_topics_of(reader).items()))
+    finally:
+        reader.close()
+
+
+def list_imu_topics(path: str | Path) -> list[str]:
+    """Sorted names of the ``sensor_msgs/msg/Imu`` topics of a bag."""
+    return [t for t, m in list_topics(path).items() if m == IMU_MSGTYPE]
+
+
+def _select_topic(reader: AnyReader, bag: Path, topic: str | None):
+    """The connections of the requested (or the only) Imu topic; BagError otherwise."""
+    topics = _topics_of(reader)
+    imu_topics = sorted(t for t, m in topics.items() if m == IMU_MSGTYPE)
+    if topic is None:
+        if not imu_topics:
+            listed = ', '.join(f'{t} ({m})' for t, m in sorted(topics.items())) or 'none'
+            raise BagError(f'no {IMU_MSGTYPE} topic in bag {bag} (topics: {listed})')
+        if len(imu_topics) > 1:
+            raise BagError(
+                f'bag {bag} has {len(imu_topics)} {IMU_MSGTYPE} topics, choose one: '
+                + ', '.join(imu_topics)
+            )
+        topic = imu_topics[0]
+    elif topic not in topics:
+        raise BagError(
+            f'topic {topic!r} not in bag {bag} (Imu topics: {", ".join(imu_topics) or "none"})'
+        )
+    elif topics[topic] != IMU_MSGTYPE:
+        raise BagError(f'topic {topic!r} has type {topics[topic]}, not {IMU_MSGTYPE}')
+    conns = [c for c in reader.connections if c.topic == topic]
+    if sum(c.msgcount for c in conns) == 0:
+        raise BagError(f'topic {topic!r} in bag {bag} has no messages')
+    return topic, conns
+
+
+def _decoded_batches(reader: AnyReader, bag: Path, topic: str, conns) -> Iterator[_Decoded]:
+    """Decode the topic's messages in bag order, in batches."""
+    ros1 = not reader.is2
+
+    def fallback(raw):
+        try:
+            msg = reader.deserialize(raw, IMU_MSGTYPE)
+        except Exception as err:
+            raise BagError(
+                f'cannot decode a message on {topic} in {bag}: {_describe(err)}'
+            ) from None
+        return _generic_fields(msg)
+
+    raws: list[bytes] = []
+    try:
+        for _conn, _t, raw in reader.messages(connections=conns):
+            raws.append(raw)
+            if len(raws) >= _BATCH:
+                yield _decode_fixed(raws, ros1, fallback)
+                raws = []
+    except BagError:
+        raise
+    except Exception as err:
+        raise BagError(f'cannot read bag {bag}: corrupt or truncated ({_describe(err)})') from None
+    if raws:
+        yield _decode_fixed(raws, ros1, fallback)
+
+
+def _bag_storage(reader: AnyReader) -> str:
+    if not reader.is2:
+        return 'ros1'
+    directory = getattr(reader.readers[0], 'storage', None)
+    storages = getattr(directory, 'storages', None) or [directory]
+    return 'sqlite3' if type(storages[0]).__name__.lower().startswith('sqlite') else 'mcap'
+
+
+def read_imu_bag(path: str | Path, topic: str | None = None) -> ImuRecording:
+    """Read one ``sensor_msgs/msg/Imu`` topic into an :class:`ImuRecording`.
+
+    Times are header stamps (s; exact ns in ``notes['stamp_ns']``), sorted; messages whose stamp
+    does not exceed the previous one are dropped (``dropped_duplicates``), non-finite ones too
+    (``notes['dropped_nonfinite']``). ``topic=None`` picks the only Imu topic. Values are as in
+    the messages: rad/s and m/s^2 in ``notes['frame_id']``.
+    """
+    bag = _bag_path(path)
+    reader = _open_reader(bag)
+    try:
+        topic, conns = _select_topic(reader, bag, topic)
+        batches = list(_decoded_batches(reader, bag, topic, conns))
+        storage = _bag_storage(reader)
+    finally:
+        reader.close()
+    stamps_ns = np.concatenate([b.stamps_ns for b in batches])
+    doubles = np.concatenate([b.doubles for b in batches])
+    frame_ids = np.concatenate([b.frame_ids for b in batches])
+    n_messages = stamps_ns.size
+    finite = np.isfinite(doubles[:, 13:16]).all(axis=1)
+    finite &= np.isfinite(doubles[:, 25:28]).all(axis=1)
+    order = np.argsort(stamps_ns[finite], kind='stable')
+    keep_idx = np.flatnonzero(finite)[order]
+    stamps_sorted = stamps_ns[keep_idx]
+    unique = np.ones(stamps_sorted.size, dtype=bool)
+    unique[1:] = stamps_sorted[1:] > stamps_sorted[:-1]
+    keep_idx = keep_idx[unique]
+    if keep_idx.size < 2:
+        raise BagError(f'topic {topic!r} in bag {bag} has fewer than 2 usable messages')
+    stamps_kept = stamps_ns[keep_idx]
+    first = doubles[keep_idx[0]]
+    distinct_frames = sorted(set(frame_ids[keep_idx].tolist()))
+    notes = {
+        'topic': topic,
+        'frame_id': str(frame_ids[keep_idx[0]]),
+        'msgtype': IMU_MSGTYPE,
+        'storage': storage,
+        'messages_read': int(n_messages),
+        'dropped_nonfinite': int(n_messages - finite.sum()),
+        'stamp_ns': stamps_kept,
+        'angular_velocity_covariance': first[16:25].reshape(3, 3).copy(),
+        'linear_acceleration_covariance': first[28:37].reshape(3, 3).copy(),
+        'orientation_provided': bool(first[4] != -1.0),
+    }
+    if len(distinct_frames) > 1:
+        notes['frame_ids'] = distinct_frames
+    try:
+        return ImuRecording(
+            t_s=_ns_to_s(stamps_kept),
+            gyro_rad_s=doubles[keep_idx, 13:16],
+            accel_m_s2=doubles[keep_idx, 25:28],
+            name=bag.stem if bag.is_file() else bag.name,
+            source=f'{bag}:{topic}',
+            dropped_duplicates=int(finite.sum() - keep_idx.size),
+            notes=notes,
+        )
+    except ValueError as err:  # e.g. stamps closer than float64 resolution
+        raise BagError(f'topic {topic!r} in bag {bag}: {err}') from None
+
+
+class ImuSample(NamedTuple):
+    """One Imu message: header stamp (s), gyro (3,) rad/s, accel (3,) m/s^2, frame id."""
+
+    t_s: float
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+    frame_id: str
+
+
+class ImuMessageStream:
+    """Iterator over one Imu topic in header-stamp order, decoding in batches.
+
+    Messages are reordered over at least ``reorder_window`` messages (bags are stored in
+    receive order, which may differ slightly from stamp order; decoding works in batches of
+    4096, and a batch is always sorted as a whole); a message whose stamp does not exceed
+    the last one yielded is skipped and counted in ``dropped_duplicates``, a non-finite one in
+    ``dropped_nonfinite``. With ``with_stamp_ns=True`` items are (t_s, gyro, accel, frame_id,
+    stamp_ns) with the exact integer stamp. The bag and topic are checked on construction.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        topic: str | None = None,
+        *,
+        reorder_window: int = 256,
+        with_stamp_ns: bool = False,
+    ) -> None:
+        if reorder_window < 0:
+            raise ValueError(f'reorder_window must be >= 0, got {reorder_window}')
+        self.bag = _bag_path(path)
+        reader = _open_reader(self.bag)
+        try:
+            self.topic, _ = _select_topic(reader, self.bag, topic)
+        finally:
+            reader.close()
+        self.reorder_window = int(reorder_window)
+        self.with_stamp_ns = bool(with_stamp_ns)
+        self.dropped_duplicates = 0
+        self.dropped_nonfinite = 0
+        self.n_yielded = 0
+        self._iter = None
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        if self._iter is None:
+            self._iter = self._generate()
+        return next(self._iter)
+
+    def close(self) -> None:
+        """Stop early and release the bag."""
+        if self._iter is not None:
+            self._iter.close()
+
+    def _release(self, stamps, doubles, frames, last_ns):
+        """Yield sorted rows whose stamp increases past ``last_ns``."""
+        for k in range(stamps.size):
+            stamp = int(stamps[k])
+            if stamp <= last_ns[0]:
+                self.dropped_duplicates += 1
+                continue
+            last_ns[0] = stamp
+            self.n_yielded += 1
+            t_s = _ns_to_s_scalar(stamp)
+            row = doubles[k]
+            if self.with_stamp_ns:
+                yield t_s, row[13:16], row[25:28], frames[k], stamp
+            else:
+                yield ImuSample(t_s, row[13:16], row[25:28], frames[k])
+
+    def _generate(self):
+        reader = _open_reader(self.bag)
+        try:
+            _, conns = _select_topic(reader, self.bag, self.topic)
+            pending = _Decoded(np.empty(0, np.int64), np.empty((0, _N_IMU_DOUBLES)),
+                               np.empty(0, object))
+            last_ns = [-(2**63)]
+            for batch in _decoded_batches(reader, self.bag, self.topic, conns):
+                finite = np.isfinite(batch.doubles[:, 13:16]).all(axis=1)
+                finite &= np.isfinite(batch.doubles[:, 25:28]).all(axis=1)
+                self.dropped_nonfinite += int((~finite).sum())
+                stamps = np.concatenate([pending.stamps_ns, batch.stamps_ns[finite]])
+                doubles = np.concatenate([pending.doubles, batch.doubles[finite]])
+                frames = np.concatenate([pending.frame_ids, batch.frame_ids[finite]])
+                order = np.argsort(stamps, kind='stable')
+                stamps, doubles, frames = stamps[order], doubles[order], frames[order]
+                cut = max(0, stamps.size - self.reorder_window)
+                yield from self._release(stamps[:cut], doubles[:cut], frames[:cut], last_ns)
+                pending = _Decoded(stamps[cut:], doubles[cut:], frames[cut:])
+            yield from self._release(pending.stamps_ns, pending.doubles, pending.frame_ids,
+                                     last_ns)
+        finally:
+            reader.close()
+
+
+def iter_imu_messages(path: str | Path, topic: str | None = None, **kw) -> ImuMessageStream:
+    """Stream (t_s, gyro(3,), accel(3,), frame_id) of one Imu topic in stamp order.
+
+    See :class:`ImuMessageStream` (keywords ``reorder_window``, ``with_stamp_ns``); raises
+    :class:`BagError` at once for a missing/corrupt bag or a missing/ambiguous topic.
+    """
+    return ImuMessageStream(path, topic, **kw)

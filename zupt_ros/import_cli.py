@@ -1,0 +1,243 @@
+"""``zupt_import``: turn a foot-IMU recording (CSV / text / .mat) into a ROS bag of
+``sensor_msgs/msg/Imu`` (rad/s, m/s^2, sensor axes in ``--frame-id``, header stamps = the
+file's time stamps).
+
+    zupt_import short_walk.csv --preset xio --out walk_bag --compress
+    zupt_import log.csv --out bag --time-column 0 --gyro-columns 1,2,3 --accel-columns 4,5,6 \\
+        --gyro-units deg/s --accel-units g
+    zupt_import walk.mat --out bag            # imu_data N x 6 (m/s^2, rad/s) + timestamps
+
+Prints one summary line. Errors: one line on stderr, exit status 2. ``--out`` ending in
+``.bag`` writes ROS 1. Also runnable as ``python -m zupt_ros.import_cli``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from . import bagio, datasets
+
+EXIT_USAGE = 2
+
+
+class _UsageError(Exception):
+    """A bad command line or input: reported on one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of usage + message
+        raise _UsageError(message)
+
+
+def _columns(text: str) -> list[int | str]:
+    parts = [p.strip() for p in text.split(',')]
+    if len(parts) != 3 or not all(parts):
+        raise argparse.ArgumentTypeError(f'expected 3 comma-separated columns, got {text!r}')
+    return [int(p) if p.lstrip('-').isdigit() else p for p in parts]
+
+
+def _column(text: str) -> int | str:
+    text = text.strip()
+    return int(text) if text.lstrip('-').isdigit() else text
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not value > 0 or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'must be a positive number, got {text!r}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog='zupt_import',
+        description='Convert a foot-IMU recording into a ROS bag of sensor_msgs/msg/Imu.',
+    )
+    parser.add_argument('input', type=Path, help='CSV/text file, or .mat (imu_data + timestamps)')
+    parser.add_argument('--out', type=Path, required=True,
+                        help='output bag (a directory for ROS 2; a .bag file for ROS 1)')
+    parser.add_argument('--preset', choices=sorted(datasets.PRESETS),
+                        help='known file layout (sets columns, units and rate)')
+    parser.add_argument('--foot', choices=['left', 'right'], help='foot (gaitmap preset)')
+    parser.add_argument('--time-column', type=_column, help='time column name or index')
+    parser.add_argument('--time-units', choices=sorted(datasets.TIME_UNITS), default='s',
+                        help='units of the time column (default s)')
+    parser.add_argument('--gyro-columns', type=_columns, help='x,y,z names or indices')
+    parser.add_argument('--accel-columns', type=_columns, help='x,y,z names or indices')
+    parser.add_argument('--gyro-units', choices=sorted(datasets.GYRO_UNITS))
+    parser.add_argument('--accel-units', choices=sorted(datasets.ACCEL_UNITS))
+    parser.add_argument('--rate-hz', type=_positive_float,
+                        help='sample rate when there is no time column (t = i / rate)')
+    parser.add_argument('--header-rows', type=int, help='header rows (default: auto-detect)')
+    parser.add_argument('--delimiter', default=',', help="column delimiter (default ','; "
+                        "'whitespace' for blank-separated text)")
+    parser.add_argument('--frame-id', default='imu_link',
+                        help='header frame_id (default imu_link)')
+    parser.add_argument('--topic', default='/imu/data_raw', help='topic (default /imu/data_raw)')
+    parser.add_argument('--storage', choices=list(bagio.BAG_STORAGES), default=None,
+                        help='ROS 2 storage (default mcap)')
+    parser.add_argument('--compress', action='store_true',
+                        help='compress (zstd chunks for mcap, zstd messages for sqlite3, '
+                        'lz4 for ROS 1)')
+    parser.add_argument('--stamp-offset-s', type=float, default=0.0,
+                        help='add this to every time stamp, s (e.g. a wall-clock start)')
+    parser.add_argument('--no-units-check', action='store_true',
+                        help='skip the wrong-units detection')
+    parser.add_argument('--force', action='store_true', help='replace an existing --out bag')
+    return parser
+
+
+_CUSTOM_OPTIONS = ('time_column', 'gyro_columns', 'accel_columns', 'gyro_units', 'accel_units',
+                   'header_rows')
+
+
+def _flag(option: str) -> str:
+    return '--' + option.replace('_', '-')
+
+
+def _load(args) -> datasets.ImuRecording:
+    """The recording described by the command line (preset, .mat or generic columns)."""
+    check = not args.no_units_check
+    if not args.input.exists():
+        raise _UsageError(f'input file not found: {args.input}')
+    if args.foot is not None and args.preset != 'gaitmap':
+        raise _UsageError('--foot applies to --preset gaitmap only')
+    if args.preset is not None:
+        given = [_flag(o) for o in _CUSTOM_OPTIONS if getattr(args, o) is not None]
+        if given:
+            raise _UsageError(f'--preset {args.preset} sets the layout itself; drop {given[0]}')
+        kw = {'check': check}
+        if args.preset == 'gaitmap':
+            if args.foot is None:
+                raise _UsageError('gaitmap files hold both feet: give --foot left or --foot right')
+            kw['foot'] = args.foot
+        if args.rate_hz is not None:
+            if args.preset not in ('openshoe', 'gaitmap'):
+                raise _UsageError(f'--preset {args.preset} files have time stamps; drop --rate-hz')
+            kw['rate_hz'] = args.rate_hz
+        return datasets.load_preset(args.preset, args.input, **kw)
+    if args.input.suffix.lower() == '.mat':
+        for o in ('time_column', 'gyro_columns', 'accel_columns', 'header_rows'):
+            if getattr(args, o) is not None:
+                raise _UsageError(f'{_flag(o)} does not apply to a .mat input')
+        return datasets.load_mat(
+            args.input,
+            accel_units=args.accel_units or 'm/s2',
+            gyro_units=args.gyro_units or 'rad/s',
+            rate_hz=args.rate_hz,
+            check=check,
+        )
+    missing = [_flag(o) for o in _CUSTOM_OPTIONS[1:5] if getattr(args, o) is None]
+    if missing:
+        raise _UsageError(f'without --preset give {", ".join(missing)}')
+    if args.time_column is None and args.rate_hz is None:
+        raise _UsageError('give --time-column or --rate-hz (t = i / rate)')
+    return datasets.load_csv(
+        args.input,
+        time_column=args.time_column,
+        time_units=args.time_units,
+        gyro_columns=args.gyro_columns,
+        accel_columns=args.accel_columns,
+        gyro_units=args.gyro_units,
+        accel_units=args.accel_units,
+        rate_hz=args.rate_hz,
+        header_rows=args.header_rows,
+        delimiter=None if args.delimiter == 'whitespace' else args.delimiter,
+        check=check,
+    )
+
+
+def _is_bag(path: Path) -> bool:
+    if path.is_dir():
+        return (path / 'metadata.yaml').is_file()
+    return path.suffix == '.bag' and path.is_file()
+
+
+def _check_out(args) -> None:
+    out: Path = args.out
+    ros1 = out.suffix == '.bag'
+    if ros1 and args.storage is not None:
+        raise _UsageError('--storage applies to ROS 2 bags; a .bag output is ROS 1')
+    if out.exists() or out.is_symlink():
+        if not args.force:
+            raise _UsageError(f'output exists: {out} (use --force to replace it)')
+        if not _is_bag(out):
+            raise _UsageError(f'refusing to replace {out}: it is not a bag')
+    parent = out.parent if str(out.parent) else Path('.')
+    if not parent.is_dir():
+        raise _UsageError(f'output directory does not exist: {parent}')
+
+
+def _write(args, rec: datasets.ImuRecording) -> None:
+    """Write to a temporary sibling first, then move into place (no half-written --out)."""
+    out: Path = args.out
+    parent = out.parent if str(out.parent) else Path('.')
+    try:
+        tmpdir = Path(tempfile.mkdtemp(prefix='.zupt_import-', dir=parent))
+    except OSError as err:
+        raise _UsageError(f'cannot write to {parent}: {err.strerror or err}') from None
+    try:
+        staged = tmpdir / out.name
+        bagio.write_recording_bag(
+            staged,
+            rec,
+            topic=args.topic,
+            frame_id=args.frame_id,
+            storage=args.storage,
+            compress=args.compress,
+            stamp_offset_s=args.stamp_offset_s,
+            custom_data={
+                'zupt_import.source': args.input.name,
+                'zupt_import.name': rec.name,
+                'zupt_import.dropped_duplicates': str(rec.dropped_duplicates),
+            },
+        )
+        if out.exists():
+            if out.is_dir():
+                shutil.rmtree(out)
+            else:
+                out.unlink()
+        staged.rename(out)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+def _summary(args, rec: datasets.ImuRecording) -> str:
+    kind = 'ros1' if args.out.suffix == '.bag' else (args.storage or 'mcap')
+    nonfinite = rec.notes.get('dropped_nonfinite', 0)
+    return (
+        f'wrote {args.out} ({kind}{", compressed" if args.compress else ""}): '
+        f'{len(rec)} samples, {rec.duration_s:.2f} s, {rec.rate_hz:.1f} Hz (median dt), '
+        f'dropped {rec.dropped_duplicates} duplicate/non-increasing stamps and '
+        f'{nonfinite} non-finite rows; topic {args.topic}, frame {args.frame_id}'
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``zupt_import``; returns the exit status (0 ok, 2 bad input)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        _check_out(args)
+        rec = _load(args)
+        _write(args, rec)
+    except _UsageError as err:
+        print(f'zupt_import: error: {err}', file=sys.stderr)
+        return EXIT_USAGE
+    except (ValueError, OSError) as err:  # BagError is a ValueError
+        text = str(err).replace('\n', ' ') or type(err).__name__
+        print(f'zupt_import: error: {text}', file=sys.stderr)
+        return EXIT_USAGE
+    print(_summary(args, rec))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
