@@ -2,9 +2,9 @@ zupt_node:
   ros__parameters:
     imu:
       # gyro angle random walk [deg/sqrt(h)]
-      gyro_arw_deg_rt_h: 0.5
+      gyro_arw_deg_rt_h: 2.0
       # accelerometer velocity random walk [mg/sqrt(Hz)]
-      accel_vrw_mg_rt_hz: 0.1
+      accel_vrw_mg_rt_hz: 1.0
       # gyro bias random walk (15-state filter only) [deg/h/sqrt(h)]
       gyro_bias_rw_deg_h_rt_h: 10.0
       # accelerometer bias random walk (15-state filter only) [micro-g/sqrt(h)]
@@ -40,14 +40,14 @@ zupt_node:
       adaptive_fraction: 0.3
     zupt:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
-      sigma_mps: 0.01
+      sigma_mps: 0.05
       # also apply a zero-angular-rate update during stance (needs filter.states = 15)
       zaru: false
-      # ZARU angular rate noise [deg/s]
-      zaru_sigma_deg_s: 0.1
+      # ZARU angular rate noise (foot micro-motion included) [deg/s]
+      zaru_sigma_deg_s: 1.0
     filter:
       # error states: 9 (attitude, velocity, position, as in the paper) or 15 (+ gyro and accelerometer biases) (read-only)
-      states: 9
+      states: 15
       # gravity magnitude; 0 = estimate from the initial rest [m/s^2]
       gravity_m_s2: 0.0
     alignment:

@@ -29,8 +29,16 @@ def _p(default, description, unit="", lo=None, hi=None, read_only=False, choices
 
 @dataclass
 class ImuConfig:
-    gyro_arw_deg_rt_h: float = _p(0.5, "gyro angle random walk", "deg/sqrt(h)", 0.0, 1000.0)
-    accel_vrw_mg_rt_hz: float = _p(0.1, "accelerometer velocity random walk", "mg/sqrt(Hz)",
+    """IMU error model in datasheet units.
+
+    The defaults are deliberately conservative for a consumer MEMS IMU on a shoe: the effective
+    noise of a foot-mounted IMU includes foot micro-motion, vibration and scale errors that no
+    datasheet lists. They were chosen once, jointly on all recordings in shared/data (never per
+    file); set your own IMU's datasheet values for the analytic bounds of eqs. (11)/(12).
+    """
+
+    gyro_arw_deg_rt_h: float = _p(2.0, "gyro angle random walk", "deg/sqrt(h)", 0.0, 1000.0)
+    accel_vrw_mg_rt_hz: float = _p(1.0, "accelerometer velocity random walk", "mg/sqrt(Hz)",
                                    0.0, 100.0)
     gyro_bias_rw_deg_h_rt_h: float = _p(
         10.0, "gyro bias random walk (15-state filter only)", "deg/h/sqrt(h)", 0.0, 1.0e5)
@@ -106,16 +114,16 @@ class DetectorConfig:
 
 @dataclass
 class ZuptConfig:
-    sigma_mps: float = _p(0.01, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
+    sigma_mps: float = _p(0.05, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
                           1e-5, 10.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
-    zaru_sigma_deg_s: float = _p(0.1, "ZARU angular rate noise", "deg/s", 1e-6, 100.0)
+    zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)", "deg/s", 1e-6, 100.0)
 
 
 @dataclass
 class FilterConfig:
-    states: int = _p(9, "error states: 9 (attitude, velocity, position, as in the paper) or 15 "
+    states: int = _p(15, "error states: 9 (attitude, velocity, position, as in the paper) or 15 "
                      "(+ gyro and accelerometer biases)", "", 9, 15, read_only=True,
                      choices=(9, 15))
     gravity_m_s2: float = _p(0.0, "gravity magnitude; 0 = estimate from the initial rest",

@@ -100,6 +100,7 @@ class ZuptEkf:
         self._f_body_prev = (0.0, 0.0, 0.0)
         self._f_nav_prev = (0.0, 0.0, 0.0)
         self.last_nis = float("nan")
+        self.last_specific_force_nav_m_s2 = (0.0, 0.0, 0.0)  # f used by the last transition
 
     # -- views --------------------------------------------------------------------------------
     @property
@@ -155,6 +156,7 @@ class ZuptEkf:
         self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
         self.vel = [vx, vy, vz]
         c_bn = self.c_bn if self.n == 15 else None
+        self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = kalman.transition_matrix((fmx, fmy, fmz), c_bn, dt_s, self.n, out=self._phi)
         cov = phi @ self.cov @ phi.T
         cov += self._q_per_s * dt_s

@@ -1,0 +1,222 @@
+"""pipeline: the Navigator, the one streaming object behind the node and the bag tool.
+
+Specification:
+- `run` (arrays) and `push` (one sample) give the same numbers (1e-9), also across chunks;
+- outputs are NED, metres, origin at the alignment rest; a walk north goes +x;
+- noise-free walk with the true stance: horizontal drift < 0.1 % of distance at 400 Hz;
+- Monte-Carlo consistency: over 50 seeded noisy walks the normalised estimation error squared
+  (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
+- the 15-state filter estimates IMU biases that the 9-state one cannot;
+- bad samples (NaN/inf, time going backwards or repeating, saturation) are rejected and counted
+  and never change the state; a gap pauses navigation and re-aligns at the next rest.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from zupt_ros import Navigator, NavConfig
+from zupt_ros.sim import ImuNoise, simulate_walk
+
+# The paper's setting: 9 error states, ZUPT noise w = 0.01 m/s; a noisy MEMS-like IMU.
+PAPER = NavConfig().replace(**{"filter.states": 9, "zupt.sigma_mps": 0.01})
+NOISY = PAPER.replace(**{"imu.gyro_arw_deg_rt_h": 2.0, "imu.accel_vrw_mg_rt_hz": 0.5})
+
+
+def _noise(cfg):
+    return ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s)
+
+
+def _push_all(nav, walk, rows=None):
+    rows = range(len(walk.t_s)) if rows is None else rows
+    return [nav.push(walk.t_s[k], walk.gyro_rad_s[k], walk.accel_m_s2[k]) for k in rows]
+
+
+@pytest.mark.parametrize("kind", ["shoe", "adaptive"])
+def test_batch_and_streaming_agree(kind):
+    cfg = NOISY.replace(**{"detector.type": kind})
+    walk = simulate_walk(25, rate_hz=200.0, noise=_noise(cfg), path="loop", seed=5)
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    states = _push_all(Navigator(cfg, rate_hz=res_rate(walk)), walk)
+    assert np.abs(np.array([s.position_m for s in states]) - res.position).max() < 1e-9
+    assert np.abs(np.array([s.velocity_mps for s in states]) - res.velocity).max() < 1e-9
+    assert np.abs(np.array([s.position_covariance for s in states])
+                  - res.position_covariance).max() < 1e-12
+    assert np.array_equal(np.array([s.stance for s in states]), res.stance)
+    for name in ("sigma_par", "sigma_perp", "sigma_par_analytic", "sigma_perp_analytic"):
+        a = res.__dict__[name]
+        b = np.array([getattr(s, name + "_m") for s in states])
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        assert np.nanmax(np.abs(a - b)) < 1e-9, name
+    q = np.array([s.attitude_q_wxyz for s in states])
+    assert np.abs(q - res.attitude).max() < 1e-9
+
+
+def res_rate(walk):
+    return float(1.0 / np.median(np.diff(walk.t_s)))
+
+
+def test_run_in_chunks_equals_one_run():
+    walk = simulate_walk(20, rate_hz=100.0, noise=_noise(NOISY), seed=6)
+    whole = Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    nav = Navigator(NOISY)
+    cuts = [0, 7, 450, 1000, len(walk.t_s)]
+    parts = [nav.run(walk.t_s[a:b], walk.gyro_rad_s[a:b], walk.accel_m_s2[a:b])
+             for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    pos = np.concatenate([p.position for p in parts])
+    assert np.abs(pos - whole.position).max() < 1e-9
+    assert np.array_equal(np.concatenate([p.stance for p in parts]), whole.stance)
+
+
+def test_push_continues_a_run_seamlessly():
+    walk = simulate_walk(15, rate_hz=100.0, noise=_noise(NOISY), seed=7)
+    whole = Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    nav = Navigator(NOISY)
+    half = len(walk.t_s) // 2
+    nav.run(walk.t_s[:half], walk.gyro_rad_s[:half], walk.accel_m_s2[:half])
+    states = _push_all(nav, walk, range(half, len(walk.t_s)))
+    assert np.abs(np.array([s.position_m for s in states]) - whole.position[half:]).max() < 1e-9
+
+
+@pytest.mark.parametrize("path", ["straight", "loop"])
+def test_noise_free_walk_drifts_less_than_a_thousandth_of_distance(path):
+    walk = simulate_walk(60, rate_hz=400.0, path=path, mounting_rpy_rad=(0.1, -0.2, 0.0))
+    res = Navigator(PAPER).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    err = np.linalg.norm(res.position[:, :2] - walk.position_m[:, :2], axis=1)
+    assert err.max() < 1e-3 * walk.distance_m()
+    # NED: the straight walk heads north (+x), origin at the start
+    if path == "straight":
+        assert res.position[-1, 0] == pytest.approx(walk.position_m[-1, 0], abs=0.05)
+
+
+def test_detected_stance_also_navigates_a_noisy_loop():
+    walk = simulate_walk(60, rate_hz=200.0, path="loop", noise=_noise(NavConfig()), seed=9)
+    res = Navigator(NavConfig()).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    closure = np.linalg.norm(res.position[-1, :2] - res.position[0, :2])
+    assert closure < 0.01 * walk.distance_m()
+
+
+def test_horizontal_nees_is_chi_square_consistent_over_50_walks():
+    runs = 50
+    nees = []
+    for seed in range(runs):
+        walk = simulate_walk(30, rate_hz=100.0, noise=_noise(NOISY), seed=seed,
+                             mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
+        # the ZUPT pseudo-measurement noise is made real: the foot's stance velocity as seen
+        # by the ZUPT is white with sigma w, exactly what the filter assumes
+        zupt_noise = np.random.default_rng(1000 + seed).normal(
+            0.0, NOISY.zupt.sigma_mps, (len(walk.t_s), 3))
+        res = Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                                   stance=walk.stance, stance_velocity_mps=zupt_noise)
+        e = res.position[-1, :2] - walk.position_m[-1, :2]
+        nees.append(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * runs) / runs
+    assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
+
+
+def test_fifteen_states_estimate_biases():
+    cfg9 = NOISY
+    cfg15 = NOISY.replace(**{"filter.states": 15, "imu.gyro_bias_sigma_deg_h": 200.0,
+                             "imu.accel_bias_sigma_ug": 20000.0})
+    bias_g = (0.0, 0.0, math.radians(150.0 / 3600.0))
+    bias_a = (0.05, -0.05, 0.0)
+    noise = ImuNoise(NOISY.imu.arw_rad_per_sqrt_s, NOISY.imu.vrw_m_s_per_sqrt_s,
+                     gyro_bias_rad_s=bias_g, accel_bias_m_s2=bias_a)
+    walk = simulate_walk(60, rate_hz=100.0, noise=noise, seed=21)
+    nav15 = Navigator(cfg15)
+    res15 = nav15.run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    res9 = Navigator(cfg9).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    err15 = np.linalg.norm(res15.position[-1, :2] - walk.position_m[-1, :2])
+    err9 = np.linalg.norm(res9.position[-1, :2] - walk.position_m[-1, :2])
+    assert err15 < err9
+    # At rest a horizontal accelerometer bias looks like tilt; only the swing's pitching makes
+    # it (weakly) observable, so the estimate moves toward the truth without reaching it.
+    assert 0.0 < nav15.ekf.ba[0] < bias_a[0]
+    assert nav15.ekf.cov[12, 12] < cfg15.imu.accel_bias_sigma_m_s2**2
+
+
+def test_zaru_observes_the_gyro_bias():
+    """With ZARU the gyro bias is estimated to within 4 of the filter's own sigmas (400 Hz).
+
+    At 100 Hz the simulated heel-off's angular acceleration leaves a trapezoid-rule pitch error of
+    about 0.08 deg per stride, which the filter books as a pitch-axis gyro bias: a real
+    discretisation effect of low rates, so this check runs at 400 Hz where it is 16x smaller.
+    """
+    cfg = NOISY.replace(**{"filter.states": 15, "zupt.zaru": True, "zupt.zaru_sigma_deg_s": 0.67,
+                           "imu.gyro_bias_sigma_deg_h": 500.0})  # ZARU noise = gyro sample noise
+    bias_g = np.radians([0.1, -0.05, 0.08])
+    walk = simulate_walk(30, rate_hz=400.0, noise=ImuNoise(
+        NOISY.imu.arw_rad_per_sqrt_s, NOISY.imu.vrw_m_s_per_sqrt_s, gyro_bias_rad_s=bias_g),
+        seed=22)
+    nav = Navigator(cfg)
+    nav.run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    sigma = np.sqrt(np.diag(nav.ekf.cov)[9:12])
+    assert np.all(np.abs(np.array(nav.ekf.bg) - bias_g) < 4 * sigma)
+    assert np.all(sigma < np.radians(0.01))  # and that is a real measurement, not a wide prior
+
+
+def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
+    walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=8)
+    t, g, a = walk.t_s.copy(), walk.gyro_rad_s.copy(), walk.accel_m_s2.copy()
+    clean = Navigator(NOISY).run(t, g, a)
+    bad_t, bad_g, bad_a = list(t), list(g), list(a)
+    # insert bad rows after row 600: NaN, inf, a repeated stamp, a stamp from the past,
+    # a saturated gyro
+    inserts = [(t[600], [np.nan, 0, 0], a[600]), (t[600] + 0.001, g[600], [np.inf, 0, 0]),
+               (t[600], g[600], a[600]), (t[300], g[600], a[600]),
+               (t[600] + 0.002, [100.0, 0, 0], a[600])]
+    for i, (tt, gg, aa) in enumerate(inserts):
+        bad_t.insert(601 + i, tt)
+        bad_g.insert(601 + i, np.asarray(gg, float))
+        bad_a.insert(601 + i, np.asarray(aa, float))
+    nav = Navigator(NOISY)
+    res = nav.run(np.array(bad_t), np.array(bad_g), np.array(bad_a))
+    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2, "saturated": 1}
+    assert res.accepted.sum() == len(t)
+    assert np.abs(res.position[res.accepted] - clean.position).max() < 1e-9
+    # a rejected row repeats the last good state
+    assert np.array_equal(res.position[601], res.position[600])
+    assert np.isfinite(res.position).all()
+    # streaming: the same
+    nav2 = Navigator(NOISY, rate_hz=100.0)
+    for k in range(len(bad_t)):
+        s = nav2.push(bad_t[k], bad_g[k], bad_a[k])
+        if 601 <= k < 606:
+            assert not s.accepted and s.rejection is not None
+    assert nav2.rejections == nav.rejections
+
+
+def test_a_gap_pauses_navigation_and_realigns_keeping_position():
+    walk = simulate_walk(20, rate_hz=100.0, noise=_noise(NOISY), seed=10)
+    t = walk.t_s.copy()
+    # drop 0.5 s of samples in the middle of the walk
+    keep = (t < 10.0) | (t >= 10.5)
+    nav = Navigator(NOISY)
+    res = nav.run(t[keep], walk.gyro_rad_s[keep], walk.accel_m_s2[keep])
+    assert nav.gaps == 1
+    assert res.aligned[-1]
+    assert not res.aligned.all()  # paused until the next rest
+    before = res.position[np.flatnonzero(t[keep] < 10.0)[-1]]
+    after = res.position[np.flatnonzero(t[keep] >= 10.5)[0]]
+    assert np.array_equal(before, after)
+    assert np.isfinite(res.position).all()
+
+
+def test_clear_errors_for_misuse():
+    nav = Navigator(NavConfig())
+    with pytest.raises(ValueError, match="sample rate"):
+        nav.push(0.0, [0, 0, 0], [0, 0, -9.8])
+    with pytest.raises(ValueError, match="expected t"):
+        Navigator(NavConfig()).run(np.zeros(5), np.zeros((5, 3)), np.zeros((4, 3)))
+
+
+def test_before_alignment_outputs_are_the_origin_and_nan_sigmas():
+    walk = simulate_walk(5, rate_hz=100.0, seed=1)
+    res = Navigator(NavConfig()).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    first = np.argmax(res.aligned)
+    assert first > 0
+    assert np.all(res.position[:first] == 0.0)
+    assert np.isnan(res.sigma_par[:first]).all()
+    assert np.isfinite(res.sigma_par[first:]).all()
