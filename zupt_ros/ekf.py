@@ -73,6 +73,15 @@ def quaternion_to_dcm_tuple(q) -> np.ndarray:
     ])
 
 
+def _dcm_of(q):
+    w, x, y, z = q
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = (x * x, y * y, z * z, x * y, x * z, y * z, w * x,
+                                          w * y, w * z)
+    return np.array(((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
+                     (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
+                     (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))))
+
+
 class ZuptEkf:
     """The filter core: knows samples, time steps and pseudo-measurements; no ROS, no I/O."""
 
@@ -88,6 +97,7 @@ class ZuptEkf:
             arw_rad_per_sqrt_s, vrw_m_s_per_sqrt_s, n_states, gyro_bias_rw_rad_s_per_sqrt_s,
             accel_bias_rw_m_s2_per_sqrt_s)
         self._q_per_s = np.diag(self._q_rate)
+        self._q_dt, self._q_step = None, None  # Q of the last step length
         self._phi = np.eye(n_states)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.vel = [0.0, 0.0, 0.0]
@@ -155,11 +165,13 @@ class ZuptEkf:
         vx, vy, vz = v[0] + fmx * dt_s, v[1] + fmy * dt_s, v[2] + (fmz + self.gravity_m_s2) * dt_s
         self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
         self.vel = [vx, vy, vz]
-        c_bn = self.c_bn if self.n == 15 else None
+        c_bn = _dcm_of(self.q) if self.n == 15 else None
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = kalman.transition_matrix((fmx, fmy, fmz), c_bn, dt_s, self.n, out=self._phi)
         cov = phi @ self.cov @ phi.T
-        cov += self._q_per_s * dt_s
+        if dt_s != self._q_dt:
+            self._q_dt, self._q_step = dt_s, self._q_per_s * dt_s
+        cov += self._q_step
         self.cov = cov
         self._w_prev = (wx, wy, wz)
         self._f_body_prev = (fbx, fby, fbz)

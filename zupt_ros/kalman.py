@@ -48,8 +48,8 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
     out[6, 3] = out[7, 4] = out[8, 5] = dt_s
     if n_states == 15:
         c_dt = np.asarray(c_bn) * (-dt_s)
-        out[ATTITUDE, GYRO_BIAS] = c_dt
-        out[VELOCITY, ACCEL_BIAS] = c_dt
+        out[0:3, 9:12] = c_dt
+        out[3:6, 12:15] = c_dt
     return out
 
 
@@ -109,18 +109,21 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     # S^-1 by the adjugate (S is symmetric positive definite: R > 0).
     co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
     inv_det = 1.0 / (a * co_a + b * co_b + c * co_c)
-    s_inv = np.array([[co_a, c * h - b * i, b * f - c * e],
-                      [co_b, a * i - c * g, c * d - a * f],
-                      [co_c, b * g - a * h, a * e - b * d]]) * inv_det
-    k = p[:, 3:6] @ s_inv
-    y = np.asarray(innovation_mps, dtype=float)
-    dx = k @ y
-    i_kh = _identity(n)
-    i_kh[:, 3:6] -= k
-    p_new = i_kh @ p @ i_kh.T + (variance_m2_s2 * k) @ k.T
+    s00, s01, s02 = co_a * inv_det, (c * h - b * i) * inv_det, (b * f - c * e) * inv_det
+    s10, s11, s12 = co_b * inv_det, (a * i - c * g) * inv_det, (c * d - a * f) * inv_det
+    s20, s21, s22 = co_c * inv_det, (b * g - a * h) * inv_det, (a * e - b * d) * inv_det
+    k = p[:, 3:6] @ np.array(((s00, s01, s02), (s10, s11, s12), (s20, s21, s22)))
+    y0, y1, y2 = innovation_mps
+    dx = k @ np.array((y0, y1, y2))
+    # Joseph form (I - KH) P (I - KH)^T + K R K^T, expanded with H = [0 I 0]:
+    # (I - KH) P = P - K P[3:6, :];  M (I - KH)^T = M - M[:, 3:6] K^T
+    m = p - k @ p[3:6, :]
+    p_new = m - m[:, 3:6] @ k.T
+    p_new += (variance_m2_s2 * k) @ k.T
     p_new += p_new.T
     p_new *= 0.5
-    nis = float(y @ s_inv @ y)
+    nis = (y0 * (s00 * y0 + s01 * y1 + s02 * y2) + y1 * (s10 * y0 + s11 * y1 + s12 * y2)
+           + y2 * (s20 * y0 + s21 * y1 + s22 * y2))
     return dx, p_new, nis
 
 

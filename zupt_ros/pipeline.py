@@ -202,9 +202,7 @@ class Navigator:
         out_vel = np.empty((n, 3))
         out_q = np.empty((n, 4))
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
-        out_pcov = np.empty((n, 3, 3))
-        out_vcov = np.empty((n, 3, 3))
-        out_acov = np.empty((n, 3, 3))
+        out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
         out_aligned = np.zeros(n, dtype=bool)
         out_stance = np.zeros(n, dtype=bool)
         out_gait = np.zeros(n, dtype=np.int64)
@@ -225,9 +223,7 @@ class Navigator:
             out_vel[k] = ekf.vel if aligned else _ZERO3
             out_q[k] = ekf.q
             cov = ekf.cov
-            out_pcov[k] = cov[6:9, 6:9]
-            out_vcov[k] = cov[3:6, 3:6]
-            out_acov[k] = cov[0:3, 0:3]
+            out_cov9[k] = cov[:9, :9]
             if out_cov is not None:
                 out_cov[k] = cov
             out_aligned[k] = aligned
@@ -238,11 +234,12 @@ class Navigator:
             out_gait[k] = version
             if version not in snapshots:
                 snapshots[version] = gait.snapshot()
+        out_pcov = out_cov9[:, 6:9, 6:9]
         sig = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
-            position_covariance=out_pcov, velocity_covariance=out_vcov,
-            attitude_covariance=out_acov, stance=out_stance, aligned=out_aligned, accepted=ok,
+            position_covariance=out_pcov, velocity_covariance=out_cov9[:, 3:6, 3:6],
+            attitude_covariance=out_cov9[:, 0:3, 0:3], stance=out_stance, aligned=out_aligned, accepted=ok,
             sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
             sigma_perp_analytic=sig[3],
             rejections=dict(self.rejections))
