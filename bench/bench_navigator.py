@@ -9,7 +9,7 @@ import argparse
 import statistics
 import time
 
-from zupt_ros import Navigator, NavConfig
+from zupt_ros import NavConfig, Navigator
 from zupt_ros.sim import ImuNoise, simulate_walk
 
 

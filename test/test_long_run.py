@@ -7,7 +7,7 @@ import resource
 
 import numpy as np
 
-from zupt_ros import Navigator, NavConfig
+from zupt_ros import NavConfig, Navigator
 from zupt_ros.sim import ImuNoise, simulate_walk
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from zupt_ros import Navigator, NavConfig
+from zupt_ros import NavConfig, Navigator
 from zupt_ros.sim import ImuNoise, simulate_walk
 
 # The paper's setting: 9 error states, ZUPT noise w = 0.01 m/s; a noisy MEMS-like IMU.

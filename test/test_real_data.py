@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from zupt_ros import Navigator, NavConfig
+from zupt_ros import NavConfig, Navigator
 from zupt_ros.datasets import load_preset
 
 

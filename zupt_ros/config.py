@@ -118,7 +118,8 @@ class ZuptConfig:
                           1e-5, 10.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
-    zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)", "deg/s", 1e-6, 100.0)
+    zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)",
+                                 "deg/s", 1e-6, 100.0)
 
 
 @dataclass

@@ -101,7 +101,6 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     (and a closed-form 3x3 inverse) so one update costs a few small products.
     Returns (dx, P_posterior, nis).
     """
-    n = p.shape[0]
     (a, b, c), (d, e, f), (g, h, i) = p[3:6, 3:6].tolist()
     a += variance_m2_s2
     e += variance_m2_s2

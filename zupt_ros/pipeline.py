@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import analytic_bridge
+from . import analytic, analytic_bridge
 from .config import NavConfig
 from .detectors import StreamingDetector, detect_batch
 from .ekf import ZuptEkf
@@ -118,6 +118,8 @@ class Navigator:
         self._last_state = None
         self._stance = False
         self.gravity_m_s2 = c.filter.gravity_m_s2 or float("nan")
+        self._gait_version_seen = 0
+        self._gait_rate_hz = float("nan")  # sample rate when the gait estimate last changed
 
     # -- public API ---------------------------------------------------------------------------
     @property
@@ -158,6 +160,8 @@ class Navigator:
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
         self._step(t, gyro.tolist(), accel.tolist(), decision, stance_velocity_mps)
+        if self.gait.version != self._gait_version_seen:
+            self._note_gait(self._accepted, t)
         return self._state(t)
 
     def run(self, t_s, gyro_rad_s, accel_m_s2, stance=None, stance_velocity_mps=None,
@@ -213,10 +217,13 @@ class Navigator:
         t_list, gyro_list, accel_list = t.tolist(), gyro.tolist(), accel.tolist()
         ok_list, decision_list = ok.tolist(), decisions.tolist()
         svel_list = None if svel is None else svel.tolist()
+        accepted_list = (self._accepted - int(ok.sum()) + np.cumsum(ok)).tolist()
         for k in range(n):
             if ok_list[k]:
                 self._step(t_list[k], gyro_list[k], accel_list[k], decision_list[k],
                            None if svel_list is None else svel_list[k])
+                if gait.version != self._gait_version_seen:
+                    self._note_gait(accepted_list[k], t_list[k])
             ekf = self.ekf
             aligned = self._aligned
             out_pos[k] = ekf.pos if aligned else self._position_keep
@@ -233,13 +240,14 @@ class Navigator:
             version = gait.version
             out_gait[k] = version
             if version not in snapshots:
-                snapshots[version] = gait.snapshot()
+                snapshots[version] = self._gait_tuple()
         out_pcov = out_cov9[:, 6:9, 6:9]
         sig = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
             position_covariance=out_pcov, velocity_covariance=out_cov9[:, 3:6, 3:6],
-            attitude_covariance=out_cov9[:, 0:3, 0:3], stance=out_stance, aligned=out_aligned, accepted=ok,
+            attitude_covariance=out_cov9[:, 0:3, 0:3], stance=out_stance, aligned=out_aligned,
+            accepted=ok,
             sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
             sigma_perp_analytic=sig[3],
             rejections=dict(self.rejections))
@@ -387,6 +395,29 @@ class Navigator:
             self._nav_start_t = t
         self._align_reset()
 
+    def _note_gait(self, accepted: int, t: float) -> None:
+        """Record the sample rate (as `rate_hz` gives it at this sample) with a new gait."""
+        self._gait_version_seen = self.gait.version
+        span = t - self._t_first
+        self._gait_rate_hz = ((accepted - 1) / span if accepted >= 2 and span > 0
+                              else (self._rate_hint or math.nan))
+
+    def _analytic(self, time_s, gait_tuple):
+        """Eqs. (11)/(12) (`analytic.analytic_bounds`) for a gait snapshot; NaN if not known."""
+        stride, stance, speed, _, _, rate = gait_tuple
+        if not (stride > stance > 0 and speed >= 0 and rate > 0):
+            return math.nan, math.nan
+        c = self.cfg
+        b = analytic.analytic_bounds(
+            time_s, stride_period_s=stride, stance_s=stance, rate_hz=rate,
+            zupt_sigma_mps=c.zupt.sigma_mps, arw_rad_per_sqrt_s=c.imu.arw_rad_per_sqrt_s,
+            mean_speed_mps=speed,
+            initial_heading_sigma_rad=math.radians(c.alignment.initial_heading_sigma_deg))
+        return b.sigma_parallel_m, b.sigma_perpendicular_m
+
+    def _gait_tuple(self):
+        return (*self.gait.snapshot(), self._gait_rate_hz)
+
     def _sigmas(self, t):
         """(filter sigma_par, sigma_perp, analytic sigma_par, sigma_perp) at time t."""
         if not self._aligned:
@@ -395,35 +426,27 @@ class Navigator:
         g = self.gait
         par, perp = analytic_bridge.directional_sigmas(c[6, 6], c[6, 7], c[7, 7],
                                                        *g.direction_ne)
-        a_par, a_perp = analytic_bridge.analytic_sigmas(
-            t - self._nav_start_t, g.stride_period_s, g.stance_s, self.rate_hz,
-            self.cfg.zupt.sigma_mps, self.cfg.imu.arw_rad_per_sqrt_s, g.mean_speed_mps)
+        a_par, a_perp = self._analytic(max(t - self._nav_start_t, 0.0), self._gait_tuple())
         return (float(par), float(perp), float(a_par), float(a_perp))
 
     def _sigmas_batch(self, t, ok, pcov, nav_start_t, gait_version, snapshots):
-        """`_sigmas` for every sample of a `run` call, vectorised."""
+        """`_sigmas` for every sample of a `run` call, vectorised per gait estimate."""
         versions = np.array(sorted(snapshots))
         table = np.array([snapshots[v] for v in versions.tolist()])
-        g = table[np.searchsorted(versions, gait_version)]
+        row = np.searchsorted(versions, gait_version)
+        g = table[row]
         par, perp = analytic_bridge.directional_sigmas(pcov[:, 0, 0], pcov[:, 0, 1],
                                                        pcov[:, 1, 1], g[:, 3], g[:, 4])
-        # The rate estimate as `rate_hz` gives it sample by sample.
-        accepted = self._accepted - int(ok.sum()) + np.cumsum(ok)
-        t_last = np.maximum.accumulate(np.where(ok, t, -np.inf))
-        prior_last = self._t_last_before_run
-        if prior_last is not None:
-            t_last = np.maximum(t_last, prior_last)
-        t_first = self._t_first if self._t_first is not None else np.nan
-        with np.errstate(invalid="ignore", divide="ignore"):
-            span = t_last - t_first
-            rate = np.where((accepted >= 2) & (span > 0), (accepted - 1) / span,
-                            self._rate_hint or np.nan)
-            a_par, a_perp = analytic_bridge.analytic_sigmas(
-                t - nav_start_t, g[:, 0], g[:, 1], rate, self.cfg.zupt.sigma_mps,
-                self.cfg.imu.arw_rad_per_sqrt_s, g[:, 2])
-        nan = np.isnan(nav_start_t)
-        for arr in (par, perp, a_par, a_perp):
-            arr[nan] = np.nan
+        a_par = np.full(t.shape[0], np.nan)
+        a_perp = np.full(t.shape[0], np.nan)
+        aligned = ~np.isnan(nav_start_t)
+        for i, v in enumerate(versions.tolist()):
+            idx = np.flatnonzero((row == i) & aligned)
+            if idx.size:
+                tt = np.maximum(t[idx] - nav_start_t[idx], 0.0)
+                a_par[idx], a_perp[idx] = self._analytic(tt, snapshots[v])
+        par[~aligned] = np.nan
+        perp[~aligned] = np.nan
         return par, perp, a_par, a_perp
 
     def _state(self, t) -> NavState:

@@ -217,7 +217,8 @@ def simulate_walk(
     pos[:, :2] = xy[0]
     yaw[:] = headings[0]
     rel = t - walk_start
-    cycle = np.floor(rel / gait.stride_period_s).astype(int)
+    # (the tiny offset keeps sample times that fall exactly on a cycle boundary in one cycle)
+    cycle = np.floor(rel / gait.stride_period_s + 1e-9).astype(int)
     phase = rel - cycle * gait.stride_period_s
     for k in range(n_strides):
         in_cycle = cycle == k

@@ -1,0 +1,460 @@
+"""Specification of `zupt_ros.replay`: a bag in, trajectory.csv + summary.json + an output bag +
+report.png out, with the numbers of `Navigator.run` on the same samples.
+
+The main fixture replays the shipped sample bag (data/xio_short_walk/bag: the x-io short walk, a
+closed loop of about 23 m) once. Reference values come from the navigator run directly on
+`bagio.read_imu_bag` of the same bag, and the ENU conversions from `zupt_ros.frames`.
+"""
+
+import csv
+import io
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from zupt_ros import bagio, frames, replay
+from zupt_ros.pipeline import Navigator
+from zupt_ros.so3 import quaternion_to_dcm
+
+SAMPLE_BAG = 'data/xio_short_walk/bag'
+
+
+def _chunked_run(rec, chunk):
+    """`Navigator.run` over the recording in chunks, results joined (full covariance kept)."""
+    nav = Navigator()
+    parts, biases = [], []
+    for a in range(0, len(rec), chunk):
+        parts.append(nav.run(rec.t_s[a:a + chunk], rec.gyro_rad_s[a:a + chunk],
+                             rec.accel_m_s2[a:a + chunk], keep_full_covariance=True))
+        biases += [list(nav.ekf.bg)] * len(parts[-1].t_s)
+    joined = {name: np.concatenate([getattr(p, name) for p in parts])
+              for name in ('t_s', 'position', 'velocity', 'attitude', 'position_covariance',
+                           'covariance', 'stance', 'aligned', 'sigma_par', 'sigma_perp',
+                           'sigma_par_analytic', 'sigma_perp_analytic')}
+    joined['rejections'] = parts[-1].rejections
+    joined['gyro_bias_at_chunk_end'] = np.array(biases)
+    return nav, SimpleNamespace(**joined)
+
+
+@pytest.fixture(scope='module')
+def sample(repo_root, tmp_path_factory):
+    """The sample bag replayed with default settings (arrays kept); as references, the navigator
+    on `read_imu_bag` of the same bag fed the same chunks (``ref``), and in one batch."""
+    out = tmp_path_factory.mktemp('replay_sample')
+    bag = repo_root / SAMPLE_BAG
+    result = replay.replay_bag(bag, out, keep_arrays=True)
+    rec = bagio.read_imu_bag(bag)
+    nav, ref = _chunked_run(rec, replay.DEFAULT_CHUNK_SAMPLES)
+    batch = Navigator().run(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
+    return {'out': out, 'result': result, 'rec': rec, 'ref': ref, 'nav': nav, 'bag': bag,
+            'batch': batch}
+
+
+def _read_csv(path):
+    with open(path, newline='') as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+def _messages(bag_dir):
+    out = {}
+    with AnyReader([bag_dir], default_typestore=bagio.ros2_typestore()) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for conn, t_ns, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t_ns, reader.deserialize(raw, conn.msgtype)))
+    return types, out
+
+
+# -- the sample walk --------------------------------------------------------------------------
+
+
+def test_sample_walk_closes_its_loop(sample):
+    """Default config on the x-io short walk: the foot ends within 6 cm (horizontally) of where
+    it started, after about 23 m in 17 strides (target of the accuracy evaluation)."""
+    s = sample['result'].summary
+    closure = s['loop_closure_m']
+    assert closure['horizontal'] < 0.06
+    assert closure['3d'] >= closure['horizontal']
+    assert 15.0 < s['distance_m'] < 35.0 and s['strides'] >= 12
+    assert closure['horizontal_percent_of_distance'] == pytest.approx(
+        100 * closure['horizontal'] / s['distance_m'])
+
+
+def test_trajectory_csv_layout(sample):
+    """trajectory.csv: the exact header, one row per IMU message, t = the header stamp printed
+    exactly from the integer nanoseconds, all fields numeric (nan before alignment)."""
+    header, rows = _read_csv(sample['out'] / 'trajectory.csv')
+    assert ','.join(header) == (
+        't,x,y,z,qx,qy,qz,qw,vx,vy,vz,stance,sigma_par,sigma_perp,sigma_par_analytic,'
+        'sigma_perp_analytic,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz')
+    assert tuple(header) == replay.TRAJECTORY_COLUMNS
+    rec = sample['rec']
+    assert len(rows) == len(rec) == sample['result'].summary['samples']
+    stamps = rec.notes['stamp_ns']
+    for k in (0, 1, 777, len(rows) - 1):
+        sec, frac = rows[k][0].split('.')
+        assert int(sec) * 10**9 + int(frac) == stamps[k] and len(frac) == 9
+    values = np.array(rows, dtype=float)
+    assert set(np.unique(values[:, 11])) == {0.0, 1.0}
+    assert np.isfinite(values[:, 1:12]).all()
+
+
+def test_csv_is_the_navigator_in_enu(sample):
+    """The CSV equals `Navigator.run` on the same samples converted to ENU, to the printed
+    precision: x = east, y = north, z = up; quaternion of the
+    sensor in ENU (frames.c_bn_to_enu_quaternion_xyzw); velocity; stance; all four sigmas; the
+    position covariance R P R^T."""
+    _, rows = _read_csv(sample['out'] / 'trajectory.csv')
+    v = np.array(rows, dtype=float)
+    ref = sample['ref']
+    pos = ref.position
+    np.testing.assert_allclose(v[:, 1:4], np.column_stack([pos[:, 1], pos[:, 0], -pos[:, 2]]),
+                               atol=1e-6)
+    vel = ref.velocity
+    np.testing.assert_allclose(v[:, 8:11], np.column_stack([vel[:, 1], vel[:, 0], -vel[:, 2]]),
+                               atol=1e-6)
+    picks = np.linspace(0, len(ref.t_s) - 1, 60).astype(int)
+    for k in picks:
+        q = frames.c_bn_to_enu_quaternion_xyzw(quaternion_to_dcm(ref.attitude[k]))
+        np.testing.assert_allclose(v[k, 4:8], q, atol=2e-9)
+        cov = frames.ned_to_enu_covariance(ref.position_covariance[k])
+        np.testing.assert_allclose(v[k, 16:22], cov[np.triu_indices(3)], atol=1e-11)
+    np.testing.assert_array_equal(v[:, 11].astype(bool), ref.stance)
+    for col, name in zip(range(12, 16), ('sigma_par', 'sigma_perp', 'sigma_par_analytic',
+                                         'sigma_perp_analytic'), strict=True):
+        expected = getattr(ref, name)
+        np.testing.assert_array_equal(np.isnan(v[:, col]), np.isnan(expected))
+        ok = ~np.isnan(expected)
+        np.testing.assert_allclose(v[ok, col], expected[ok], atol=6e-10, rtol=0)
+
+
+def test_chunked_replay_equals_batch_navigator(sample):
+    """The replay feeds the navigator in chunks; its per-sample arrays equal one
+    `Navigator.run` over all samples (positions to 1e-6 m, identical stance and alignment)."""
+    arrays = sample['result'].arrays
+    ref = sample['batch']
+    np.testing.assert_array_equal(arrays['t_s'], ref.t_s)
+    np.testing.assert_array_equal(arrays['stance'], ref.stance)
+    np.testing.assert_array_equal(arrays['aligned'], ref.aligned)
+    np.testing.assert_allclose(arrays['position'], ref.position, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(arrays['position_covariance'], ref.position_covariance,
+                               atol=1e-10, rtol=1e-6)
+
+
+def test_summary_json(sample):
+    """summary.json is strict JSON (no NaN) holding every key of SUMMARY_KEYS, consistent with
+    the navigator: samples, duration, rate, gait, strides, final position (ENU), final sigmas
+    (filter, analytic, exact predictor), loop closure, throughput, rejections."""
+    text = (sample['out'] / 'summary.json').read_text()
+
+    def no_constants(name):
+        raise AssertionError(f'non-standard JSON constant {name}')
+
+    s = json.loads(text, parse_constant=no_constants)
+    assert set(replay.SUMMARY_KEYS) <= set(s)
+    rec, nav = sample['rec'], sample['nav']
+    assert s['samples'] == 16334 and s['duration_s'] == pytest.approx(rec.duration_s, abs=1e-9)
+    assert s['rate_hz'] == pytest.approx(nav.rate_hz, rel=1e-12)
+    assert s['strides'] == nav.gait.strides
+    assert s['distance_m'] == pytest.approx(nav.gait.distance_m)
+    assert s['stance_fraction'] == pytest.approx(nav.gait.stance_fraction)
+    for key in ('stride_period_s', 'stance_s', 'stride_length_m', 'mean_speed_mps'):
+        assert s['gait'][key] == pytest.approx(getattr(nav.gait, key))
+    end = sample['ref'].position[-1]
+    np.testing.assert_allclose(s['final_position_m'], [end[1], end[0], -end[2]], atol=1e-6)
+    assert s['loop_closure_m']['horizontal'] == pytest.approx(math.hypot(end[0], end[1]),
+                                                              abs=1e-6)
+    assert s['loop_closure_m']['3d'] == pytest.approx(float(np.linalg.norm(end)), abs=1e-6)
+    sig = s['final_sigma_m']
+    ref = sample['ref']
+    assert sig['filter']['par'] == pytest.approx(ref.sigma_par[-1], rel=1e-6)
+    assert sig['analytic']['perp'] == pytest.approx(ref.sigma_perp_analytic[-1], rel=1e-6)
+    assert s['exact_predictor'] == 'ok'
+    assert 0 < sig['exact_predictor']['par'] and 0 < sig['exact_predictor']['perp']
+    assert s['final_sigma_ratio_filter_to_analytic']['par'] == pytest.approx(
+        sig['filter']['par'] / sig['analytic']['par'])
+    assert s['rejections'] == ref.rejections and s['samples_per_s'] > 0
+    assert s['frame_id'] == 'imu_link' and s['topic'] == '/imu/data_raw'
+    assert s['config']['node.publish_rate_hz'] == 50.0
+
+
+def test_report_png(sample):
+    """report.png is written (a PNG image)."""
+    data = (sample['out'] / 'report.png').read_bytes()
+    assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 20_000
+
+
+# -- the output bag ---------------------------------------------------------------------------
+
+
+def test_output_bag_topics_and_rates(sample):
+    """output_bag/ is a ROS 2 mcap bag rosbags reads, with the node's four topics and types.
+    Pose and odometry: once aligned, on the first sample of each 20 ms tick (50 Hz); analytic
+    pose once the gait is known; stance at every tick and at every change of the flag."""
+    bag_dir = sample['out'] / replay.OUTPUT_BAG_NAME
+    assert (bag_dir / 'metadata.yaml').is_file() and list(bag_dir.glob('*.mcap'))
+    types, msgs = _messages(bag_dir)
+    assert types == replay.OUTPUT_TOPICS
+    counts = sample['result'].summary['output_messages']
+    assert {k: len(v) for k, v in msgs.items()} == counts
+    ref = sample['ref']
+    stamps = sample['rec'].notes['stamp_ns']
+    aligned_s = (stamps[-1] - stamps[np.argmax(ref.aligned)]) / 1e9
+    assert abs(counts['/zupt_node/pose'] - 50 * aligned_s) <= 2
+    assert counts['/zupt_node/odom'] == counts['/zupt_node/pose']
+    known_s = (stamps[-1] - stamps[np.argmax(np.isfinite(ref.sigma_par_analytic))]) / 1e9
+    assert abs(counts['/zupt_node/analytic_pose'] - 50 * known_s) <= 2
+    changes = int(np.count_nonzero(ref.stance[1:] != ref.stance[:-1])) + int(ref.stance[0])
+    duration_s = (stamps[-1] - stamps[0]) / 1e9
+    assert 50 * duration_s <= counts['/zupt_node/stance'] <= 50 * duration_s + changes + 1
+    pose_t = np.array([t for t, _ in msgs['/zupt_node/pose']])
+    longest_step_ns = np.diff(stamps).max()  # the x-io stamps have a few longer steps
+    assert np.all(np.diff(pose_t) > 0) and np.diff(pose_t).max() <= 20e6 + longest_step_ns
+
+
+def test_output_bag_messages_match_the_navigator(sample):
+    """Every output message is stamped with the IMU sample that produced it and carries the
+    navigator's state there in ENU: pose and its 6x6 covariance (frames.pose_covariance_enu of
+    the full error-state covariance, cross terms included); odometry in 'odom' with the twist in
+    the sensor frame 'imu_link' (frames.body_velocity, frames.twist_covariance_body; angular rate
+    = gyro less the filter's bias estimate at the end of the chunk); the analytic
+    pose's horizontal covariance has eigenvalues eq. (11)^2 and eq. (12)^2; stance equals the
+    detector flag."""
+    _, msgs = _messages(sample['out'] / replay.OUTPUT_BAG_NAME)
+    ref = sample['ref']
+    index = {int(s): k for k, s in enumerate(sample['rec'].notes['stamp_ns'])}
+    poses = msgs['/zupt_node/pose']
+    for t_ns, msg in poses[:: max(1, len(poses) // 40)]:
+        k = index[t_ns]
+        stamp = msg.header.stamp
+        assert stamp.sec * 10**9 + stamp.nanosec == t_ns and msg.header.frame_id == 'odom'
+        p = msg.pose.pose.position
+        np.testing.assert_allclose([p.x, p.y, p.z], frames.ned_to_enu_vector(ref.position[k]),
+                                   atol=1e-12)
+        o = msg.pose.pose.orientation
+        c_bn = quaternion_to_dcm(ref.attitude[k])
+        np.testing.assert_allclose([o.x, o.y, o.z, o.w],
+                                   frames.c_bn_to_enu_quaternion_xyzw(c_bn), atol=1e-12)
+        np.testing.assert_allclose(msg.pose.covariance.reshape(6, 6),
+                                   frames.pose_covariance_enu(ref.covariance[k]),
+                                   rtol=1e-12, atol=1e-20)
+    first = sample['rec'].t_s[:replay.DEFAULT_CHUNK_SAMPLES]  # rate: median step of chunk 1
+    gyro_var = Navigator().cfg.imu.arw_rad_per_sqrt_s**2 / np.median(np.diff(first))
+    odoms = msgs['/zupt_node/odom']
+    for t_ns, msg in odoms[:: max(1, len(odoms) // 40)]:
+        k = index[t_ns]
+        assert msg.child_frame_id == 'imu_link'
+        c_bn = quaternion_to_dcm(ref.attitude[k])
+        lin = msg.twist.twist.linear
+        np.testing.assert_allclose([lin.x, lin.y, lin.z],
+                                   frames.body_velocity(c_bn, ref.velocity[k]), atol=1e-12)
+        ang = msg.twist.twist.angular
+        np.testing.assert_allclose([ang.x, ang.y, ang.z], sample['rec'].gyro_rad_s[k]
+                                   - ref.gyro_bias_at_chunk_end[k], atol=1e-15)
+        np.testing.assert_allclose(
+            msg.twist.covariance.reshape(6, 6),
+            frames.twist_covariance_body(ref.covariance[k], c_bn, ref.velocity[k], gyro_var),
+            rtol=1e-12, atol=1e-20)
+    for t_ns, msg in msgs['/zupt_node/analytic_pose'][::25]:
+        k = index[t_ns]
+        eig = np.linalg.eigvalsh(msg.pose.covariance.reshape(6, 6)[:2, :2])
+        expected = sorted([ref.sigma_par_analytic[k] ** 2, ref.sigma_perp_analytic[k] ** 2])
+        np.testing.assert_allclose(eig, expected, rtol=1e-9)
+    for t_ns, msg in msgs['/zupt_node/stance']:
+        assert msg.data == bool(ref.stance[index[t_ns]])
+
+
+def test_walking_direction_follows_the_navigator(sample, repo_root):
+    """The analytic pose needs the walking direction per sample; the replay reconstructs it and
+    it equals `NavState.walking_direction_ne` of a sample-by-sample (`push`) run."""
+    rec = sample['rec']
+    nav = Navigator(rate_hz=1.0 / np.median(np.diff(rec.t_s)))  # as `run` infers it
+    got = sample['result'].arrays['direction_ne']
+    picks = set(np.linspace(0, len(rec) - 1, 400).astype(int).tolist())
+    for k in range(len(rec)):
+        state = nav.push(rec.t_s[k], rec.gyro_rad_s[k], rec.accel_m_s2[k])
+        if k in picks:
+            np.testing.assert_allclose(got[k], state.walking_direction_ne, atol=1e-6)
+    assert nav.gait.strides == sample['nav'].gait.strides
+
+
+def test_chunk_size_does_not_change_the_output(sample, tmp_path):
+    """A small chunk size (many `Navigator.run` calls) gives the same rows to the printed
+    precision and the same output messages at the same stamps."""
+    out = tmp_path / 'small_chunks'
+    out.mkdir()
+    res = replay.replay_bag(sample['bag'], out, chunk_samples=1000, write_report=False,
+                            exact_predictor=False)
+    _, a = _read_csv(out / 'trajectory.csv')
+    _, b = _read_csv(sample['out'] / 'trajectory.csv')
+    np.testing.assert_allclose(np.array(a, float), np.array(b, float), atol=2e-6, rtol=0)
+    assert res.summary['output_messages'] == sample['result'].summary['output_messages']
+    _, msgs_a = _messages(out / replay.OUTPUT_BAG_NAME)
+    _, msgs_b = _messages(sample['out'] / replay.OUTPUT_BAG_NAME)
+    for topic in replay.OUTPUT_TOPICS:
+        assert [t for t, _ in msgs_a[topic]] == [t for t, _ in msgs_b[topic]]
+    assert res.summary['exact_predictor'] == 'disabled'
+    assert not (out / 'report.png').exists()
+
+
+# -- building blocks --------------------------------------------------------------------------
+
+
+def test_cdr_encoders_equal_the_rosbags_serializer():
+    """The numpy CDR encoders give byte for byte what rosbags' serializer makes of the bagio
+    builders' messages, for frame ids of every alignment case and large / negative stamps."""
+    rng = np.random.default_rng(7)
+    ts = bagio.ros2_typestore()
+    for frame, child in (('odom', 'imu_link'), ('', 'b'), ('ab', ''), ('map123', 'xyz_45678'),
+                         ('w' * 13, 'c' * 6)):
+        n = 5
+        stamps = np.array([0, 1, 999_999_999, 1_700_000_000_123_456_789, 2**31 * 10**9 - 1])
+        pos, quat = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+        cov, lin, ang = rng.normal(size=(n, 36)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+        tw = rng.normal(size=(n, 36))
+        poses = replay.encode_pose_with_covariance_cdr(stamps, frame, pos, quat, cov)
+        odoms = replay.encode_odometry_cdr(stamps, frame, child, pos, quat, cov, lin, ang, tw)
+        for k in range(n):
+            msg = bagio.make_pose_with_covariance_stamped(int(stamps[k]), frame, pos[k], quat[k],
+                                                          cov[k])
+            assert poses[k] == bytes(ts.serialize_cdr(msg, replay.POSE_MSGTYPE))
+            msg = bagio.make_odometry(int(stamps[k]), frame, child, pos[k], quat[k], cov[k],
+                                      lin[k], ang[k], tw[k])
+            assert odoms[k] == bytes(ts.serialize_cdr(msg, replay.ODOM_MSGTYPE))
+    for value in (True, False):
+        assert replay.encode_bool_cdr([value])[0] == bytes(
+            ts.serialize_cdr(bagio.make_bool(value), replay.BOOL_MSGTYPE))
+
+
+def _csv_text(fields):
+    return replay.format_csv_rows(fields).decode()
+
+
+def test_fixed_point_formatter_equals_python_formatting():
+    """The vectorised CSV formatter prints what Python's '%.{d}f' prints, for random values of
+    every magnitude and sign, zero, values that round up to the next power of ten, huge values
+    (slow path), nan and +-inf."""
+    rng = np.random.default_rng(3)
+    values = np.concatenate([
+        rng.normal(size=2000) * 10.0 ** rng.integers(-12, 9, size=2000),
+        [0.0, -0.0, 1.0, -1.0, 9.9999999996, -9.9999995, 0.5e-6, 123456789.25, 1e13, -3e15],
+        [np.nan, np.inf, -np.inf],
+    ])
+    for decimals in (0, 6, 9, 12):
+        text = _csv_text([replay._fixed_field(values, decimals)]).splitlines()
+        expected = [f'{v:.{decimals}f}' for v in values.tolist()]
+        expected = [e[1:] if e.startswith('-') and float(e) == 0 else e for e in expected]
+        assert text == expected
+
+
+def test_stamp_and_row_assembly():
+    """Stamps print exactly from integer ns (epoch-sized too); fields join with commas, one
+    newline per row."""
+    stamps = np.array([0, 5, 1_700_000_000_123_456_789, 41_618_029_590])
+    text = _csv_text([replay._stamp_field(stamps), replay._fixed_field(np.arange(4.0), 1)])
+    assert text == ('0.000000000,0.0\n0.000000005,1.0\n1700000000.123456789,2.0\n'
+                    '41.618029590,3.0\n')
+
+
+def test_vectorised_frames_equal_zupt_ros_frames():
+    """The batch NED -> ENU conversions equal the one-matrix functions of `zupt_ros.frames`:
+    attitude quaternion, 3x3 covariance, 6x6 pose covariance (with cross terms), twist
+    covariance in the body frame, analytic pose covariance."""
+    rng = np.random.default_rng(11)
+    n = 50
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    a = rng.normal(size=(n, 9, 9))
+    cov = a @ a.transpose(0, 2, 1)
+    c_bn = quaternion_to_dcm(q)
+    v = rng.normal(size=(n, 3))
+    dirs = rng.normal(size=(n, 2))
+    sp, sq = rng.uniform(0.01, 2, n), rng.uniform(0.01, 2, n)
+    q_enu = replay.attitude_wxyz_to_enu_xyzw(q)
+    pose = replay.pose_covariance_enu_batch(cov)
+    twist = replay.twist_covariance_body_batch(cov, c_bn, v, 2.5e-5)
+    ana = replay.analytic_pose_covariance_enu_batch(pose, sp, sq, dirs)
+    p3 = replay.covariance_ned_to_enu(cov[:, 6:9, 6:9])
+    for k in range(n):
+        np.testing.assert_allclose(q_enu[k], frames.c_bn_to_enu_quaternion_xyzw(c_bn[k]),
+                                   atol=1e-12)
+        np.testing.assert_allclose(pose[k], frames.pose_covariance_enu(cov[k]), atol=1e-12)
+        np.testing.assert_allclose(twist[k], frames.twist_covariance_body(cov[k], c_bn[k], v[k],
+                                                                          2.5e-5), atol=1e-11)
+        np.testing.assert_allclose(ana[k], frames.analytic_pose_covariance_enu(
+            pose[k], sp[k], sq[k], dirs[k]), atol=1e-12)
+        np.testing.assert_allclose(p3[k], frames.ned_to_enu_covariance(cov[k, 6:9, 6:9]),
+                                   atol=1e-12)
+    np.testing.assert_allclose(replay.vector_ned_to_enu(v), [frames.ned_to_enu_vector(x)
+                                                             for x in v])
+
+
+def test_output_selector_is_chunking_invariant():
+    """Output ticks: first accepted sample at or after each 20 ms grid point from the first
+    accepted sample; stance also at each change; pose at ticks while aligned and at each
+    alignment start. Rejected samples never publish. Chunk boundaries change nothing."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    stamps = np.cumsum(rng.integers(1_000_000, 9_000_000, size=n)).astype(np.int64)
+    accepted = rng.random(n) > 0.05
+    stance = (np.arange(n) // 37) % 2 == 0
+    aligned = (np.arange(n) > 400) & ~((np.arange(n) > 1500) & (np.arange(n) < 1600))
+
+    def run(cuts):
+        sel = replay._OutputSelector(50.0)
+        st, nv = [], []
+        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
+            s_idx, n_idx = sel.select(stamps[a:b], accepted[a:b], stance[a:b], aligned[a:b])
+            st.append(s_idx + a)
+            nv.append(n_idx + a)
+        return np.concatenate(st), np.concatenate(nv)
+
+    whole = run([])
+    for cuts in ([1], [500, 501, 1599, 1600], list(range(7, n, 211))):
+        for x, y in zip(run(cuts), whole, strict=True):
+            np.testing.assert_array_equal(x, y)
+    stance_idx, nav_idx = whole
+    acc = np.flatnonzero(accepted)
+    grid = stamps[acc[0]] + 20_000_000 * np.arange((stamps[-1] - stamps[acc[0]]) // 20_000_000
+                                                   + 1)
+    ticks = np.unique(acc[np.searchsorted(stamps[acc], grid)])
+    changes = acc[1:][stance[acc][1:] != stance[acc][:-1]]
+    np.testing.assert_array_equal(stance_idx, np.union1d(ticks, changes))
+    starts = [acc[acc > 400][0], acc[acc >= 1600][0]]
+    np.testing.assert_array_equal(nav_idx, np.union1d(ticks[aligned[ticks]], starts))
+
+
+def test_exact_predictor_curve_reports_why_not():
+    """Without a gait estimate the exact predictor curve is skipped with a reason."""
+    from zupt_ros.config import NavConfig
+
+    curve, status = replay.exact_predictor_curve(
+        NavConfig(), {'stride_period_s': math.nan, 'stance_s': 0.5, 'stride_length_m': 1.4},
+        100.0, 30.0)
+    assert curve is None and 'gait' in status
+    curve, status = replay.exact_predictor_curve(
+        NavConfig(), {'stride_period_s': 1.1, 'stance_s': 0.5, 'stride_length_m': 1.4},
+        100.0, 30.0, lead_in_rest_s=2.0)
+    assert status == 'ok' and curve[0][-1] == pytest.approx(30.0, abs=0.011)
+    assert np.all(np.diff(curve[2]) >= 0) and curve[2][-1] > curve[1][-1] * 0.5
+
+
+def test_progressless_stream_reads_a_ros1_bag_the_same(sample, tmp_path):
+    """A ROS 1 copy of the first 4000 samples replays to the same trajectory rows as the ROS 2
+    mcap copy (the replay reads all bag kinds through bagio)."""
+    rec = sample['rec']
+    sl = slice(0, 4000)
+    outs = []
+    for name in ('walk.bag', 'walk_mcap'):
+        bag = tmp_path / name
+        bagio.write_imu_bag(bag, rec.t_s[sl], rec.gyro_rad_s[sl], rec.accel_m_s2[sl])
+        out = tmp_path / f'out_{name}'
+        out.mkdir()
+        replay.replay_bag(bag, out, write_report=False, exact_predictor=False)
+        outs.append((out / 'trajectory.csv').read_bytes())
+    assert outs[0] == outs[1]
+    assert len(io.BytesIO(outs[0]).readlines()) == 4001

@@ -1,0 +1,462 @@
+"""Specification of ``zupt_replay`` (zupt_ros.replay_cli), on real bags written with bagio from
+the shipped sample (data/xio_short_walk/bag) and on copies of them damaged on purpose.
+
+Success: exit 0, one line per bag on stdout, nothing on stderr (no progress bar when stderr is
+not a terminal), the output directory complete. Failure: exit 2, one line on stderr naming the
+problem, no traceback, nothing created or replaced. Interrupted: exit 130, ``--out`` untouched,
+the staging directory left with an INCOMPLETE marker. ``--live``: every message arrives at a
+real rclpy subscriber with its original header stamp.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from zupt_ros import bagio, replay
+from zupt_ros.replay_cli import INCOMPLETE_MARKER, SUMMARY_CSV_COLUMNS, Progress, main
+
+SAMPLE_BAG = 'data/xio_short_walk/bag'
+N_SMALL = 5000  # samples of the small bags: initial rest and a few strides, 12.5 s
+
+
+@pytest.fixture(scope='module')
+def rec(repo_root):
+    return bagio.read_imu_bag(repo_root / SAMPLE_BAG)
+
+
+@pytest.fixture(scope='module')
+def bags(rec, tmp_path_factory):
+    """Small real bags of the first samples of the sample walk: mcap, sqlite3, ROS 1, plus one
+    with two Imu topics, one with a Bool topic too, one with an empty Imu topic and one with no
+    Imu topic at all."""
+    d = tmp_path_factory.mktemp('bags')
+    sl = slice(0, N_SMALL)
+    t, g, a = rec.t_s[sl], rec.gyro_rad_s[sl], rec.accel_m_s2[sl]
+    out = {
+        'mcap': bagio.write_imu_bag(d / 'walk_mcap', t, g, a),
+        'sqlite3': bagio.write_imu_bag(d / 'walk_sqlite', t, g, a, storage='sqlite3'),
+        'ros1': bagio.write_imu_bag(d / 'walk.bag', t, g, a),
+        'later': bagio.write_imu_bag(d / 'walk_later', rec.t_s[2000:7000],
+                                     rec.gyro_rad_s[2000:7000], rec.accel_m_s2[2000:7000]),
+    }
+    # Two Imu topics (and a Bool one): the first raw messages of the mcap bag on both.
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out['mcap']], default_typestore=bagio.ros2_typestore()) as reader, \
+            bagio.BagWriter(d / 'two_imu_full') as w:
+        for k, (_, t_ns, raw) in enumerate(reader.messages()):
+            if k >= 500:
+                break
+            w.write_serialized('/left/imu', bagio.IMU_MSGTYPE, raw, t_ns)
+            w.write_serialized('/right/imu', bagio.IMU_MSGTYPE, raw, t_ns)
+            w.write('/flag', 'std_msgs/msg/Bool', bagio.make_bool(k % 2 == 0), t_ns)
+    out['two_imu'] = d / 'two_imu_full'
+    with bagio.BagWriter(d / 'empty_imu') as w:
+        w.add_topic('/imu/data_raw', bagio.IMU_MSGTYPE)
+    out['empty'] = d / 'empty_imu'
+    with bagio.BagWriter(d / 'no_imu') as w:
+        w.write('/flag', 'std_msgs/msg/Bool', bagio.make_bool(False), 1)
+    out['no_imu'] = d / 'no_imu'
+    return out
+
+
+def _damaged(src, dst, how):
+    """A copy of bag ``src`` with its storage file truncated or partly overwritten."""
+    if src.is_dir():
+        shutil.copytree(src, dst)
+        (f,) = [p for p in dst.iterdir() if p.suffix in ('.mcap', '.db3')]
+    else:
+        shutil.copy(src, dst)
+        f = dst
+    data = bytearray(f.read_bytes())
+    if how == 'truncate':
+        data = data[: len(data) // 2]
+    else:
+        mid = len(data) // 2
+        data[mid : mid + 4000] = np.random.default_rng(1).bytes(4000)
+    f.write_bytes(bytes(data))
+    return dst
+
+
+def _fails(capsys, argv, message, out=None):
+    """main(argv) exits 2 with one 'zupt_replay: error:' line containing ``message``; nothing
+    is left next to ``out`` (no output, no staging directory)."""
+    before = sorted(out.parent.iterdir()) if out is not None and out.parent.is_dir() else None
+    assert main([str(a) for a in argv]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith('zupt_replay: error: ') and message in lines[0], lines[0]
+    assert 'Traceback' not in captured.err and captured.out == ''
+    if before is not None:
+        assert sorted(out.parent.iterdir()) == before
+    return lines[0]
+
+
+def _env(repo_root):
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(repo_root), env.get('PYTHONPATH', '')])
+    return env
+
+
+# -- success ----------------------------------------------------------------------------------
+
+
+def test_replays_the_sample_bag(repo_root, tmp_path, capsys):
+    """`zupt_replay BAG --out DIR` writes trajectory.csv, summary.json, summary.csv,
+    output_bag/ and report.png into DIR (a normal, not a private, directory); prints one line;
+    stderr stays empty (not a terminal: no progress bar); no staging directory is left."""
+    out = tmp_path / 'result'
+    assert main([str(repo_root / SAMPLE_BAG), '--out', str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ''
+    (line,) = captured.out.splitlines()
+    assert line.startswith('xio_short_walk: 16334 samples, 41.62 s') and 'samples/s' in line
+    assert sorted(p.name for p in out.iterdir()) == [
+        'output_bag', 'report.png', 'summary.csv', 'summary.json', 'trajectory.csv']
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['result']
+    assert out.stat().st_mode & 0o077 == 0o777 & ~_umask() & 0o077
+    rows = (out / 'summary.csv').read_text().splitlines()
+    assert rows[0] == ','.join(SUMMARY_CSV_COLUMNS) and len(rows) == 2
+    assert rows[1].startswith('xio_short_walk,') and rows[1].endswith(',.')
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_runs_as_a_module(repo_root):
+    """`python -m zupt_ros.replay_cli --help` works (the console script is the same main)."""
+    result = subprocess.run([sys.executable, '-m', 'zupt_ros.replay_cli', '--help'],
+                            cwd=repo_root, env=_env(repo_root), capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0 and '--live' in result.stdout and '--jobs' in result.stdout
+
+
+def test_offline_mode_does_not_import_rclpy(repo_root, bags, tmp_path):
+    """rclpy (and any DDS) is loaded only by --live: an offline replay runs without it."""
+    code = ('import sys; from zupt_ros.replay_cli import main; '
+            f'status = main([{str(bags["mcap"])!r}, "--out", {str(tmp_path / "o")!r}, '
+            '"--no-report", "--quiet"]); '
+            'print(status, "rclpy" in sys.modules, "rosbags" in sys.modules)')
+    result = subprocess.run([sys.executable, '-c', code], cwd=repo_root, env=_env(repo_root),
+                            capture_output=True, text=True, timeout=60)
+    assert result.stdout.split() == ['0', 'False', 'True'], result.stderr
+
+
+def test_every_bag_kind_gives_the_same_trajectory(bags, tmp_path, capsys):
+    """The same samples in mcap, sqlite3 and ROS 1 storage replay to byte-identical
+    trajectory.csv files."""
+    csvs = []
+    for kind in ('mcap', 'sqlite3', 'ros1'):
+        out = tmp_path / kind
+        assert main([str(bags[kind]), '--out', str(out), '--no-report']) == 0
+        csvs.append((out / 'trajectory.csv').read_bytes())
+        assert not (out / 'report.png').exists()
+    assert csvs[0] == csvs[1] == csvs[2]
+    assert csvs[0].count(b'\n') == N_SMALL + 1
+    capsys.readouterr()
+
+
+def test_many_bags_in_parallel(bags, tmp_path, capsys):
+    """Several bags: one subdirectory each (named after the bag, made unique) and one
+    summary.csv row per bag; --jobs 2 (a process pool) gives the same files as --jobs 1."""
+    inputs = [str(bags['mcap']), str(bags['later']), str(bags['mcap'])]
+    serial, pooled = tmp_path / 'serial', tmp_path / 'pooled'
+    assert main([*inputs, '--out', str(serial), '--no-report']) == 0
+    assert main([*inputs, '--out', str(pooled), '--no-report', '--jobs', '2']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 6
+    names = ['walk_mcap', 'walk_later', 'walk_mcap_2']
+    for root in (serial, pooled):
+        assert sorted(p.name for p in root.iterdir()) == sorted([*names, 'summary.csv'])
+        rows = (root / 'summary.csv').read_text().splitlines()
+        assert [r.split(',')[0] for r in rows[1:]] == names
+        assert [r.split(',')[-1] for r in rows[1:]] == names
+    for name in names:
+        assert ((serial / name / 'trajectory.csv').read_bytes()
+                == (pooled / name / 'trajectory.csv').read_bytes())
+    assert ((serial / 'walk_mcap' / 'trajectory.csv').read_bytes()
+            == (serial / 'walk_mcap_2' / 'trajectory.csv').read_bytes())
+
+
+def test_config_file_is_used(repo_root, bags, tmp_path, capsys):
+    """--config FILE.yaml (the node's parameter file layout) sets the navigator's parameters
+    and the output rate; the summary echoes them."""
+    cfg = tmp_path / 'zupt.yaml'
+    cfg.write_text('zupt_node:\n  ros__parameters:\n    zupt:\n      sigma_mps: 0.02\n'
+                   '    node:\n      publish_rate_hz: 10.0\n')
+    out = tmp_path / 'out'
+    assert main([str(bags['mcap']), '--out', str(out), '--config', str(cfg),
+                 '--no-report']) == 0
+    import json
+
+    s = json.loads((out / 'summary.json').read_text())
+    assert s['config']['zupt.sigma_mps'] == 0.02 and s['publish_rate_hz'] == 10.0
+    duration = s['duration_s']
+    assert s['output_messages']['/zupt_node/stance'] >= 10 * duration
+    assert s['output_messages']['/zupt_node/pose'] <= 10 * duration + 2
+    capsys.readouterr()
+
+
+def test_force_replaces_a_previous_output(bags, tmp_path, capsys):
+    """An existing --out is an error without --force; with --force a previous zupt_replay
+    output is replaced (only once the new one is complete), nothing of the old one remains."""
+    out = tmp_path / 'out'
+    assert main([str(bags['mcap']), '--out', str(out), '--no-report']) == 0
+    capsys.readouterr()
+    (out / 'stale.txt').write_text('old')
+    _fails(capsys, [bags['mcap'], '--out', out, '--no-report'], f'output exists: {out}', out)
+    assert (out / 'stale.txt').exists()
+    assert main([str(bags['later']), '--out', str(out), '--no-report', '--force']) == 0
+    assert not (out / 'stale.txt').exists()
+    assert 'walk_later' in (out / 'summary.csv').read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['out']
+    capsys.readouterr()
+
+
+def test_progress_bar():
+    """The progress bar draws on its stream when enabled (count, percent, rate) and ends its
+    line on close; disabled it writes nothing."""
+    import io
+
+    stream = io.StringIO()
+    bar = Progress(200, 'walk', stream=stream, enabled=True, min_interval_s=0.0)
+    bar(50)
+    bar(200)
+    bar.close()
+    text = stream.getvalue()
+    assert '25.0% 50/200 msgs' in text and '100.0% 200/200 msgs' in text and text.endswith('\n')
+    quiet = io.StringIO()
+    bar = Progress(200, 'walk', stream=quiet, enabled=False)
+    bar(100)
+    bar.close()
+    assert quiet.getvalue() == ''
+
+
+# -- bad input --------------------------------------------------------------------------------
+
+
+def test_missing_bag(tmp_path, capsys):
+    """A bag path that does not exist."""
+    _fails(capsys, [tmp_path / 'nope', '--out', tmp_path / 'o'], 'bag not found', tmp_path / 'o')
+
+
+def test_topic_choice(bags, tmp_path, capsys):
+    """Two Imu topics and no --topic: the error lists both. A --topic that is not in the bag,
+    or is not sensor_msgs/msg/Imu, is named. A bag without Imu topic lists what it has."""
+    out = tmp_path / 'o'
+    line = _fails(capsys, [bags['two_imu'], '--out', out], 'choose one', out)
+    assert '/left/imu' in line and '/right/imu' in line
+    _fails(capsys, [bags['two_imu'], '--out', out, '--topic', '/imu'],
+           "topic '/imu' not in bag", out)
+    _fails(capsys, [bags['two_imu'], '--out', out, '--topic', '/flag'],
+           "topic '/flag' has type std_msgs/msg/Bool, not sensor_msgs/msg/Imu", out)
+    _fails(capsys, [bags['no_imu'], '--out', out], 'no sensor_msgs/msg/Imu topic', out)
+    assert main([str(bags['two_imu']), '--out', str(out), '--topic', '/right/imu',
+                 '--no-report']) == 0
+    assert (out / 'trajectory.csv').read_bytes().count(b'\n') == 501
+    capsys.readouterr()
+
+
+def test_empty_bag(bags, tmp_path, capsys):
+    """An Imu topic without messages."""
+    _fails(capsys, [bags['empty'], '--out', tmp_path / 'o'], 'has no messages', tmp_path / 'o')
+
+
+@pytest.mark.parametrize('kind', ['mcap', 'sqlite3', 'ros1'])
+def test_truncated_bag(bags, tmp_path, capsys, kind):
+    """Half a bag file (mcap, sqlite3 or ROS 1): 'corrupt or truncated', nothing written."""
+    src = bags[kind]
+    bad = _damaged(src, tmp_path / ('cut.bag' if kind == 'ros1' else 'cut'), 'truncate')
+    _fails(capsys, [bad, '--out', tmp_path / 'o'], 'corrupt or truncated', tmp_path / 'o')
+
+
+@pytest.mark.parametrize('kind', ['mcap', 'sqlite3'])
+def test_corrupt_bag(bags, tmp_path, capsys, kind):
+    """4000 random bytes in the middle of the storage file: an error naming the bag as corrupt
+    (for mcap the reader skips the damaged records silently; the count in the bag's index
+    catches it), and nothing written."""
+    bad = _damaged(bags[kind], tmp_path / 'garbled', 'corrupt')
+    _fails(capsys, [bad, '--out', tmp_path / 'o', '--no-report'], 'corrupt', tmp_path / 'o')
+
+
+def test_unwritable_out(bags, tmp_path, capsys):
+    """--out below a regular file cannot be created (works as root, unlike chmod)."""
+    blocker = tmp_path / 'file'
+    blocker.write_text('x')
+    _fails(capsys, [bags['mcap'], '--out', blocker / 'sub' / 'o'], 'cannot write output')
+    assert blocker.read_text() == 'x'
+
+
+def test_force_never_deletes_foreign_data(bags, tmp_path, capsys):
+    """--force refuses to replace a directory that is not a zupt_replay output, or a file."""
+    foreign = tmp_path / 'photos'
+    foreign.mkdir()
+    (foreign / 'cat.jpg').write_text('meow')
+    _fails(capsys, [bags['mcap'], '--out', foreign, '--force'], 'not a zupt_replay output')
+    assert (foreign / 'cat.jpg').read_text() == 'meow'
+    a_file = tmp_path / 'notes.txt'
+    a_file.write_text('keep')
+    _fails(capsys, [bags['mcap'], '--out', a_file, '--force'], 'is not a directory')
+    assert a_file.read_text() == 'keep'
+
+
+def test_bad_arguments(bags, tmp_path, capsys):
+    """No --out; a bad config (unknown key, missing file); bad numbers; options of the other
+    mode."""
+    _fails(capsys, [bags['mcap']], 'give --out DIR')
+    cfg = tmp_path / 'bad.yaml'
+    cfg.write_text('zupt:\n  sigma_mpz: 0.01\n')
+    _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--config', cfg],
+           "unknown configuration key 'zupt.sigma_mpz'")
+    _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--config', tmp_path / 'none.yaml'],
+           'config file not found')
+    _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--jobs', '0'], 'must be >= 1')
+    _fails(capsys, [bags['mcap'], '--live', '--out', tmp_path / 'o'],
+           '--out does not apply to --live')
+    _fails(capsys, [bags['mcap'], bags['mcap'], '--live'], '--live plays exactly one bag')
+    _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--live-topic', '/x'],
+           '--live-topic applies to --live only')
+    assert not (tmp_path / 'o').exists()
+
+
+# -- interruption -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_run_leaves_a_marked_staging_directory(repo_root, tmp_path, sig):
+    """A replay interrupted (Ctrl-C or SIGTERM) as soon as it started exits 130 with one line,
+    does not create --out, and leaves its hidden staging directory holding INCOMPLETE."""
+    out = tmp_path / 'out'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'zupt_ros.replay_cli', str(repo_root / SAMPLE_BAG), '--out',
+         str(out)], cwd=repo_root, env=_env(repo_root), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        staging = []
+        while not staging and time.monotonic() < deadline and proc.poll() is None:
+            staging = [p for p in tmp_path.iterdir() if p.name.startswith('.out.partial-')
+                       and (p / INCOMPLETE_MARKER).is_file()]
+            time.sleep(0.005)
+        assert staging, 'the staging directory never appeared'
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    line = lines[0]
+    assert line.startswith('zupt_replay: interrupted; partial output left in') and stdout == ''
+    assert not out.exists()
+    assert (staging[0] / INCOMPLETE_MARKER).is_file()
+
+
+# -- live -------------------------------------------------------------------------------------
+
+
+def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
+    """--live publishes the bag's Imu messages (bytes unchanged) on --live-topic at --rate x
+    real time; a reliable rclpy subscriber in this process receives all of them, in order,
+    with the original header stamps and values, paced at about the requested speed."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    n = 2000
+    bag = bagio.write_imu_bag(tmp_path / 'live_bag', rec.t_s[:n], rec.gyro_rad_s[:n],
+                              rec.accel_m_s2[:n], stamp_offset_s=1_700_000_000.0)
+    topic = f'/zupt_replay_test_{os.getpid()}/imu'
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('replay_live_listener', context=context)
+    got = []
+    node.create_subscription(
+        Imu, topic, lambda m: got.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                          m.angular_velocity.x, m.linear_acceleration.z,
+                                          m.header.frame_id)),
+        QoSProfile(depth=n, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        result = subprocess.run(
+            [sys.executable, '-m', 'zupt_ros.replay_cli', str(bag), '--live', '--live-topic',
+             topic, '--rate', '10', '--wait-for-subscribers', '1', '--wait-timeout', '30'],
+            cwd=repo_root, env=_env(repo_root), capture_output=True, text=True, timeout=120)
+        deadline = time.monotonic() + 10
+        while len(got) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        spinner.join(timeout=5)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert result.returncode == 0, result.stderr
+    assert f'published {n} messages from /imu/data_raw on {topic}' in result.stdout
+    wall_s = float(result.stdout.split(' in ')[1].split(' s')[0])
+    span_s = rec.t_s[n - 1] - rec.t_s[0]
+    assert span_s / 10 * 0.95 <= wall_s <= span_s / 10 + 3.0
+    assert len(got) == n
+    stamps = np.array([g[0] for g in got])
+    np.testing.assert_array_equal(stamps, bagio.read_imu_bag(bag).notes['stamp_ns'])
+    np.testing.assert_array_equal([g[1] for g in got], rec.gyro_rad_s[:n, 0])
+    np.testing.assert_array_equal([g[2] for g in got], rec.accel_m_s2[:n, 2])
+    assert {g[3] for g in got} == {'imu_link'}
+
+
+def test_live_reports_a_missing_subscriber(bags, repo_root):
+    """--wait-for-subscribers with nobody listening gives up after --wait-timeout: exit 2."""
+    result = subprocess.run(
+        [sys.executable, '-m', 'zupt_ros.replay_cli', str(bags['mcap']), '--live',
+         '--live-topic', f'/nobody_{os.getpid()}/imu', '--wait-for-subscribers', '1',
+         '--wait-timeout', '0.5'], cwd=repo_root, env=_env(repo_root), capture_output=True,
+        text=True, timeout=60)
+    assert result.returncode == 2
+    (line,) = result.stderr.splitlines()
+    assert line.startswith('zupt_replay: error: no 1 subscriber(s) on /nobody_')
+
+
+def test_summary_csv_row_matches_summary_json(bags, tmp_path, capsys):
+    """summary.csv values are those of each summary.json (dotted names index into it)."""
+    import csv
+    import json
+
+    out = tmp_path / 'o'
+    assert main([str(bags['mcap']), str(bags['later']), '--out', str(out), '--no-report']) == 0
+    with open(out / SUMMARY_CSV_NAME) as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        s = json.loads((out / row['output_dir'] / 'summary.json').read_text())
+        assert int(row['samples']) == s['samples']
+        assert float(row['loop_closure_m.horizontal']) == pytest.approx(
+            s['loop_closure_m']['horizontal'], rel=1e-8)
+        assert float(row['final_sigma_m.filter.perp']) == pytest.approx(
+            s['final_sigma_m']['filter']['perp'], rel=1e-8)
+        assert row['topic'] == s['topic'] == '/imu/data_raw'
+    assert set(replay.SUMMARY_KEYS) <= set(s)
+    capsys.readouterr()
+
+
+SUMMARY_CSV_NAME = 'summary.csv'
