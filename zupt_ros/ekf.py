@@ -5,9 +5,10 @@ q_bn (w, x, y, z; C_bn maps body to NED), velocity (m/s), position (m), and with
 bias (rad/s) and accelerometer bias (m/s^2). The error state, its dynamics and discretisation
 are those of `kalman` (paper Sec. II, eqs. 1-5).
 
-Mechanization per sample (second order): attitude by the exact exponential map of the mean
-angular rate over the step (q <- q * exp(theta / 2)), velocity by the trapezoid of the specific
-force in NED plus gravity (0, 0, g), position by the trapezoid of velocity. After each update the
+Mechanization per sample (second order): attitude by the exact exponential map of the rotation
+vector of a linearly varying rate over the step (trapezoid + coning term, q <- q * exp(theta)),
+velocity by the trapezoid of the specific force in NED plus gravity (0, 0, g), position by the
+trapezoid of velocity. After each update the
 estimated errors are fed back (q <- exp(phi / 2) * q, v += dv, p += dp, b += db) and the error
 mean is reset to zero.
 
@@ -155,8 +156,13 @@ class ZuptEkf:
         fbx, fby, fbz = ax - ba[0], ay - ba[1], az - ba[2]
         h = 0.5 * dt_s
         pw = self._w_prev
+        # Rotation vector of a rate varying linearly between the samples: the trapezoid plus
+        # the second-order coning term (dt^2 / 12) w_prev x w.
+        c = dt_s * dt_s / 12.0
         self.q = _qnormalize(_qmul(self.q, _rotation_quaternion(
-            (pw[0] + wx) * h, (pw[1] + wy) * h, (pw[2] + wz) * h)))
+            (pw[0] + wx) * h + c * (pw[1] * wz - pw[2] * wy),
+            (pw[1] + wy) * h + c * (pw[2] * wx - pw[0] * wz),
+            (pw[2] + wz) * h + c * (pw[0] * wy - pw[1] * wx))))
         f_nav = _rotate(self.q, fbx, fby, fbz)
         pf = self._f_nav_prev
         fmx, fmy, fmz = (pf[0] + f_nav[0]) * 0.5, (pf[1] + f_nav[1]) * 0.5, (

@@ -121,18 +121,18 @@ def _bump(tau):
     return b, db, ddb
 
 
-_PITCH_PEAK = 2.0 / (3.0 * math.sqrt(3.0))  # max of sin^2(pi tau) cos(pi tau)
+_PITCH_PEAK = 3.0 * math.sqrt(3.0) / 16.0  # max of sin^3(pi tau) cos(pi tau), at tau = 1/3
 
 
 def _pitch_profile(tau):
-    """Swing pitch shape -sin^2(pi tau) cos(pi tau) / peak: toe-off (nose down) then heel-strike
-    (nose up), peak magnitude 1. The angular rate starts and ends at zero but rises linearly, as a
-    real foot's does at heel-off, so stance ends sharply in the gyro."""
+    """Swing pitch shape -sin^3(pi tau) cos(pi tau) / peak: toe-off (nose down) then heel-strike
+    (nose up), peak magnitude 1. Angular rate and angular acceleration start and end at zero (a
+    real foot's rotation is smooth), and the rate then rises quickly."""
     a = math.pi * tau
     s, c = np.sin(a), np.cos(a)
-    p = -(s * s * c) / _PITCH_PEAK
-    dp = -math.pi * (2 * s * c * c - s**3) / _PITCH_PEAK
-    ddp = -math.pi**2 * (2 * c**3 - 7 * s * s * c) / _PITCH_PEAK
+    p = -(s**3 * c) / _PITCH_PEAK
+    dp = -math.pi * (3 * s * s * c * c - s**4) / _PITCH_PEAK
+    ddp = -math.pi**2 * (6 * s * c**3 - 10 * s**3 * c) / _PITCH_PEAK
     return p, dp, ddp
 
 
