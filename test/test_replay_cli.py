@@ -370,7 +370,9 @@ def test_interrupted_run_leaves_a_marked_staging_directory(repo_root, tmp_path, 
 def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
     """--live publishes the bag's Imu messages (bytes unchanged) on --live-topic at --rate x
     real time; a reliable rclpy subscriber in this process receives all of them, in order,
-    with the original header stamps and values, paced at about the requested speed."""
+    with the original header stamps and values, paced at about the requested speed. (The
+    publisher's history holds all of them, so a subscriber slowed by a busy machine loses
+    none.)"""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -402,7 +404,8 @@ def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
     try:
         result = subprocess.run(
             [sys.executable, '-m', 'zupt_ros.replay_cli', str(bag), '--live', '--live-topic',
-             topic, '--rate', '10', '--wait-for-subscribers', '1', '--wait-timeout', '30'],
+             topic, '--rate', '10', '--wait-for-subscribers', '1', '--wait-timeout', '30',
+             '--queue-depth', str(n)],
             cwd=repo_root, env=_env(repo_root), capture_output=True, text=True, timeout=120)
         deadline = time.monotonic() + 10
         while len(got) < n and time.monotonic() < deadline:

@@ -1,0 +1,471 @@
+"""Accuracy of the ZUPT navigator on the real foot-IMU walks, with ONE default configuration.
+
+Every recording of `zupt_ros.datasets.DATASETS` is imported (its preset), written to a ROS 2 bag
+(`bagio.write_recording_bag`) and replayed with `zupt_ros.replay.replay_bag` and `NavConfig()`
+(no per-file tuning). Per-walk outputs (trajectory.csv, summary.json, output_bag/, report.png,
+truth_fit.png) go to ``bench/out/accuracy/<key>/``; the tables to
+``bench/out/accuracy/results.md`` and ``results.csv``.
+
+Metrics (horizontal = 2-D; all positions ENU, m):
+- closed loops (x-io short / long, OpenShoe figure-eight): end - start, horizontal and 3-D, and
+  in % of the walked distance (sum of stride lengths of the online gait estimate);
+- gaitmap walk (left and right foot, heel marker FCC of the optical motion capture, at the mocap
+  times while the navigator is aligned): position error after a rigid 2-D fit (rotation +
+  translation, no scale, no reflection) of the WHOLE track (primary), and after a fit of the
+  start only (translation at the first point, rotation from the first 8 s of walking);
+- Koroglu walks 31-36 (surveyed footsteps, `.mat` GCP_meters): RMSE at the footsteps after a
+  rigid 2-D fit of the whole track (primary; as the author's figures), and with the start pinned
+  (rotation only about the start). The `.mat` frame and ENU are related by a proper rotation: the
+  reflected fit is computed too and is far worse (the stride CSV copy is the mirrored one);
+- stair recordings (no truth): distance and net displacement (horizontal, vertical);
+- containment: fraction of truth points whose error lies inside the filter's 3-sigma ellipse,
+  i.e. Mahalanobis distance d <= 3 with the horizontal position covariance rotated by the fit
+  (for 2 dof, P(d <= 3) = 1 - exp(-4.5) = 0.9889: the same test as chi-square 2-dof at
+  p = 0.9889). For loops the only truth point is the end (true end = start);
+- the ratio of filter sigma to analytic sigma (eqs. 11, 12) at the end, along and across.
+
+    python bench/accuracy_real_walks.py [--data-root DIR] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from zupt_ros import bagio, datasets, replay  # noqa: E402
+from zupt_ros.config import NavConfig  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_OUT = HERE / "out" / "accuracy"
+D_MAX = 3.0  # Mahalanobis radius of the 3-sigma ellipse (2 dof: p = 0.9889)
+START_FIT_WALK_S = 8.0
+FOOTSTEP_WINDOW_S = 0.2  # a surveyed footstep counts as detected with a stance within +-0.2 s
+#: The author's published SHS RMSE per walk (koroglu-gcp/PROVENANCE.md), m.
+PUBLISHED_RMSE_M = {"koroglu_31": 0.31, "koroglu_32": 0.54, "koroglu_33": 1.17,
+                    "koroglu_36": 1.24}
+#: x-io's own tracker, 3-D end error (xio-gait-tracking/PROVENANCE.md), m.
+PUBLISHED_CLOSURE_M = {"xio_short_walk": 0.082, "xio_long_walk": 0.421}
+TARGETS = {"xio_short_walk": 0.06, "xio_long_walk": 0.25}
+KOROGLU_MEAN_TARGET_M = 0.5
+CONTAINMENT_TARGET = 0.90
+
+
+# ---------------------------------------------------------------------------------------------
+# Fits and statistics
+# ---------------------------------------------------------------------------------------------
+
+
+def rigid_fit_2d(src: np.ndarray, dst: np.ndarray, reflect: bool = False, pin_origin=False):
+    """(R (2x2), t (2,)) minimising sum |R src + t - dst|^2 (Kabsch). ``reflect`` forces
+    det R = -1; ``pin_origin`` fixes t = 0 (rotation about the origin only)."""
+    if pin_origin:
+        ms, md = np.zeros(2), np.zeros(2)
+    else:
+        ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    flip = np.diag([1.0, -1.0]) if reflect else np.eye(2)
+    u, _, vt = np.linalg.svd((a @ flip).T @ b)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, d]) @ u.T @ flip
+    return r, md - r @ ms
+
+
+def mahalanobis(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """sqrt(e^T P^-1 e) per row; inf where P is singular and e is not zero."""
+    out = np.empty(err.shape[0])
+    for k in range(err.shape[0]):
+        try:
+            out[k] = math.sqrt(float(err[k] @ np.linalg.solve(cov[k], err[k])))
+        except np.linalg.LinAlgError:
+            out[k] = 0.0 if not err[k].any() else math.inf
+    return out
+
+
+def _at_times(arrays, times_s):
+    """ENU horizontal positions (linear interpolation) and 2x2 ENU covariances (nearest sample)
+    of the replay at ``times_s``, plus a mask of the times where the navigator was aligned."""
+    t = arrays["t_s"]
+    pos = arrays["position"]
+    east = np.interp(times_s, t, pos[:, 1])
+    north = np.interp(times_s, t, pos[:, 0])
+    idx = np.clip(np.searchsorted(t, times_s), 0, t.size - 1)
+    p = arrays["position_covariance"][idx]
+    cov_en = np.stack([np.stack([p[:, 1, 1], p[:, 1, 0]], -1),
+                       np.stack([p[:, 0, 1], p[:, 0, 0]], -1)], -2)
+    aligned = arrays["aligned"][idx] & (times_s >= t[0]) & (times_s <= t[-1])
+    return np.column_stack([east, north]), cov_en, aligned
+
+
+def fit_errors(est, truth, cov, **fit_kw):
+    """Errors (N,) m after the fit, the Mahalanobis distances, and the fit."""
+    r, t = rigid_fit_2d(est, truth, **fit_kw)
+    err = est @ r.T + t - truth
+    cov_fit = r @ cov @ r.T
+    return np.hypot(err[:, 0], err[:, 1]), mahalanobis(err, cov_fit), (r, t)
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-walk evaluation
+# ---------------------------------------------------------------------------------------------
+
+
+def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig) -> dict:
+    row = {"key": entry.key, "truth": entry.truth, "description": entry.description}
+    try:
+        rec = entry.load(data_root)
+    except (OSError, ValueError) as err:
+        row["error"] = f"load failed: {err}"
+        return row
+    bag = bagio.write_recording_bag(work / entry.key, rec)
+    out = out_root / entry.key
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    res = replay.replay_bag(bag, out, cfg, keep_arrays=True)
+    s, arrays = res.summary, res.arrays
+    closure = s["loop_closure_m"]
+    end = arrays["position"][-1]
+    row.update({
+        "samples": s["samples"], "duration_s": s["duration_s"], "rate_hz": s["rate_hz"],
+        "strides": s["strides"], "distance_m": s["distance_m"],
+        "closure_h_m": closure["horizontal"], "closure_3d_m": closure["3d"],
+        "closure_h_pct": closure["horizontal_percent_of_distance"],
+        "closure_3d_pct": closure["3d_percent_of_distance"],
+        "net_vertical_m": -float(end[2]),
+        "ratio_par": s["final_sigma_ratio_filter_to_analytic"]["par"],
+        "ratio_perp": s["final_sigma_ratio_filter_to_analytic"]["perp"],
+        "sigma_par_m": s["final_sigma_m"]["filter"]["par"],
+        "sigma_perp_m": s["final_sigma_m"]["filter"]["perp"],
+        "sigma_par_analytic_m": s["final_sigma_m"]["analytic"]["par"],
+        "sigma_perp_analytic_m": s["final_sigma_m"]["analytic"]["perp"],
+        "stride_period_s": s["gait"]["stride_period_s"], "stance_s": s["gait"]["stance_s"],
+        "samples_per_s": s["samples_per_s"], "saturated": s["rejections"]["saturated"],
+    })
+    if entry.truth == "closed_loop":
+        err = np.array([[end[1], end[0]]])  # ENU horizontal; the true end is the start
+        p = arrays["position_covariance"][-1]
+        cov = np.array([[[p[1, 1], p[1, 0]], [p[0, 1], p[0, 0]]]])
+        d = mahalanobis(err, cov)
+        row.update({"truth_points": 1, "containment": float(d[0] <= D_MAX),
+                    "end_mahalanobis": float(d[0])})
+    elif entry.truth == "mocap":
+        _mocap(entry, data_root, arrays, row, out)
+    elif entry.truth == "gcp":
+        _gcp(entry, data_root, arrays, row, out)
+    return row
+
+
+def _mocap(entry, data_root, arrays, row, out):
+    truth = datasets.load_gaitmap_mocap(entry.truth_path(data_root), entry.kwargs["foot"])
+    seen = np.isfinite(truth.position_m).all(axis=1)
+    est, cov, aligned = _at_times(arrays, truth.t_s)
+    ok = seen & aligned
+    est, cov, ref, times = est[ok], cov[ok], truth.position_m[ok, :2], truth.t_s[ok]
+    err, d, fit = fit_errors(est, ref, cov)
+    row.update({"truth_points": int(ok.sum()), "rmse_m": _rms(err),
+                "max_err_m": float(err.max()), "end_err_m": float(err[-1]),
+                "containment": float(np.mean(d <= D_MAX)), "median_d": float(np.median(d))})
+    # Start fit: translation at the first point, rotation from the first seconds of walking.
+    moving = arrays["t_s"][np.argmax(arrays["aligned"] & ~arrays["stance"])]
+    early = times <= moving + START_FIT_WALK_S
+    r, _ = rigid_fit_2d(est[early] - est[0], ref[early] - ref[0], pin_origin=True)
+    e2 = (est - est[0]) @ r.T + ref[0] - ref
+    d2 = mahalanobis(e2, r @ cov @ r.T)
+    e2n = np.hypot(e2[:, 0], e2[:, 1])
+    row.update({"rmse_start_fit_m": _rms(e2n), "max_err_start_fit_m": float(e2n.max()),
+                "containment_start_fit": float(np.mean(d2 <= D_MAX))})
+    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "mocap heel (FCC)",
+              cov)
+
+
+def _gcp(entry, data_root, arrays, row, out):
+    gcp = datasets.load_koroglu_gcp(entry.truth_path(data_root))
+    if gcp.frame != "gcp_mat" or not np.isfinite(gcp.t_s).all():
+        row["error"] = f"GCP without stride times ({gcp.frame})"
+        return
+    est, cov, aligned = _at_times(arrays, gcp.t_s)
+    est, cov, ref = est[aligned], cov[aligned], gcp.xy_m[aligned]
+    err, d, fit = fit_errors(est, ref, cov)
+    err_ref, _, _ = fit_errors(est, ref, cov, reflect=True)
+    t, stance = arrays["t_s"], arrays["stance"]
+    lo = np.searchsorted(t, gcp.t_s[1:] - FOOTSTEP_WINDOW_S)
+    hi = np.searchsorted(t, gcp.t_s[1:] + FOOTSTEP_WINDOW_S)
+    seen = [bool(stance[a:b].any()) for a, b in zip(lo, hi, strict=True)]
+    err_pin, d_pin, _ = fit_errors(est - est[0], ref - ref[0], cov, pin_origin=True)
+    row.update({
+        "truth_points": int(aligned.sum()), "gcp_points": int(gcp.xy_m.shape[0]),
+        "rmse_m": _rms(err), "max_err_m": float(err.max()), "end_err_m": float(err[-1]),
+        "containment": float(np.mean(d <= D_MAX)), "rmse_reflected_fit_m": _rms(err_ref),
+        "rmse_start_fit_m": _rms(err_pin), "max_err_start_fit_m": float(err_pin.max()),
+        "containment_start_fit": float(np.mean(d_pin <= D_MAX)),
+        "published_rmse_m": PUBLISHED_RMSE_M.get(entry.key), "median_d": float(np.median(d)),
+        "footsteps_with_stance": float(np.mean(seen)),
+        "stride_period_truth_s": float(np.median(np.diff(gcp.t_s[1:]))),
+    })
+    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "surveyed footsteps (GCP)",
+              cov)
+
+
+def _rms(err) -> float:
+    return float(np.sqrt(np.mean(np.asarray(err) ** 2)))
+
+
+def _plot_fit(path, key, est, ref, fit, label, cov):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    from zupt_ros.report import ellipse_axes
+
+    r, t = fit
+    fitted = est @ r.T + t
+    cov_fit = r @ cov @ r.T
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot(ref[:, 0], ref[:, 1], "k.", ms=3, label=label)
+    ax.plot(fitted[:, 0], fitted[:, 1], "-", color="tab:blue", lw=1, label="ZUPT (rigid fit)")
+    for k in np.linspace(0, len(ref) - 1, 15).astype(int):
+        w, h, ang = ellipse_axes(cov_fit[k])
+        ax.add_patch(Ellipse(tuple(fitted[k]), w, h, angle=ang, fill=False, color="tab:orange"))
+    ax.plot([], [], "-", color="tab:orange", label="3-sigma (filter)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{key}: truth vs fitted track (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+
+
+CSV_COLUMNS = (
+    "key", "truth", "samples", "duration_s", "rate_hz", "strides", "distance_m", "closure_h_m",
+    "closure_3d_m", "closure_h_pct", "closure_3d_pct", "net_vertical_m", "truth_points",
+    "gcp_points", "rmse_m", "max_err_m", "end_err_m", "rmse_start_fit_m", "max_err_start_fit_m",
+    "rmse_reflected_fit_m", "published_rmse_m", "containment", "containment_start_fit",
+    "end_mahalanobis", "median_d", "footsteps_with_stance", "stride_period_truth_s",
+    "sigma_par_m", "sigma_perp_m", "sigma_par_analytic_m",
+    "sigma_perp_analytic_m", "ratio_par", "ratio_perp", "stride_period_s", "stance_s",
+    "saturated", "samples_per_s", "error",
+)
+
+
+def _f(x, fmt="{:.3f}"):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    return fmt.format(x)
+
+
+def _pct(x):
+    return _f(None if x is None else 100 * x, "{:.0f} %")
+
+
+def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
+    with open(out_root / "results.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for row in rows:
+            w.writerow(["" if row.get(c) is None else (f"{row[c]:.6g}" if isinstance(
+                row.get(c), float) else row[c]) for c in CSV_COLUMNS])
+    by = {r["key"]: r for r in rows}
+    lines = ["# Accuracy on real walks — one default configuration", ""]
+    flat = cfg.to_flat()
+    lines += [
+        "Configuration: `NavConfig()` (config/zupt.yaml defaults) for every file, no tuning: "
+        f"{flat['filter.states']}-state filter, detector {flat['detector.type']} (threshold "
+        f"{flat['detector.threshold'] or 'type default'}, window {flat['detector.window_s']} s), "
+        f"ZUPT sigma {flat['zupt.sigma_mps']} m/s, ARW {flat['imu.gyro_arw_deg_rt_h']} "
+        f"deg/sqrt(h), VRW {flat['imu.accel_vrw_mg_rt_hz']} mg/sqrt(Hz), zaru "
+        f"{flat['zupt.zaru']}. Each recording goes CSV -> bag (bagio) -> `zupt_replay` "
+        f"(zupt_ros.replay.replay_bag). Run time {elapsed_s:.0f} s.", "",
+        "Containment: a truth point is inside when its error after the fit has Mahalanobis "
+        "distance d <= 3 under the filter's horizontal position covariance (rotated by the fit);"
+        " for 2 dof this is the chi-square 2-dof test at p = 1 - exp(-4.5) = 0.9889 (the two "
+        "readings coincide). Ratio = filter sigma / analytic sigma (eq. 11 along, eq. 12 across)"
+        " at the end.", ""]
+
+    lines += ["## Closed loops (true end = start)", "",
+              "| walk | distance | strides | end-start horiz. | 3-D | horiz. % | 3-D % | target |"
+              " end d (3-sigma) | ratio along / across | published |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in ("xio_short_walk", "xio_long_walk", "openshoe_figure8"):
+        r = by.get(key)
+        if not r or "closure_h_m" not in r:
+            lines.append(f"| {key} | {r.get('error') if r else 'missing'} |")
+            continue
+        target = TARGETS.get(key)
+        tgt = "—" if target is None else (f"< {target} m: " + (
+            "**met**" if r["closure_h_m"] < target else "**NOT met**"))
+        pub = PUBLISHED_CLOSURE_M.get(key)
+        lines.append(
+            f"| {key} | {_f(r['distance_m'], '{:.1f} m')} | {r['strides']} | "
+            f"{_f(r['closure_h_m'])} m | {_f(r['closure_3d_m'])} m | "
+            f"{_f(r['closure_h_pct'], '{:.2f}')} | {_f(r['closure_3d_pct'], '{:.2f}')} | {tgt} | "
+            f"{_f(r['end_mahalanobis'], '{:.1f}')} ({'in' if r['containment'] else 'out'}) | "
+            f"{_f(r['ratio_par'], '{:.2f}')} / "
+            f"{_f(r['ratio_perp'], '{:.2f}')} | "
+            f"{'x-io tracker ' + _f(pub) + ' m (3-D)' if pub else '—'} |")
+    lines += ["", "## gaitmap walk (mocap heel marker, 2 x 20 m with a turn)", "",
+              "| foot | mocap points | RMSE (whole-track fit) | max | end | inside 3-sigma | "
+              "median d | RMSE (start fit) | max (start fit) | inside 3-sigma (start fit) | ratio "
+              "along / across |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in ("gaitmap_walk_left", "gaitmap_walk_right"):
+        r = by.get(key, {})
+        if "rmse_m" not in r:
+            lines.append(f"| {key} | {r.get('error', 'missing')} |")
+            continue
+        lines.append(
+            f"| {key} | {r['truth_points']} | {_f(r['rmse_m'])} m | {_f(r['max_err_m'])} m | "
+            f"{_f(r['end_err_m'])} m | {_pct(r['containment'])} | {_f(r['median_d'], '{:.1f}')} | "
+            f"{_f(r['rmse_start_fit_m'])} m "
+            f"| {_f(r['max_err_start_fit_m'])} m | {_pct(r['containment_start_fit'])} | "
+            f"{_f(r['ratio_par'], '{:.2f}')} / {_f(r['ratio_perp'], '{:.2f}')} |")
+    lines += ["", "## Koroglu hallway walks (surveyed footsteps, `.mat` GCP_meters)", "",
+              "| walk | footsteps | stride period | footsteps with a stance | strides detected | "
+              "distance | RMSE (rigid fit) | max | published | RMSE (reflected fit) | RMSE (start "
+              "pinned) | inside 3-sigma | inside (start pinned) | median d | ratio along / "
+              "across |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    kor = [by[k] for k in sorted(by) if k.startswith("koroglu_")]
+    for r in kor:
+        if "rmse_m" not in r:
+            lines.append(f"| {r['key']} | {r.get('error', 'missing')} |")
+            continue
+        lines.append(
+            f"| {r['key']} | {r['gcp_points']} | {_f(r['stride_period_truth_s'], '{:.2f} s')} | "
+            f"{_pct(r['footsteps_with_stance'])} | {r['strides']} | "
+            f"{_f(r['distance_m'], '{:.1f} m')} | {_f(r['rmse_m'])} m | {_f(r['max_err_m'])} m | "
+            f"{_f(r['published_rmse_m'], '{:.2f} m')} | {_f(r['rmse_reflected_fit_m'])} m | "
+            f"{_f(r['rmse_start_fit_m'])} m | {_pct(r['containment'])} | "
+            f"{_pct(r['containment_start_fit'])} | {_f(r['median_d'], '{:.1f}')} | "
+            f"{_f(r['ratio_par'], '{:.2f}')} / {_f(r['ratio_perp'], '{:.2f}')} |")
+    rmse_all = [r["rmse_m"] for r in kor if "rmse_m" in r]
+    rmse_pub = [by[k]["rmse_m"] for k in PUBLISHED_RMSE_M if "rmse_m" in by.get(k, {})]
+    mean_all = float(np.mean(rmse_all)) if rmse_all else math.nan
+    mean_pub = float(np.mean(rmse_pub)) if rmse_pub else math.nan
+    lines += ["", f"Mean RMSE, walks 31-36: {_f(mean_all)} m (target < {KOROGLU_MEAN_TARGET_M} m:"
+              f" {'met' if mean_all < KOROGLU_MEAN_TARGET_M else 'NOT met'}); walks with a "
+              f"published value (31, 32, 33, 36): {_f(mean_pub)} m vs the author's "
+              f"{np.mean(list(PUBLISHED_RMSE_M.values())):.3f} m "
+              f"({'met' if mean_pub < KOROGLU_MEAN_TARGET_M else 'NOT met'} against the target)."]
+    lines += ["", "## Without ground truth (gaitmap stairs)", "",
+              "| recording | distance | strides | net horizontal | net vertical | "
+              "ratio along / across |", "|---|---|---|---|---|---|"]
+    for key in sorted(k for k in by if "stair" in k):
+        r = by[key]
+        if "closure_h_m" not in r:
+            lines.append(f"| {key} | {r.get('error', 'missing')} |")
+            continue
+        lines.append(f"| {key} | {_f(r['distance_m'], '{:.1f} m')} | {r['strides']} | "
+                     f"{_f(r['closure_h_m'])} m | {_f(r['net_vertical_m'], '{:+.2f}')} m | "
+                     f"{_f(r['ratio_par'], '{:.2f}')} / {_f(r['ratio_perp'], '{:.2f}')} |")
+    truth_rows = [r for r in rows if r.get("containment") is not None]
+    n_in = sum(1 for r in truth_rows if r["containment"] >= CONTAINMENT_TARGET)
+    lines += ["", "## Targets", "",
+              "- x-io short walk horizontal closure < 0.06 m: "
+              + _target_text(by, "xio_short_walk"),
+              "- x-io long walk horizontal closure < 0.25 m: " + _target_text(by, "xio_long_walk"),
+              f"- Koroglu mean RMSE < 0.5 m: {_f(mean_all)} m over 31-36, {_f(mean_pub)} m over "
+              "31, 32, 33, 36",
+              f"- 3-sigma containment >= 90 % wherever ground truth exists: {n_in} of "
+              f"{len(truth_rows)} walks (" + ", ".join(
+                  f"{r['key']} {_pct(r['containment'])}" for r in truth_rows) + ")", ""]
+    lines += _notes(by, kor)
+    text = "\n".join(lines) + "\n"
+    (out_root / "results.md").write_text(text)
+    return text
+
+
+def _notes(by, kor) -> list[str]:
+    """Why targets are met or not, with this run's numbers."""
+    out = ["## Notes", ""]
+    missed = [r for r in kor if r.get("footsteps_with_stance", 1.0) < 0.5]
+    good = [r for r in kor if r.get("footsteps_with_stance", 0.0) >= 0.5]
+    if missed:
+        out.append(
+            "- Koroglu " + ", ".join(r["key"][-2:] for r in missed) + ": only " + ", ".join(
+                _pct(r["footsteps_with_stance"]) for r in missed)
+            + " of the surveyed footsteps have a detected stance within 0.2 s (the others: "
+            + ", ".join(_pct(r["footsteps_with_stance"]) for r in good) + "). These walks are "
+            "faster (median stride period " + ", ".join(
+                _f(r["stride_period_truth_s"], "{:.2f} s") for r in missed) + " vs "
+            + ", ".join(_f(r["stride_period_truth_s"], "{:.2f} s") for r in good)
+            + "): the foot barely stops and the SHOE statistic stays above the default "
+            "threshold, so the INS runs free between the few stances it finds and the error "
+            "grows to tens of metres. A lower or adaptive threshold for these files would be "
+            "per-file tuning, which this evaluation excludes. They dominate the 31-36 mean.")
+    out.append(
+        "- Frames: the `.mat` GCP_meters and the ENU track differ by a proper rotation (the "
+        "reflected fit is several times worse on every usable walk); the stride CSV copy of "
+        "the footsteps is the mirrored one and is not used.")
+    out.append(
+        "- Containment: the filter's 3-sigma ellipse holds the truth far less often than 90 % "
+        "except at the end of the x-io loops. The covariance models only the IMU noise (ARW, "
+        "VRW, bias random walks) and a ZUPT of sigma w; it leaves out the errors of the "
+        "reference itself (footsteps read from floor tiles; the mocap heel marker is a few "
+        "centimetres from the laterally mounted IMU, a lever arm that changes sign at the "
+        "turn), heading errors of heel strikes and turns, and stances where the foot is not "
+        "quite still. Loops constrain only the end point; the OpenShoe figure-eight ends "
+        + _f(by.get("openshoe_figure8", {}).get("end_mahalanobis"), "{:.1f}")
+        + " sigma out (0.4 m where the filter expects a few cm).")
+    out.append(
+        "- Fits: 'whole-track' is the best rigid 2-D fit (rotation + translation) over all truth"
+        " points, optimistic; 'start fit' / 'start pinned' only removes the unknown initial "
+        "heading (and position), so its errors show the drift the filter has to cover.")
+    out.append(
+        "- Ratio filter / analytic sigma: eqs. (11)-(12) assume a straight walk, every stance "
+        "informative and a perfectly known initial heading; the real walks turn and their "
+        "online gait estimate changes, so ratios far from 1 are expected.")
+    return [*out, ""]
+
+
+def _target_text(by, key):
+    r = by.get(key, {})
+    if "closure_h_m" not in r:
+        return "not run"
+    ok = r["closure_h_m"] < TARGETS[key]
+    return f"{r['closure_h_m']:.3f} m, {'met' if ok else 'NOT met'}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data-root", type=Path, default=datasets.default_data_root())
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    cfg = NavConfig()
+    t0 = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="accuracy_bags_") as work:
+        for entry in datasets.DATASETS:
+            rows.append(evaluate(entry, args.data_root, args.out, Path(work), cfg))
+            r = rows[-1]
+            print(f"{entry.key}: " + (r["error"] if "error" in r else
+                                      f"{r['distance_m']:.1f} m, closure {r['closure_h_m']:.3f} m"
+                                      + (f", RMSE {r['rmse_m']:.3f} m" if "rmse_m" in r else "")
+                                      + (f", inside {100 * r['containment']:.0f} %"
+                                         if r.get("containment") is not None else "")),
+                  flush=True)
+    text = write_tables(rows, args.out, cfg, time.perf_counter() - t0)
+    print()
+    print(text)
+    print(f"written: {args.out / 'results.md'}, {args.out / 'results.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

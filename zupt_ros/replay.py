@@ -1,0 +1,771 @@
+"""Offline replay of an IMU bag through the `Navigator`: trajectory CSV, summary, output bag.
+
+`replay_bag` streams one ``sensor_msgs/msg/Imu`` topic of a bag (ROS 2 mcap / sqlite3, ROS 1
+``.bag``; read through `bagio`) in chunks through `Navigator.run` (which continues from its state,
+so chunked == batch and memory stays bounded), and writes into an existing directory:
+
+- ``trajectory.csv``: one row per IMU sample (`TRAJECTORY_COLUMNS`). ``t`` is the header stamp in
+  s, printed exactly from the integer nanoseconds. Position (m), velocity (m/s), orientation
+  (quaternion x, y, z, w of the sensor frame in the world frame) and the position covariance
+  (m^2, upper triangle) are in the ENU world frame (REP-103: x east, y north, z up), origin at
+  the sensor's position at alignment. sigma_par / sigma_perp (m) are the filter's position sigma
+  along / across the walking direction; the ``_analytic`` columns are eqs. (11) and (12) of
+  Wang et al. 2018 from the online gait estimate (nan before alignment / before the gait is
+  known). The covariance is the filter's own (NED inside, rotated to ENU here).
+- ``output_bag/``: a ROS 2 bag (mcap) of the node's output topics (`OUTPUT_TOPICS`) with the
+  node's publication rules (`_OutputSelector`): pose, odometry and (once the gait is known) the
+  analytic pose at the first accepted sample at or after each tick of a ``node.publish_rate_hz``
+  grid (50 Hz by default) in stamp time, once aligned; stance at every tick and every change.
+  Header stamps and bag times are the stamps of the IMU samples that produced them.
+- ``summary.json`` (see `replay_bag`), and ``report.png`` (`zupt_ros.report`).
+
+The NED -> ENU conversions of every sample are vectorised here; `zupt_ros.frames` is the
+reference they are tested against (its one-matrix functions are used where only one is needed).
+The output bag's messages are CDR-encoded with numpy on their fixed layout (checked byte for byte
+against the rosbags serializer in the tests). No rclpy, no rosbags import here: `bagio` does the
+bag I/O.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import bagio
+from .config import NavConfig
+from .pipeline import Navigator
+from .so3 import quaternion_to_dcm
+
+__all__ = [
+    "DEFAULT_CHUNK_SAMPLES",
+    "OUTPUT_BAG_NAME",
+    "OUTPUT_TOPICS",
+    "SUMMARY_KEYS",
+    "TRAJECTORY_COLUMNS",
+    "ReplayResult",
+    "encode_bool_cdr",
+    "encode_odometry_cdr",
+    "encode_pose_with_covariance_cdr",
+    "exact_predictor_curve",
+    "format_csv_rows",
+    "replay_bag",
+]
+
+TRAJECTORY_COLUMNS = (
+    "t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "stance", "sigma_par",
+    "sigma_perp", "sigma_par_analytic", "sigma_perp_analytic", "cov_xx", "cov_xy", "cov_xz",
+    "cov_yy", "cov_yz", "cov_zz",
+)
+#: Decimals printed per CSV column group: position 1 um, quaternion 1e-9, velocity 1 um/s,
+#: sigma 1 nm, covariance 1e-12 m^2.
+_DECIMALS = {"position": 6, "quaternion": 9, "velocity": 6, "sigma": 9, "covariance": 12}
+
+POSE_MSGTYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+ODOM_MSGTYPE = "nav_msgs/msg/Odometry"
+BOOL_MSGTYPE = "std_msgs/msg/Bool"
+OUTPUT_TOPICS = {
+    "/zupt_node/pose": POSE_MSGTYPE,
+    "/zupt_node/odom": ODOM_MSGTYPE,
+    "/zupt_node/analytic_pose": POSE_MSGTYPE,
+    "/zupt_node/stance": BOOL_MSGTYPE,
+}
+OUTPUT_BAG_NAME = "output_bag"
+DEFAULT_CHUNK_SAMPLES = 8192
+#: Keys every summary.json holds.
+SUMMARY_KEYS = (
+    "bag", "topic", "frame_id", "samples", "duration_s", "rate_hz", "aligned", "aligned_at_s",
+    "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
+    "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
+    "timings_s", "rejections", "dropped_duplicates", "dropped_nonfinite", "gaps",
+    "realignments", "publish_rate_hz", "output_messages", "exact_predictor", "walk_start_s",
+    "frame", "config",
+)
+
+_NS_PER_S = 1_000_000_000
+# Unit quaternion (w, x, y, z) of R_NED_TO_ENU: a half turn about (1, 1, 0) / sqrt(2).
+_Q_NED_TO_ENU_HALF = math.sqrt(0.5)
+# Index of each ENU component in NED, and its sign (x_enu = y_ned, y_enu = x_ned, z = -z).
+_ENU_FROM_NED = np.array([1, 0, 2])
+_ENU_SIGN = np.array([1.0, 1.0, -1.0])
+# ROS pose covariance order (x, y, z, rot x, rot y, rot z) ENU from the 9 error states
+# (attitude 0:3, velocity 3:6, position 6:9; NED).
+_POSE_IDX = np.concatenate([6 + _ENU_FROM_NED, _ENU_FROM_NED])
+_POSE_SIGN = np.concatenate([_ENU_SIGN, _ENU_SIGN])
+
+
+# ---------------------------------------------------------------------------------------------
+# NED -> ENU, vectorised (frames.py does the same one matrix at a time)
+# ---------------------------------------------------------------------------------------------
+
+
+def vector_ned_to_enu(v_ned: np.ndarray) -> np.ndarray:
+    """(..., 3) NED -> ENU: (east, north, -down)."""
+    return v_ned[..., _ENU_FROM_NED] * _ENU_SIGN
+
+
+def covariance_ned_to_enu(p_ned: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) R P R^T with R = NED -> ENU."""
+    sign = np.outer(_ENU_SIGN, _ENU_SIGN)
+    return p_ned[..., _ENU_FROM_NED, :][..., :, _ENU_FROM_NED] * sign
+
+
+def attitude_wxyz_to_enu_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) (w, x, y, z) of C_bn (body -> NED) -> ROS (x, y, z, w) of
+    C_b_enu = R C_bn (body -> ENU), w >= 0: the Hamilton product q_R (x) q with
+    q_R = (0, 1/sqrt2, 1/sqrt2, 0)."""
+    a = _Q_NED_TO_ENU_HALF
+    w, x, y, z = q_wxyz[:, 0], q_wxyz[:, 1], q_wxyz[:, 2], q_wxyz[:, 3]
+    out = np.empty(q_wxyz.shape)
+    out[:, 3] = -a * (x + y)
+    out[:, 0] = a * (w + z)
+    out[:, 1] = a * (w - z)
+    out[:, 2] = a * (y - x)
+    out[out[:, 3] < 0] *= -1.0
+    return out
+
+
+def pose_covariance_enu_batch(covariance: np.ndarray) -> np.ndarray:
+    """(N, 6, 6) ROS pose covariance (ENU position, ENU rotation vector) from the (N, n, n)
+    error-state covariances: `frames.pose_covariance_enu` for many samples."""
+    out = covariance[:, _POSE_IDX, :][:, :, _POSE_IDX] * np.outer(_POSE_SIGN, _POSE_SIGN)
+    return 0.5 * (out + out.transpose(0, 2, 1))
+
+
+def twist_covariance_body_batch(covariance, c_bn, velocity_ned_mps, angular_rate_variance):
+    """(N, 6, 6) twist covariance in the sensor frame: `frames.twist_covariance_body` for many
+    samples (linear block from velocity and attitude errors; angular block the gyro's white
+    noise variance, rad^2/s^2)."""
+    n, ns = covariance.shape[0], covariance.shape[1]
+    ct = c_bn.transpose(0, 2, 1)
+    v = velocity_ned_mps
+    skew = np.zeros((n, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2] = -v[:, 2], v[:, 1]
+    skew[:, 1, 0], skew[:, 1, 2] = v[:, 2], -v[:, 0]
+    skew[:, 2, 0], skew[:, 2, 1] = -v[:, 1], v[:, 0]
+    j = np.zeros((n, 3, ns))
+    j[:, :, 3:6] = ct
+    j[:, :, 0:3] = ct @ skew
+    lin = j @ covariance @ j.transpose(0, 2, 1)
+    out = np.zeros((n, 6, 6))
+    out[:, 0:3, 0:3] = 0.5 * (lin + lin.transpose(0, 2, 1))
+    out[:, 3, 3] = out[:, 4, 4] = out[:, 5, 5] = float(angular_rate_variance)
+    return out
+
+
+def analytic_pose_covariance_enu_batch(pose_cov, sigma_par_m, sigma_perp_m, direction_ne):
+    """`frames.analytic_pose_covariance_enu` for many samples: the horizontal block replaced by
+    eqs. (11)/(12) along / across the walking direction (unit (north, east))."""
+    out = pose_cov.copy()
+    out[:, 0:2, :] = 0.0
+    out[:, :, 0:2] = 0.0
+    dn, de = direction_ne[:, 0], direction_ne[:, 1]
+    norm = np.hypot(dn, de)
+    along = np.stack([de, dn], axis=1) / norm[:, None]  # (east, north)
+    across = np.stack([dn, -de], axis=1) / norm[:, None]
+    out[:, 0:2, 0:2] = (
+        (sigma_par_m**2)[:, None, None] * along[:, :, None] * along[:, None, :]
+        + (sigma_perp_m**2)[:, None, None] * across[:, :, None] * across[:, None, :])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Fast CSV rows (numpy, fixed-point decimal)
+# ---------------------------------------------------------------------------------------------
+
+
+def _digits_field(int_part, frac_part, negative, decimals: int) -> np.ndarray:
+    """(N, W) uint8: optional '-', the integer digits, '.', ``decimals`` fraction digits; unused
+    leading cells are 0 (dropped when the rows are joined)."""
+    n = int_part.shape[0]
+    n_digits = np.ones(n, dtype=np.int64)
+    top = int(int_part.max()) if n else 0
+    for k in range(1, 19):
+        if top < 10**k:
+            break
+        n_digits += int_part >= 10**k
+    width_int = int(n_digits.max()) if n else 1
+    out = np.zeros((n, 1 + width_int + (1 + decimals if decimals else 0)), dtype=np.uint8)
+    out[:, 0] = np.where(negative, 45, 0)
+    q = int_part.copy()
+    for k in range(width_int):
+        q, d = np.divmod(q, 10)
+        out[:, width_int - k] = np.where(k < n_digits, 48 + d, 0)
+    if decimals:
+        out[:, 1 + width_int] = 46
+        q = frac_part.copy()
+        for j in range(decimals):
+            q, d = np.divmod(q, 10)
+            out[:, 1 + width_int + decimals - j] = 48 + d
+    return out
+
+
+def _python_field(values: np.ndarray, decimals: int) -> np.ndarray:
+    """Slow path (values too large for int64 fixed point): Python formatting, NUL padded; no
+    sign on a value printed as zero (as the fast path)."""
+    text = [f"{v:.{decimals}f}" for v in values.tolist()]
+    text = [x[1:] if x[0] == "-" and not x.strip("-0.") else x for x in text]
+    return np.array(text, dtype="S").view(np.uint8).reshape(len(text), -1)
+
+
+def _fixed_field(values: np.ndarray, decimals: int) -> np.ndarray:
+    """Floats as fixed-point decimal text (like ``'%.{decimals}f'``; nan / inf / -inf)."""
+    v = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(v)
+    scale = 10**decimals
+    mag = np.where(finite, np.abs(v), 0.0)
+    if mag.size and mag.max() * scale >= 9.0e18:
+        return _python_field(v, decimals)
+    m = np.rint(mag * scale).astype(np.int64)
+    out = _digits_field(m // scale, m % scale, finite & (v < 0) & (m > 0), decimals)
+    if not finite.all():
+        if out.shape[1] < 4:
+            out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out],
+                                 axis=1)
+        for word, mask in ((b"nan", np.isnan(v)), (b"inf", np.isposinf(v)),
+                           (b"-inf", np.isneginf(v))):
+            if mask.any():
+                out[mask] = 0
+                out[np.ix_(np.flatnonzero(mask), np.arange(len(word)))] = np.frombuffer(
+                    word, np.uint8)
+    return out
+
+
+def _stamp_field(stamps_ns: np.ndarray) -> np.ndarray:
+    """Integer ns stamps as exact decimal seconds with 9 decimals."""
+    s = np.asarray(stamps_ns, dtype=np.int64)
+    return _digits_field(np.abs(s) // _NS_PER_S, np.abs(s) % _NS_PER_S, s < 0, 9)
+
+
+def format_csv_rows(fields) -> bytes:
+    """Join (N, W_i) uint8 fields (from `_fixed_field` / `_stamp_field`) into CSV rows."""
+    fields = list(fields)
+    n = fields[0].shape[0]
+    comma = np.full((n, 1), 44, np.uint8)
+    parts = []
+    for f in fields:
+        parts += [f, comma]
+    parts[-1] = np.full((n, 1), 10, np.uint8)
+    block = np.concatenate(parts, axis=1).ravel()
+    return block[block != 0].tobytes()
+
+
+def _trajectory_rows(stamps_ns, pos_enu, q_xyzw, vel_enu, stance, sigmas, cov_enu) -> bytes:
+    d = _DECIMALS
+    fields = [_stamp_field(stamps_ns)]
+    fields += [_fixed_field(pos_enu[:, i], d["position"]) for i in range(3)]
+    fields += [_fixed_field(q_xyzw[:, i], d["quaternion"]) for i in range(4)]
+    fields += [_fixed_field(vel_enu[:, i], d["velocity"]) for i in range(3)]
+    fields.append(_fixed_field(stance.astype(np.float64), 0))
+    fields += [_fixed_field(s, d["sigma"]) for s in sigmas]
+    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
+        fields.append(_fixed_field(cov_enu[:, i, j], d["covariance"]))
+    return format_csv_rows(fields)
+
+
+# ---------------------------------------------------------------------------------------------
+# CDR encoding of the output messages (little-endian, plain layout as rosbags writes it)
+# ---------------------------------------------------------------------------------------------
+
+
+def _cdr_messages(stamps_ns, strings, doubles) -> list[bytes]:
+    """Messages of layout: Header (stamp, frame_id = strings[0]), further strings, then float64
+    fields (8-aligned). ``doubles`` is (N, k)."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    doubles = np.ascontiguousarray(doubles, dtype="<f8")
+    n = stamps_ns.shape[0]
+    pieces = []  # (offset, bytes) of the constant strings
+    pos = 8
+    for s in strings:
+        raw = s.encode("utf-8") + b"\x00"
+        pos = (pos + 3) & ~3
+        pieces.append((pos, np.uint32(len(raw)).astype("<u4").tobytes() + raw))
+        pos += 4 + len(raw)
+    dbl = (pos + 7) & ~7
+    buf = np.zeros((n, 4 + dbl + 8 * doubles.shape[1]), dtype=np.uint8)
+    buf[:, 1] = 1  # CDR little endian
+    buf[:, 4:8] = (stamps_ns // _NS_PER_S).astype("<i4").view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = (stamps_ns % _NS_PER_S).astype("<u4").view(np.uint8).reshape(n, 4)
+    for off, raw in pieces:
+        buf[:, 4 + off : 4 + off + len(raw)] = np.frombuffer(raw, np.uint8)
+    buf[:, 4 + dbl :] = doubles.view(np.uint8).reshape(n, -1)
+    return [row.tobytes() for row in buf]
+
+
+def encode_pose_with_covariance_cdr(stamps_ns, frame_id, position_m, orientation_xyzw,
+                                    covariance_6x6) -> list[bytes]:
+    """CDR ``geometry_msgs/msg/PoseWithCovarianceStamped`` messages, one per row."""
+    n = len(stamps_ns)
+    doubles = np.concatenate([np.reshape(position_m, (n, 3)), np.reshape(orientation_xyzw, (n, 4)),
+                              np.reshape(covariance_6x6, (n, 36))], axis=1)
+    return _cdr_messages(stamps_ns, [frame_id], doubles)
+
+
+def encode_odometry_cdr(stamps_ns, frame_id, child_frame_id, position_m, orientation_xyzw,
+                        pose_covariance, linear_m_s, angular_rad_s, twist_covariance):
+    """CDR ``nav_msgs/msg/Odometry`` messages, one per row (twist in ``child_frame_id``)."""
+    n = len(stamps_ns)
+    doubles = np.concatenate([
+        np.reshape(position_m, (n, 3)), np.reshape(orientation_xyzw, (n, 4)),
+        np.reshape(pose_covariance, (n, 36)), np.reshape(linear_m_s, (n, 3)),
+        np.reshape(angular_rad_s, (n, 3)), np.reshape(twist_covariance, (n, 36))], axis=1)
+    return _cdr_messages(stamps_ns, [frame_id, child_frame_id], doubles)
+
+
+def encode_bool_cdr(values) -> list[bytes]:
+    """CDR ``std_msgs/msg/Bool`` messages."""
+    return [b"\x00\x01\x00\x00\x01" if v else b"\x00\x01\x00\x00\x00" for v in values]
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-sample walking direction and the publication grid
+# ---------------------------------------------------------------------------------------------
+
+
+class _DirectionTracker:
+    """Per-sample walking direction (unit north, east) exactly as the navigator's own gait
+    estimate had it after each sample (`NavResult` does not carry it).
+
+    Holds a copy of the navigator's fresh `GaitEstimator` and feeds it the samples the navigator
+    fed its own (accepted, aligned before and after the step), but only where the stance flag
+    changes: the estimator acts only on those, so its state there is identical.
+    """
+
+    def __init__(self, fresh_gait):
+        self.gait = copy.deepcopy(fresh_gait)
+        self._aligned_prev = False
+        self._stance_prev = False
+
+    def directions(self, res) -> np.ndarray:
+        n = len(res)
+        aligned = res.aligned
+        before = np.empty(n, dtype=bool)
+        before[0] = self._aligned_prev
+        before[1:] = aligned[:-1]
+        fed = np.flatnonzero(res.accepted & aligned & before)
+        self._aligned_prev = bool(aligned[-1])
+        current = [self.gait.direction_ne]
+        if fed.size == 0:
+            return np.tile(current[0], (n, 1))
+        st = res.stance[fed]
+        prev = np.empty(fed.size, dtype=bool)
+        prev[0] = self._stance_prev
+        prev[1:] = st[:-1]
+        changes = fed[st != prev]
+        self._stance_prev = bool(st[-1])
+        t, pos, stance = res.t_s, res.position, res.stance
+        for k in changes.tolist():
+            self.gait.update(float(t[k]), bool(stance[k]), float(pos[k, 0]), float(pos[k, 1]))
+            current.append(self.gait.direction_ne)
+        which = np.searchsorted(changes, np.arange(n), side="right")
+        return np.array(current)[which]
+
+
+class _OutputSelector:
+    """Which samples of a chunk produce output messages, with the node's rules (zupt_node):
+
+    - a tick is the first accepted sample at or after each point of a grid of period
+      round(1e9 / publish_rate_hz) ns started at the first accepted sample (stamps in ns);
+    - ``stance``: at every tick and at every change of the stance flag (also before alignment);
+    - pose, odometry, analytic pose: at ticks while aligned, and at the first sample of each
+      aligned stretch. Rejected samples publish nothing.
+    """
+
+    def __init__(self, rate_hz: float):
+        self.period_ns = max(1, round(_NS_PER_S / float(rate_hz)))
+        self.t0 = None
+        self.next_tick = 0
+        self.stance_prev = False
+        self.aligned_prev = False
+
+    def _ticks(self, stamps_ns: np.ndarray) -> np.ndarray:
+        if stamps_ns.size == 0:
+            return np.empty(0, dtype=np.int64)
+        if self.t0 is None:
+            self.t0 = int(stamps_ns[0])
+        last = int(stamps_ns[-1])
+        j_max = (last - self.t0) // self.period_ns  # grid points <= last
+        if j_max < self.next_tick:
+            return np.empty(0, dtype=np.int64)
+        grid = self.t0 + np.arange(self.next_tick, j_max + 1, dtype=np.int64) * self.period_ns
+        self.next_tick = j_max + 1
+        return np.unique(np.searchsorted(stamps_ns, grid, side="left"))
+
+    def select(self, stamps_ns, accepted, stance, aligned):
+        """(stance sample indices, navigation sample indices) of one chunk, sorted."""
+        acc = np.flatnonzero(accepted)
+        if acc.size == 0:
+            empty = np.empty(0, dtype=np.int64)
+            return empty, empty
+        ticks = acc[self._ticks(stamps_ns[acc])]
+        st = stance[acc]
+        prev = np.concatenate([[self.stance_prev], st[:-1]])
+        changes = acc[st != prev]
+        al = aligned[acc]
+        prev_al = np.concatenate([[self.aligned_prev], al[:-1]])
+        starts = acc[al & ~prev_al]
+        self.stance_prev, self.aligned_prev = bool(st[-1]), bool(al[-1])
+        stance_idx = np.union1d(ticks, changes)
+        nav_idx = np.union1d(ticks[aligned[ticks]], starts)
+        return stance_idx, nav_idx
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact predictor (zupt_ros.analytic), if available
+# ---------------------------------------------------------------------------------------------
+
+
+def exact_predictor_curve(cfg: NavConfig, gait: dict, rate_hz: float, duration_s: float,
+                          lead_in_rest_s: float = 0.0):
+    """Position sigmas (along, across) of `analytic.ExactPredictor` for ``lead_in_rest_s`` s of
+    rest (ZUPTs) followed by a straight walk with the estimated gait (stride period, stance,
+    stride length), at the recording's rate with the config's IMU noise and ZUPT sigma, over
+    ``duration_s`` s from alignment in all. The real walk turns; the predictor's walk does not.
+
+    Returns ((t_s, sigma_par_m, sigma_perp_m) or None, status string).
+    """
+    try:
+        from .analytic import ExactPredictor
+        from .sim import GaitSpec
+    except ImportError as err:  # pragma: no cover - analytic.py is part of the package
+        return None, f"exact predictor not available ({err})"
+    values = [gait.get(k) for k in ("stride_period_s", "stance_s", "stride_length_m")]
+    if not all(v is not None and math.isfinite(v) for v in values):
+        return None, "gait not estimated (no complete stride)"
+    if not (duration_s > 0 and math.isfinite(rate_hz)):
+        return None, "no navigation time"
+    spec = GaitSpec(stride_period_s=values[0], stance_s=values[1], stride_length_m=values[2])
+    lead_in = min(max(float(lead_in_rest_s), 0.0), 0.9 * duration_s)
+    try:
+        pred = ExactPredictor.from_gait(spec, rate_hz, cfg.imu.arw_rad_per_sqrt_s,
+                                        cfg.imu.vrw_m_s_per_sqrt_s, cfg.zupt.sigma_mps)
+        out = pred.predict(duration_s - lead_in, lead_in_rest_s=lead_in,
+                           initial_heading_sigma_rad=math.radians(
+                               cfg.alignment.initial_heading_sigma_deg))
+    except (ValueError, FloatingPointError) as err:
+        return None, f"exact predictor failed: {err}"
+    return (out.t_s, out.sigma_parallel_m, out.sigma_perpendicular_m), "ok"
+
+
+# ---------------------------------------------------------------------------------------------
+# The replay
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ReplayResult:
+    """What `replay_bag` produced. ``arrays`` (per sample, NED, SI) only with keep_arrays."""
+
+    summary: dict
+    out_dir: Path
+    arrays: dict | None = None
+    report_data: dict = field(default_factory=dict)
+
+
+def _finite_or_none(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _clean_json(obj):
+    """NaN / inf -> None (strict JSON), numpy scalars -> Python."""
+    if isinstance(obj, dict):
+        return {str(k): _clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean_json(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _finite_or_none(obj)
+    return obj
+
+
+class _Chunks:
+    """Chunks of (stamps_ns, t_s, gyro, accel) arrays from a bagio Imu stream."""
+
+    def __init__(self, stream, chunk_samples: int):
+        self.stream = stream
+        self.chunk = int(chunk_samples)
+        self.frame_id = None
+
+    def __iter__(self):
+        while True:
+            rows = list(itertools.islice(self.stream, self.chunk))
+            if not rows:
+                return
+            t, gyro, accel, frames, stamps = zip(*rows, strict=True)
+            if self.frame_id is None:
+                self.frame_id = str(frames[0])
+            n = len(rows)
+            yield (np.fromiter(stamps, dtype=np.int64, count=n),
+                   np.fromiter(t, dtype=np.float64, count=n),
+                   np.concatenate(gyro).reshape(n, 3), np.concatenate(accel).reshape(n, 3))
+
+
+def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None = None,
+               publish_rate_hz: float | None = None,
+               chunk_samples: int = DEFAULT_CHUNK_SAMPLES, progress=None,
+               write_report: bool = True, exact_predictor: bool = True,
+               keep_arrays: bool = False, expected_messages: int | None = None) -> ReplayResult:
+    """Replay one Imu topic of ``bag`` into the existing directory ``out_dir``.
+
+    ``topic=None`` takes the bag's only Imu topic. ``progress(n_samples_done)`` is called after
+    every chunk. Raises `bagio.BagError` for an unreadable bag or topic (possibly mid-way, for a
+    corrupt chunk), OSError when the output cannot be written. ``expected_messages`` (the count
+    in the bag's index): a bag yielding fewer or more messages is corrupt (BagError); the mcap
+    reader can skip a damaged record silently, this catches it.
+
+    summary.json (also returned as ``.summary``): samples, duration_s, rate_hz, strides,
+    distance_m (sum of stride lengths), stance_fraction, gait (stride_period_s, stance_s,
+    stride_length_m, mean_speed_mps), final_position_m (ENU), final_sigma_m (filter and
+    analytic, and the exact predictor's when available), loop_closure_m (end - start:
+    horizontal, 3-D, and in % of distance), samples_per_s (wall-clock throughput), timings_s
+    (decode / filter / write / report), rejections and more (`SUMMARY_KEYS`).
+    """
+    wall0 = time.perf_counter()
+    cfg = cfg or NavConfig()
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise OSError(f"output directory does not exist: {out_dir}")
+    rate_pub = float(publish_rate_hz or cfg.node.publish_rate_hz)
+    if not (rate_pub > 0 and math.isfinite(rate_pub)):
+        raise ValueError(f"publish rate must be positive, got {publish_rate_hz!r}")
+    stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True)
+    chunks = _Chunks(stream, chunk_samples)
+    nav = Navigator(cfg)
+    tracker = _DirectionTracker(nav.gait)
+    selector = _OutputSelector(rate_pub)
+    world, child = cfg.node.world_frame, cfg.node.base_frame
+    gyro_var = cfg.imu.arw_rad_per_sqrt_s**2  # x the sample rate: per-sample variance
+    gyro_rate_hz = None
+    counts = dict.fromkeys(OUTPUT_TOPICS, 0)
+    timings = {"decode": 0.0, "filter": 0.0, "write": 0.0, "report": 0.0}
+    kept = []  # decimated samples for the report
+    full = [] if keep_arrays else None
+    n_done = 0
+    first_stamp = last_stamp = None
+    aligned_at_s = walk_start_s = None
+    last = {}
+
+    csv_path = out_dir / "trajectory.csv"
+    writer = bagio.BagWriter(out_dir / OUTPUT_BAG_NAME, storage="mcap")
+    with open(csv_path, "wb", buffering=1 << 20) as csv_file:
+        csv_file.write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
+        writer.open()
+        try:
+            for name, msgtype in OUTPUT_TOPICS.items():
+                writer.add_topic(name, msgtype)
+            tick = time.perf_counter()
+            for stamps, t, gyro, accel in chunks:
+                t1 = time.perf_counter()
+                timings["decode"] += t1 - tick
+                res = nav.run(t, gyro, accel, keep_full_covariance=True)
+                t2 = time.perf_counter()
+                timings["filter"] += t2 - t1
+                direction = tracker.directions(res)
+                pos_enu = vector_ned_to_enu(res.position)
+                vel_enu = vector_ned_to_enu(res.velocity)
+                q_enu = attitude_wxyz_to_enu_xyzw(res.attitude)
+                cov_enu = covariance_ned_to_enu(res.position_covariance)
+                sigmas = (res.sigma_par, res.sigma_perp, res.sigma_par_analytic,
+                          res.sigma_perp_analytic)
+                csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
+                                                sigmas, cov_enu))
+                stance_idx, nav_idx = selector.select(stamps, res.accepted, res.stance,
+                                                      res.aligned)
+                if gyro_rate_hz is None:  # the node's: median stamp step of the first samples
+                    steps = np.diff(t)
+                    steps = steps[steps > 0]
+                    gyro_rate_hz = 1.0 / float(np.median(steps)) if steps.size else 0.0
+                _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu,
+                         direction, gyro - nav.ekf.bg, world, child, gyro_var * gyro_rate_hz)
+                if nav_idx.size:
+                    kept.append({"t_s": t[nav_idx], "aligned": res.aligned[nav_idx],
+                                 "position_enu": pos_enu[nav_idx],
+                                 "covariance_en": cov_enu[nav_idx][:, 0:2, 0:2],
+                                 "sigmas": np.stack([s[nav_idx] for s in sigmas], axis=1)})
+                if aligned_at_s is None and res.aligned.any():
+                    aligned_at_s = float(t[int(np.argmax(res.aligned))])
+                if walk_start_s is None:
+                    moving = res.aligned & res.accepted & ~res.stance
+                    if moving.any():
+                        walk_start_s = float(t[int(np.argmax(moving))])
+                if first_stamp is None:
+                    first_stamp = int(stamps[0])
+                last_stamp = int(stamps[-1])
+                last = {"position_enu": pos_enu[-1], "sigmas": [float(s[-1]) for s in sigmas],
+                        "aligned": bool(res.aligned[-1])}
+                if full is not None:
+                    full.append({"t_s": t, "stamp_ns": stamps, "position": res.position,
+                                 "velocity": res.velocity, "attitude": res.attitude,
+                                 "position_covariance": res.position_covariance,
+                                 "stance": res.stance, "aligned": res.aligned,
+                                 "accepted": res.accepted, "sigma_par": res.sigma_par,
+                                 "sigma_perp": res.sigma_perp,
+                                 "sigma_par_analytic": res.sigma_par_analytic,
+                                 "sigma_perp_analytic": res.sigma_perp_analytic,
+                                 "direction_ne": direction})
+                n_done += t.shape[0]
+                tick = time.perf_counter()
+                timings["write"] += tick - t2
+                if progress is not None:
+                    progress(n_done)
+        finally:
+            writer.close()
+    if n_done == 0:  # pragma: no cover - bagio refuses a topic without messages
+        raise bagio.BagError(f"no Imu messages in {bag}")
+    n_read = n_done + stream.dropped_duplicates + stream.dropped_nonfinite
+    if expected_messages is not None and n_read != expected_messages:
+        raise bagio.BagError(f"bag {bag} is corrupt: its index lists {expected_messages} "
+                             f"messages on {stream.topic}, {n_read} could be read")
+
+    gait = nav.gait
+    gait_values = {"stride_period_s": gait.stride_period_s, "stance_s": gait.stance_s,
+                   "stride_length_m": gait.stride_length_m, "mean_speed_mps": gait.mean_speed_mps}
+    duration_s = (last_stamp - first_stamp) / 1e9
+    report_data = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]} if kept else {}
+    exact, exact_status = None, "disabled"
+    t_rep = time.perf_counter()
+    if exact_predictor:
+        nav_time = (last_stamp / 1e9 - aligned_at_s) if aligned_at_s is not None else 0.0
+        lead_in = (walk_start_s - aligned_at_s) if walk_start_s is not None else 0.0
+        exact, exact_status = exact_predictor_curve(cfg, gait_values, nav.rate_hz, nav_time,
+                                                    lead_in_rest_s=lead_in)
+        if exact is not None:
+            report_data["exact"] = (exact[0] + aligned_at_s, exact[1], exact[2])
+    summary = _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s,
+                       walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
+    if write_report and report_data:
+        from .report import write_report as _write_report
+
+        _write_report(out_dir / "report.png", report_data, title=_report_title(bag, summary))
+    timings["report"] = time.perf_counter() - t_rep
+    wall = time.perf_counter() - wall0
+    summary["wall_time_s"] = wall
+    summary["samples_per_s"] = n_done / wall if wall > 0 else None
+    summary["timings_s"] = timings
+    summary = _clean_json(summary)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    arrays = None
+    if full is not None:
+        arrays = {k: np.concatenate([c[k] for c in full]) for k in full[0]}
+    return ReplayResult(summary=summary, out_dir=out_dir, arrays=arrays, report_data=report_data)
+
+
+def _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu, direction,
+             angular_rad_s, world, child, gyro_var):
+    """Write the output topics for the selected samples of one chunk (see `_OutputSelector`).
+    ``angular_rad_s``: the gyro less the filter's gyro bias estimate, for the odometry twist
+    (`NavResult` has no per-sample bias: the estimate at the end of the chunk is used, exact
+    for the 9-state filter, within the bias drift over one chunk for the 15-state one)."""
+    if stance_idx.size:
+        raws = encode_bool_cdr(res.stance[stance_idx].tolist())
+        for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True):
+            writer.write_serialized("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
+        counts["/zupt_node/stance"] += stance_idx.size
+    sel = nav_idx
+    if sel.size == 0:
+        return
+    stamp_a = stamps[sel]
+    cov = res.covariance[sel]
+    pose_cov = pose_covariance_enu_batch(cov)
+    c_bn = quaternion_to_dcm(res.attitude[sel])
+    v_ned = res.velocity[sel]
+    v_body = np.einsum("nji,nj->ni", c_bn, v_ned)
+    twist_cov = twist_covariance_body_batch(cov, c_bn, v_ned, gyro_var)
+    poses = encode_pose_with_covariance_cdr(stamp_a, world, pos_enu[sel], q_enu[sel], pose_cov)
+    odoms = encode_odometry_cdr(stamp_a, world, child, pos_enu[sel], q_enu[sel], pose_cov,
+                                v_body, angular_rad_s[sel], twist_cov)
+    for raw_pose, raw_odom, stamp in zip(poses, odoms, stamp_a.tolist(), strict=True):
+        writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
+        writer.write_serialized("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp)
+    counts["/zupt_node/pose"] += sel.size
+    counts["/zupt_node/odom"] += sel.size
+    known = np.isfinite(res.sigma_par_analytic[sel]) & np.isfinite(res.sigma_perp_analytic[sel])
+    if known.any():
+        k = sel[known]
+        cov_a = analytic_pose_covariance_enu_batch(pose_cov[known], res.sigma_par_analytic[k],
+                                                   res.sigma_perp_analytic[k], direction[k])
+        raws = encode_pose_with_covariance_cdr(stamps[k], world, pos_enu[k], q_enu[k], cov_a)
+        for raw, stamp in zip(raws, stamps[k].tolist(), strict=True):
+            writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, raw, stamp)
+        counts["/zupt_node/analytic_pose"] += int(known.sum())
+
+
+def _ratio(a, b):
+    a, b = _finite_or_none(a), _finite_or_none(b)
+    return a / b if a is not None and b else None
+
+
+def _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s, walk_start_s,
+             gait_values, last, exact, exact_status, counts, rate_pub) -> dict:
+    gait = nav.gait
+    end = np.asarray(last.get("position_enu", np.full(3, np.nan)), dtype=float)
+    aligned = aligned_at_s is not None
+    # The start is the origin (the sensor at alignment); before alignment nothing moved.
+    horizontal = float(np.hypot(end[0], end[1])) if aligned else None
+    three_d = float(np.linalg.norm(end)) if aligned else None
+    distance = gait.distance_m
+    s = last.get("sigmas", [math.nan] * 4)
+    final_sigma = {"filter": {"par": s[0], "perp": s[1]},
+                   "analytic": {"par": s[2], "perp": s[3]},
+                   "exact_predictor": None}
+    if exact is not None:
+        final_sigma["exact_predictor"] = {"par": float(exact[1][-1]), "perp": float(exact[2][-1])}
+    return {
+        "tool": "zupt_replay",
+        "bag": str(bag),
+        "topic": stream.topic,
+        "frame_id": chunks.frame_id,
+        "samples": n_done,
+        "duration_s": duration_s,
+        "rate_hz": nav.rate_hz,
+        "aligned": aligned,
+        "aligned_at_s": aligned_at_s,
+        "strides": gait.strides,
+        "distance_m": distance,
+        "stance_fraction": gait.stance_fraction,
+        "gait": gait_values,
+        "final_position_m": [float(v) for v in end],
+        "final_sigma_m": final_sigma,
+        "final_sigma_ratio_filter_to_analytic": {"par": _ratio(s[0], s[2]),
+                                                 "perp": _ratio(s[1], s[3])},
+        "loop_closure_m": {
+            "horizontal": horizontal, "3d": three_d,
+            "horizontal_percent_of_distance": (100.0 * horizontal / distance
+                                               if aligned and distance > 0 else None),
+            "3d_percent_of_distance": (100.0 * three_d / distance
+                                       if aligned and distance > 0 else None),
+        },
+        "rejections": dict(nav.rejections),
+        "dropped_duplicates": stream.dropped_duplicates,
+        "dropped_nonfinite": stream.dropped_nonfinite,
+        "gaps": nav.gaps,
+        "realignments": nav.realignments,
+        "publish_rate_hz": rate_pub,
+        "output_messages": dict(counts),
+        "exact_predictor": exact_status,
+        "walk_start_s": walk_start_s,
+        "frame": "ENU (x east, y north, z up), origin at the sensor position at alignment",
+        "config": cfg.to_flat(),
+    }
+
+
+def _report_title(bag, summary) -> str:
+    closure = summary["loop_closure_m"]["horizontal"]
+    path = Path(str(bag)).resolve()
+    name = path.name if path.stem not in ("bag", "rosbag") else "/".join(path.parts[-2:])
+    text = f"{name}: {summary['distance_m']:.1f} m, {summary['strides']} strides"
+    if closure is not None:
+        text += f", end - start {closure:.3f} m (horizontal)"
+    return text

@@ -1,0 +1,540 @@
+"""``zupt_replay``: replay IMU bags through the ZUPT navigator, offline or onto a live topic.
+
+Offline (default), no DDS involved:
+
+    zupt_replay walk_bag --out result            # trajectory.csv, summary.json, summary.csv,
+                                                 # output_bag/ (mcap), report.png
+    zupt_replay a_bag b_bag c.bag --out results --jobs 3   # one subdirectory per bag
+    zupt_replay walk_bag --out result --config my_zupt.yaml --topic /imu/data_raw --force
+
+Live: publish a bag's Imu messages (bytes and header stamps unchanged) at ``--rate`` times real
+time, paced by the bag's receive times like ``ros2 bag play``, for a running ``zupt_node``:
+
+    zupt_replay walk_bag --live --rate 2 --live-topic /zupt_node/imu
+
+Inputs: ROS 2 bag directories (mcap or sqlite3) and ROS 1 ``.bag`` files. ``--topic`` may be
+omitted when the bag has exactly one sensor_msgs/msg/Imu topic. Bad input (missing or ambiguous
+topic, wrong type, corrupt / truncated / empty bag, unwritable or existing ``--out`` without
+``--force``, bad config): one line on stderr, exit status 2, nothing written. Output is staged in
+a hidden directory next to ``--out`` (holding an ``INCOMPLETE`` marker) and renamed at the end;
+an interrupted run (Ctrl-C, SIGTERM: exit 130) leaves that staging directory and its marker, and
+never touches an existing ``--out``. ``--force`` replaces an existing ``--out`` only after the new
+output is complete, and only if it is a previous zupt_replay output (holds summary.csv).
+
+Also runnable as ``python -m zupt_ros.replay_cli``. rclpy is imported only with ``--live``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import csv
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from . import bagio
+from .config import ConfigError, NavConfig
+
+PROG = "zupt_replay"
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+INCOMPLETE_MARKER = "INCOMPLETE"
+SUMMARY_CSV = "summary.csv"
+#: Columns of summary.csv (one row per bag; dotted names index into summary.json).
+SUMMARY_CSV_COLUMNS = (
+    "name", "bag", "topic", "samples", "duration_s", "rate_hz", "strides", "distance_m",
+    "stance_fraction", "loop_closure_m.horizontal", "loop_closure_m.3d",
+    "loop_closure_m.horizontal_percent_of_distance", "final_sigma_m.filter.par",
+    "final_sigma_m.filter.perp", "final_sigma_m.analytic.par", "final_sigma_m.analytic.perp",
+    "gait.stride_period_s", "gait.stance_s", "gait.stride_length_m", "gait.mean_speed_mps",
+    "samples_per_s", "output_dir",
+)
+
+
+class UsageError(Exception):
+    """Bad command line or input: one line on stderr, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of usage + message
+        raise UsageError(message)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Replay IMU bags through the ZUPT navigator (offline), "
+                "or publish them for a running zupt_node (--live).")
+    p.add_argument("bags", nargs="+", type=Path, metavar="BAG",
+                   help="ROS 2 bag directory (mcap / sqlite3) or ROS 1 .bag file")
+    p.add_argument("--topic", help="sensor_msgs/msg/Imu topic (default: the only one)")
+    p.add_argument("--config", type=Path, metavar="FILE.yaml",
+                   help="navigator parameters (config/zupt.yaml layout; default: the defaults)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output directory (offline mode)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out (a previous zupt_replay output)")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
+                   help="bags replayed in parallel processes (default 1)")
+    p.add_argument("--publish-rate-hz", type=_positive_float, metavar="HZ",
+                   help="output bag rate (default: node.publish_rate_hz of the config, 50)")
+    p.add_argument("--no-report", action="store_true", help="skip report.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary lines")
+    live = p.add_argument_group("live mode")
+    live.add_argument("--live", action="store_true",
+                      help="publish the bag's Imu messages with rclpy instead of replaying")
+    live.add_argument("--live-topic", help="topic to publish on (default: the bag's topic)")
+    live.add_argument("--rate", type=_positive_float, default=1.0,
+                      help="playback speed, times real time (default 1)")
+    live.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                      help="wait until N subscribers are matched before publishing (default 0)")
+    live.add_argument("--wait-timeout", type=_positive_float, default=30.0, metavar="S",
+                      help="give up waiting for subscribers after S seconds (default 30)")
+    live.add_argument("--queue-depth", type=_positive_int, default=1000,
+                      help="publisher history depth (reliable QoS, keep last; a reliable "
+                      "subscriber lagging further behind loses messages; default 1000)")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
+# Progress bar (stderr, only on a terminal)
+# ---------------------------------------------------------------------------------------------
+
+
+class Progress:
+    """A one-line progress bar on ``stream``; silent unless enabled (a TTY and not --quiet)."""
+
+    def __init__(self, total: int | None, label: str, stream=None, enabled: bool = True,
+                 min_interval_s: float = 0.2):
+        self.total = total
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.min_interval_s = min_interval_s
+        self._t0 = time.perf_counter()
+        self._last = -math.inf
+        self._drawn = False
+
+    def __call__(self, done: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < self.min_interval_s and not (self.total and done >= self.total):
+            return
+        self._last = now
+        rate = done / max(now - self._t0, 1e-9)
+        if self.total:
+            frac = min(done / self.total, 1.0)
+            bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+            text = f"\r{self.label} [{bar}] {100 * frac:5.1f}% {done}/{self.total} msgs"
+        else:
+            text = f"\r{self.label} {done} msgs"
+        self.stream.write(f"{text} {rate / 1000:.1f}k/s")
+        self.stream.flush()
+        self._drawn = True
+
+    def close(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
+def _progress_enabled(args) -> bool:
+    return not args.quiet and sys.stderr.isatty()
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs
+# ---------------------------------------------------------------------------------------------
+
+
+def _load_config(path: Path | None) -> NavConfig:
+    if path is None:
+        return NavConfig()
+    if not path.is_file():
+        raise UsageError(f"config file not found: {path}")
+    try:
+        return NavConfig.from_yaml(path)
+    except ConfigError as err:
+        raise UsageError(f"bad config {path}: {err}") from None
+
+
+def _check_bag(bag: Path, topic: str | None) -> tuple[str, int]:
+    """(topic, message count) of a bag's Imu topic; UsageError for anything unusable."""
+    try:
+        stream = bagio.iter_imu_messages(bag, topic)
+        chosen = stream.topic
+        stream.close()
+    except bagio.BagError as err:
+        raise UsageError(str(err)) from None
+    return chosen, _message_count(bag, chosen)
+
+
+def _message_count(bag: Path, topic: str) -> int:
+    """Messages on ``topic`` from the bag's index (for the progress bar)."""
+    from rosbags.highlevel import AnyReader
+
+    try:
+        with AnyReader([bag], default_typestore=bagio.ros2_typestore()) as reader:
+            return sum(c.msgcount for c in reader.connections if c.topic == topic)
+    except Exception as err:  # rosbags raises many kinds for damaged files
+        raise UsageError(f"cannot read bag {bag}: corrupt or truncated "
+                         f"({type(err).__name__})") from None
+
+
+def _bag_names(bags: list[Path]) -> list[str]:
+    """Subdirectory names: the bag's name (stem for .bag files; for a ROS 2 directory named
+    ``bag``, its parent's name), made unique with _2, _3..."""
+    names, seen = [], {}
+    for bag in bags:
+        path = bag.resolve()
+        base = path.stem if path.is_file() else path.name
+        if base in ("bag", "rosbag", "") and path.parent.name:
+            base = path.parent.name
+        base = base.lstrip(".") or "bag"
+        count = seen.get(base, 0) + 1
+        seen[base] = count
+        names.append(base if count == 1 else f"{base}_{count}")
+    return names
+
+
+# ---------------------------------------------------------------------------------------------
+# Staged output
+# ---------------------------------------------------------------------------------------------
+
+
+class _Staging:
+    """A hidden staging directory next to ``out``, renamed onto ``out`` by `commit`."""
+
+    def __init__(self, out: Path, force: bool):
+        self.out = out
+        self.force = force
+        if out.exists() or out.is_symlink():
+            if not force:
+                raise UsageError(f"output exists: {out} (use --force to replace it)")
+            if not out.is_dir() or out.is_symlink():
+                raise UsageError(f"output {out} exists and is not a directory; not replacing it")
+            if any(out.iterdir()) and not (out / SUMMARY_CSV).is_file():
+                raise UsageError(f"output {out} is not a zupt_replay output (no {SUMMARY_CSV}); "
+                                 "not replacing it")
+        parent = out.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
+        except OSError as err:
+            raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
+        try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.path, 0o777 & ~umask)  # mkdtemp makes it private (0700)
+            (self.path / INCOMPLETE_MARKER).write_text(
+                f"{PROG} was writing here and did not finish; the output is incomplete.\n")
+        except BaseException as err:  # nothing written yet: leave no trace
+            self.discard()
+            if isinstance(err, OSError):
+                raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
+            raise
+
+    def commit(self) -> None:
+        (self.path / INCOMPLETE_MARKER).unlink()
+        old = None
+        if self.out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
+            os.rename(self.out, old / "previous")
+        os.rename(self.path, self.out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def discard(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def _flat(summary: dict, dotted: str):
+    value = summary
+    for part in dotted.split("."):
+        if not isinstance(value, dict):
+            return None
+        value = value.get(part)
+    return value
+
+
+def write_summary_csv(path: Path, rows: list[tuple[str, str, dict]]) -> None:
+    """summary.csv: one row per (name, output_dir, summary) with `SUMMARY_CSV_COLUMNS`."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(SUMMARY_CSV_COLUMNS)
+        for name, out_dir, summary in rows:
+            row = []
+            for col in SUMMARY_CSV_COLUMNS:
+                value = {"name": name, "output_dir": out_dir}.get(col, _flat(summary, col))
+                row.append("" if value is None else (f"{value:.9g}" if isinstance(value, float)
+                                                     else value))
+            w.writerow(row)
+
+
+def _replay_one(bag: str, out_dir: str, cfg: NavConfig, topic: str | None, count: int,
+                publish_rate_hz: float | None, report: bool, progress=None) -> dict:
+    """Worker: replay one bag into ``out_dir`` (created if missing); returns the summary."""
+    from .replay import replay_bag
+
+    Path(out_dir).mkdir(exist_ok=True)
+    res = replay_bag(bag, out_dir, cfg, topic=topic, publish_rate_hz=publish_rate_hz,
+                     write_report=report, progress=progress, expected_messages=count)
+    return res.summary
+
+
+def _worker_init() -> None:
+    # Ctrl-C goes to the whole process group: the parent handles it and cancels the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_offline(args, cfg: NavConfig) -> int:
+    if args.out is None:
+        raise UsageError("give --out DIR (or --live to publish the bag)")
+    for opt in ("live_topic",):
+        if getattr(args, opt) is not None:
+            raise UsageError(f"--{opt.replace('_', '-')} applies to --live only")
+    checked = [_check_bag(bag, args.topic) for bag in args.bags]
+    names = _bag_names(args.bags)
+    multi = len(args.bags) > 1
+    rows = []
+    staging = _Staging(args.out, args.force)
+    try:
+        targets = [staging.path / name if multi else staging.path for name in names]
+        if args.jobs > 1 and multi:
+            rows = _run_pool(args, cfg, names, targets, checked)
+        else:
+            for bag, name, target, (topic, count) in zip(args.bags, names, targets, checked,
+                                                         strict=True):
+                bar = Progress(count, name, enabled=_progress_enabled(args))
+                try:
+                    summary = _replay_one(str(bag), str(target), cfg, topic, count,
+                                          args.publish_rate_hz, not args.no_report, bar)
+                finally:
+                    bar.close()
+                rows.append((name, name if multi else ".", summary))
+                _print_line(args, name, summary)
+        write_summary_csv(staging.path / SUMMARY_CSV, rows)
+        staging.commit()
+    except KeyboardInterrupt:
+        raise _Interrupted(staging.path) from None
+    except bagio.BagError as err:
+        staging.discard()
+        raise UsageError(str(err)) from None
+    except OSError as err:
+        staging.discard()
+        raise UsageError(f"cannot write output {args.out}: {err.strerror or err}") from None
+    except BaseException:
+        staging.discard()
+        raise
+    return 0
+
+
+def _run_pool(args, cfg, names, targets, checked) -> list:
+    rows = [None] * len(names)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs,
+                                                initializer=_worker_init) as pool:
+        futures = {
+            pool.submit(_replay_one, str(bag), str(target), cfg, topic, count,
+                        args.publish_rate_hz, not args.no_report): i
+            for i, (bag, target, (topic, count)) in enumerate(zip(args.bags, targets, checked,
+                                                                  strict=True))
+        }
+        bar = Progress(len(names), "bags", enabled=_progress_enabled(args))
+        try:
+            done = 0
+            for fut in concurrent.futures.as_completed(futures):
+                i = futures[fut]
+                summary = fut.result()
+                rows[i] = (names[i], names[i], summary)
+                done += 1
+                bar(done)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+        finally:
+            bar.close()
+    for name, _, summary in rows:
+        _print_line(args, name, summary)
+    return rows
+
+
+def _print_line(args, name: str, summary: dict) -> None:
+    if args.quiet:
+        return
+    closure = summary["loop_closure_m"]["horizontal"]
+    closure_text = "n/a" if closure is None else f"{closure:.3f} m"
+    print(f"{name}: {summary['samples']} samples, {summary['duration_s']:.2f} s, "
+          f"{summary['strides']} strides, {summary['distance_m']:.2f} m, end - start "
+          f"(horizontal) {closure_text}, {summary['samples_per_s']:.0f} samples/s")
+
+
+class _Interrupted(Exception):
+    def __init__(self, staging: Path):
+        super().__init__(str(staging))
+        self.staging = staging
+
+
+# ---------------------------------------------------------------------------------------------
+# Live mode
+# ---------------------------------------------------------------------------------------------
+
+
+def _run_live(args) -> int:
+    if len(args.bags) != 1:
+        raise UsageError("--live plays exactly one bag")
+    for opt, flag in (("out", "--out"), ("force", "--force"), ("publish_rate_hz",
+                      "--publish-rate-hz"), ("config", "--config"), ("no_report",
+                      "--no-report")):
+        if getattr(args, opt) not in (None, False):
+            raise UsageError(f"{flag} does not apply to --live")
+    if args.jobs != 1:
+        raise UsageError("--jobs does not apply to --live")
+    if args.wait_for_subscribers < 0:
+        raise UsageError("--wait-for-subscribers must be >= 0")
+    bag = args.bags[0]
+    topic, count = _check_bag(bag, args.topic)
+    out_topic = args.live_topic or topic
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = None
+    try:
+        node = rclpy.create_node("zupt_replay", context=context)
+        qos = QoSProfile(depth=args.queue_depth, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(Imu, out_topic, qos)
+        if args.wait_for_subscribers:
+            deadline = time.monotonic() + args.wait_timeout
+            while pub.get_subscription_count() < args.wait_for_subscribers:
+                if time.monotonic() > deadline:
+                    raise UsageError(f"no {args.wait_for_subscribers} subscriber(s) on "
+                                     f"{out_topic} after {args.wait_timeout:g} s")
+                time.sleep(0.02)
+        bar = Progress(count, out_topic, enabled=_progress_enabled(args))
+        try:
+            sent, wall = _play(bag, topic, pub, args.rate, bar)
+        finally:
+            bar.close()
+        acked = pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10.0))
+        _check_sent(bag, topic, sent, count)
+        if not acked and not args.quiet:
+            print(f"{PROG}: warning: reliable subscribers did not acknowledge every message "
+                  "within 10 s", file=sys.stderr)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if not args.quiet:
+        print(f"published {sent} messages from {topic} on {out_topic} in {wall:.2f} s "
+              f"(x{args.rate:g} real time)")
+    return 0
+
+
+def _play(bag: Path, topic: str, pub, rate: float, progress) -> tuple[int, float]:
+    """Publish the topic's raw messages (CDR; ROS 1 converted) paced by bag time / rate."""
+    from rosbags.highlevel import AnyReader
+
+    sent = 0
+    t_start = time.monotonic()
+    try:
+        with AnyReader([bag], default_typestore=bagio.ros2_typestore()) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            ros1 = not reader.is2
+            typestore = bagio.ros1_typestore() if ros1 else None
+            t0_ns = None
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                if t0_ns is None:
+                    t0_ns = t_ns
+                due = t_start + (t_ns - t0_ns) / 1e9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                data = typestore.ros1_to_cdr(raw, conn.msgtype) if ros1 else raw
+                pub.publish(bytes(data))
+                sent += 1
+                if sent % 256 == 0:
+                    progress(sent)
+    except (KeyboardInterrupt, UsageError):
+        raise
+    except Exception as err:
+        raise UsageError(f"cannot read bag {bag}: corrupt or truncated "
+                         f"({type(err).__name__}: {err})") from None
+    progress(sent)
+    return sent, time.monotonic() - t_start
+
+
+def _check_sent(bag: Path, topic: str, sent: int, count: int) -> None:
+    if sent != count:
+        raise UsageError(f"bag {bag} is corrupt: its index lists {count} messages on {topic}, "
+                         f"{sent} could be read and published")
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def _sigterm(signum, frame):  # pragma: no cover - exercised by a subprocess
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    """Command-line entry point; returns the exit status."""
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not the main thread
+        previous = None
+    try:
+        args = build_parser().parse_args(argv)
+        if args.live:
+            return _run_live(args)
+        cfg = _load_config(args.config)
+        return _run_offline(args, cfg)
+    except UsageError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except _Interrupted as err:
+        print(f"{PROG}: interrupted; partial output left in {err.staging} (marked "
+              f"{INCOMPLETE_MARKER}); --out not written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""``report.png`` of a replay: plan view with 3-sigma ellipses, and position sigma versus time.
+
+Left: the track in the ENU world frame (x east, y north, m) with the filter's 3-sigma horizontal
+position ellipses at evenly spaced times (magnified by a stated factor when they would be too
+small to see). Right: sigma along (par) and across (perp) the walking direction versus time:
+the filter's, eqs. (11)/(12) of Wang et al. 2018 from the online gait, and the exact covariance
+predictor of `zupt_ros.analytic` for a straight walk with the same gait when available.
+
+matplotlib (Agg backend) is imported only when a report is written.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+#: Mahalanobis radius of the drawn ellipses (for 2 dof, P(d <= 3) = 1 - exp(-4.5) = 0.9889).
+ELLIPSE_SIGMA = 3.0
+
+
+def ellipse_axes(cov_2x2: np.ndarray, n_sigma: float = ELLIPSE_SIGMA):
+    """(width_m, height_m, angle_deg) of the n-sigma ellipse of a 2x2 covariance (x, y)."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov_2x2 + cov_2x2.T))
+    vals = np.maximum(vals, 0.0)
+    angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
+    return 2 * n_sigma * math.sqrt(vals[1]), 2 * n_sigma * math.sqrt(vals[0]), angle
+
+
+def write_report(path, data: dict, title: str = "", n_ellipses: int = 12) -> Path:
+    """Draw the report from decimated replay samples.
+
+    ``data``: t_s (K,), aligned (K,), position_enu (K, 3) m, covariance_en (K, 2, 2) m^2 (ENU
+    horizontal), sigmas (K, 4) m (filter par, perp, analytic par, perp), optional ``exact`` =
+    (t_s, sigma_par_m, sigma_perp_m).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    path = Path(path)
+    t = np.asarray(data["t_s"], dtype=float)
+    aligned = np.asarray(data["aligned"], dtype=bool)
+    pos = np.asarray(data["position_enu"], dtype=float)
+    cov = np.asarray(data["covariance_en"], dtype=float)
+    sig = np.asarray(data["sigmas"], dtype=float)
+    fig, (ax_map, ax_sig) = plt.subplots(1, 2, figsize=(13, 5.5),
+                                         gridspec_kw={"width_ratios": [1.1, 1]})
+    if aligned.any():
+        t0 = t[aligned][0]
+        idx = np.flatnonzero(aligned)
+        ax_map.plot(pos[idx, 0], pos[idx, 1], "-", color="tab:blue", lw=1.0, label="track")
+        ax_map.plot(pos[idx[0], 0], pos[idx[0], 1], "o", color="tab:green", label="start")
+        ax_map.plot(pos[idx[-1], 0], pos[idx[-1], 1], "s", color="tab:red", label="end")
+        # Evenly spaced along the walked path (not in time: walks start and end standing).
+        step = np.hypot(np.diff(pos[idx, 0]), np.diff(pos[idx, 1]))
+        along = np.concatenate([[0.0], np.cumsum(step)])
+        marks = np.linspace(0.0, along[-1], n_ellipses + 1)[1:]
+        picks = idx[np.unique(np.minimum(np.searchsorted(along, marks), idx.size - 1))]
+        axes = [ellipse_axes(cov[k]) for k in picks]
+        extent = max(float(np.ptp(pos[idx, 0])), float(np.ptp(pos[idx, 1])), 1e-3)
+        largest = max((a[0] for a in axes), default=0.0)
+        scale = 1.0
+        if 0 < largest < 0.04 * extent:  # magnify to ~4 % of the track extent, stated
+            scale = 10 ** math.floor(math.log10(0.04 * extent / largest))
+        for k, (w, h, ang) in zip(picks, axes, strict=True):
+            ax_map.add_patch(Ellipse((pos[k, 0], pos[k, 1]), w * scale, h * scale, angle=ang,
+                                     fill=False, color="tab:orange", lw=1.0))
+        label = "3-sigma ellipses" + (f" (x{scale:g})" if scale != 1 else "")
+        ax_map.plot([], [], "-", color="tab:orange", label=label)
+        tn = t - t0
+        ok = aligned
+        ax_sig.plot(tn[ok], sig[ok, 0], "-", color="tab:blue", label="filter, along")
+        ax_sig.plot(tn[ok], sig[ok, 1], "-", color="tab:red", label="filter, across")
+        ax_sig.plot(tn[ok], sig[ok, 2], "--", color="tab:blue", label="eq. (11), along")
+        ax_sig.plot(tn[ok], sig[ok, 3], "--", color="tab:red", label="eq. (12), across")
+        exact = data.get("exact")
+        if exact is not None:
+            te = np.asarray(exact[0], float) - t0
+            ax_sig.plot(te, exact[1], ":", color="tab:blue", lw=2,
+                        label="exact predictor (straight walk, same gait), along")
+            ax_sig.plot(te, exact[2], ":", color="tab:red", lw=2,
+                        label="exact predictor (straight walk, same gait), across")
+        else:
+            ax_sig.plot([], [], " ", label="(exact predictor: not available)")
+    else:
+        ax_map.text(0.5, 0.5, "never aligned (no rest found)", ha="center",
+                    transform=ax_map.transAxes)
+    ax_map.set_aspect("equal", adjustable="datalim")
+    ax_map.set_xlabel("x east (m)")
+    ax_map.set_ylabel("y north (m)")
+    ax_map.set_title("plan view (ENU)")
+    ax_map.grid(True, alpha=0.3)
+    ax_map.legend(loc="best", fontsize=8)
+    ax_sig.set_xlabel("time since alignment (s)")
+    ax_sig.set_ylabel("position sigma (m)")
+    ax_sig.set_title("sigma along / across the walking direction")
+    ax_sig.grid(True, alpha=0.3)
+    ax_sig.legend(loc="upper left", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
