@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -445,13 +446,24 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-root", type=Path, default=datasets.default_data_root())
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a configuration key for a what-if run, e.g. "
+                         "--set detector.type=adaptive (the reported targets use the defaults)")
+    ap.add_argument("--only", default="", help="comma list of dataset keys to run")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    cfg = NavConfig()
+    overrides = {}
+    for item in args.set:
+        key, _, text = item.partition("=")
+        overrides[key] = yaml.safe_load(text)
+    cfg = NavConfig().replace(**overrides)
     t0 = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory(prefix="accuracy_bags_") as work:
+        only = set(filter(None, args.only.split(",")))
         for entry in datasets.DATASETS:
+            if only and entry.key not in only:
+                continue
             rows.append(evaluate(entry, args.data_root, args.out, Path(work), cfg))
             r = rows[-1]
             print(f"{entry.key}: " + (r["error"] if "error" in r else

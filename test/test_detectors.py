@@ -100,3 +100,17 @@ def test_unknown_type_and_empty_window_are_refused():
         DetectorParams(type="psychic")
     with pytest.raises(ValueError, match="at least one sample"):
         DetectorParams(window_samples=0)
+
+
+@pytest.mark.parametrize("kind", ["shoe", "adaptive"])
+def test_blocks_of_any_size_continue_the_stream_exactly(kind):
+    w = _noisy_walk(100.0, path="loop", seed=4, seconds=15)
+    p = _params(kind, 100.0)
+    whole, stat = detect_batch(w.gyro_rad_s, w.accel_m_s2, p)
+    det = StreamingDetector(p)
+    parts = [np.array([det.update(w.gyro_rad_s[0], w.accel_m_s2[0])])]  # one single sample
+    cuts = [1, 2, 5, 300, 301, 900, len(w.t_s)]
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        parts.append(det.update_batch(w.gyro_rad_s[a:b], w.accel_m_s2[a:b])[0])
+    assert np.array_equal(np.concatenate(parts), whole)
+    assert det.last_statistic == stat[-1]

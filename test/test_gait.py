@@ -47,3 +47,15 @@ def test_one_split_stance_does_not_move_the_median():
     _feed(est, walk, stance)
     assert est.stride_period_s == pytest.approx(1.1, abs=0.011)
     assert est.stride_length_m == pytest.approx(1.4, abs=1e-6)
+
+
+def test_a_flicker_inside_a_stance_is_one_stance():
+    walk = simulate_walk(n_strides=10, rate_hz=100.0)
+    stance = walk.stance.copy()
+    onsets = np.flatnonzero(np.diff(stance.astype(int)) == 1) + 1
+    for k in onsets[1:]:
+        stance[k + 10:k + 13] = False  # a 30 ms flicker in every stance
+    est = GaitEstimator()
+    _feed(est, walk, stance)
+    assert est.stance_s == pytest.approx(0.55, abs=0.02)
+    assert est.stride_period_s == pytest.approx(1.1, abs=0.011)

@@ -50,6 +50,8 @@ def test_batch_and_streaming_agree(kind):
         b = np.array([getattr(s, name + "_m") for s in states])
         assert np.array_equal(np.isnan(a), np.isnan(b)), name
         assert np.nanmax(np.abs(a - b)) < 1e-9, name
+    assert np.array_equal(np.array([s.walking_direction_ne for s in states]),
+                          res.walking_direction_ne)
     q = np.array([s.attitude_q_wxyz for s in states])
     assert np.abs(q - res.attitude).max() < 1e-9
 

@@ -113,30 +113,40 @@ def _statistic_from_sums(sums, n: int, p: DetectorParams):
     return (acc_term * inv_sa2 + s_w2 * inv_sw2) / n
 
 
+def _window_statistics(terms: np.ndarray, n_new: int, params: DetectorParams) -> np.ndarray:
+    """Statistics of the last ``n_new`` rows of ``terms`` (older rows are their history).
+
+    Every window sum is built oldest-first, one addition per sample, exactly as the ring
+    buffer does it, so both paths give bit-identical statistics.
+    """
+    w = params.window_samples
+    total = terms.shape[0]
+    first = total - n_new  # row index of the first new sample
+    out = np.empty(n_new)
+    # New samples whose window is full.
+    start_row = max(first, w - 1)
+    m = total - start_row
+    if m > 0:
+        lo = start_row - (w - 1)
+        acc = terms[lo:lo + m].copy()
+        for j in range(1, w):
+            acc += terms[lo + j:lo + j + m]
+        out[start_row - first:] = _statistic_from_sums([acc[:, i] for i in range(6)], w, params)
+    # Warm-up: the first samples of a stream, on the samples so far.
+    for row in range(first, min(start_row, total)):
+        acc = terms[0].copy()
+        for j in range(1, row + 1):
+            acc = acc + terms[j]
+        out[row - first] = _statistic_from_sums(list(acc), row + 1, params)
+    return out
+
+
 def statistic_batch(gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray,
                     params: DetectorParams) -> np.ndarray:
     """Detector statistic for every sample (vectorised). Early samples use the samples so far."""
-    gyro = np.asarray(gyro_rad_s, dtype=float)
-    accel = np.asarray(accel_m_s2, dtype=float)
-    n = gyro.shape[0]
-    terms = _per_sample_terms(gyro, accel, params)
-    w = params.window_samples
-    out = np.empty(n)
-    # Full windows: sum oldest-first, the same order the ring buffer uses.
-    if n >= w:
-        m = n - w + 1
-        acc = terms[0:m].copy()
-        for j in range(1, w):
-            acc += terms[j:j + m]
-        sums = [acc[:, i] for i in range(6)]
-        out[w - 1:] = _statistic_from_sums(sums, w, params)
-    # Warm-up: partial windows at the start.
-    for k in range(min(w - 1, n)):
-        acc = terms[0].copy()
-        for j in range(1, k + 1):
-            acc = acc + terms[j]
-        out[k] = _statistic_from_sums(list(acc), k + 1, params)
-    return out
+    terms = _per_sample_terms(np.asarray(gyro_rad_s, dtype=float),
+                              np.asarray(accel_m_s2, dtype=float), params)
+    return _window_statistics(terms, terms.shape[0], params)
 
 
 class AdaptiveThreshold:
@@ -173,25 +183,6 @@ class AdaptiveThreshold:
         return self.threshold
 
 
-def thresholds_batch(statistic: np.ndarray, params: DetectorParams) -> np.ndarray:
-    """Per-sample thresholds: constant, or the adaptive schedule (same as streaming)."""
-    n = statistic.shape[0]
-    if params.type != "adaptive":
-        return np.full(n, params.threshold)
-    out = np.full(n, params.threshold)
-    every, horizon = params.adaptive_every_samples, params.adaptive_horizon_samples
-    helper = AdaptiveThreshold(params)
-    current = params.threshold
-    for k in range(every - 1, n, every):
-        count = k + 1
-        filled = min(count, horizon)
-        if filled >= horizon // 2:
-            current = helper._recompute(statistic[count - filled:count])
-        out[k:k + every] = current
-    # Samples before the first recompute keep the fixed threshold; later ones are set above.
-    return out
-
-
 class DurationFilter:
     """Minimum swing/stance durations (causal state machine, same code for both paths).
 
@@ -222,11 +213,7 @@ class DurationFilter:
 
 def detect_batch(gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray, params: DetectorParams):
     """Stance decisions for a whole recording. Returns (stance bool (N,), statistic (N,))."""
-    stat = statistic_batch(gyro_rad_s, accel_m_s2, params)
-    raw = stat < thresholds_batch(stat, params)
-    filt = DurationFilter(params.min_stance_samples, params.min_swing_samples)
-    stance = np.fromiter((filt.update(r) for r in raw.tolist()), dtype=bool, count=raw.size)
-    return stance, stat
+    return StreamingDetector(params).update_batch(gyro_rad_s, accel_m_s2)
 
 
 class StreamingDetector:
@@ -255,3 +242,32 @@ class StreamingDetector:
         self.last_statistic = stat
         threshold = self.adaptive.update(stat) if self.adaptive else self.p.threshold
         return self.durations.update(stat < threshold)
+
+    def update_batch(self, gyro_rad_s, accel_m_s2):
+        """Add a block of samples (vectorised); decisions identical to calling `update` on each.
+
+        Returns (stance bool (N,), statistic (N,)).
+        """
+        p = self.p
+        new_terms = _per_sample_terms(np.asarray(gyro_rad_s, dtype=float).reshape(-1, 3),
+                                      np.asarray(accel_m_s2, dtype=float).reshape(-1, 3), p)
+        n = new_terms.shape[0]
+        if n == 0:
+            return np.zeros(0, dtype=bool), np.zeros(0)
+        history = np.array(self.buffer, dtype=float).reshape(-1, 6)
+        # The ring buffer holds at most W rows; a fresh stream has fewer (warm-up windows).
+        # A full buffer holds the last W samples; a shorter one holds the whole stream so far,
+        # whose first rows then get the same warm-up windows as in `update`.
+        terms = np.vstack([history, new_terms]) if history.size else new_terms
+        stat = _window_statistics(terms, n, p)
+        if self.adaptive is not None:
+            thresholds = [self.adaptive.update(x) for x in stat.tolist()]
+            raw = (stat < np.array(thresholds)).tolist()
+        else:
+            raw = (stat < p.threshold).tolist()
+        durations = self.durations
+        stance = np.fromiter((durations.update(r) for r in raw), dtype=bool, count=n)
+        for row in new_terms[-p.window_samples:].tolist():
+            self.buffer.append(tuple(row))
+        self.last_statistic = float(stat[-1])
+        return stance, stat

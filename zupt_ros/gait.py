@@ -4,7 +4,8 @@ From the stance decisions and the filter's position (NED, m) it estimates, per c
 stride period (s, stance onset to stance onset), stance duration (s), stride length (m,
 horizontal displacement between consecutive stance onsets), mean speed (m/s) and the walking
 direction (unit NED horizontal vector of the last stride). Each reported value is the median of
-the last ``history`` strides, so one missed or split step does not swing it. These are the gait
+the last ``history`` strides, so one missed step does not swing it. A stance interrupted by a
+swing shorter than ``merge_gap_s`` (foot micro-motion, a detector flicker) counts as one stance. These are the gait
 inputs of the analytic bounds, eqs. (11) and (12).
 """
 
@@ -18,7 +19,10 @@ from statistics import median
 class GaitEstimator:
     """Feed every sample with `update`; read the properties (NaN until a stride completes)."""
 
-    def __init__(self, history: int = 8, min_stride_s: float = 0.3, max_stride_s: float = 5.0):
+    def __init__(self, history: int = 8, min_stride_s: float = 0.3, max_stride_s: float = 5.0,
+                 merge_gap_s: float = 0.15):
+        self.merge_gap_s = merge_gap_s
+        self._end_t = None  # end of the last stance, waiting to know whether it was final
         self.min_stride_s = min_stride_s
         self.max_stride_s = max_stride_s
         self._periods = deque(maxlen=history)
@@ -43,24 +47,38 @@ class GaitEstimator:
         if stance:
             self.stance_samples += 1
         if stance and not self._was_stance:
-            if self._onset_t is not None:
-                period = t_s - self._onset_t
-                dn, de = north_m - self._onset_xy[0], east_m - self._onset_xy[1]
-                length = math.hypot(dn, de)
-                if self.min_stride_s <= period <= self.max_stride_s:
-                    self._periods.append(period)
-                    self._lengths.append(length)
-                    self.strides += 1
-                    self.distance_m += length
-                    if length > 0.05:
-                        self.direction_ne = (dn / length, de / length)
-                    self._refresh()
-            self._onset_t = t_s
-            self._onset_xy = (north_m, east_m)
+            if self._end_t is not None and t_s - self._end_t < self.merge_gap_s:
+                pass  # a flicker inside one stance: the stance goes on
+            else:
+                if self._end_t is not None and self._onset_t is not None:
+                    self._stances.append(self._end_t - self._onset_t)
+                self._new_stride(t_s, north_m, east_m)
+            self._end_t = None
         elif not stance and self._was_stance and self._onset_t is not None:
-            self._stances.append(t_s - self._onset_t)
+            self._end_t = t_s
+        elif (not stance and self._end_t is not None and self._onset_t is not None
+              and t_s - self._end_t >= self.merge_gap_s):
+            # the swing is real: the stance that ended at _end_t is complete
+            self._stances.append(self._end_t - self._onset_t)
+            self._end_t = None
             self._refresh()
         self._was_stance = stance
+
+    def _new_stride(self, t_s, north_m, east_m) -> None:
+        if self._onset_t is not None:
+            period = t_s - self._onset_t
+            dn, de = north_m - self._onset_xy[0], east_m - self._onset_xy[1]
+            length = math.hypot(dn, de)
+            if self.min_stride_s <= period <= self.max_stride_s:
+                self._periods.append(period)
+                self._lengths.append(length)
+                self.strides += 1
+                self.distance_m += length
+                if length > 0.05:
+                    self.direction_ne = (dn / length, de / length)
+            self._refresh()
+        self._onset_t = t_s
+        self._onset_xy = (north_m, east_m)
 
     def _refresh(self) -> None:
         self.version += 1

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import analytic, analytic_bridge
 from .config import NavConfig
-from .detectors import StreamingDetector, detect_batch
+from .detectors import StreamingDetector
 from .ekf import ZuptEkf
 from .gait import GaitEstimator
 from .so3 import dcm_to_quaternion, euler_to_dcm
@@ -79,6 +79,7 @@ class NavResult:
     sigma_perp: np.ndarray
     sigma_par_analytic: np.ndarray
     sigma_perp_analytic: np.ndarray
+    walking_direction_ne: np.ndarray = None  # (N, 2) unit (north, east) of the last stride
     rejections: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -189,13 +190,7 @@ class Navigator:
                 self._rate_hint = rate
                 self._detector_params = self.detector_params(rate)
                 self._detector = StreamingDetector(self._detector_params)
-                if self._accepted == idx.size:
-                    decisions[idx], _ = _detect_fresh(gyro[idx], accel[idx], self._detector)
-                else:  # pragma: no cover - the detector is always built by the first call
-                    raise RuntimeError("detector missing after samples were accepted")
-            else:
-                for k in idx:
-                    decisions[k] = self._detector.update(gyro[k], accel[k])
+            decisions[idx], _ = self._detector.update_batch(gyro[idx], accel[idx])
         if stance is not None:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
         svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
@@ -242,14 +237,14 @@ class Navigator:
             if version not in snapshots:
                 snapshots[version] = self._gait_tuple()
         out_pcov = out_cov9[:, 6:9, 6:9]
-        sig = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
+        sig, direction = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
             position_covariance=out_pcov, velocity_covariance=out_cov9[:, 3:6, 3:6],
             attitude_covariance=out_cov9[:, 0:3, 0:3], stance=out_stance, aligned=out_aligned,
             accepted=ok,
             sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
-            sigma_perp_analytic=sig[3],
+            sigma_perp_analytic=sig[3], walking_direction_ne=direction,
             rejections=dict(self.rejections))
         if out_cov is not None:
             res.covariance = out_cov
@@ -447,7 +442,7 @@ class Navigator:
                 a_par[idx], a_perp[idx] = self._analytic(tt, snapshots[v])
         par[~aligned] = np.nan
         perp[~aligned] = np.nan
-        return par, perp, a_par, a_perp
+        return (par, perp, a_par, a_perp), g[:, 3:5]
 
     def _state(self, t) -> NavState:
         ekf = self.ekf
@@ -476,27 +471,3 @@ def _median_rate(t: np.ndarray) -> float:
     if dt.size == 0:
         raise ValueError("cannot infer the sample rate from fewer than two time stamps")
     return float(1.0 / np.median(dt))
-
-
-def _detect_fresh(gyro, accel, streaming: StreamingDetector):
-    """Batch detection for a fresh stream, leaving ``streaming`` in the state it would have
-    after seeing the same samples one by one (so later `push` calls continue seamlessly)."""
-    stance, stat = detect_batch(gyro, accel, streaming.p)
-    w = streaming.p.window_samples
-    # Bring the streaming detector up to date cheaply: replay the tail for the ring buffer,
-    # and the full sequence for the duration filter / adaptive threshold state.
-    from .detectors import AdaptiveThreshold, DurationFilter, _terms_of_sample
-    for k in range(max(0, gyro.shape[0] - w), gyro.shape[0]):
-        streaming.buffer.append(_terms_of_sample(gyro[k], accel[k], streaming.p.gravity_m_s2))
-    if streaming.adaptive is not None:
-        streaming.adaptive = AdaptiveThreshold(streaming.p)
-        for s in stat.tolist():
-            streaming.adaptive.update(s)
-    durations = DurationFilter(streaming.p.min_stance_samples, streaming.p.min_swing_samples)
-    from .detectors import thresholds_batch
-    thr = thresholds_batch(stat, streaming.p)
-    for r in (stat < thr).tolist():
-        durations.update(r)
-    streaming.durations = durations
-    streaming.last_statistic = float(stat[-1]) if stat.size else float("nan")
-    return stance, stat
