@@ -43,7 +43,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zupt_ros import bagio, datasets, replay  # noqa: E402
+from zupt_ros import ConfigError, bagio, datasets, replay  # noqa: E402
 from zupt_ros.config import NavConfig  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -455,8 +455,18 @@ def main(argv=None) -> int:
     overrides = {}
     for item in args.set:
         key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
+        value = yaml.safe_load(text)
+        if isinstance(value, str):
+            try:
+                value = float(value)  # YAML 1.1 reads "1e5" as a string
+            except ValueError:
+                pass
+        overrides[key] = value
+    try:
+        cfg = NavConfig().replace(**overrides)
+    except ConfigError as err:
+        print(f"accuracy_real_walks: {err}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory(prefix="accuracy_bags_") as work:

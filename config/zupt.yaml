@@ -32,6 +32,8 @@ zupt_node:
       min_stance_s: 0.0
       # minimum swing before a new stance may start [s]
       min_swing_s: 0.1
+      # a swing this short inside a stance is a flicker: stance may resume at once [s]
+      max_flicker_s: 0.02
       # adaptive threshold: statistic history [s]
       adaptive_horizon_s: 3.0
       # adaptive threshold: update period [s]

@@ -114,3 +114,12 @@ def test_blocks_of_any_size_continue_the_stream_exactly(kind):
         parts.append(det.update_batch(w.gyro_rad_s[a:b], w.accel_m_s2[a:b])[0])
     assert np.array_equal(np.concatenate(parts), whole)
     assert det.last_statistic == stat[-1]
+
+
+def test_a_flicker_inside_stance_does_not_lock_out_the_zupt():
+    f = DurationFilter(min_stance_samples=1, min_swing_samples=10, max_flicker_samples=2)
+    raw = [True] * 4 + [False] * 2 + [True] * 4 + [False] * 3 + [True] * 12
+    out = [f.update(r) for r in raw]
+    assert out[6:10] == [True] * 4  # a 2-sample flicker: stance resumes at once
+    # a 3-sample swing (from sample 10) is real: no stance until 10 samples after it began
+    assert out[13:20] == [False] * 7 and out[20:] == [True] * 5

@@ -91,6 +91,8 @@ class DetectorConfig:
     gyro_sigma_deg_s: float = _p(0.1, "detector gyro noise scale", "deg/s", 1e-6, 100.0)
     min_stance_s: float = _p(0.0, "minimum stance before ZUPTs start", "s", 0.0, 1.0)
     min_swing_s: float = _p(0.1, "minimum swing before a new stance may start", "s", 0.0, 2.0)
+    max_flicker_s: float = _p(0.02, "a swing this short inside a stance is a flicker: stance may "
+                              "resume at once", "s", 0.0, 0.5)
     adaptive_horizon_s: float = _p(3.0, "adaptive threshold: statistic history", "s", 0.5, 60.0)
     adaptive_update_s: float = _p(0.1, "adaptive threshold: update period", "s", 0.001, 10.0)
     adaptive_fraction: float = _p(0.3, "adaptive threshold position between the low and high "
@@ -107,6 +109,7 @@ class DetectorConfig:
             gyro_sigma_rad_s=self.gyro_sigma_deg_s * units.DEG_TO_RAD,
             gravity_m_s2=gravity_m_s2, min_stance_samples=samples(self.min_stance_s),
             min_swing_samples=samples(self.min_swing_s),
+            max_flicker_samples=int(round(self.max_flicker_s * rate_hz)),
             adaptive_horizon_samples=max(10, samples(self.adaptive_horizon_s)),
             adaptive_every_samples=samples(self.adaptive_update_s),
             adaptive_fraction=self.adaptive_fraction)

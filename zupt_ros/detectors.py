@@ -48,6 +48,7 @@ class DetectorParams:
     gravity_m_s2: float = 9.80665
     min_stance_samples: int = 1
     min_swing_samples: int = 1
+    max_flicker_samples: int = 0
     adaptive_horizon_samples: int = 1000
     adaptive_every_samples: int = 50
     adaptive_low_quantile: float = 10.0
@@ -186,13 +187,17 @@ class AdaptiveThreshold:
 class DurationFilter:
     """Minimum swing/stance durations (causal state machine, same code for both paths).
 
-    Stance starts only after ``min_stance_samples`` consecutive raw-stance samples and at least
-    ``min_swing_samples`` samples after the last stance ended; it ends at the first raw swing.
+    Stance starts after ``min_stance_samples`` consecutive raw-stance samples, and not within
+    ``min_swing_samples`` of the end of the last stance, unless that swing was only a flicker
+    of at most ``max_flicker_samples`` (foot micro-motion inside one stance). Stance ends at the
+    first raw swing sample: a ZUPT is never applied to a moving foot to wait for confirmation.
     """
 
-    def __init__(self, min_stance_samples: int, min_swing_samples: int):
+    def __init__(self, min_stance_samples: int, min_swing_samples: int,
+                 max_flicker_samples: int = 0):
         self.min_stance = max(1, int(min_stance_samples))
         self.min_swing = max(1, int(min_swing_samples))
+        self.max_flicker = max(0, int(max_flicker_samples))
         self.in_stance = False
         self.run = 0
         self.since_swing_start = 10**9
@@ -206,7 +211,8 @@ class DurationFilter:
             return self.in_stance
         self.since_swing_start += 1
         self.run = self.run + 1 if raw_stance else 0
-        if self.run >= self.min_stance and self.since_swing_start > self.min_swing:
+        flicker = self.since_swing_start - 1 <= self.max_flicker  # swing samples so far
+        if self.run >= self.min_stance and (flicker or self.since_swing_start > self.min_swing):
             self.in_stance = True
         return self.in_stance
 
@@ -223,7 +229,8 @@ class StreamingDetector:
         self.p = params
         self.buffer = deque(maxlen=params.window_samples)
         self.adaptive = AdaptiveThreshold(params) if params.type == "adaptive" else None
-        self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples)
+        self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples,
+                                        params.max_flicker_samples)
         self.last_statistic = float("nan")
 
     def update(self, gyro_rad_s, accel_m_s2) -> bool:
