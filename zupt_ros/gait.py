@@ -5,7 +5,8 @@ stride period (s, stance onset to stance onset), stance duration (s), stride len
 horizontal displacement between consecutive stance onsets), mean speed (m/s) and the walking
 direction (unit NED horizontal vector of the last stride). Each reported value is the median of
 the last ``history`` strides, so one missed step does not swing it. A stance interrupted by a
-swing shorter than ``merge_gap_s`` (foot micro-motion, a detector flicker) counts as one stance. These are the gait
+swing shorter than ``merge_gap_s`` (foot micro-motion, a detector flicker) counts as one
+stance. These are the gait
 inputs of the analytic bounds, eqs. (11) and (12).
 """
 

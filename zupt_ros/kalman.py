@@ -47,9 +47,9 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
     # position-from-velocity block: I dt
     out[6, 3] = out[7, 4] = out[8, 5] = dt_s
     if n_states == 15:
-        c_dt = np.asarray(c_bn) * (-dt_s)
-        out[0:3, 9:12] = c_dt
-        out[3:6, 12:15] = c_dt
+        block = out[0:3, 9:12]
+        np.multiply(c_bn, -dt_s, out=block)
+        out[3:6, 12:15] = block
     return out
 
 

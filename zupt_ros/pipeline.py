@@ -25,7 +25,7 @@ import numpy as np
 from . import analytic, analytic_bridge
 from .config import NavConfig
 from .detectors import StreamingDetector
-from .ekf import ZuptEkf
+from .ekf import ZuptEkf, quaternion_to_dcm_tuple
 from .gait import GaitEstimator
 from .so3 import dcm_to_quaternion, euler_to_dcm
 
@@ -44,7 +44,7 @@ class NavState:
     stance: bool
     position_m: np.ndarray
     velocity_mps: np.ndarray
-    attitude_dcm: np.ndarray
+    attitude_q: tuple  # (w, x, y, z) of C_bn
     covariance: np.ndarray
     sigma_par_m: float
     sigma_perp_m: float
@@ -54,7 +54,12 @@ class NavState:
 
     @property
     def attitude_q_wxyz(self) -> np.ndarray:
-        return dcm_to_quaternion(self.attitude_dcm)
+        return np.array(self.attitude_q)
+
+    @property
+    def attitude_dcm(self) -> np.ndarray:
+        """C_bn: sensor body to NED."""
+        return quaternion_to_dcm_tuple(self.attitude_q)
 
     @property
     def position_covariance(self) -> np.ndarray:
@@ -419,8 +424,8 @@ class Navigator:
             return (math.nan, math.nan, math.nan, math.nan)
         c = self.ekf.cov
         g = self.gait
-        par, perp = analytic_bridge.directional_sigmas(c[6, 6], c[6, 7], c[7, 7],
-                                                       *g.direction_ne)
+        par, perp = analytic_bridge.directional_sigmas(float(c[6, 6]), float(c[6, 7]),
+                                                       float(c[7, 7]), *g.direction_ne)
         a_par, a_perp = self._analytic(max(t - self._nav_start_t, 0.0), self._gait_tuple())
         return (float(par), float(perp), float(a_par), float(a_perp))
 
@@ -451,7 +456,7 @@ class Navigator:
             t_s=t, accepted=True, rejection=None, aligned=self._aligned, stance=self._stance,
             position_m=(ekf.p if self._aligned else self._position_keep).copy(),
             velocity_mps=ekf.v.copy() if self._aligned else np.zeros(3),
-            attitude_dcm=ekf.c_bn.copy(), covariance=ekf.cov.copy(), sigma_par_m=sig[0],
+            attitude_q=ekf.q, covariance=ekf.cov.copy(), sigma_par_m=sig[0],
             sigma_perp_m=sig[1], sigma_par_analytic_m=sig[2], sigma_perp_analytic_m=sig[3],
             walking_direction_ne=self.gait.direction_ne)
         self._last_state = st
