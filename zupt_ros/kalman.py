@@ -114,11 +114,10 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     k = p[:, 3:6] @ np.array(((s00, s01, s02), (s10, s11, s12), (s20, s21, s22)))
     y0, y1, y2 = innovation_mps
     dx = k @ np.array((y0, y1, y2))
-    # Joseph form (I - KH) P (I - KH)^T + K R K^T, expanded with H = [0 I 0]:
-    # (I - KH) P = P - K P[3:6, :];  M (I - KH)^T = M - M[:, 3:6] K^T
+    # Joseph form (I - KH) P (I - KH)^T + K R K^T with H = [0 I 0], R = w^2 I, regrouped:
+    # M = (I - KH) P = P - K P[3:6, :];  M (I - KH)^T + K R K^T = M - (M[:, 3:6] - w^2 K) K^T
     m = p - k @ p[3:6, :]
-    p_new = m - m[:, 3:6] @ k.T
-    p_new += (variance_m2_s2 * k) @ k.T
+    p_new = m - (m[:, 3:6] - variance_m2_s2 * k) @ k.T
     p_new += p_new.T
     p_new *= 0.5
     nis = (y0 * (s00 * y0 + s01 * y1 + s02 * y2) + y1 * (s10 * y0 + s11 * y1 + s12 * y2)
