@@ -1,0 +1,245 @@
+"""Live zupt_node under an 800 Hz IMU stream: drops, latency and CPU.
+
+Starts the installed ``zupt_node`` as a subprocess (default parameters file plus
+``input.nominal_rate_hz`` = the stream rate), publishes a simulated noisy walk (a loop) as
+sensor_msgs/Imu at the given rate with sensor-data QoS, as a driver would, and prints:
+
+- dropped samples: messages published minus messages the node counted (its diagnostics);
+- end-to-end latency: IMU message publication -> arrival of the ~/pose it produced (the pose
+  carries the IMU stamp), p50 / p99 / max; it includes DDS both ways and this process's own
+  scheduling;
+- the node's own processing time per IMU message (start to end of its handling, incl.
+  publishing), from its diagnostics: wall time p50 / p99 / max and CPU time p99 (the latter
+  does not count time the process was preempted);
+- the node's CPU use over the stream, from /proc/<pid>/stat (utime + stime), % of one core.
+
+Targets (spec): no drops, p99 < 2 ms, CPU < 30 % of one core. The machine's load average is
+printed too: on a shared machine other processes inflate latency.
+
+    .venv/bin/python bench/bench_node.py                # 300 s, as the spec
+    .venv/bin/python bench/bench_node.py --duration 30  # a quick run
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+
+from zupt_ros.config import NavConfig  # noqa: E402
+from zupt_ros.node import ns_to_stamp, stamp_to_ns  # noqa: E402
+from zupt_ros.sim import ImuNoise, simulate_walk  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def node_command():
+    script = Path(sys.executable).parent / 'zupt_node'
+    if script.is_file():
+        return [str(script)]
+    found = shutil.which('zupt_node')
+    return [found] if found else [sys.executable, '-m', 'zupt_ros.node']
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process, s (fields 14 and 15 of /proc/<pid>/stat)."""
+    text = Path(f'/proc/{pid}/stat').read_text()
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def diag_values(arr):
+    return {kv.key: kv.value for kv in arr.status[0].values}
+
+
+class Bench:
+    def __init__(self, rate_hz: float):
+        self.node = rclpy.create_node('zupt_bench')
+        self.pub = self.node.create_publisher(Imu, 'imu', qos_profile_sensor_data)
+        self.publish_ns = {}  # IMU stamp ns -> perf_counter_ns at publication
+        self.latency_ns = []
+        self.diags = []
+        self.node.create_subscription(PoseWithCovarianceStamped, '/zupt_node/pose',
+                                      self._on_pose, 1000)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 1000)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.rate_hz = rate_hz
+
+    def _on_pose(self, msg):
+        t = self.publish_ns.get(stamp_to_ns(msg.header.stamp))
+        if t is not None:
+            self.latency_ns.append(time.perf_counter_ns() - t)
+
+    def spin_for(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def received(self) -> int:
+        return int(diag_values(self.diags[-1])['messages_received']) if self.diags else -1
+
+    def probe(self, proc, timeout_s=30.0) -> int:
+        """Zero-stamp probes (rejected by the node) until it hears them; returns the count it
+        received once settled."""
+        end = time.monotonic() + timeout_s
+        while self.received() <= 0:
+            if proc.poll() is not None or time.monotonic() > end:
+                raise SystemExit(f'zupt_node did not come up (rc {proc.poll()})')
+            self.pub.publish(Imu())
+            self.spin_for(0.1)
+        n = len(self.diags)
+        while len(self.diags) < n + 2:
+            self.spin_for(0.1)
+        return self.received()
+
+    def stream(self, walk, epoch_ns: int, stop: threading.Event):
+        """Publish every sample at its scheduled time (stamp = epoch + k / rate)."""
+        period_ns = round(1e9 / self.rate_hz)
+        start = time.perf_counter_ns()
+        g, a = walk.gyro_rad_s.tolist(), walk.accel_m_s2.tolist()
+        for k in range(len(g)):
+            if stop.is_set():
+                return k
+            due = start + k * period_ns
+            while True:
+                wait = due - time.perf_counter_ns()
+                if wait <= 0:
+                    break
+                time.sleep(wait / 1e9 if wait > 200_000 else 0)
+            m = Imu()
+            stamp = epoch_ns + k * period_ns
+            m.header.stamp = ns_to_stamp(stamp)
+            m.header.frame_id = 'imu_link'
+            w, f = m.angular_velocity, m.linear_acceleration
+            w.x, w.y, w.z = g[k]
+            f.x, f.y, f.z = a[k]
+            self.publish_ns[stamp] = time.perf_counter_ns()
+            self.pub.publish(m)
+        return len(g)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=300.0, help='stream length, s')
+    ap.add_argument('--rate', type=float, default=800.0, help='IMU rate, Hz')
+    ap.add_argument('--publish-rate', type=float, default=50.0, help='node.publish_rate_hz')
+    args = ap.parse_args(argv)
+    if not (args.duration > 0 and args.rate > 0 and args.publish_rate > 0):
+        print('bench_node: --duration, --rate and --publish-rate must be > 0', file=sys.stderr)
+        return 2
+
+    cfg = NavConfig()
+    noise = ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s)
+    walk = simulate_walk(max(args.duration - 3.0, 1.0), rate_hz=args.rate, path='loop',
+                         noise=noise, seed=11)
+    n_walk = walk.t_s.size
+    print(f'stream: {n_walk} Imu messages at {args.rate:g} Hz ({n_walk / args.rate:.1f} s), '
+          f'node.publish_rate_hz {args.publish_rate:g}')
+
+    rclpy.init()
+    proc = subprocess.Popen(
+        node_command() + ['--ros-args', '--params-file', str(REPO_ROOT / 'config/zupt.yaml'),
+                          '-p', f'input.nominal_rate_hz:={float(args.rate)}',
+                          '-p', f'node.publish_rate_hz:={float(args.publish_rate)}',
+                          '-p', 'node.diagnostics_period_s:=1.0'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    bench = Bench(args.rate)
+    stop = threading.Event()
+    try:
+        probes = bench.probe(proc)
+        cpu0, wall0 = cpu_seconds(proc.pid), time.monotonic()
+        own0 = time.process_time()
+        result = {}
+        publisher = threading.Thread(
+            target=lambda: result.setdefault('sent', bench.stream(walk, time.time_ns(), stop)))
+        publisher.start()
+        while publisher.is_alive():
+            bench.spin_for(0.05)
+            if proc.poll() is not None:
+                stop.set()
+                raise SystemExit(f'zupt_node exited during the stream (rc {proc.returncode})')
+        cpu1, wall1 = cpu_seconds(proc.pid), time.monotonic()
+        own1 = time.process_time()
+        sent = result['sent']
+        n_diag = len(bench.diags)
+        bench.spin_for(2.5)  # let the last poses and two more diagnostics arrive
+        stream_diags = bench.diags[:n_diag + 2]
+        final = diag_values(bench.diags[-1])
+    finally:
+        stop.set()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        bench.executor.shutdown()
+        bench.node.destroy_node()
+        rclpy.try_shutdown()
+
+    node_received = int(final['messages_received']) - probes
+    dropped = sent - node_received
+    lat = np.array(bench.latency_ns) / 1e6
+    p50s = [float(diag_values(a)['processing_latency_p50_ms']) for a in stream_diags]
+    p99s = [float(diag_values(a)['processing_latency_p99_ms']) for a in stream_diags]
+    maxs = [float(diag_values(a)['processing_latency_max_ms']) for a in stream_diags]
+    cpu99s = [float(diag_values(a)['processing_cpu_p99_ms']) for a in stream_diags]
+    p50s, p99s, maxs, cpu99s = ([x for x in v if np.isfinite(x)]
+                                for v in (p50s, p99s, maxs, cpu99s))
+    cpu_pct = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
+    load = os.getloadavg()
+    print(f'published {sent}, node received {node_received} (plus {probes} start-up probes, '
+          f"all rejected: {final['rejected_invalid_stamp']}), accepted "
+          f"{final['samples_accepted']}, dropped {dropped}")
+    print(f"node: aligned {final['aligned']}, poses published {final['poses_published']}, "
+          f"strides {final['strides']}, input_rate_hz {float(final['input_rate_hz']):.2f}, "
+          f"level message: {bench.diags[-1].status[0].message!r}")
+    if lat.size:
+        print(f'end-to-end latency IMU publish -> ~/pose arrival ({lat.size} poses): '
+              f'p50 {np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, '
+              f'max {lat.max():.3f} ms')
+    if p99s:
+        print(f'node processing time per IMU message (per 1 s window): p50 median '
+              f'{np.median(p50s):.3f} ms, p99 median {np.median(p99s):.3f} ms '
+              f'(worst window {max(p99s):.3f} ms), max {max(maxs):.3f} ms; CPU time per '
+              f'message p99 median {np.median(cpu99s):.3f} ms (unaffected by preemption)')
+    print(f'node CPU: {cpu_pct:.1f} % of one core over {wall1 - wall0:.1f} s '
+          f'(this bench process: {100.0 * (own1 - own0) / (wall1 - wall0):.1f} %)')
+    print(f'load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on '
+          f'{os.cpu_count()} CPUs')
+    e2e_p99 = float(np.percentile(lat, 99)) if lat.size else float('nan')
+    print('targets: no drops {}; p99 < 2 ms end-to-end {} (node processing {}); '
+          'CPU < 30 % {}'.format(
+              'PASS' if dropped == 0 else 'FAIL',
+              'PASS' if e2e_p99 < 2.0 else 'FAIL',
+              'PASS' if p99s and np.median(p99s) < 2.0 else 'FAIL',
+              'PASS' if cpu_pct < 30.0 else 'FAIL'))
+    if 'Traceback' in (err or ''):
+        print(f'zupt_node stderr had a traceback:\n{err}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

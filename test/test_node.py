@@ -1,0 +1,624 @@
+"""Specification of zupt_ros.node.ZuptNode, in-process, over real rclpy + DDS.
+
+A feeder node publishes sensor_msgs/Imu on ``imu``; one SingleThreadedExecutor spins it and the
+ZuptNode. Messages go out in bursts and the executor is spun until the node has received every
+one of them (a test fails, with the counts, if DDS lost any), so each test is deterministic.
+The reference is `Navigator.run` on the same samples and the same stamps: the node drives the
+same pipeline, so its published ENU outputs equal the reference to rounding.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from nav_msgs.msg import Odometry, Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from zupt_ros import frames
+from zupt_ros.config import ConfigError, parameter_schema
+from zupt_ros.node import ZuptNode, ns_to_stamp, relative_time_s, stamp_to_ns
+from zupt_ros.pipeline import Navigator
+from zupt_ros.sim import simulate_walk
+from zupt_ros.so3 import quaternion_to_dcm
+
+BASE_NS = 1_700_000_000 * 10**9  # an epoch-like first stamp
+RATE_HZ = 100.0
+STEP_NS = 10_000_000
+TIMEOUT_S = 20.0
+OUTPUT_TOPICS = {
+    'pose': ('/zupt_node/pose', PoseWithCovarianceStamped),
+    'analytic': ('/zupt_node/analytic_pose', PoseWithCovarianceStamped),
+    'odom': ('/zupt_node/odom', Odometry),
+    'stance': ('/zupt_node/stance', Bool),
+    'path': ('/zupt_node/path', Path),
+    'diag': ('/diagnostics', DiagnosticArray),
+}
+
+
+@pytest.fixture(scope='module')
+def context():
+    """One rclpy context for this module (ROS_DOMAIN_ID is per test run, see conftest)."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def imu_msg(stamp_ns, gyro, accel, frame_id='imu_link', sec=None, nanosec=None):
+    m = Imu()
+    if sec is None:
+        m.header.stamp = ns_to_stamp(stamp_ns)
+    else:
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    m.header.frame_id = frame_id
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = (float(c) for c in gyro)
+    a = m.linear_acceleration
+    a.x, a.y, a.z = (float(c) for c in accel)
+    return m
+
+
+class Harness:
+    """ZuptNode + feeder node + output subscriptions on one executor."""
+
+    def __init__(self, context, **overrides):
+        params = [Parameter(k, value=v) for k, v in overrides.items()]
+        self.node = ZuptNode(context=context, parameter_overrides=params)
+        self.feeder = rclpy.create_node('zupt_test_feeder', context=context)
+        self.pub = self.feeder.create_publisher(Imu, 'imu', 10)
+        self.out = {name: [] for name in OUTPUT_TOPICS}
+        for name, (topic, kind) in OUTPUT_TOPICS.items():
+            self.feeder.create_subscription(kind, topic, self.out[name].append, 100000)
+        self.reset_client = self.feeder.create_client(Trigger, '/zupt_node/reset')
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.feeder)
+        self.sent = 0
+        self.spin_until(lambda: self.pub.get_subscription_count() >= 1
+                        and self.node._pose_pub.get_subscription_count() >= 1
+                        and self.node._diag_pub.get_subscription_count() >= 1,
+                        'discovery of the feeder and output subscriptions')
+
+    def spin_until(self, predicate, what, timeout_s=TIMEOUT_S):
+        end = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > end:
+                pytest.fail(f'timed out waiting for {what}', pytrace=False)
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def drain(self, quiet_spins=10):
+        """Spin until the node's outputs stop arriving (no new pose, odometry, stance or path
+        message over ``quiet_spins`` consecutive spins): the node handles a burst of IMU
+        messages in one callback, so its outputs queue up behind it."""
+        def sizes():
+            return [len(v) for k, v in self.out.items() if k != 'diag']
+        quiet, last = 0, sizes()
+        end = time.monotonic() + TIMEOUT_S
+        while quiet < quiet_spins and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+            now = sizes()
+            quiet = quiet + 1 if now == last else 0
+            last = now
+
+    def publish(self, msgs, burst=50):
+        """Publish in bursts; after each, spin until the node has received all so far."""
+        msgs = list(msgs)
+        for k in range(0, len(msgs), burst):
+            for m in msgs[k:k + burst]:
+                self.pub.publish(m)
+                self.sent += 1
+            self.spin_until(lambda: self.node.messages_received >= self.sent,
+                            f'the node to receive {self.sent} messages (it has '
+                            f'{self.node.messages_received}: DDS dropped some?)')
+        self.drain()
+
+    def latest_diagnostics(self, predicate=lambda s: True, what='diagnostics'):
+        """Spin until a /diagnostics status satisfying ``predicate`` arrives; return it with
+        its values as floats."""
+        found = []
+
+        def check():
+            for arr in self.out['diag'][len(found):]:
+                found.append(arr)
+            for arr in reversed(found):
+                st_ = arr.status[0]
+                if predicate(_values(st_)):
+                    self._diag = st_
+                    return True
+            return False
+        self.out['diag'].clear()
+        self.spin_until(check, what)
+        return self._diag, _values(self._diag)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.feeder.destroy_node()
+
+
+def _values(status: DiagnosticStatus) -> dict:
+    return {kv.key: float(kv.value) if kv.value not in ('true', 'false') else kv.value == 'true'
+            for kv in status.values}
+
+
+@pytest.fixture
+def harness(context):
+    h = Harness(context, **{'node.diagnostics_period_s': 0.05})
+    yield h
+    h.close()
+
+
+def walk_messages(walk, first_ns=BASE_NS, frame_id='imu_link'):
+    stamps = [first_ns + int(round(t * 1e9)) for t in walk.t_s]
+    msgs = [imu_msg(s, g, a, frame_id) for s, g, a in
+            zip(stamps, walk.gyro_rad_s, walk.accel_m_s2, strict=True)]
+    return stamps, msgs
+
+
+def reference(node, stamps, gyro, accel):
+    """Navigator.run on the same samples, with the node's time base and rate."""
+    t = np.array([relative_time_s(s, node.epoch_ns) for s in stamps])
+    nav = Navigator(node.cfg, rate_hz=node.rate_hz)
+    return nav.run(t, np.asarray(gyro), np.asarray(accel), keep_full_covariance=True), nav
+
+
+def enu(p_ned):
+    """Independent NED -> ENU for the assertions."""
+    return np.array([p_ned[1], p_ned[0], -p_ned[2]])
+
+
+def xyz(point):
+    return np.array([point.x, point.y, point.z])
+
+
+# ---------------------------------------------------------------------------------------------
+# A clean walk
+
+
+@pytest.fixture(scope='module')
+def walk_north():
+    return simulate_walk(20.0, rate_hz=RATE_HZ, heading_rad=0.0, seed=1)
+
+
+def test_walk_north_outputs_equal_the_pipeline_in_enu(harness, walk_north):
+    """20 s walk north at 100 Hz: every ~/pose equals Navigator.run at the sample with the same
+    stamp (ENU: walking north is +y) to 1e-9 m, with the 6x6 covariance of the same state; the
+    publication grid is 50 Hz of IMU-stamp time; the walk ends ~25 m north."""
+    stamps, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    node = harness.node
+    assert node.messages_received == len(msgs) == node.samples_accepted
+    assert node.rate_hz == pytest.approx(RATE_HZ, rel=1e-12)
+    ref, _ = reference(node, stamps, walk_north.gyro_rad_s, walk_north.accel_m_s2)
+    index = {s: k for k, s in enumerate(stamps)}
+    poses = harness.out['pose']
+    assert len(poses) == node.poses_published > 500
+    first_aligned = int(np.argmax(ref.aligned))
+    pose_idx = [index[stamp_to_ns(p.header.stamp)] for p in poses]
+    assert pose_idx[0] == first_aligned
+    assert np.all(np.diff([stamps[k] for k in pose_idx]) == 20_000_000)
+    for p, k in zip(poses, pose_idx, strict=True):
+        assert p.header.frame_id == 'odom'
+        np.testing.assert_allclose(xyz(p.pose.pose.position), enu(ref.position[k]),
+                                   rtol=0, atol=1e-9)
+    last, k = poses[-1], pose_idx[-1]
+    o = last.pose.pose.orientation
+    q_ref = frames.c_bn_to_enu_quaternion_xyzw(quaternion_to_dcm(ref.attitude[k]))
+    assert abs(np.dot([o.x, o.y, o.z, o.w], q_ref)) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(np.array(last.pose.covariance).reshape(6, 6),
+                               frames.pose_covariance_enu(ref.covariance[k]),
+                               rtol=1e-9, atol=1e-15)
+    end = xyz(last.pose.pose.position)
+    assert end[1] == pytest.approx(walk_north.position_m[-1, 0], abs=0.1)
+    assert abs(end[0]) < 0.05
+
+
+def test_walk_north_odometry_analytic_pose_stance_and_path(harness, walk_north):
+    """~/odom repeats the pose and gives the body-frame velocity C^T v (child frame imu_link);
+    ~/analytic_pose has eqs. (11)/(12) sigmas as its horizontal principal axes, the larger one
+    along north; ~/stance reports every stance change; ~/path holds one pose per footfall."""
+    stamps, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    ref, _ = reference(harness.node, stamps, walk_north.gyro_rad_s, walk_north.accel_m_s2)
+    index = {s: k for k, s in enumerate(stamps)}
+
+    odoms = harness.out['odom']
+    assert len(odoms) == len(harness.out['pose'])
+    for od in odoms[::50] + odoms[-1:]:
+        k = index[stamp_to_ns(od.header.stamp)]
+        assert (od.header.frame_id, od.child_frame_id) == ('odom', 'imu_link')
+        np.testing.assert_allclose(xyz(od.pose.pose.position), enu(ref.position[k]), atol=1e-9)
+        c_bn = quaternion_to_dcm(ref.attitude[k])
+        np.testing.assert_allclose(xyz(od.twist.twist.linear), c_bn.T @ ref.velocity[k],
+                                   atol=1e-9)
+        tcov = np.array(od.twist.covariance).reshape(6, 6)
+        assert np.all(np.linalg.eigvalsh(tcov) > 0)
+
+    analytic = harness.out['analytic']
+    assert 0 < len(analytic) < len(harness.out['pose'])  # only once the gait is estimated
+    a = analytic[-1]
+    k = index[stamp_to_ns(a.header.stamp)]
+    cov = np.array(a.pose.covariance).reshape(6, 6)
+    w, vec = np.linalg.eigh(cov[0:2, 0:2])
+    np.testing.assert_allclose(sorted([ref.sigma_par_analytic[k] ** 2,
+                                       ref.sigma_perp_analytic[k] ** 2]), w, rtol=1e-6)
+    major = vec[:, np.argmax(w)] if ref.sigma_par_analytic[k] > ref.sigma_perp_analytic[k] \
+        else vec[:, np.argmin(w)]
+    assert abs(major[1]) == pytest.approx(1.0, abs=1e-3)  # along-track = ENU y = north
+    np.testing.assert_allclose(cov[2:6, 2:6], frames.pose_covariance_enu(
+        ref.covariance[k])[2:6, 2:6], rtol=1e-9, atol=1e-15)
+
+    received = [m.data for m in harness.out['stance']]
+    dedup = [v for i, v in enumerate(received) if i == 0 or v != received[i - 1]]
+    ref_st = ref.stance.tolist()
+    ref_dedup = [v for i, v in enumerate(ref_st) if i == 0 or v != ref_st[i - 1]]
+    assert dedup == ref_dedup
+    assert dedup.count(True) > 15
+
+    path = harness.out['path'][-1]
+    a0 = int(np.argmax(ref.aligned))
+    onsets = [k for k in range(a0 + 1, len(ref_st)) if ref_st[k] and not ref_st[k - 1]]
+    assert len(path.poses) == 1 + len(onsets)
+    assert path.header.frame_id == 'odom'
+    for ps, k in zip(path.poses, [a0] + onsets, strict=True):
+        assert stamp_to_ns(ps.header.stamp) == stamps[k]
+        np.testing.assert_allclose(xyz(ps.pose.position), enu(ref.position[k]), atol=1e-9)
+
+
+def test_walk_north_diagnostics(harness, walk_north):
+    """/diagnostics reports OK with the numeric key-values: filter and analytic sigmas, CEP50,
+    their ratio, gait, input rate, counts (all zero rejections) and processing latency."""
+    _, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    n = len(msgs)
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == n)
+    assert status.level == DiagnosticStatus.OK, status.message
+    assert status.name == 'zupt_node: navigation'
+    assert status.hardware_id == 'imu_link'
+    for key in ('sigma_parallel_m', 'sigma_perpendicular_m', 'sigma_parallel_analytic_m',
+                'sigma_perpendicular_analytic_m', 'cep50_m', 'filter_to_analytic_ratio'):
+        assert math.isfinite(v[key]) and v[key] > 0, key
+    assert v['stride_period_s'] == pytest.approx(walk_north.gait.stride_period_s, abs=0.02)
+    assert 0.3 < v['stance_fraction'] < 0.7
+    assert v['input_rate_hz'] == pytest.approx(RATE_HZ, rel=1e-9)
+    assert v['samples_accepted'] == n
+    assert v['rejected_total'] == 0 and v['gaps'] == 0 and v['internal_errors'] == 0
+    assert v['aligned'] is True
+    # CEP50 lies between the smaller and larger principal sigma times 1.1774.
+    small, large = sorted([v['sigma_parallel_m'], v['sigma_perpendicular_m']])
+    assert 0.67 * large <= v['cep50_m'] <= 1.1775 * large
+    assert v['position_north_m'] == pytest.approx(walk_north.position_m[-1, 0], abs=0.1)
+
+
+def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, walk_north):
+    """Half a second of rest is not enough to align (alignment.rest_s = 1 s, rest continues):
+    nothing is published on ~/pose, and diagnostics warn 'not aligned: waiting for rest'."""
+    _, msgs = walk_messages(walk_north)
+    harness.publish(msgs[:50])
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == 50)
+    assert harness.out['pose'] == [] and harness.out['odom'] == []
+    assert status.level == DiagnosticStatus.WARN
+    assert 'not aligned: waiting for rest' in status.message
+    assert v['aligned'] is False
+    assert math.isnan(v['sigma_parallel_m'])
+    assert harness.out['stance'] and harness.out['stance'][-1].data is True
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input
+
+
+def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, walk_north):
+    """NaN and inf values, a backwards and a repeated stamp, a saturated sample, a frame_id
+    change and a zero stamp, injected during a stance: each is rejected and counted under its
+    reason; the filter state is bit-identical afterwards and the rest of the walk gives the
+    same track as the reference without the bad messages. A 0.5 s gap mid-swing then pauses
+    navigation until the next rest (gaps = 1) and the track still equals the reference."""
+    node = harness.node
+    stamps, msgs = walk_messages(walk_north)
+    st_ = walk_north.stance
+    k_bad = next(k for k in range(500, len(st_)) if st_[k] and st_[k - 1] and st_[k + 1])
+    harness.publish(msgs[:k_bad + 1])
+    ekf = node.navigator.ekf
+    before = (list(ekf.pos), list(ekf.vel), ekf.q, ekf.cov.copy(), node.samples_accepted)
+    g, a = walk_north.gyro_rad_s[k_bad], walk_north.accel_m_s2[k_bad]
+    s = stamps[k_bad]
+    bad = [
+        imu_msg(s + 1_000_000, [math.nan, 0, 0], a),
+        imu_msg(s + 2_000_000, g, [0, math.inf, 0]),
+        imu_msg(s - 5_000_000, g, a),  # backwards
+        imu_msg(s, g, a),  # repeated
+        imu_msg(s + 3_000_000, g, [0.0, 0.0, -1000.0]),  # beyond 16 g
+        imu_msg(s + 4_000_000, g, a, frame_id='other_imu'),
+        imu_msg(0, g, a, sec=0, nanosec=0),
+    ]
+    harness.publish(bad)
+    assert node.messages_received == k_bad + 1 + len(bad)
+    ekf = node.navigator.ekf
+    assert (list(ekf.pos), list(ekf.vel), ekf.q, node.samples_accepted) == (
+        before[0], before[1], before[2], before[4])
+    np.testing.assert_array_equal(ekf.cov, before[3])
+    assert node.rejection_counts() == {'non_finite': 2, 'time_not_increasing': 2,
+                                       'saturated': 1, 'invalid_stamp': 1,
+                                       'frame_id_changed': 1, 'rate_unknown': 0}
+    status, v = harness.latest_diagnostics(
+        lambda v: v['messages_received'] == node.messages_received)
+    assert v['rejected_total'] == 7 and v['rejected_frame_id_changed'] == 1
+
+    # A gap of 0.5 s in the middle of a later swing.
+    k_gap = next(k for k in range(k_bad + 300, len(st_)) if not st_[k] and not st_[k - 1])
+    keep = list(range(k_bad + 1, k_gap)) + list(range(k_gap + 50, len(msgs)))
+    harness.publish([msgs[k] for k in keep])
+    good = list(range(k_bad + 1)) + keep
+    ref, ref_nav = reference(node, [stamps[k] for k in good], walk_north.gyro_rad_s[good],
+                             walk_north.accel_m_s2[good])
+    assert node.gaps == 1 == ref_nav.gaps
+    row = {stamps[k]: i for i, k in enumerate(good)}
+    last = harness.out['pose'][-1]
+    np.testing.assert_allclose(xyz(last.pose.pose.position),
+                               enu(ref.position[row[stamp_to_ns(last.header.stamp)]]), atol=1e-9)
+    status, v = harness.latest_diagnostics(
+        lambda v: v['messages_received'] == node.messages_received)
+    assert v['gaps'] == 1 and v['realignments'] == 1 and v['internal_errors'] == 0
+
+
+def test_gap_warns_and_diagnostics_wait_for_rest_after_it(harness, walk_north):
+    """Right after a 0.2 s gap mid-swing the navigator is paused: diagnostics say 'not aligned:
+    waiting for rest' and report the gap; no pose is published until the next rest."""
+    stamps, msgs = walk_messages(walk_north)
+    st_ = walk_north.stance
+    k_gap = next(k for k in range(600, len(st_)) if not st_[k] and not st_[k - 1]
+                 and not any(st_[k:k + 30]))
+    harness.publish(msgs[:k_gap] + msgs[k_gap + 20:k_gap + 25])  # 0.2 s > input.max_gap_s
+    n_poses = len(harness.out['pose'])
+    status, v = harness.latest_diagnostics(
+        lambda v: v['messages_received'] == harness.node.messages_received)
+    assert v['gaps'] == 1 and v['aligned'] is False
+    assert 'not aligned: waiting for rest' in status.message
+    harness.publish(msgs[k_gap + 25:k_gap + 30])
+    assert len(harness.out['pose']) == n_poses
+
+
+# ---------------------------------------------------------------------------------------------
+# Services and parameters
+
+
+def test_reset_service_restarts_at_origin_with_the_runtime_heading(harness, walk_north):
+    """alignment.initial_yaw_deg set at run time + ~/reset: the node waits for the next rest,
+    restarts at the origin and uses the new heading: the same walk (sensor x forward) now goes
+    east, i.e. +x in ENU."""
+    node = harness.node
+    _, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    result = node.set_parameters([Parameter('alignment.initial_yaw_deg', value=90.0)])[0]
+    assert result.successful, result.reason
+    assert harness.reset_client.wait_for_service(timeout_sec=10.0)
+    future = harness.reset_client.call_async(Trigger.Request())
+    harness.spin_until(future.done, 'the ~/reset response')
+    assert future.result().success
+    assert '90' in future.result().message
+    assert node.last_state is None and not node.navigator.aligned
+    n_before = len(harness.out['pose'])
+    _, msgs2 = walk_messages(walk_north, first_ns=BASE_NS + 100 * 10**9)
+    harness.publish(msgs2)
+    poses = harness.out['pose'][n_before:]
+    first, last = xyz(poses[0].pose.pose.position), xyz(poses[-1].pose.pose.position)
+    np.testing.assert_allclose(first, [0.0, 0.0, 0.0], atol=1e-9)
+    assert last[0] == pytest.approx(walk_north.position_m[-1, 0], abs=0.1)
+    assert abs(last[1]) < 0.05
+
+
+def test_every_schema_key_is_declared_with_descriptor(harness):
+    """Every key of parameter_schema() is a parameter with its type, unit in the description,
+    FloatingPointRange / IntegerRange from min/max and the read-only flag."""
+    node = harness.node
+    for key, meta in parameter_schema().items():
+        assert node.has_parameter(key), key
+        d = node.describe_parameter(key)
+        assert meta['description'] in d.description
+        if meta.get('unit'):
+            assert f"[{meta['unit']}]" in d.description
+        assert d.read_only == bool(meta.get('read_only'))
+        if key != 'node.diagnostics_period_s':  # set by the fixture
+            assert node.get_parameter(key).value == meta['default']
+        if isinstance(meta['default'], float) and meta['min'] is not None:
+            r = d.floating_point_range[0]
+            assert (r.from_value, r.to_value) == (meta['min'], meta['max'])
+        if isinstance(meta['default'], int) and not isinstance(meta['default'], bool) \
+                and meta['min'] is not None:
+            r = d.integer_range[0]
+            assert (r.from_value, r.to_value) == (meta['min'], meta['max'])
+    states = node.describe_parameter('filter.states').integer_range[0]
+    assert states.step == 6  # only 9 or 15
+
+
+def test_runtime_parameter_changes_are_validated(context):
+    """set_parameters refuses out-of-range, wrong-choice, cross-field and read-only values
+    with a reason, and accepts valid ones (node.* apply at once)."""
+    h = Harness(context, **{'filter.states': 9, 'alignment.rest_s': 1.0})
+    node = h.node
+
+    def set_(name, value):
+        return node.set_parameters([Parameter(name, value=value)])[0]
+
+    try:
+        arw = node.get_parameter('imu.gyro_arw_deg_rt_h').value
+        r = set_('imu.gyro_arw_deg_rt_h', -1.0)
+        assert not r.successful and 'out of range' in r.reason
+        r = set_('detector.type', 'no_such_detector')
+        assert not r.successful and 'detector.type' in r.reason
+        r = set_('alignment.min_rest_s', 5.0)  # > alignment.rest_s = 1
+        assert not r.successful and 'min_rest_s' in r.reason
+        r = set_('filter.states', 15)
+        assert not r.successful and 'read-only' in r.reason
+        r = set_('zupt.zaru', True)  # needs 15 states
+        assert not r.successful and 'zaru' in r.reason
+        assert node.get_parameter('imu.gyro_arw_deg_rt_h').value == arw
+        assert node.cfg.imu.gyro_arw_deg_rt_h == arw
+        r = set_('node.publish_rate_hz', 10.0)
+        assert r.successful and node.cfg.node.publish_rate_hz == 10.0
+        assert node._publish_period_ns == 100_000_000
+    finally:
+        h.close()
+
+
+def test_out_of_range_override_at_construction_is_a_clear_config_error(context):
+    """A parameter override outside its range (as from a params file) raises ConfigError
+    naming the key, the value and the allowed range; cross-field violations too."""
+    with pytest.raises(ConfigError, match=r'imu\.gyro_arw_deg_rt_h = -2\.0 .*\[0\.0, 1000\.0\]'):
+        ZuptNode(context=context,
+                 parameter_overrides=[Parameter('imu.gyro_arw_deg_rt_h', value=-2.0)])
+    with pytest.raises(ConfigError, match='min_rest_s'):
+        ZuptNode(context=context,
+                 parameter_overrides=[Parameter('alignment.min_rest_s', value=3.0)])
+    with pytest.raises(ConfigError, match='wrong type'):
+        ZuptNode(context=context,
+                 parameter_overrides=[Parameter('node.publish_rate_hz', value=100)])
+
+
+def test_publish_on_stance_and_bounded_path(context, walk_north):
+    """node.publish_on_stance adds a pose at every stance onset (here with a 0.1 Hz grid, so
+    almost all poses are onsets); ~/path keeps only the last node.path_length footfalls."""
+    h = Harness(context, **{'node.publish_on_stance': True, 'node.publish_rate_hz': 0.1,
+                            'node.path_length': 5})
+    try:
+        stamps, msgs = walk_messages(walk_north)
+        h.publish(msgs)
+        ref, _ = reference(h.node, stamps, walk_north.gyro_rad_s, walk_north.accel_m_s2)
+        st_ = ref.stance.tolist()
+        a0 = int(np.argmax(ref.aligned))
+        onsets = {stamps[k] for k in range(a0 + 1, len(st_)) if st_[k] and not st_[k - 1]}
+        pose_stamps = {stamp_to_ns(p.header.stamp) for p in h.out['pose']}
+        assert onsets <= pose_stamps
+        assert len(pose_stamps - onsets) <= 3  # the alignment pose and the 10 s grid ticks
+        last_path = h.out['path'][-1]
+        assert len(last_path.poses) == 5
+        assert [stamp_to_ns(p.header.stamp) for p in last_path.poses] == sorted(onsets)[-5:]
+    finally:
+        h.close()
+
+
+def test_nominal_rate_is_used_without_buffering(context, walk_north):
+    """With input.nominal_rate_hz > 0 the navigator is built at the first sample with that
+    rate, and diagnostics warn when the measured input rate is below 90 % of it."""
+    h = Harness(context, **{'input.nominal_rate_hz': 200.0, 'node.diagnostics_period_s': 0.05})
+    try:
+        _, msgs = walk_messages(walk_north)
+        h.publish(msgs[:1])
+        assert h.node.navigator is not None and h.node.rate_hz == 200.0
+        h.publish(msgs[1:300])
+        status, v = h.latest_diagnostics(lambda v: v['messages_received'] == 300)
+        assert 'input rate below configured' in status.message
+        assert v['input_rate_hz'] == pytest.approx(100.0)
+    finally:
+        h.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Property: no Imu message can break the node
+
+
+@pytest.fixture(scope='module')
+def fuzz_harness(context):
+    h = Harness(context, **{'alignment.rest_s': 0.2, 'alignment.min_rest_s': 0.1,
+                            'node.diagnostics_period_s': 60.0})
+    yield h
+    h.close()
+
+
+_REST_GYRO = (0.0, 0.0, 0.0)
+_REST_ACCEL = (0.0, 0.0, -9.80665)
+_values_st = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, 1e308, -1e308, 5e-324, 150.0, -30.0]))
+_stamp_st = st.one_of(
+    st.sampled_from(['next', 'next', 'next', 'same', 'back', 'gap', 'zero', 'negative']),
+    st.tuples(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1)))
+_message_st = st.tuples(_stamp_st, st.lists(_values_st, min_size=6, max_size=6),
+                        st.one_of(st.just('imu_link'), st.text(st.characters(codec='utf-8'),
+                                                               max_size=6)))
+_sequence_st = st.lists(st.one_of(_message_st, st.just('rest')), min_size=1, max_size=14)
+
+
+def _finite_pose(pose_with_cov):
+    p, o = pose_with_cov.pose.position, pose_with_cov.pose.orientation
+    return all(math.isfinite(c) for c in (p.x, p.y, p.z, o.x, o.y, o.z, o.w)) and all(
+        math.isfinite(c) for c in pose_with_cov.covariance)
+
+
+_fuzz_clock = {'ns': BASE_NS}
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(sequence=_sequence_st)
+def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, sequence):
+    """Random sequences of NaN/inf/huge values, zero, negative, repeated, backwards and random
+    stamps, random frame_ids, mixed with blocks of valid rest (so the node aligns and
+    publishes): the callback never raises (internal_errors stays 0), every message is counted
+    as accepted or rejected, and every published pose, odometry and path is finite."""
+    h = fuzz_harness
+    node = h.node
+    node.reset()
+    for kind in ('pose', 'analytic', 'odom', 'path'):
+        h.out[kind].clear()
+    _fuzz_clock['ns'] += 100 * 10**9
+    msgs = []
+    for item in sequence:
+        clock = _fuzz_clock['ns']
+        if item == 'rest':
+            for _ in range(25):
+                clock += STEP_NS
+                msgs.append(imu_msg(clock, _REST_GYRO, _REST_ACCEL))
+            _fuzz_clock['ns'] = clock
+            continue
+        stamp, values, frame_id = item
+        sec = nanosec = None
+        if stamp == 'next':
+            clock += STEP_NS
+        elif stamp == 'back':
+            clock -= STEP_NS
+        elif stamp == 'gap':
+            clock += 10**9
+        elif stamp == 'zero':
+            sec, nanosec = 0, 0
+        elif stamp == 'negative':
+            sec, nanosec = -5, 0
+        elif isinstance(stamp, tuple):
+            sec, nanosec = stamp
+        if stamp in ('next', 'back', 'gap'):
+            _fuzz_clock['ns'] = clock
+        msgs.append(imu_msg(clock, values[:3], values[3:], frame_id, sec=sec, nanosec=nanosec))
+    received_before = node.messages_received
+    rejected_before = node.rejection_counts()
+    h.sent = node.messages_received
+    h.publish(msgs)
+    assert node.internal_errors == 0
+    assert node.messages_received - received_before == len(msgs)
+    assert node.messages_received == (node.samples_accepted + node.pending_samples
+                                      + sum(node.rejection_counts().values()))
+    event(f"published poses: {'yes' if h.out['pose'] else 'no'}")
+    event(f"rejections: {'yes' if node.rejection_counts() != rejected_before else 'no'}")
+    for m in h.out['pose'] + h.out['analytic']:
+        assert _finite_pose(m.pose)
+    for m in h.out['odom']:
+        assert _finite_pose(m.pose)
+        t = m.twist.twist
+        assert all(math.isfinite(c) for c in (t.linear.x, t.linear.y, t.linear.z,
+                                              t.angular.x, t.angular.y, t.angular.z))
+        assert all(math.isfinite(c) for c in m.twist.covariance)
+    for m in h.out['path']:
+        assert all(math.isfinite(ps.pose.position.x + ps.pose.position.y + ps.pose.position.z)
+                   for ps in m.poses)
+    status = node.diagnostic_status()
+    assert not any(math.isinf(float(kv.value)) for kv in status.values
+                   if kv.value not in ('true', 'false'))
