@@ -206,7 +206,9 @@ def test_shipped_sample_bag_is_the_converted_short_walk(repo_root, shared_data):
     rec = read_imu_bag(bag)
     assert len(rec) == 16539 - 205 and rec.notes['storage'] == 'mcap'
     ref = load_preset('xio', shared_data / 'xio-gait-tracking' / 'short_walk.csv')
-    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    # the shipped stamps are the CSV's device times + 1695600000 s (a valid, non-zero ROS time)
+    stamp_ns = np.asarray(rec.notes['stamp_ns'], dtype=np.int64) - 1_695_600_000 * 10**9
+    np.testing.assert_allclose(stamp_ns * 1e-9, ref.t_s, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
     np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
     licence = (sample / 'LICENSE').read_text()

@@ -167,14 +167,15 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
     # a saturated gyro
     inserts = [(t[600], [np.nan, 0, 0], a[600]), (t[600] + 0.001, g[600], [np.inf, 0, 0]),
                (t[600], g[600], a[600]), (t[300], g[600], a[600]),
-               (t[600] + 0.002, [100.0, 0, 0], a[600])]
+               (t[600] + 0.002, [100.0, 0, 0], a[600]),
+               (t[600] + 0.003, [1e308, 1e308, 1e308], a[600])]  # huge but finite: saturated
     for i, (tt, gg, aa) in enumerate(inserts):
         bad_t.insert(601 + i, tt)
         bad_g.insert(601 + i, np.asarray(gg, float))
         bad_a.insert(601 + i, np.asarray(aa, float))
     nav = Navigator(NOISY)
     res = nav.run(np.array(bad_t), np.array(bad_g), np.array(bad_a))
-    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2, "saturated": 1}
+    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2, "saturated": 2}
     assert res.accepted.sum() == len(t)
     assert np.abs(res.position[res.accepted] - clean.position).max() < 1e-9
     # a rejected row repeats the last good state
@@ -184,7 +185,7 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
     nav2 = Navigator(NOISY, rate_hz=100.0)
     for k in range(len(bad_t)):
         s = nav2.push(bad_t[k], bad_g[k], bad_a[k])
-        if 601 <= k < 606:
+        if 601 <= k < 607:
             assert not s.accepted and s.rejection is not None
     assert nav2.rejections == nav.rejections
 

@@ -157,7 +157,8 @@ def test_summary_json(sample):
     s = json.loads(text, parse_constant=no_constants)
     assert set(replay.SUMMARY_KEYS) <= set(s)
     rec, nav = sample['rec'], sample['nav']
-    assert s['samples'] == 16334 and s['duration_s'] == pytest.approx(rec.duration_s, abs=1e-9)
+    # (the shipped stamps are epoch seconds: float64 resolves them to ~2.4e-7 s)
+    assert s['samples'] == 16334 and s['duration_s'] == pytest.approx(rec.duration_s, abs=1e-6)
     assert s['rate_hz'] == pytest.approx(nav.rate_hz, rel=1e-12)
     assert s['strides'] == nav.gait.strides
     assert s['distance_m'] == pytest.approx(nav.gait.distance_m)

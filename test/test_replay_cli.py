@@ -379,8 +379,9 @@ def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
     from sensor_msgs.msg import Imu
 
     n = 2000
-    bag = bagio.write_imu_bag(tmp_path / 'live_bag', rec.t_s[:n], rec.gyro_rad_s[:n],
-                              rec.accel_m_s2[:n], stamp_offset_s=1_700_000_000.0)
+    bag = bagio.write_imu_bag(tmp_path / 'live_bag', rec.t_s[:n] - rec.t_s[0],
+                              rec.gyro_rad_s[:n], rec.accel_m_s2[:n],
+                              stamp_offset_s=1_700_000_000.0)
     topic = f'/zupt_replay_test_{os.getpid()}/imu'
     context = rclpy.Context()
     rclpy.init(context=context)

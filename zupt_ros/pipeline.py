@@ -262,8 +262,9 @@ class Navigator:
     # -- internals ----------------------------------------------------------------------------
     def _check(self, t, gyro, accel) -> str | None:
         """Input guard: returns a rejection reason, or None (and advances the clock)."""
-        if not (math.isfinite(t) and math.isfinite(gyro[0] + gyro[1] + gyro[2])
-                and math.isfinite(accel[0] + accel[1] + accel[2])):
+        isfinite = math.isfinite
+        if not (isfinite(t) and isfinite(gyro[0]) and isfinite(gyro[1]) and isfinite(gyro[2])
+                and isfinite(accel[0]) and isfinite(accel[1]) and isfinite(accel[2])):
             reason = "non_finite"
         elif self._t_last_checked is not None and t <= self._t_last_checked:
             reason = "time_not_increasing"

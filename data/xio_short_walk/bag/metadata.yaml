@@ -13,13 +13,13 @@ rosbag2_bagfile_information:
     message_count: 16334
     path: bag.mcap
     starting_time:
-      nanoseconds_since_epoch: 0
+      nanoseconds_since_epoch: 1695600000000000000
   message_count: 16334
   relative_file_paths:
   - bag.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 0
+    nanoseconds_since_epoch: 1695600000000000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 16334
