@@ -48,10 +48,15 @@ def run_offline(bag: Path) -> dict:
 
 def _print(summary: dict, how: str) -> None:
     x, y, z = summary["final_position_enu_m"]
-    print(f"zupt_ros demo ({how}): xio short walk, {summary['samples']} IMU samples, "
-          f"{summary['duration_s']:.1f} s")
+    if "poses_received" in summary:
+        print(f"zupt_ros demo ({how}): xio short walk, {summary['samples']} IMU samples "
+              f"navigated by the node, {summary['poses_received']} poses received, "
+              f"{summary['rejected']} samples rejected")
+    else:
+        print(f"zupt_ros demo ({how}): xio short walk, {summary['samples']} IMU samples, "
+              f"{summary['duration_s']:.1f} s")
     if "strides" in summary:
-        print(f"  strides {summary['strides']}, distance {summary['distance_m']:.1f} m")
+        print(f"  strides {summary['strides']}, distance about {summary['distance_m']:.1f} m")
     print(f"  final position (ENU, m): x {x:+.3f}  y {y:+.3f}  z {z:+.3f}")
     if "loop_closure_m" in summary:
         print(f"  loop closure (start = end on this walk): {summary['loop_closure_m']:.3f} m "
@@ -80,8 +85,13 @@ def main(argv=None) -> int:
         except ImportError as exc:  # node or rclpy not available: say so, run offline
             print(f"zupt_demo: live mode unavailable ({exc}); running offline", file=sys.stderr)
         else:
-            _print(run_live(bag, args.rate), "live: zupt_node over DDS")
-            return 0
+            try:
+                summary = run_live(bag, args.rate)
+            except RuntimeError as exc:
+                print(f"zupt_demo: live run failed ({exc}); running offline", file=sys.stderr)
+            else:
+                _print(summary, "live: zupt_node over DDS")
+                return 0
     _print(run_offline(bag), "offline pipeline")
     return 0
 
