@@ -2,6 +2,7 @@
 
 x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned; covariances R P R^T; attitude R C_bn; the
 6x6 ROS pose covariance (x, y, z, rot x, rot y, rot z) from the navigator's error state.
+Every function takes one sample or a stack (leading axes); stacks equal one by one.
 """
 
 import math
@@ -226,3 +227,55 @@ def test_quaternion_of_a_stack_equals_one_by_one():
     many = frames.c_bn_to_enu_quaternion_xyzw(stack)
     one_by_one = np.array([frames.c_bn_to_enu_quaternion_xyzw(c) for c in stack])
     np.testing.assert_allclose(many, one_by_one, atol=1e-14)
+
+
+def test_stacked_conversions_equal_one_by_one():
+    """Stacks (leading axes) give what converting each sample gives: vectors, 3x3 and pose
+    covariances (9 and 15 states), body velocity, twist covariance, analytic pose covariance
+    (per-sample sigmas and directions); the exact permutations bit for bit."""
+    rng = np.random.default_rng(11)
+    n = 40
+    for n_states in (9, 15):
+        cov = np.array([_random_spd(n_states, rng) for _ in range(n)])
+        c_bn = np.array([_random_rotation(rng) for _ in range(n)])
+        v = rng.normal(size=(n, 3))
+        dirs = rng.normal(size=(n, 2))
+        s_par, s_perp = rng.uniform(0.01, 2, n), rng.uniform(0.01, 2, n)
+        pose = frames.pose_covariance_enu(cov)
+        twist = frames.twist_covariance_body(cov, c_bn, v, 2.5e-5)
+        ana = frames.analytic_pose_covariance_enu(pose, s_par, s_perp, dirs)
+        p3 = frames.ned_to_enu_covariance(cov[:, 6:9, 6:9])
+        vb = frames.body_velocity(c_bn, v)
+        assert pose.shape == (n, 6, 6) and twist.shape == (n, 6, 6) and ana.shape == (n, 6, 6)
+        for k in range(n):
+            np.testing.assert_array_equal(pose[k], frames.pose_covariance_enu(cov[k]))
+            np.testing.assert_array_equal(p3[k], frames.ned_to_enu_covariance(cov[k, 6:9, 6:9]))
+            np.testing.assert_allclose(vb[k], frames.body_velocity(c_bn[k], v[k]), atol=1e-14)
+            np.testing.assert_allclose(twist[k], frames.twist_covariance_body(
+                cov[k], c_bn[k], v[k], 2.5e-5), atol=1e-11)
+            np.testing.assert_allclose(ana[k], frames.analytic_pose_covariance_enu(
+                pose[k], s_par[k], s_perp[k], dirs[k]), atol=1e-14)
+        np.testing.assert_array_equal(frames.ned_to_enu_vector(v.reshape(4, 10, 3)),
+                                      [[frames.ned_to_enu_vector(x) for x in row]
+                                       for row in v.reshape(4, 10, 3)])
+
+
+def test_quaternion_from_attitude_quaternion_equals_the_matrix_route():
+    """`attitude_wxyz_to_enu_quaternion_xyzw` (the navigator's (w, x, y, z) of C_bn, stacked or
+    one) gives the same ROS (x, y, z, w), w >= 0, as `c_bn_to_enu_quaternion_xyzw` of C_bn."""
+    rng = np.random.default_rng(12)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    many = frames.attitude_wxyz_to_enu_quaternion_xyzw(q)
+    assert np.all(many[:, 3] >= 0)
+    for k in range(q.shape[0]):
+        want = frames.c_bn_to_enu_quaternion_xyzw(quaternion_to_dcm(q[k]))
+        np.testing.assert_allclose(many[k], want, atol=1e-12)
+        np.testing.assert_array_equal(frames.attitude_wxyz_to_enu_quaternion_xyzw(q[k]), many[k])
+
+
+def test_stacked_analytic_covariance_rejects_any_zero_direction():
+    """One zero walking direction in a stack is an error too."""
+    dirs = np.array([[1.0, 0.0], [0.0, 0.0]])
+    with pytest.raises(ValueError, match='non-zero'):
+        frames.analytic_horizontal_covariance_enu(np.ones(2), np.ones(2), dirs)

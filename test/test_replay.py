@@ -270,8 +270,9 @@ def test_output_bag_messages_match_the_navigator(sample):
 
 
 def test_walking_direction_follows_the_navigator(sample, repo_root):
-    """The analytic pose needs the walking direction per sample; the replay reconstructs it and
-    it equals `NavState.walking_direction_ne` of a sample-by-sample (`push`) run."""
+    """The analytic pose needs the walking direction per sample; the replay takes the
+    navigator's (`NavResult.walking_direction_ne`, chunk by chunk) and it equals
+    `NavState.walking_direction_ne` of a sample-by-sample (`push`) run."""
     rec = sample['rec']
     nav = Navigator(rate_hz=1.0 / np.median(np.diff(rec.t_s)))  # as `run` infers it
     got = sample['result'].arrays['direction_ne']
@@ -359,39 +360,6 @@ def test_stamp_and_row_assembly():
     text = _csv_text([replay._stamp_field(stamps), replay._fixed_field(np.arange(4.0), 1)])
     assert text == ('0.000000000,0.0\n0.000000005,1.0\n1700000000.123456789,2.0\n'
                     '41.618029590,3.0\n')
-
-
-def test_vectorised_frames_equal_zupt_ros_frames():
-    """The batch NED -> ENU conversions equal the one-matrix functions of `zupt_ros.frames`:
-    attitude quaternion, 3x3 covariance, 6x6 pose covariance (with cross terms), twist
-    covariance in the body frame, analytic pose covariance."""
-    rng = np.random.default_rng(11)
-    n = 50
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    a = rng.normal(size=(n, 9, 9))
-    cov = a @ a.transpose(0, 2, 1)
-    c_bn = quaternion_to_dcm(q)
-    v = rng.normal(size=(n, 3))
-    dirs = rng.normal(size=(n, 2))
-    sp, sq = rng.uniform(0.01, 2, n), rng.uniform(0.01, 2, n)
-    q_enu = replay.attitude_wxyz_to_enu_xyzw(q)
-    pose = replay.pose_covariance_enu_batch(cov)
-    twist = replay.twist_covariance_body_batch(cov, c_bn, v, 2.5e-5)
-    ana = replay.analytic_pose_covariance_enu_batch(pose, sp, sq, dirs)
-    p3 = replay.covariance_ned_to_enu(cov[:, 6:9, 6:9])
-    for k in range(n):
-        np.testing.assert_allclose(q_enu[k], frames.c_bn_to_enu_quaternion_xyzw(c_bn[k]),
-                                   atol=1e-12)
-        np.testing.assert_allclose(pose[k], frames.pose_covariance_enu(cov[k]), atol=1e-12)
-        np.testing.assert_allclose(twist[k], frames.twist_covariance_body(cov[k], c_bn[k], v[k],
-                                                                          2.5e-5), atol=1e-11)
-        np.testing.assert_allclose(ana[k], frames.analytic_pose_covariance_enu(
-            pose[k], sp[k], sq[k], dirs[k]), atol=1e-12)
-        np.testing.assert_allclose(p3[k], frames.ned_to_enu_covariance(cov[k, 6:9, 6:9]),
-                                   atol=1e-12)
-    np.testing.assert_allclose(replay.vector_ned_to_enu(v), [frames.ned_to_enu_vector(x)
-                                                             for x in v])
 
 
 def test_output_selector_is_chunking_invariant():

@@ -71,8 +71,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="zupt_demo", description=__doc__.splitlines()[0])
     ap.add_argument("--offline", action="store_true",
                     help="run the pipeline in this process without ROS (no DDS)")
-    ap.add_argument("--rate", type=float, default=4.0,
-                    help="live replay speed as a multiple of real time (default 4)")
+    ap.add_argument("--rate", type=float, default=2.0,
+                    help="live replay speed as a multiple of real time (default 2)")
     args = ap.parse_args(argv)
     try:
         bag = sample_bag_path()

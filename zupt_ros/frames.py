@@ -1,4 +1,7 @@
-"""NED <-> ENU at the ROS boundary: the one place the node converts frames (numpy only).
+"""NED <-> ENU at the ROS boundary: the one place the node and the replay convert frames.
+
+Every function takes one sample or a stack of them (leading axes: (..., 3) vectors, (..., 3, 3)
+matrices, (..., n, n) covariances); the stacked results equal the one-by-one ones. numpy only.
 
 The numerical core works in NED (x north, y east, z down); ROS topics are ENU (REP-103: x east,
 y north, z up). Both are right-handed, so the change of frame is the proper rotation
@@ -23,7 +26,7 @@ import math
 
 import numpy as np
 
-from .so3 import dcm_to_quaternion, quaternion_to_dcm, skew
+from .so3 import dcm_to_quaternion, quaternion_to_dcm
 
 #: NED -> ENU (and ENU -> NED) rotation; symmetric, orthogonal, det +1.
 R_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -33,13 +36,22 @@ R_ENU_TO_NED = R_NED_TO_ENU.T
 _ATT = slice(0, 3)
 _VEL = slice(3, 6)
 _POS = slice(6, 9)
+# R as a permutation with signs: component i of an ENU vector is _SIGN[i] * v_ned[_PERM[i]]
+# (exact, and much faster than matrix products on stacks).
+_PERM = np.array([1, 0, 2])
+_SIGN = np.array([1.0, 1.0, -1.0])
+# ROS pose covariance order (x, y, z, rot x, rot y, rot z; ENU) from the error states
+# (attitude 0:3, position 6:9; NED).
+_POSE_IDX = np.concatenate([_POS.start + _PERM, _ATT.start + _PERM])
+_POSE_SIGN = np.concatenate([_SIGN, _SIGN])
+# Unit quaternion (w, x, y, z) of R: a half turn about (1, 1, 0) / sqrt(2).
+_Q_R_HALF = math.sqrt(0.5)
 
 
 def ned_to_enu_vector(v_ned) -> np.ndarray:
     """(north, east, down) -> (east, north, up); works on (..., 3) arrays (positions m,
     velocities m/s, rotation vectors rad)."""
-    v = np.asarray(v_ned, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+    return np.asarray(v_ned, dtype=float)[..., _PERM] * _SIGN
 
 
 def enu_to_ned_vector(v_enu) -> np.ndarray:
@@ -48,15 +60,15 @@ def enu_to_ned_vector(v_enu) -> np.ndarray:
 
 
 def ned_to_enu_covariance(p_ned) -> np.ndarray:
-    """3x3 covariance of a NED vector -> covariance of the same vector in ENU: R P R^T."""
+    """(..., 3, 3) covariance of a NED vector -> covariance of the same vector in ENU:
+    R P R^T (rows and columns permuted, signs applied; exact)."""
     p = np.asarray(p_ned, dtype=float)
-    return R_NED_TO_ENU @ p @ R_NED_TO_ENU.T
+    return p[..., _PERM, :][..., :, _PERM] * np.outer(_SIGN, _SIGN)
 
 
 def enu_to_ned_covariance(p_enu) -> np.ndarray:
-    """Inverse of `ned_to_enu_covariance`."""
-    p = np.asarray(p_enu, dtype=float)
-    return R_ENU_TO_NED @ p @ R_ENU_TO_NED.T
+    """Inverse of `ned_to_enu_covariance` (R is its own inverse)."""
+    return ned_to_enu_covariance(p_enu)
 
 
 def c_bn_to_enu_quaternion_xyzw(c_bn) -> np.ndarray:
@@ -94,6 +106,23 @@ def c_bn_to_enu_quaternion_xyzw(c_bn) -> np.ndarray:
     return np.array([x / n, y / n, z / n, w / n])
 
 
+def attitude_wxyz_to_enu_quaternion_xyzw(q_wxyz) -> np.ndarray:
+    """Quaternions (..., 4) (w, x, y, z) of C_bn (body -> NED) -> ROS (x, y, z, w) of
+    C_b_enu = R C_bn (body -> ENU), w >= 0: the Hamilton product q_R (x) q with
+    q_R = (0, 1/sqrt2, 1/sqrt2, 0). Same rotation as `c_bn_to_enu_quaternion_xyzw`, without
+    going through the matrix."""
+    q = np.asarray(q_wxyz, dtype=float)
+    a = _Q_R_HALF
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(q.shape)
+    out[..., 3] = -a * (x + y)
+    out[..., 0] = a * (w + z)
+    out[..., 1] = a * (w - z)
+    out[..., 2] = a * (y - x)
+    out[out[..., 3] < 0] *= -1.0
+    return out
+
+
 def enu_quaternion_xyzw_to_c_bn(q_xyzw) -> np.ndarray:
     """Inverse of `c_bn_to_enu_quaternion_xyzw`: ROS (x, y, z, w) in ENU -> C_bn (body -> NED)."""
     x, y, z, w = (float(c) for c in q_xyzw)
@@ -101,19 +130,22 @@ def enu_quaternion_xyzw_to_c_bn(q_xyzw) -> np.ndarray:
 
 
 def pose_covariance_enu(covariance) -> np.ndarray:
-    """6x6 pose covariance in ROS order (x, y, z, rot x, rot y, rot z), ENU world frame, from the
-    navigator's error-state covariance (rows/cols 0:3 attitude error phi in NED, rad; 6:9
-    position NED, m), cross terms included. Position m^2, rotation rad^2."""
+    """(..., 6, 6) pose covariance in ROS order (x, y, z, rot x, rot y, rot z), ENU world frame,
+    from the navigator's (..., n, n) error-state covariance (rows/cols 0:3 attitude error phi in
+    NED, rad; 6:9 position NED, m), cross terms included: J P J^T with J the signed selection
+    of those rows. Position m^2, rotation rad^2."""
     c = np.asarray(covariance, dtype=float)
-    j = np.zeros((6, c.shape[0]))  # d(ROS pose error) / d(error state)
-    j[0:3, _POS] = R_NED_TO_ENU
-    j[3:6, _ATT] = R_NED_TO_ENU
-    return _symmetric(j @ c @ j.T)
+    return _symmetric(c[..., _POSE_IDX, :][..., :, _POSE_IDX] * np.outer(_POSE_SIGN, _POSE_SIGN))
 
 
 def body_velocity(c_bn, velocity_ned_mps) -> np.ndarray:
-    """Velocity in the sensor (body) frame, m/s: v_b = C_bn^T v_ned."""
-    return np.asarray(c_bn, dtype=float).T @ np.asarray(velocity_ned_mps, dtype=float)
+    """Velocity in the sensor (body) frame, m/s: v_b = C_bn^T v_ned; (..., 3, 3) and (..., 3)
+    stacks give (..., 3)."""
+    c = np.asarray(c_bn, dtype=float)
+    v = np.asarray(velocity_ned_mps, dtype=float)
+    if c.ndim == 2:
+        return c.T @ v
+    return np.einsum("...ji,...j->...i", c, v)
 
 
 def twist_covariance_body(covariance, c_bn, velocity_ned_mps,
@@ -126,45 +158,63 @@ def twist_covariance_body(covariance, c_bn, velocity_ned_mps,
     (rad^2/s^2) on each axis, uncorrelated with the rest.
     """
     c = np.asarray(covariance, dtype=float)
-    c_bn = np.asarray(c_bn, dtype=float)
+    ct = np.swapaxes(np.asarray(c_bn, dtype=float), -1, -2)
     v = np.asarray(velocity_ned_mps, dtype=float)
-    j = np.zeros((3, c.shape[0]))
-    j[:, _VEL] = c_bn.T
-    j[:, _ATT] = c_bn.T @ skew(v)
-    out = np.zeros((6, 6))
-    out[0:3, 0:3] = j @ c @ j.T
-    out[3:6, 3:6] = np.eye(3) * float(angular_rate_variance_rad2_s2)
-    return _symmetric(out)
+    lead = c.shape[:-2]
+    j = np.zeros(lead + (3, c.shape[-1]))
+    j[..., _VEL] = ct
+    j[..., _ATT] = ct @ _skew(v)
+    out = np.zeros(lead + (6, 6))
+    out[..., 0:3, 0:3] = _symmetric(j @ c @ np.swapaxes(j, -1, -2))
+    var = float(angular_rate_variance_rad2_s2)
+    out[..., 3, 3] = out[..., 4, 4] = out[..., 5, 5] = var
+    return out
 
 
-def analytic_horizontal_covariance_enu(sigma_par_m: float, sigma_perp_m: float,
+def analytic_horizontal_covariance_enu(sigma_par_m, sigma_perp_m,
                                        walking_direction_ne) -> np.ndarray:
-    """2x2 horizontal covariance (m^2) in ENU (east, north) of the analytic bounds, eqs. (11)
-    and (12): variance sigma_par^2 along the walking direction (unit (north, east)) and
-    sigma_perp^2 across it, no correlation between the two (yaw-only rotation)."""
-    dn, de = (float(c) for c in walking_direction_ne)
-    norm = float(np.hypot(dn, de))
-    if not norm > 0.0:
+    """(..., 2, 2) horizontal covariance (m^2) in ENU (east, north) of the analytic bounds,
+    eqs. (11) and (12): variance sigma_par^2 along the walking direction ((..., 2) (north,
+    east), normalised here) and sigma_perp^2 across it, no correlation between the two
+    (yaw-only rotation). The sigmas (m) are scalars or arrays of the leading shape."""
+    d = np.asarray(walking_direction_ne, dtype=float)
+    dn, de = d[..., 0], d[..., 1]
+    norm = np.hypot(dn, de)[..., None]
+    if not np.all(norm > 0.0):
         raise ValueError(f"walking direction must be non-zero, got {walking_direction_ne}")
-    along_en = np.array([de, dn]) / norm  # (east, north)
-    across_en = np.array([dn, -de]) / norm  # to the right of the walking direction
-    return (sigma_par_m**2 * np.outer(along_en, along_en)
-            + sigma_perp_m**2 * np.outer(across_en, across_en))
+    along = np.stack([de, dn], axis=-1) / norm  # (east, north)
+    across = np.stack([dn, -de], axis=-1) / norm  # to the right of the walking direction
+    s_par2 = (np.asarray(sigma_par_m, dtype=float) ** 2)[..., None, None]
+    s_perp2 = (np.asarray(sigma_perp_m, dtype=float) ** 2)[..., None, None]
+    return (s_par2 * along[..., :, None] * along[..., None, :]
+            + s_perp2 * across[..., :, None] * across[..., None, :])
 
 
-def analytic_pose_covariance_enu(pose_covariance_6x6, sigma_par_m: float, sigma_perp_m: float,
+def analytic_pose_covariance_enu(pose_covariance_6x6, sigma_par_m, sigma_perp_m,
                                  walking_direction_ne) -> np.ndarray:
-    """The filter's 6x6 ENU pose covariance with its horizontal block replaced by the analytic
-    one (`analytic_horizontal_covariance_enu`). The analytic bound says nothing about how x, y
-    correlate with z or the attitude, so those cross terms are zero; z and the rotation block are
-    the filter's. Block-diagonal of SPD blocks, hence SPD when both sigmas are > 0."""
-    out = np.array(pose_covariance_6x6, dtype=float).reshape(6, 6)
-    out[0:2, :] = 0.0
-    out[:, 0:2] = 0.0
-    out[0:2, 0:2] = analytic_horizontal_covariance_enu(sigma_par_m, sigma_perp_m,
-                                                       walking_direction_ne)
+    """The filter's (..., 6, 6) ENU pose covariance with its horizontal block replaced by the
+    analytic one (`analytic_horizontal_covariance_enu`; sigmas scalars or of the leading
+    shape). The analytic bound says nothing about how x, y correlate with z or the attitude, so
+    those cross terms are zero; z and the rotation block are the filter's. Block-diagonal of SPD
+    blocks, hence SPD when both sigmas are > 0."""
+    out = np.array(pose_covariance_6x6, dtype=float)
+    if out.ndim == 1:  # a flat ROS covariance array of 36
+        out = out.reshape(6, 6)
+    out[..., 0:2, :] = 0.0
+    out[..., :, 0:2] = 0.0
+    out[..., 0:2, 0:2] = analytic_horizontal_covariance_enu(sigma_par_m, sigma_perp_m,
+                                                            walking_direction_ne)
+    return out
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) [v x] of (..., 3) vectors (`so3.skew` for stacks)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
     return out
 
 
 def _symmetric(m: np.ndarray) -> np.ndarray:
-    return 0.5 * (m + m.T)
+    return 0.5 * (m + np.swapaxes(m, -1, -2))

@@ -19,8 +19,8 @@ so chunked == batch and memory stays bounded), and writes into an existing direc
   Header stamps and bag times are the stamps of the IMU samples that produced them.
 - ``summary.json`` (see `replay_bag`), and ``report.png`` (`zupt_ros.report`).
 
-The NED -> ENU conversions of every sample are vectorised here; `zupt_ros.frames` is the
-reference they are tested against (its one-matrix functions are used where only one is needed).
+The NED -> ENU conversions are `zupt_ros.frames` (the node's), applied to whole chunks; the
+walking direction of the analytic pose is the navigator's own (`NavResult.walking_direction_ne`).
 The output bag's messages are CDR-encoded with numpy on their fixed layout (checked byte for byte
 against the rosbags serializer in the tests). No rclpy, no rosbags import here: `bagio` does the
 bag I/O.
@@ -28,7 +28,6 @@ bag I/O.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import json
 import math
@@ -38,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bagio
+from . import bagio, frames
 from .config import NavConfig
 from .pipeline import Navigator
 from .so3 import quaternion_to_dcm
@@ -89,90 +88,6 @@ SUMMARY_KEYS = (
 )
 
 _NS_PER_S = 1_000_000_000
-# Unit quaternion (w, x, y, z) of R_NED_TO_ENU: a half turn about (1, 1, 0) / sqrt(2).
-_Q_NED_TO_ENU_HALF = math.sqrt(0.5)
-# Index of each ENU component in NED, and its sign (x_enu = y_ned, y_enu = x_ned, z = -z).
-_ENU_FROM_NED = np.array([1, 0, 2])
-_ENU_SIGN = np.array([1.0, 1.0, -1.0])
-# ROS pose covariance order (x, y, z, rot x, rot y, rot z) ENU from the 9 error states
-# (attitude 0:3, velocity 3:6, position 6:9; NED).
-_POSE_IDX = np.concatenate([6 + _ENU_FROM_NED, _ENU_FROM_NED])
-_POSE_SIGN = np.concatenate([_ENU_SIGN, _ENU_SIGN])
-
-
-# ---------------------------------------------------------------------------------------------
-# NED -> ENU, vectorised (frames.py does the same one matrix at a time)
-# ---------------------------------------------------------------------------------------------
-
-
-def vector_ned_to_enu(v_ned: np.ndarray) -> np.ndarray:
-    """(..., 3) NED -> ENU: (east, north, -down)."""
-    return v_ned[..., _ENU_FROM_NED] * _ENU_SIGN
-
-
-def covariance_ned_to_enu(p_ned: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) R P R^T with R = NED -> ENU."""
-    sign = np.outer(_ENU_SIGN, _ENU_SIGN)
-    return p_ned[..., _ENU_FROM_NED, :][..., :, _ENU_FROM_NED] * sign
-
-
-def attitude_wxyz_to_enu_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
-    """Quaternions (N, 4) (w, x, y, z) of C_bn (body -> NED) -> ROS (x, y, z, w) of
-    C_b_enu = R C_bn (body -> ENU), w >= 0: the Hamilton product q_R (x) q with
-    q_R = (0, 1/sqrt2, 1/sqrt2, 0)."""
-    a = _Q_NED_TO_ENU_HALF
-    w, x, y, z = q_wxyz[:, 0], q_wxyz[:, 1], q_wxyz[:, 2], q_wxyz[:, 3]
-    out = np.empty(q_wxyz.shape)
-    out[:, 3] = -a * (x + y)
-    out[:, 0] = a * (w + z)
-    out[:, 1] = a * (w - z)
-    out[:, 2] = a * (y - x)
-    out[out[:, 3] < 0] *= -1.0
-    return out
-
-
-def pose_covariance_enu_batch(covariance: np.ndarray) -> np.ndarray:
-    """(N, 6, 6) ROS pose covariance (ENU position, ENU rotation vector) from the (N, n, n)
-    error-state covariances: `frames.pose_covariance_enu` for many samples."""
-    out = covariance[:, _POSE_IDX, :][:, :, _POSE_IDX] * np.outer(_POSE_SIGN, _POSE_SIGN)
-    return 0.5 * (out + out.transpose(0, 2, 1))
-
-
-def twist_covariance_body_batch(covariance, c_bn, velocity_ned_mps, angular_rate_variance):
-    """(N, 6, 6) twist covariance in the sensor frame: `frames.twist_covariance_body` for many
-    samples (linear block from velocity and attitude errors; angular block the gyro's white
-    noise variance, rad^2/s^2)."""
-    n, ns = covariance.shape[0], covariance.shape[1]
-    ct = c_bn.transpose(0, 2, 1)
-    v = velocity_ned_mps
-    skew = np.zeros((n, 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -v[:, 2], v[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = v[:, 2], -v[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -v[:, 1], v[:, 0]
-    j = np.zeros((n, 3, ns))
-    j[:, :, 3:6] = ct
-    j[:, :, 0:3] = ct @ skew
-    lin = j @ covariance @ j.transpose(0, 2, 1)
-    out = np.zeros((n, 6, 6))
-    out[:, 0:3, 0:3] = 0.5 * (lin + lin.transpose(0, 2, 1))
-    out[:, 3, 3] = out[:, 4, 4] = out[:, 5, 5] = float(angular_rate_variance)
-    return out
-
-
-def analytic_pose_covariance_enu_batch(pose_cov, sigma_par_m, sigma_perp_m, direction_ne):
-    """`frames.analytic_pose_covariance_enu` for many samples: the horizontal block replaced by
-    eqs. (11)/(12) along / across the walking direction (unit (north, east))."""
-    out = pose_cov.copy()
-    out[:, 0:2, :] = 0.0
-    out[:, :, 0:2] = 0.0
-    dn, de = direction_ne[:, 0], direction_ne[:, 1]
-    norm = np.hypot(dn, de)
-    along = np.stack([de, dn], axis=1) / norm[:, None]  # (east, north)
-    across = np.stack([dn, -de], axis=1) / norm[:, None]
-    out[:, 0:2, 0:2] = (
-        (sigma_par_m**2)[:, None, None] * along[:, :, None] * along[:, None, :]
-        + (sigma_perp_m**2)[:, None, None] * across[:, :, None] * across[:, None, :])
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -324,47 +239,8 @@ def encode_bool_cdr(values) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Per-sample walking direction and the publication grid
+# The publication grid
 # ---------------------------------------------------------------------------------------------
-
-
-class _DirectionTracker:
-    """Per-sample walking direction (unit north, east) exactly as the navigator's own gait
-    estimate had it after each sample (`NavResult` does not carry it).
-
-    Holds a copy of the navigator's fresh `GaitEstimator` and feeds it the samples the navigator
-    fed its own (accepted, aligned before and after the step), but only where the stance flag
-    changes: the estimator acts only on those, so its state there is identical.
-    """
-
-    def __init__(self, fresh_gait):
-        self.gait = copy.deepcopy(fresh_gait)
-        self._aligned_prev = False
-        self._stance_prev = False
-
-    def directions(self, res) -> np.ndarray:
-        n = len(res)
-        aligned = res.aligned
-        before = np.empty(n, dtype=bool)
-        before[0] = self._aligned_prev
-        before[1:] = aligned[:-1]
-        fed = np.flatnonzero(res.accepted & aligned & before)
-        self._aligned_prev = bool(aligned[-1])
-        current = [self.gait.direction_ne]
-        if fed.size == 0:
-            return np.tile(current[0], (n, 1))
-        st = res.stance[fed]
-        prev = np.empty(fed.size, dtype=bool)
-        prev[0] = self._stance_prev
-        prev[1:] = st[:-1]
-        changes = fed[st != prev]
-        self._stance_prev = bool(st[-1])
-        t, pos, stance = res.t_s, res.position, res.stance
-        for k in changes.tolist():
-            self.gait.update(float(t[k]), bool(stance[k]), float(pos[k, 0]), float(pos[k, 1]))
-            current.append(self.gait.direction_ne)
-        which = np.searchsorted(changes, np.arange(n), side="right")
-        return np.array(current)[which]
 
 
 class _OutputSelector:
@@ -543,7 +419,6 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True)
     chunks = _Chunks(stream, chunk_samples)
     nav = Navigator(cfg)
-    tracker = _DirectionTracker(nav.gait)
     selector = _OutputSelector(rate_pub)
     world, child = cfg.node.world_frame, cfg.node.base_frame
     gyro_var = cfg.imu.arw_rad_per_sqrt_s**2  # x the sample rate: per-sample variance
@@ -572,11 +447,11 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 res = nav.run(t, gyro, accel, keep_full_covariance=True)
                 t2 = time.perf_counter()
                 timings["filter"] += t2 - t1
-                direction = tracker.directions(res)
-                pos_enu = vector_ned_to_enu(res.position)
-                vel_enu = vector_ned_to_enu(res.velocity)
-                q_enu = attitude_wxyz_to_enu_xyzw(res.attitude)
-                cov_enu = covariance_ned_to_enu(res.position_covariance)
+                direction = res.walking_direction_ne
+                pos_enu = frames.ned_to_enu_vector(res.position)
+                vel_enu = frames.ned_to_enu_vector(res.velocity)
+                q_enu = frames.attitude_wxyz_to_enu_quaternion_xyzw(res.attitude)
+                cov_enu = frames.ned_to_enu_covariance(res.position_covariance)
                 sigmas = (res.sigma_par, res.sigma_perp, res.sigma_par_analytic,
                           res.sigma_perp_analytic)
                 csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
@@ -678,11 +553,11 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu, d
         return
     stamp_a = stamps[sel]
     cov = res.covariance[sel]
-    pose_cov = pose_covariance_enu_batch(cov)
+    pose_cov = frames.pose_covariance_enu(cov)
     c_bn = quaternion_to_dcm(res.attitude[sel])
     v_ned = res.velocity[sel]
-    v_body = np.einsum("nji,nj->ni", c_bn, v_ned)
-    twist_cov = twist_covariance_body_batch(cov, c_bn, v_ned, gyro_var)
+    v_body = frames.body_velocity(c_bn, v_ned)
+    twist_cov = frames.twist_covariance_body(cov, c_bn, v_ned, gyro_var)
     poses = encode_pose_with_covariance_cdr(stamp_a, world, pos_enu[sel], q_enu[sel], pose_cov)
     odoms = encode_odometry_cdr(stamp_a, world, child, pos_enu[sel], q_enu[sel], pose_cov,
                                 v_body, angular_rad_s[sel], twist_cov)
@@ -694,8 +569,8 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu, d
     known = np.isfinite(res.sigma_par_analytic[sel]) & np.isfinite(res.sigma_perp_analytic[sel])
     if known.any():
         k = sel[known]
-        cov_a = analytic_pose_covariance_enu_batch(pose_cov[known], res.sigma_par_analytic[k],
-                                                   res.sigma_perp_analytic[k], direction[k])
+        cov_a = frames.analytic_pose_covariance_enu(pose_cov[known], res.sigma_par_analytic[k],
+                                                    res.sigma_perp_analytic[k], direction[k])
         raws = encode_pose_with_covariance_cdr(stamps[k], world, pos_enu[k], q_enu[k], cov_a)
         for raw, stamp in zip(raws, stamps[k].tolist(), strict=True):
             writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, raw, stamp)
