@@ -200,17 +200,13 @@ class Navigator:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
         svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
 
-        # 3. The filter, one sample at a time (the same step as `push`).
+        # 3. The filter, one sample at a time (the same step as `push`). Per-sample scalars are
+        # collected in Python lists (far cheaper than numpy item assignment) and converted once.
         n_states = self.cfg.filter.states
-        out_pos = np.empty((n, 3))
-        out_vel = np.empty((n, 3))
-        out_q = np.empty((n, 4))
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
         out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
-        out_aligned = np.zeros(n, dtype=bool)
-        out_stance = np.zeros(n, dtype=bool)
-        out_gait = np.zeros(n, dtype=np.int64)
-        out_nav_t = np.full(n, np.nan)
+        pos_rows, vel_rows, q_rows = [], [], []
+        aligned_rows, stance_rows, nav_t_rows, gait_rows = [], [], [], []
         snapshots = {}
         gait = self.gait
         # Python floats: the per-sample scalar arithmetic is several times faster on them.
@@ -218,6 +214,7 @@ class Navigator:
         ok_list, decision_list = ok.tolist(), decisions.tolist()
         svel_list = None if svel is None else svel.tolist()
         accepted_list = (self._accepted - int(ok.sum()) + np.cumsum(ok)).tolist()
+        nan = math.nan
         for k in range(n):
             if ok_list[k]:
                 self._step(t_list[k], gyro_list[k], accel_list[k], decision_list[k],
@@ -226,21 +223,32 @@ class Navigator:
                     self._note_gait(accepted_list[k], t_list[k])
             ekf = self.ekf
             aligned = self._aligned
-            out_pos[k] = ekf.pos if aligned else self._position_keep
-            out_vel[k] = ekf.vel if aligned else _ZERO3
-            out_q[k] = ekf.q
+            if aligned:
+                pos_rows.append(ekf.pos)
+                vel_rows.append(ekf.vel)
+                nav_t_rows.append(self._nav_start_t)
+            else:
+                pos_rows.append(self._position_keep)
+                vel_rows.append(_ZERO3)
+                nav_t_rows.append(nan)
+            q_rows.append(ekf.q)
             cov = ekf.cov
             out_cov9[k] = cov[:9, :9]
             if out_cov is not None:
                 out_cov[k] = cov
-            out_aligned[k] = aligned
-            out_stance[k] = self._stance
-            if aligned:
-                out_nav_t[k] = self._nav_start_t
+            aligned_rows.append(aligned)
+            stance_rows.append(self._stance)
             version = gait.version
-            out_gait[k] = version
+            gait_rows.append(version)
             if version not in snapshots:
                 snapshots[version] = self._gait_tuple()
+        out_pos = np.array(pos_rows, dtype=float).reshape(n, 3)
+        out_vel = np.array(vel_rows, dtype=float).reshape(n, 3)
+        out_q = np.array(q_rows, dtype=float).reshape(n, 4)
+        out_aligned = np.array(aligned_rows, dtype=bool)
+        out_stance = np.array(stance_rows, dtype=bool)
+        out_nav_t = np.array(nav_t_rows, dtype=float)
+        out_gait = np.array(gait_rows, dtype=np.int64)
         out_pcov = out_cov9[:, 6:9, 6:9]
         sig, direction = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
         res = NavResult(
