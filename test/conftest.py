@@ -51,3 +51,15 @@ def shared_data():
             pytrace=False,
         )
     return SHARED_DATA_DIR
+
+
+@pytest.fixture(scope='module')
+def context():
+    """One rclpy context per test module (ROS_DOMAIN_ID is per test run, see above)."""
+    import rclpy
+    import rclpy.context
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)

@@ -45,14 +45,6 @@ OUTPUT_TOPICS = {
 }
 
 
-@pytest.fixture(scope='module')
-def context():
-    """One rclpy context for this module (ROS_DOMAIN_ID is per test run, see conftest)."""
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
 
 def imu_msg(stamp_ns, gyro, accel, frame_id='imu_link', sec=None, nanosec=None):
     m = Imu()

@@ -62,13 +62,6 @@ def finish(proc, timeout_s=EXIT_TIMEOUT_S):
     return proc.returncode, out, err
 
 
-@pytest.fixture(scope='module')
-def context():
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
 
 @pytest.fixture
 def feeder(context):
