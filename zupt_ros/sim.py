@@ -88,10 +88,9 @@ class SimulatedWalk:
     noise: ImuNoise
     gravity_m_s2: float
     footfalls_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-
-    @property
-    def true_gyro_rad_s(self):  # pragma: no cover - convenience
-        return self._true_gyro
+    attitude_dcm: np.ndarray | None = None  # (N,3,3) truth C_bn of the sensor
+    specific_force_nav_m_s2: np.ndarray | None = None  # (N,3) truth specific force, NED
+    true_gyro_rad_s: np.ndarray | None = None  # (N,3) noise-free angular rate, sensor frame
 
     def distance_m(self) -> float:
         """Horizontal path length of the truth."""
@@ -292,10 +291,8 @@ def simulate_walk(
         t_s=t, gyro_rad_s=gyro, accel_m_s2=accel, position_m=pos, velocity_mps=vel,
         attitude_q_wxyz=dcm_to_quaternion(c_sensor), stance=stance, rate_hz=float(rate_hz),
         gait=gait, noise=noise, gravity_m_s2=gravity_m_s2, footfalls_m=xy,
+        attitude_dcm=c_sensor, specific_force_nav_m_s2=f_nav, true_gyro_rad_s=omega_sensor,
     )
-    walk.attitude_dcm = c_sensor
-    walk.specific_force_nav_m_s2 = f_nav
-    walk.true_gyro_rad_s_values = omega_sensor
     return walk
 
 
