@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from zupt_ros import bagio
 from zupt_ros.bagio import (
     IMU_MSGTYPE,
     BagError,
@@ -408,3 +409,27 @@ def test_bag_writer_writes_pose_odometry_and_bool_messages(tmp_path):
         make_pose_with_covariance_stamped(0, 'odom', (0, 0, 0), (0, 0, 0, 1), np.eye(3))
     with pytest.raises(BagError, match='already exists'):
         BagWriter(path).open()
+
+
+def test_block_iteration_yields_exactly_the_streamed_messages(tmp_path):
+    """ImuMessageStream.iter_blocks (the replay's fast path) gives the same samples, stamps and
+    drop counts as iterating the stream message by message, repeats and reordering included."""
+    rng = np.random.default_rng(3)
+    n = 9000
+    t = np.arange(n) * 0.0025
+    t[100] = t[99]  # a repeated stamp
+    order = np.arange(n)
+    order[5000], order[5001] = 5001, 5000  # two messages stored out of order
+    gyro, accel = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    bag = bagio.write_imu_bag(tmp_path / 'b', t[order], gyro[order], accel[order])
+    one = bagio.iter_imu_messages(bag, with_stamp_ns=True)
+    rows = list(one)
+    blocks = bagio.iter_imu_messages(bag)
+    parts = list(blocks.iter_blocks())
+    stamps = np.concatenate([p[0] for p in parts])
+    assert np.array_equal(stamps, np.array([r[4] for r in rows]))
+    assert np.array_equal(np.concatenate([p[1] for p in parts]), np.array([r[0] for r in rows]))
+    assert np.array_equal(np.concatenate([p[2] for p in parts]), np.array([r[1] for r in rows]))
+    assert np.array_equal(np.concatenate([p[3] for p in parts]), np.array([r[2] for r in rows]))
+    assert blocks.dropped_duplicates == one.dropped_duplicates == 1
+    assert blocks.n_yielded == one.n_yielded == n - 1

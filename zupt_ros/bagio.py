@@ -804,22 +804,42 @@ class ImuMessageStream:
             self._iter.close()
 
     def _release(self, stamps, doubles, frames, last_ns):
-        """Yield sorted rows whose stamp increases past ``last_ns``."""
-        for k in range(stamps.size):
-            stamp = int(stamps[k])
-            if stamp <= last_ns[0]:
-                self.dropped_duplicates += 1
-                continue
-            last_ns[0] = stamp
-            self.n_yielded += 1
-            t_s = _ns_to_s_scalar(stamp)
-            row = doubles[k]
-            if self.with_stamp_ns:
-                yield t_s, row[13:16], row[25:28], frames[k], stamp
-            else:
-                yield ImuSample(t_s, row[13:16], row[25:28], frames[k])
+        """The sorted rows whose stamp increases past ``last_ns``, as arrays
+        (stamps_ns, doubles, frame_ids); counts the dropped repeats."""
+        if stamps.size == 0:
+            return stamps, doubles, frames
+        # sorted stamps: a row is new iff it exceeds both the last one yielded and its
+        # predecessor (a repeat or an older stamp is never yielded)
+        previous = np.empty_like(stamps)
+        previous[0] = last_ns[0]
+        previous[1:] = np.maximum(stamps[:-1], last_ns[0])
+        keep = stamps > previous
+        self.dropped_duplicates += int(stamps.size - keep.sum())
+        last_ns[0] = max(last_ns[0], int(stamps[-1]))
+        if not keep.all():
+            stamps, doubles, frames = stamps[keep], doubles[keep], frames[keep]
+        self.n_yielded += int(stamps.size)
+        return stamps, doubles, frames
+
+    def iter_blocks(self):
+        """The same messages as iterating the stream, as blocks of arrays:
+        (stamps_ns int64 (n,), t_s (n,), gyro (n,3) rad/s, accel (n,3) m/s^2, frame_ids (n,))."""
+        for stamps, doubles, frames in self._blocks():
+            if stamps.size:
+                yield (stamps, _ns_to_s(stamps), doubles[:, 13:16], doubles[:, 25:28], frames)
 
     def _generate(self):
+        for stamps, doubles, frames in self._blocks():
+            for k in range(stamps.size):
+                stamp = int(stamps[k])
+                t_s = _ns_to_s_scalar(stamp)
+                row = doubles[k]
+                if self.with_stamp_ns:
+                    yield t_s, row[13:16], row[25:28], frames[k], stamp
+                else:
+                    yield ImuSample(t_s, row[13:16], row[25:28], frames[k])
+
+    def _blocks(self):
         reader = _open_reader(self.bag)
         try:
             _, conns = _select_topic(reader, self.bag, self.topic)
@@ -836,10 +856,10 @@ class ImuMessageStream:
                 order = np.argsort(stamps, kind='stable')
                 stamps, doubles, frames = stamps[order], doubles[order], frames[order]
                 cut = max(0, stamps.size - self.reorder_window)
-                yield from self._release(stamps[:cut], doubles[:cut], frames[:cut], last_ns)
+                yield self._release(stamps[:cut], doubles[:cut], frames[:cut], last_ns)
                 pending = _Decoded(stamps[cut:], doubles[cut:], frames[cut:])
-            yield from self._release(pending.stamps_ns, pending.doubles, pending.frame_ids,
-                                     last_ns)
+            yield self._release(pending.stamps_ns, pending.doubles, pending.frame_ids,
+                                last_ns)
         finally:
             reader.close()
 

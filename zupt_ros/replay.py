@@ -28,7 +28,6 @@ bag I/O.
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import time
@@ -367,7 +366,8 @@ def _clean_json(obj):
 
 
 class _Chunks:
-    """Chunks of (stamps_ns, t_s, gyro, accel) arrays from a bagio Imu stream."""
+    """Chunks of (stamps_ns, t_s, gyro, accel) arrays of about ``chunk_samples`` rows from a
+    bagio Imu stream's decoded blocks."""
 
     def __init__(self, stream, chunk_samples: int):
         self.stream = stream
@@ -375,17 +375,19 @@ class _Chunks:
         self.frame_id = None
 
     def __iter__(self):
-        while True:
-            rows = list(itertools.islice(self.stream, self.chunk))
-            if not rows:
-                return
-            t, gyro, accel, frames, stamps = zip(*rows, strict=True)
+        parts, rows = [], 0
+        for block in self.stream.iter_blocks():
             if self.frame_id is None:
-                self.frame_id = str(frames[0])
-            n = len(rows)
-            yield (np.fromiter(stamps, dtype=np.int64, count=n),
-                   np.fromiter(t, dtype=np.float64, count=n),
-                   np.concatenate(gyro).reshape(n, 3), np.concatenate(accel).reshape(n, 3))
+                self.frame_id = str(block[4][0])
+            parts.append(block[:4])
+            rows += block[0].size
+            while rows >= self.chunk:
+                joined = [np.concatenate(col) for col in zip(*parts, strict=True)]
+                yield tuple(col[:self.chunk] for col in joined)
+                rest = tuple(col[self.chunk:] for col in joined)
+                parts, rows = ([rest], rest[0].size) if rest[0].size else ([], 0)
+        if parts:
+            yield tuple(np.concatenate(col) for col in zip(*parts, strict=True))
 
 
 def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None = None,
