@@ -74,13 +74,14 @@ def quaternion_to_dcm_tuple(q) -> np.ndarray:
     ])
 
 
-def _dcm_of(q):
+def _dcm_entries(q) -> tuple:
+    """The 9 entries of C(q), row by row, as Python floats."""
     w, x, y, z = q
     xx, yy, zz, xy, xz, yz, wx, wy, wz = (x * x, y * y, z * z, x * y, x * z, y * z, w * x,
                                           w * y, w * z)
-    return np.array(((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
-                     (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
-                     (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))))
+    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
 
 
 class ZuptEkf:
@@ -171,7 +172,7 @@ class ZuptEkf:
         vx, vy, vz = v[0] + fmx * dt_s, v[1] + fmy * dt_s, v[2] + (fmz + self.gravity_m_s2) * dt_s
         self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
         self.vel = [vx, vy, vz]
-        c_bn = _dcm_of(self.q) if self.n == 15 else None
+        c_bn = _dcm_entries(self.q) if self.n == 15 else None
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = kalman.transition_matrix((fmx, fmy, fmz), c_bn, dt_s, self.n, out=self._phi)
         cov = phi @ self.cov @ phi.T

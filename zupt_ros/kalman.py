@@ -23,33 +23,43 @@ GYRO_BIAS = slice(9, 12)
 ACCEL_BIAS = slice(12, 15)
 
 
+def _transition_indices(n_states: int) -> np.ndarray:
+    """Flat indices of Phi's time-varying entries, in the order `transition_matrix` fills them."""
+    cells = [(3, 1), (3, 2), (4, 0), (4, 2), (5, 0), (5, 1), (6, 3), (7, 4), (8, 5)]
+    if n_states == 15:
+        cells += [(r, 9 + c) for r in range(3) for c in range(3)]
+        cells += [(3 + r, 12 + c) for r in range(3) for c in range(3)]
+    return np.array([r * n_states + c for r, c in cells])
+
+
+_TRANSITION_INDICES = {9: _transition_indices(9), 15: _transition_indices(15)}
+
+
 def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int = 9,
                       out: np.ndarray | None = None) -> np.ndarray:
     """Discrete error-state transition Phi = I + A dt (first order) for one sample.
 
-    specific_force_nav_m_s2: f in NED (m/s^2, any 3-sequence); c_bn: body-to-NED rotation
-    (used by the 15-state model only); dt_s: step (s). ``out`` may be a reused (n, n) array that
-    already holds this matrix's constant entries (identity elsewhere); only the time-varying
-    entries are written then.
+    specific_force_nav_m_s2: f in NED (m/s^2, any 3-sequence); c_bn: body-to-NED rotation as a
+    3x3 array or its 9 entries row by row (used by the 15-state model only); dt_s: step (s).
+    ``out`` may be a reused (n, n) array holding a previous result of this function (or the
+    identity); only the time-varying entries are written, in one indexed assignment.
     """
     if out is None:
         out = np.eye(n_states)
     fx, fy, fz = (float(specific_force_nav_m_s2[0]) * dt_s,
                   float(specific_force_nav_m_s2[1]) * dt_s,
                   float(specific_force_nav_m_s2[2]) * dt_s)
-    # velocity-from-attitude block: -[f x] dt
-    out[3, 1] = fz
-    out[3, 2] = -fy
-    out[4, 0] = -fz
-    out[4, 2] = fx
-    out[5, 0] = fy
-    out[5, 1] = -fx
-    # position-from-velocity block: I dt
-    out[6, 3] = out[7, 4] = out[8, 5] = dt_s
-    if n_states == 15:
-        block = out[0:3, 9:12]
-        np.multiply(c_bn, -dt_s, out=block)
-        out[3:6, 12:15] = block
+    if n_states == 9:  # nine scalar stores beat one indexed assignment here
+        out[3, 1], out[3, 2], out[4, 0], out[4, 2], out[5, 0], out[5, 1] = (
+            fz, -fy, -fz, fx, fy, -fx)
+        out[6, 3] = out[7, 4] = out[8, 5] = dt_s
+        return out
+    # velocity-from-attitude block -[f x] dt, position-from-velocity I dt, then -C dt for the
+    # gyro and for the accelerometer biases
+    c = c_bn.ravel().tolist() if isinstance(c_bn, np.ndarray) else c_bn
+    bias_block = [-x * dt_s for x in c]
+    out.flat[_TRANSITION_INDICES[15]] = ([fz, -fy, -fz, fx, fy, -fx, dt_s, dt_s, dt_s]
+                                         + bias_block + bias_block)
     return out
 
 
