@@ -23,16 +23,15 @@ GYRO_BIAS = slice(9, 12)
 ACCEL_BIAS = slice(12, 15)
 
 
-def _transition_indices(n_states: int) -> np.ndarray:
-    """Flat indices of Phi's time-varying entries, in the order `transition_matrix` fills them."""
+def _transition_indices_15() -> np.ndarray:
+    """Flat indices of the 15-state Phi's time-varying entries, in `transition_matrix`'s order."""
     cells = [(3, 1), (3, 2), (4, 0), (4, 2), (5, 0), (5, 1), (6, 3), (7, 4), (8, 5)]
-    if n_states == 15:
-        cells += [(r, 9 + c) for r in range(3) for c in range(3)]
-        cells += [(3 + r, 12 + c) for r in range(3) for c in range(3)]
-    return np.array([r * n_states + c for r, c in cells])
+    cells += [(r, 9 + c) for r in range(3) for c in range(3)]
+    cells += [(3 + r, 12 + c) for r in range(3) for c in range(3)]
+    return np.array([r * 15 + c for r, c in cells])
 
 
-_TRANSITION_INDICES = {9: _transition_indices(9), 15: _transition_indices(15)}
+_TRANSITION_INDICES_15 = _transition_indices_15()
 
 
 def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int = 9,
@@ -58,7 +57,7 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
     # gyro and for the accelerometer biases
     c = c_bn.ravel().tolist() if isinstance(c_bn, np.ndarray) else c_bn
     bias_block = [-x * dt_s for x in c]
-    out.flat[_TRANSITION_INDICES[15]] = ([fz, -fy, -fz, fx, fy, -fx, dt_s, dt_s, dt_s]
+    out.flat[_TRANSITION_INDICES_15] = ([fz, -fy, -fz, fx, fy, -fx, dt_s, dt_s, dt_s]
                                          + bias_block + bias_block)
     return out
 
