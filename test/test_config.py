@@ -80,3 +80,10 @@ def test_schema_describes_every_key_with_unit_and_range():
             assert entry["min"] is not None and entry["max"] is not None, key
     assert schema["imu.gyro_arw_deg_rt_h"]["unit"] == "deg/sqrt(h)"
     assert schema["filter.states"]["read_only"] is True
+
+
+def test_infinite_integer_values_are_config_errors():
+    with pytest.raises(ConfigError, match="must be an integer"):
+        NavConfig().replace(**{"node.path_length": float("inf")})
+    with pytest.raises(ConfigError, match="must be an integer"):
+        NavConfig().replace(**{"node.path_length": float("nan")})

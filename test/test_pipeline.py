@@ -222,3 +222,41 @@ def test_before_alignment_outputs_are_the_origin_and_nan_sigmas():
     assert np.all(res.position[:first] == 0.0)
     assert np.isnan(res.sigma_par[:first]).all()
     assert np.isfinite(res.sigma_par[first:]).all()
+
+
+def test_rejected_rows_repeat_the_last_sigmas_even_with_a_nan_or_old_stamp():
+    walk = simulate_walk(n_strides=10, rate_hz=100.0, noise=_noise(NOISY), seed=12)
+    t = walk.t_s.copy()
+    t[-150] = np.nan
+    t[-120] = 0.5  # a stamp from the past
+    res = Navigator(NOISY).run(t, walk.gyro_rad_s, walk.accel_m_s2)
+    for k in (-150, -120):
+        assert not res.accepted[k]
+        assert res.sigma_par_analytic[k] == res.sigma_par_analytic[k - 1]
+        assert res.sigma_par[k] == res.sigma_par[k - 1]
+
+
+def test_reset_forgets_a_rate_inferred_by_run():
+    slow = simulate_walk(n_strides=4, rate_hz=100.0, seed=13)
+    fast = simulate_walk(n_strides=4, rate_hz=400.0, seed=13)
+    nav = Navigator(NOISY)
+    nav.run(slow.t_s, slow.gyro_rad_s, slow.accel_m_s2)
+    nav.reset()
+    again = nav.run(fast.t_s, fast.gyro_rad_s, fast.accel_m_s2)
+    fresh = Navigator(NOISY).run(fast.t_s, fast.gyro_rad_s, fast.accel_m_s2)
+    assert np.array_equal(again.position, fresh.position)
+
+
+def test_an_alignment_rest_never_spans_a_gap():
+    t = np.array([0.0, 0.01, 0.02, 1.02, 1.03, 1.04])
+    gyro = np.zeros((6, 3))
+    accel = np.tile([0.0, 0.0, -9.81], (6, 1))
+    res = Navigator(NOISY, rate_hz=100.0).run(t, gyro, accel,
+                                              stance=[True, True, True, False, False, False])
+    assert not res.aligned.any()
+
+
+def test_an_empty_chunk_gives_empty_arrays():
+    nav = Navigator(NOISY)
+    res = nav.run(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+    assert len(res) == 0 and res.position.shape == (0, 3)

@@ -305,7 +305,8 @@ def _coerce(key, value, default):
             return value
         raise ConfigError(f"{key} must be true or false, got {value!r}")
     if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or value != int(value)):
             raise ConfigError(f"{key} must be an integer, got {value!r}")
         return int(value)
     if isinstance(default, float):

@@ -96,6 +96,7 @@ class Navigator:
 
     def __init__(self, cfg: NavConfig | None = None, rate_hz: float | None = None):
         self.cfg = cfg or NavConfig()
+        self._rate_hint_user = rate_hz  # as given; `run` may infer `_rate_hint` from stamps
         self._rate_hint = rate_hz
         self.rejections = {k: 0 for k in REJECTION_REASONS}
         self.gaps = 0
@@ -184,6 +185,16 @@ class Navigator:
         if gyro.shape != (n, 3) or accel.shape != (n, 3):
             raise ValueError(f"expected t (N,), gyro (N,3), accel (N,3); got {t.shape}, "
                              f"{gyro.shape}, {accel.shape}")
+        if n == 0:
+            empty = np.zeros(0)
+            return NavResult(
+                t_s=t, position=np.zeros((0, 3)), velocity=np.zeros((0, 3)),
+                attitude=np.zeros((0, 4)), position_covariance=np.zeros((0, 3, 3)),
+                velocity_covariance=np.zeros((0, 3, 3)), attitude_covariance=np.zeros((0, 3, 3)),
+                stance=np.zeros(0, bool), aligned=np.zeros(0, bool), accepted=np.zeros(0, bool),
+                sigma_par=empty, sigma_perp=empty, sigma_par_analytic=empty,
+                sigma_perp_analytic=empty, walking_direction_ne=np.zeros((0, 2)),
+                rejections=dict(self.rejections))
         # 1. Input checks (time order depends on the last accepted sample: sequential).
         ok, reasons = self._check_batch(t, gyro, accel)
         # 2. Stance detection on the accepted samples, vectorised, continuing the stream.
@@ -206,7 +217,7 @@ class Navigator:
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
         out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
         pos_rows, vel_rows, q_rows = [], [], []
-        aligned_rows, stance_rows, nav_t_rows, gait_rows = [], [], [], []
+        aligned_rows, stance_rows, nav_t_rows, gait_rows, t_eval_rows = [], [], [], [], []
         snapshots = {}
         gait = self.gait
         # Python floats: the per-sample scalar arithmetic is several times faster on them.
@@ -237,6 +248,7 @@ class Navigator:
             if out_cov is not None:
                 out_cov[k] = cov
             aligned_rows.append(aligned)
+            t_eval_rows.append(self._t_last if self._t_last is not None else nan)
             stance_rows.append(self._stance)
             version = gait.version
             gait_rows.append(version)
@@ -250,7 +262,10 @@ class Navigator:
         out_nav_t = np.array(nav_t_rows, dtype=float)
         out_gait = np.array(gait_rows, dtype=np.int64)
         out_pcov = out_cov9[:, 6:9, 6:9]
-        sig, direction = self._sigmas_batch(t, ok, out_pcov, out_nav_t, out_gait, snapshots)
+        # A rejected row repeats the last state: its sigmas are those at the last accepted time.
+        t_eval = np.array(t_eval_rows, dtype=float)
+        sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
+                                            snapshots)
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
             position_covariance=out_pcov, velocity_covariance=out_cov9[:, 3:6, 3:6],
@@ -265,7 +280,7 @@ class Navigator:
 
     def reset(self) -> None:
         """Re-initialise: navigation restarts at the next rest from the origin."""
-        self.__init__(self.cfg, self._rate_hint)
+        self.__init__(self.cfg, self._rate_hint_user)
 
     # -- internals ----------------------------------------------------------------------------
     def _check(self, t, gyro, accel) -> str | None:
@@ -337,7 +352,9 @@ class Navigator:
             self.realignments += 1
             self._align_reset()
         if not self._aligned:
-            self._align(t, gyro, accel, stance)
+            if dt is not None and dt > self.cfg.input.max_gap_s:
+                self._align_reset()  # a rest does not span a gap
+            self._align(t, gyro, accel, stance, None if dt is None else t - dt)
             return
         ekf = self.ekf
         ekf.propagate(dt, gyro, accel)
@@ -347,7 +364,7 @@ class Navigator:
                 ekf.zero_angular_rate_update(gyro)
         self.gait.update(t, stance, ekf.pos[0], ekf.pos[1])
 
-    def _align(self, t, gyro, accel, stance) -> None:
+    def _align(self, t, gyro, accel, stance, t_previous) -> None:
         cfg = self.cfg.alignment
         if stance:
             if self._align_t0 is None:
@@ -359,8 +376,9 @@ class Navigator:
             if t - self._align_t0 >= cfg.rest_s:
                 self._initialize(gyro, accel, t)
             return
+        # The rest ended at the previous sample: accept it if it lasted long enough.
         if self._align_t0 is not None and self._align_n > 1 and (
-                self._t_last - self._align_t0 >= cfg.min_rest_s):
+                t_previous - self._align_t0 >= cfg.min_rest_s):
             self._initialize(gyro, accel, t)
         else:
             self._align_reset()
