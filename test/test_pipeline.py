@@ -260,3 +260,20 @@ def test_an_empty_chunk_gives_empty_arrays():
     nav = Navigator(NOISY)
     res = nav.run(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     assert len(res) == 0 and res.position.shape == (0, 3)
+
+
+@pytest.mark.parametrize("pitch_deg", [0.0, 89.9])
+def test_realignment_after_a_gap_keeps_the_heading_for_any_mounting(pitch_deg):
+    """A gap during a stance loses no motion: re-levelling by the smallest rotation keeps the
+    heading even with the sensor x axis nearly vertical (where an Euler yaw is ill-defined)."""
+    walk = simulate_walk(n_strides=20, rate_hz=100.0, seed=1, noise=_noise(NOISY),
+                         mounting_rpy_rad=(0.3, math.radians(pitch_deg), 0.0))
+    no_gap = Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    onsets = np.flatnonzero(np.diff(walk.stance.astype(int)) == 1) + 1
+    t = walk.t_s.copy()
+    t[onsets[10] + 5:] += 0.5  # a 0.5 s gap in the middle of the 11th stance
+    nav = Navigator(NOISY)
+    res = nav.run(t, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    assert nav.gaps == 1
+    # the gap costs no more than a few centimetres against the same walk without it
+    assert np.linalg.norm(res.position[-1, :2] - no_gap.position[-1, :2]) < 0.05

@@ -25,7 +25,13 @@ import numpy as np
 from . import analytic, analytic_bridge
 from .config import NavConfig
 from .detectors import StreamingDetector
-from .ekf import ZuptEkf, quaternion_to_dcm_tuple
+from .ekf import (
+    ZuptEkf,
+    _qmul,
+    _qnormalize,
+    _rotation_quaternion,
+    quaternion_to_dcm_tuple,
+)
 from .gait import GaitEstimator
 from .so3 import dcm_to_quaternion, euler_to_dcm
 
@@ -384,22 +390,27 @@ class Navigator:
             self._align_reset()
 
     def _initialize(self, gyro, accel, t) -> None:
-        """Level from the mean specific force at rest; yaw from config (or kept after a gap)."""
+        """Level from the mean specific force at rest. The first time, yaw comes from the config;
+        after a gap the attitude is re-levelled by the smallest rotation, keeping the heading
+        (well defined for any mounting, unlike an Euler yaw near pitch +-90 deg)."""
         cfg = self.cfg
         n = self._align_n
         f = np.array(self._align_sum_a) / n
         g_est = float(np.linalg.norm(f))
         gravity = cfg.filter.gravity_m_s2 or g_est
         self.gravity_m_s2 = gravity
-        roll = math.atan2(-f[1], -f[2])
-        pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
-        q_bn = dcm_to_quaternion(euler_to_dcm(roll, pitch, self._yaw_keep))
+        first = self._nav_start_t is None
+        if first:
+            roll = math.atan2(-f[1], -f[2])
+            pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
+            q_bn = dcm_to_quaternion(euler_to_dcm(roll, pitch, self._yaw_keep))
+        else:
+            q_bn = _relevel(self.ekf.q, f)
         rate = self._rate_hint or self.rate_hz
         vrw_sample = cfg.imu.vrw_m_s_per_sqrt_s * math.sqrt(rate)
         tilt_sigma = max(vrw_sample / (gravity * math.sqrt(n)),
                          math.radians(cfg.alignment.tilt_sigma_floor_deg))
         ns = cfg.filter.states
-        first = self._nav_start_t is None
         cov0 = np.zeros((ns, ns)) if first else self.ekf.cov.copy()
         cov0[0:2, :] = 0.0
         cov0[:, 0:2] = 0.0
@@ -495,6 +506,22 @@ class Navigator:
             last = self._state(t)
         out = NavState(**{**last.__dict__, "accepted": False, "rejection": reason})
         return out
+
+
+def _relevel(q_bn, mean_specific_force_body):
+    """Rotate attitude q_bn (w, x, y, z) by the smallest rotation that makes the measured
+    specific force at rest point straight up (NED -z); the heading is left as it was."""
+    c = quaternion_to_dcm_tuple(q_bn)
+    up = c @ np.asarray(mean_specific_force_body, dtype=float)
+    up /= np.linalg.norm(up)
+    target = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(up, target)
+    sin_angle = float(np.linalg.norm(axis))
+    if sin_angle < 1e-15:
+        return q_bn
+    angle = math.atan2(sin_angle, float(up @ target))
+    rx, ry, rz = axis * (angle / sin_angle)
+    return _qnormalize(_qmul(_rotation_quaternion(rx, ry, rz), q_bn))
 
 
 def _median_rate(t: np.ndarray) -> float:
