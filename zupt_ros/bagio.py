@@ -175,6 +175,18 @@ def _cdr_doubles_offset(strlen_with_nul: int) -> int:
     return (12 + strlen_with_nul + 7) & ~7
 
 
+def _pack_stamp_and_frame(buf, stamps_ns, fid: bytes, sec_dtype: str) -> None:
+    """Write header stamp (sec, nanosec) at bytes 4-12 and the frame id string (uint32 length +
+    bytes) from byte 12 of every row: the layout both ROS 2 CDR and ROS 1 share there."""
+    n = stamps_ns.shape[0]
+    sec = (stamps_ns // _NS_PER_S).astype(sec_dtype)
+    nsec = (stamps_ns % _NS_PER_S).astype('<u4')
+    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.uint32(len(fid)).astype('<u4').tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+
+
 def _encode_imu_cdr(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     """(N, L) uint8 little-endian CDR ``sensor_msgs/msg/Imu`` messages, identical to rosbags'
     serialize_cdr output."""
@@ -183,12 +195,7 @@ def _encode_imu_cdr(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     n = stamps_ns.shape[0]
     buf = np.zeros((n, 4 + off + 8 * _N_IMU_DOUBLES), dtype=np.uint8)
     buf[:, 1] = 1  # CDR_LE encapsulation
-    sec = (stamps_ns // _NS_PER_S).astype('<i4')
-    nsec = (stamps_ns % _NS_PER_S).astype('<u4')
-    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
-    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
-    buf[:, 12:16] = np.frombuffer(np.uint32(len(fid)).astype('<u4').tobytes(), np.uint8)
-    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    _pack_stamp_and_frame(buf, stamps_ns, fid, '<i4')
     buf[:, 4 + off :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
     return buf
 
@@ -198,12 +205,7 @@ def _encode_imu_ros1(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     fid = frame_id.encode('utf-8')
     n = stamps_ns.shape[0]
     buf = np.zeros((n, 16 + len(fid) + 8 * _N_IMU_DOUBLES), dtype=np.uint8)
-    sec = (stamps_ns // _NS_PER_S).astype('<u4')
-    nsec = (stamps_ns % _NS_PER_S).astype('<u4')
-    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
-    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
-    buf[:, 12:16] = np.frombuffer(np.uint32(len(fid)).astype('<u4').tobytes(), np.uint8)
-    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    _pack_stamp_and_frame(buf, stamps_ns, fid, '<u4')
     buf[:, 16 + len(fid) :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
     return buf
 

@@ -65,15 +65,6 @@ def _rotate(q, vx, vy, vz):
             vz + w * tz + (x * ty - y * tx))
 
 
-def quaternion_to_dcm_tuple(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def _dcm_entries(q) -> tuple:
     """The 9 entries of C(q), row by row, as Python floats."""
     w, x, y, z = q
@@ -82,6 +73,27 @@ def _dcm_entries(q) -> tuple:
     return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
             2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
             2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+
+
+def quaternion_to_dcm_tuple(q) -> np.ndarray:
+    """C(q) as a 3x3 array, for a quaternion (w, x, y, z) of Python floats."""
+    return np.array(_dcm_entries(q)).reshape(3, 3)
+
+
+def relevel_quaternion(q_bn, mean_specific_force_body):
+    """Rotate attitude q_bn (w, x, y, z) by the smallest rotation that makes the measured
+    specific force at rest point straight up (NED -z); the heading is left as it was."""
+    c = quaternion_to_dcm_tuple(q_bn)
+    up = c @ np.asarray(mean_specific_force_body, dtype=float)
+    up /= np.linalg.norm(up)
+    target = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(up, target)
+    sin_angle = float(np.linalg.norm(axis))
+    if sin_angle < 1e-15:
+        return tuple(q_bn)
+    angle = math.atan2(sin_angle, float(up @ target))
+    rx, ry, rz = (float(v) for v in axis * (angle / sin_angle))
+    return _qnormalize(_qmul(_rotation_quaternion(rx, ry, rz), q_bn))
 
 
 class ZuptEkf:

@@ -25,13 +25,7 @@ import numpy as np
 from . import analytic, analytic_bridge
 from .config import NavConfig
 from .detectors import StreamingDetector
-from .ekf import (
-    ZuptEkf,
-    _qmul,
-    _qnormalize,
-    _rotation_quaternion,
-    quaternion_to_dcm_tuple,
-)
+from .ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from .gait import GaitEstimator
 from .so3 import dcm_to_quaternion, euler_to_dcm
 
@@ -405,7 +399,7 @@ class Navigator:
             pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
             q_bn = dcm_to_quaternion(euler_to_dcm(roll, pitch, self._yaw_keep))
         else:
-            q_bn = _relevel(self.ekf.q, f)
+            q_bn = relevel_quaternion(self.ekf.q, f)
         rate = self._rate_hint or self.rate_hz
         vrw_sample = cfg.imu.vrw_m_s_per_sqrt_s * math.sqrt(rate)
         tilt_sigma = max(vrw_sample / (gravity * math.sqrt(n)),
@@ -506,22 +500,6 @@ class Navigator:
             last = self._state(t)
         out = NavState(**{**last.__dict__, "accepted": False, "rejection": reason})
         return out
-
-
-def _relevel(q_bn, mean_specific_force_body):
-    """Rotate attitude q_bn (w, x, y, z) by the smallest rotation that makes the measured
-    specific force at rest point straight up (NED -z); the heading is left as it was."""
-    c = quaternion_to_dcm_tuple(q_bn)
-    up = c @ np.asarray(mean_specific_force_body, dtype=float)
-    up /= np.linalg.norm(up)
-    target = np.array([0.0, 0.0, -1.0])
-    axis = np.cross(up, target)
-    sin_angle = float(np.linalg.norm(axis))
-    if sin_angle < 1e-15:
-        return q_bn
-    angle = math.atan2(sin_angle, float(up @ target))
-    rx, ry, rz = axis * (angle / sin_angle)
-    return _qnormalize(_qmul(_rotation_quaternion(rx, ry, rz), q_bn))
 
 
 def _median_rate(t: np.ndarray) -> float:
