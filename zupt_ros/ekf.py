@@ -24,6 +24,8 @@ import numpy as np
 
 from . import kalman
 
+_dot = np.dot  # less per-call overhead than @ on small arrays
+
 
 def _rotation_quaternion(rx: float, ry: float, rz: float):
     """exp of a rotation vector (rad) as a unit quaternion (w, x, y, z)."""
@@ -113,6 +115,8 @@ class ZuptEkf:
         self._q_per_s = np.diag(self._q_rate)
         self._q_dt, self._q_step = None, None  # Q of the last step length
         self._phi = np.eye(n_states)
+        self._phi_flat = self._phi.reshape(-1)  # a view, for the one indexed store per step
+        self._phi_p = np.empty((n_states, n_states))  # scratch for Phi P
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.vel = [0.0, 0.0, 0.0]
         self.pos = [0.0, 0.0, 0.0]
@@ -161,22 +165,49 @@ class ZuptEkf:
 
     # -- prediction ---------------------------------------------------------------------------
     def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2) -> None:
-        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5)."""
+        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5).
+
+        The quaternion algebra of `_rotation_quaternion`, `_qmul`, `_qnormalize`, `_rotate` and
+        `_dcm_entries` is written out inline: this runs once per IMU sample.
+        """
         gx, gy, gz = gyro_rad_s
         ax, ay, az = accel_m_s2
         bg, ba = self.bg, self.ba
         wx, wy, wz = gx - bg[0], gy - bg[1], gz - bg[2]
         fbx, fby, fbz = ax - ba[0], ay - ba[1], az - ba[2]
         h = 0.5 * dt_s
-        pw = self._w_prev
+        pwx, pwy, pwz = self._w_prev
         # Rotation vector of a rate varying linearly between the samples: the trapezoid plus
-        # the second-order coning term (dt^2 / 12) w_prev x w.
+        # the second-order coning term (dt^2 / 12) w_prev x w; then q <- q * exp(theta).
         c = dt_s * dt_s / 12.0
-        self.q = _qnormalize(_qmul(self.q, _rotation_quaternion(
-            (pw[0] + wx) * h + c * (pw[1] * wz - pw[2] * wy),
-            (pw[1] + wy) * h + c * (pw[2] * wx - pw[0] * wz),
-            (pw[2] + wz) * h + c * (pw[0] * wy - pw[1] * wx))))
-        f_nav = _rotate(self.q, fbx, fby, fbz)
+        rx = (pwx + wx) * h + c * (pwy * wz - pwz * wy)
+        ry = (pwy + wy) * h + c * (pwz * wx - pwx * wz)
+        rz = (pwz + wz) * h + c * (pwx * wy - pwy * wx)
+        angle_sq = rx * rx + ry * ry + rz * rz
+        if angle_sq < 1e-12:
+            s = 0.5 - angle_sq / 48.0
+            bw = 1.0 - angle_sq / 8.0
+        else:
+            angle = math.sqrt(angle_sq)
+            s = math.sin(0.5 * angle) / angle
+            bw = math.cos(0.5 * angle)
+        bx, by, bz = rx * s, ry * s, rz * s
+        aw, ax_, ay_, az_ = self.q
+        w = aw * bw - ax_ * bx - ay_ * by - az_ * bz
+        x = aw * bx + ax_ * bw + ay_ * bz - az_ * by
+        y = aw * by - ax_ * bz + ay_ * bw + az_ * bx
+        z = aw * bz + ax_ * by - ay_ * bx + az_ * bw
+        norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        if w < 0:
+            norm = -norm
+        w, x, y, z = w * norm, x * norm, y * norm, z * norm
+        self.q = (w, x, y, z)
+        # f_nav = C(q) f_body
+        tx = 2.0 * (y * fbz - z * fby)
+        ty = 2.0 * (z * fbx - x * fbz)
+        tz = 2.0 * (x * fby - y * fbx)
+        f_nav = (fbx + w * tx + (y * tz - z * ty), fby + w * ty + (z * tx - x * tz),
+                 fbz + w * tz + (x * ty - y * tx))
         pf = self._f_nav_prev
         fmx, fmy, fmz = (pf[0] + f_nav[0]) * 0.5, (pf[1] + f_nav[1]) * 0.5, (
             pf[2] + f_nav[2]) * 0.5
@@ -184,10 +215,22 @@ class ZuptEkf:
         vx, vy, vz = v[0] + fmx * dt_s, v[1] + fmy * dt_s, v[2] + (fmz + self.gravity_m_s2) * dt_s
         self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
         self.vel = [vx, vy, vz]
-        c_bn = _dcm_entries(self.q) if self.n == 15 else None
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
-        phi = kalman.transition_matrix((fmx, fmy, fmz), c_bn, dt_s, self.n, out=self._phi)
-        cov = phi @ self.cov @ phi.T
+        phi = self._phi
+        if self.n == 15:
+            # -C(q) dt, row by row
+            m = -dt_s
+            t2 = 2.0 * m
+            xx, yy, zz, xy, xz, yz, wx_, wy_, wz_ = (x * x, y * y, z * z, x * y, x * z, y * z,
+                                                     w * x, w * y, w * z)
+            kalman.write_transition_15(
+                self._phi_flat, fmx * dt_s, fmy * dt_s, fmz * dt_s, dt_s,
+                (m - t2 * (yy + zz), t2 * (xy - wz_), t2 * (xz + wy_),
+                 t2 * (xy + wz_), m - t2 * (xx + zz), t2 * (yz - wx_),
+                 t2 * (xz - wy_), t2 * (yz + wx_), m - t2 * (xx + yy)))
+        else:
+            kalman.transition_matrix((fmx, fmy, fmz), None, dt_s, 9, out=phi)
+        cov = _dot(_dot(phi, self.cov, out=self._phi_p), phi.T)
         if dt_s != self._q_dt:
             self._q_dt, self._q_step = dt_s, self._q_per_s * dt_s
         cov += self._q_step
@@ -224,15 +267,44 @@ class ZuptEkf:
         return nis
 
     def _apply(self, dx) -> None:
-        """Feed the error estimate back into the nominal state."""
-        self.q = _qnormalize(_qmul(_rotation_quaternion(dx[0], dx[1], dx[2]), self.q))
+        """Feed the error estimate back into the nominal state (q <- exp(phi) q, v, p, b += ...).
+
+        The quaternion algebra is written out inline (see `propagate`)."""
+        rx, ry, rz = dx[0], dx[1], dx[2]
+        angle_sq = rx * rx + ry * ry + rz * rz
+        if angle_sq < 1e-12:
+            s = 0.5 - angle_sq / 48.0
+            aw = 1.0 - angle_sq / 8.0
+        else:
+            angle = math.sqrt(angle_sq)
+            s = math.sin(0.5 * angle) / angle
+            aw = math.cos(0.5 * angle)
+        ax, ay, az = rx * s, ry * s, rz * s
+        bw, bx, by, bz = self.q
+        w = aw * bw - ax * bx - ay * by - az * bz
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        if w < 0:
+            norm = -norm
+        w, x, y, z = w * norm, x * norm, y * norm, z * norm
+        self.q = (w, x, y, z)
         v, p = self.vel, self.pos
         self.vel = [v[0] + dx[3], v[1] + dx[4], v[2] + dx[5]]
         self.pos = [p[0] + dx[6], p[1] + dx[7], p[2] + dx[8]]
         if self.n == 15:
-            self.bg = [self.bg[i] + dx[9 + i] for i in range(3)]
-            self.ba = [self.ba[i] + dx[12 + i] for i in range(3)]
+            bg, ba = self.bg, self.ba
+            self.bg = [bg[0] + dx[9], bg[1] + dx[10], bg[2] + dx[11]]
+            self.ba = [ba[0] + dx[12], ba[1] + dx[13], ba[2] + dx[14]]
             pw, pf = self._w_prev, self._f_body_prev
             self._w_prev = (pw[0] - dx[9], pw[1] - dx[10], pw[2] - dx[11])
-            self._f_body_prev = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])
-        self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
+            self._f_body_prev = fbx, fby, fbz = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])
+        else:
+            fbx, fby, fbz = self._f_body_prev
+        # f_nav of the previous sample with the corrected attitude and bias: C(q) f_body
+        tx = 2.0 * (y * fbz - z * fby)
+        ty = 2.0 * (z * fbx - x * fbz)
+        tz = 2.0 * (x * fby - y * fbx)
+        self._f_nav_prev = (fbx + w * tx + (y * tz - z * ty), fby + w * ty + (z * tx - x * tz),
+                            fbz + w * tz + (x * ty - y * tx))

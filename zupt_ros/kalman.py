@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+_dot, _array = np.dot, np.array  # np.dot has less per-call overhead than @ on small arrays
+
 ATTITUDE = slice(0, 3)
 VELOCITY = slice(3, 6)
 POSITION = slice(6, 9)
@@ -41,7 +43,7 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
     specific_force_nav_m_s2: f in NED (m/s^2, any 3-sequence); c_bn: body-to-NED rotation as a
     3x3 array or its 9 entries row by row (used by the 15-state model only); dt_s: step (s).
     ``out`` may be a reused (n, n) array holding a previous result of this function (or the
-    identity); only the time-varying entries are written, in one indexed assignment.
+    identity); only the time-varying entries are written.
     """
     if out is None:
         out = np.eye(n_states)
@@ -53,13 +55,23 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
             fz, -fy, -fz, fx, fy, -fx)
         out[6, 3] = out[7, 4] = out[8, 5] = dt_s
         return out
-    # velocity-from-attitude block -[f x] dt, position-from-velocity I dt, then -C dt for the
-    # gyro and for the accelerometer biases
     c = c_bn.ravel().tolist() if isinstance(c_bn, np.ndarray) else c_bn
-    bias_block = [-x * dt_s for x in c]
-    out.flat[_TRANSITION_INDICES_15] = ([fz, -fy, -fz, fx, fy, -fx, dt_s, dt_s, dt_s]
-                                         + bias_block + bias_block)
+    write_transition_15(out.reshape(-1), fx, fy, fz, dt_s, tuple(-x * dt_s for x in c))
     return out
+
+
+def write_transition_15(phi_flat: np.ndarray, fx_dt: float, fy_dt: float, fz_dt: float,
+                        dt_s: float, c_bn_times_minus_dt: tuple) -> None:
+    """The hot path of `transition_matrix` for 15 states, in one indexed store.
+
+    phi_flat: a flat (225,) view of a Phi array; f_dt: specific force (NED) times dt (m/s);
+    c_bn_times_minus_dt: the 9 entries of -C_bn dt row by row, a tuple. Writes the
+    velocity-from-attitude block -[f x] dt, the position-from-velocity block I dt, and -C dt for
+    both the gyro and the accelerometer biases.
+    """
+    phi_flat[_TRANSITION_INDICES_15] = ((fz_dt, -fy_dt, -fz_dt, fx_dt, fy_dt, -fx_dt,
+                                         dt_s, dt_s, dt_s)
+                                        + c_bn_times_minus_dt + c_bn_times_minus_dt)
 
 
 def process_noise_diagonal_rate(arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
@@ -107,28 +119,32 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     """Joseph-form update for a direct velocity measurement (H = [0 I 0 ...], R = w^2 I).
 
     The same arithmetic as `joseph_update` for that H and R, written with the block structure
-    (and a closed-form 3x3 inverse) so one update costs a few small products.
-    Returns (dx, P_posterior, nis).
+    (and a closed-form 3x3 inverse) so one update costs a few small products. P must be
+    symmetric: its velocity columns are read as the transpose of its (contiguous) velocity rows,
+    and the gain is handled as K^T (3 x n). Returns (dx, P_posterior, nis).
     """
     (a, b, c), (d, e, f), (g, h, i) = p[3:6, 3:6].tolist()
     a += variance_m2_s2
     e += variance_m2_s2
     i += variance_m2_s2
-    # S^-1 by the adjugate (S is symmetric positive definite: R > 0).
+    # S = H P H^T + R and S^-1 by the adjugate (S is symmetric positive definite: R > 0).
     co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
     inv_det = 1.0 / (a * co_a + b * co_b + c * co_c)
     s00, s01, s02 = co_a * inv_det, (c * h - b * i) * inv_det, (b * f - c * e) * inv_det
     s10, s11, s12 = co_b * inv_det, (a * i - c * g) * inv_det, (c * d - a * f) * inv_det
     s20, s21, s22 = co_c * inv_det, (b * g - a * h) * inv_det, (a * e - b * d) * inv_det
-    k = p[:, 3:6] @ np.array(((s00, s01, s02), (s10, s11, s12), (s20, s21, s22)))
-    y0, y1, y2 = innovation_mps
-    dx = k @ np.array((y0, y1, y2))
-    # Joseph form (I - KH) P (I - KH)^T + K R K^T with H = [0 I 0], R = w^2 I, regrouped:
-    # M = (I - KH) P = P - K P[3:6, :];  M (I - KH)^T + K R K^T = M - (M[:, 3:6] - w^2 K) K^T
-    m = p - k @ p[3:6, :]
-    p_new = m - (m[:, 3:6] - variance_m2_s2 * k) @ k.T
+    p_rows = p[3:6]  # H P = (P H^T)^T
+    k_t = _dot(_array(((s00, s01, s02), (s10, s11, s12), (s20, s21, s22))), p_rows)
+    dx = _dot(innovation_mps, k_t)
+    # Joseph form (I - KH) P (I - KH)^T + K R K^T, regrouped with M = (I - KH) P:
+    #   M = P - K (H P);   result = M - N K^T,  N = M H^T - K R,  N^T = H P - S K^T
+    # (N vanishes in exact arithmetic; keeping it keeps the Joseph form's tolerance to K).
+    m = p - _dot(k_t.T, p_rows)
+    n_t = p_rows - _dot(_array(((a, b, c), (d, e, f), (g, h, i))), k_t)
+    p_new = m - _dot(n_t.T, k_t)
     p_new += p_new.T
     p_new *= 0.5
+    y0, y1, y2 = innovation_mps
     nis = (y0 * (s00 * y0 + s01 * y1 + s02 * y2) + y1 * (s10 * y0 + s11 * y1 + s12 * y2)
            + y2 * (s20 * y0 + s21 * y1 + s22 * y2))
     return dx, p_new, nis

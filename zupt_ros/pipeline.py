@@ -31,6 +31,7 @@ from .so3 import dcm_to_quaternion, euler_to_dcm
 
 REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
 _ZERO3 = (0.0, 0.0, 0.0)
+_COV_FLUSH_ROWS = 2048  # covariance arrays held before they are copied into `run`'s output
 
 
 @dataclass
@@ -211,59 +212,59 @@ class Navigator:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
         svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
 
-        # 3. The filter, one sample at a time (the same step as `push`). Per-sample scalars are
-        # collected in Python lists (far cheaper than numpy item assignment) and converted once.
+        # 3. The filter, one sample at a time (the same step as `push`). Per-sample values are
+        # collected in Python lists (far cheaper than numpy item assignment) and converted once;
+        # what follows from the inputs alone (clock, stance) is filled in vectorised afterwards.
         n_states = self.cfg.filter.states
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
         out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
-        pos_rows, vel_rows, q_rows = [], [], []
-        aligned_rows, stance_rows, nav_t_rows, gait_rows, t_eval_rows = [], [], [], [], []
-        snapshots = {}
+        t_last_before, stance_before = self._t_last, self._stance
+        pos_rows, vel_rows, q_rows, aligned_rows, gait_rows = [], [], [], [], []
+        cov_refs = []  # ekf.cov is a fresh array after every step, never changed in place
+        cov_done = 0
         gait = self.gait
+        snapshots = {gait.version: self._gait_tuple()}
         # Python floats: the per-sample scalar arithmetic is several times faster on them.
-        t_list, gyro_list, accel_list = t.tolist(), gyro.tolist(), accel.tolist()
-        ok_list, decision_list = ok.tolist(), decisions.tolist()
-        svel_list = None if svel is None else svel.tolist()
         accepted_list = (self._accepted - int(ok.sum()) + np.cumsum(ok)).tolist()
-        nan = math.nan
-        for k in range(n):
-            if ok_list[k]:
-                self._step(t_list[k], gyro_list[k], accel_list[k], decision_list[k],
-                           None if svel_list is None else svel_list[k])
+        svel_list = [None] * n if svel is None else svel.tolist()
+        ekf, step = self.ekf, self._step
+        for k, (ok_k, t_k, gyro_k, accel_k, stance_k, svel_k) in enumerate(zip(
+                ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
+                svel_list)):
+            if ok_k:
+                step(t_k, gyro_k, accel_k, stance_k, svel_k)
                 if gait.version != self._gait_version_seen:
-                    self._note_gait(accepted_list[k], t_list[k])
-            ekf = self.ekf
-            aligned = self._aligned
-            if aligned:
+                    self._note_gait(accepted_list[k], t_k)
+                    snapshots.setdefault(gait.version, self._gait_tuple())
+            if self._aligned:
                 pos_rows.append(ekf.pos)
                 vel_rows.append(ekf.vel)
-                nav_t_rows.append(self._nav_start_t)
+                aligned_rows.append(True)
             else:
                 pos_rows.append(self._position_keep)
                 vel_rows.append(_ZERO3)
-                nav_t_rows.append(nan)
+                aligned_rows.append(False)
             q_rows.append(ekf.q)
-            cov = ekf.cov
-            out_cov9[k] = cov[:9, :9]
-            if out_cov is not None:
-                out_cov[k] = cov
-            aligned_rows.append(aligned)
-            t_eval_rows.append(self._t_last if self._t_last is not None else nan)
-            stance_rows.append(self._stance)
-            version = gait.version
-            gait_rows.append(version)
-            if version not in snapshots:
-                snapshots[version] = self._gait_tuple()
+            cov_refs.append(ekf.cov)
+            gait_rows.append(gait.version)
+            if len(cov_refs) == _COV_FLUSH_ROWS:
+                cov_done = self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
+        self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
         out_pos = np.array(pos_rows, dtype=float).reshape(n, 3)
         out_vel = np.array(vel_rows, dtype=float).reshape(n, 3)
         out_q = np.array(q_rows, dtype=float).reshape(n, 4)
         out_aligned = np.array(aligned_rows, dtype=bool)
-        out_stance = np.array(stance_rows, dtype=bool)
-        out_nav_t = np.array(nav_t_rows, dtype=float)
         out_gait = np.array(gait_rows, dtype=np.int64)
+        # The navigation start time is set once, at the first alignment.
+        out_nav_t = np.where(out_aligned, np.nan if self._nav_start_t is None
+                             else self._nav_start_t, np.nan)
+        # Clock and stance of a rejected row are those of the last accepted sample.
+        last_ok = np.maximum.accumulate(np.where(ok, np.arange(n), -1))
+        t_eval = np.where(last_ok >= 0, t[np.maximum(last_ok, 0)],
+                          np.nan if t_last_before is None else t_last_before)
+        out_stance = np.where(last_ok >= 0, decisions[np.maximum(last_ok, 0)], stance_before)
         out_pcov = out_cov9[:, 6:9, 6:9]
         # A rejected row repeats the last state: its sigmas are those at the last accepted time.
-        t_eval = np.array(t_eval_rows, dtype=float)
         sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
                                             snapshots)
         res = NavResult(
@@ -277,6 +278,18 @@ class Navigator:
         if out_cov is not None:
             res.covariance = out_cov
         return res
+
+    @staticmethod
+    def _flush_covariances(cov_refs, done, out_cov9, out_cov) -> int:
+        """Copy the collected covariance arrays into the output rows; empties ``cov_refs``."""
+        if cov_refs:
+            block = np.array(cov_refs)
+            out_cov9[done:done + len(cov_refs)] = block[:, :9, :9]
+            if out_cov is not None:
+                out_cov[done:done + len(cov_refs)] = block
+            done += len(cov_refs)
+            cov_refs.clear()
+        return done
 
     def reset(self) -> None:
         """Re-initialise: navigation restarts at the next rest from the origin."""
