@@ -14,6 +14,8 @@ Discretised to first order in dt, as the paper's analysis does (eqs. 1-5):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _dot, _array = np.dot, np.array  # np.dot has less per-call overhead than @ on small arrays
@@ -118,36 +120,53 @@ def joseph_update(p: np.ndarray, h: np.ndarray, r: np.ndarray, innovation: np.nd
 def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     """Joseph-form update for a direct velocity measurement (H = [0 I 0 ...], R = w^2 I).
 
-    The same arithmetic as `joseph_update` for that H and R, written with the block structure
-    (and a closed-form 3x3 inverse) so one update costs a few small products. P must be
-    symmetric: its velocity columns are read as the transpose of its (contiguous) velocity rows,
-    and the gain is handled as K^T (3 x n). Returns (dx, P_posterior, nis).
+    For this H the Joseph form (I - KH) P (I - KH)^T + K R K^T with K = P H^T S^-1 is exactly
+        P - (HP)^T W (HP),   W = 2 S^-1 - S^-1 S S^-1,
+    for whatever S^-1 is used (W = S^-1 only in exact arithmetic; an error d in S^-1 enters W
+    only as -d S d, the Joseph form's insensitivity to gain errors). S^-1 comes from the
+    closed-form 3x3 adjugate and W's Cholesky factor L gives (HP)^T W (HP) = G^T G, G = L^T HP,
+    a product numpy evaluates symmetrically. P is symmetrised first, so the posterior is
+    exactly symmetric. Returns (dx, P_posterior, nis); the arithmetic is the same as
+    `joseph_update`'s for that H and R, in a few small products.
     """
-    (a, b, c), (d, e, f), (g, h, i) = p[3:6, 3:6].tolist()
+    ps = p + p.T
+    ps *= 0.5
+    hp = ps[3:6]  # H P (3 x n, contiguous rows)
+    (a, b, c), (_, e, f), (_, _, i) = hp[:, 3:6].tolist()
     a += variance_m2_s2
     e += variance_m2_s2
     i += variance_m2_s2
-    # S = H P H^T + R and S^-1 by the adjugate (S is symmetric positive definite: R > 0).
-    co_a, co_b, co_c = e * i - f * h, f * g - d * i, d * h - e * g
+    # S = [[a b c] [b e f] [c f i]]; S^-1 (symmetric) by the adjugate, S being positive definite
+    co_a, co_b, co_c = e * i - f * f, f * c - b * i, b * f - e * c
     inv_det = 1.0 / (a * co_a + b * co_b + c * co_c)
-    s00, s01, s02 = co_a * inv_det, (c * h - b * i) * inv_det, (b * f - c * e) * inv_det
-    s10, s11, s12 = co_b * inv_det, (a * i - c * g) * inv_det, (c * d - a * f) * inv_det
-    s20, s21, s22 = co_c * inv_det, (b * g - a * h) * inv_det, (a * e - b * d) * inv_det
-    p_rows = p[3:6]  # H P = (P H^T)^T
-    k_t = _dot(_array(((s00, s01, s02), (s10, s11, s12), (s20, s21, s22))), p_rows)
-    dx = _dot(innovation_mps, k_t)
-    # Joseph form (I - KH) P (I - KH)^T + K R K^T, regrouped with M = (I - KH) P:
-    #   M = P - K (H P);   result = M - N K^T,  N = M H^T - K R,  N^T = H P - S K^T
-    # (N vanishes in exact arithmetic; keeping it keeps the Joseph form's tolerance to K).
-    m = p - _dot(k_t.T, p_rows)
-    n_t = p_rows - _dot(_array(((a, b, c), (d, e, f), (g, h, i))), k_t)
-    p_new = m - _dot(n_t.T, k_t)
-    p_new += p_new.T
-    p_new *= 0.5
+    s00, s01, s02 = co_a * inv_det, co_b * inv_det, co_c * inv_det
+    s11, s12, s22 = (a * i - c * c) * inv_det, (c * b - a * f) * inv_det, (a * e - b * b) * inv_det
+    # T = S S^-1 (the identity up to rounding), then W = 2 S^-1 - S^-1 T (upper triangle)
+    t00, t01, t02 = a * s00 + b * s01 + c * s02, a * s01 + b * s11 + c * s12, (
+        a * s02 + b * s12 + c * s22)
+    t10, t11, t12 = b * s00 + e * s01 + f * s02, b * s01 + e * s11 + f * s12, (
+        b * s02 + e * s12 + f * s22)
+    t20, t21, t22 = c * s00 + f * s01 + i * s02, c * s01 + f * s11 + i * s12, (
+        c * s02 + f * s12 + i * s22)
+    w00 = 2.0 * s00 - (s00 * t00 + s01 * t10 + s02 * t20)
+    w01 = 2.0 * s01 - (s00 * t01 + s01 * t11 + s02 * t21)
+    w02 = 2.0 * s02 - (s00 * t02 + s01 * t12 + s02 * t22)
+    w11 = 2.0 * s11 - (s01 * t01 + s11 * t11 + s12 * t21)
+    w12 = 2.0 * s12 - (s01 * t02 + s11 * t12 + s12 * t22)
+    w22 = 2.0 * s22 - (s02 * t02 + s12 * t12 + s22 * t22)
+    l00 = math.sqrt(w00)  # W = L L^T
+    l10, l20 = w01 / l00, w02 / l00
+    l11 = math.sqrt(w11 - l10 * l10)
+    l21 = (w12 - l20 * l10) / l11
+    l22 = math.sqrt(w22 - l20 * l20 - l21 * l21)
     y0, y1, y2 = innovation_mps
-    nis = (y0 * (s00 * y0 + s01 * y1 + s02 * y2) + y1 * (s10 * y0 + s11 * y1 + s12 * y2)
-           + y2 * (s20 * y0 + s21 * y1 + s22 * y2))
-    return dx, p_new, nis
+    u0 = s00 * y0 + s01 * y1 + s02 * y2  # u = S^-1 y, so dx = K y = (HP)^T u
+    u1 = s01 * y0 + s11 * y1 + s12 * y2
+    u2 = s02 * y0 + s12 * y1 + s22 * y2
+    g_dx = _dot(_array(((l00, l10, l20), (0.0, l11, l21), (0.0, 0.0, l22), (u0, u1, u2))), hp)
+    g = g_dx[:3]
+    ps -= _dot(g.T, g)
+    return g_dx[3], ps, y0 * u0 + y1 * u1 + y2 * u2
 
 
 _IDENTITIES = {}

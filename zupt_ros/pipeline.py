@@ -230,7 +230,7 @@ class Navigator:
         ekf, step = self.ekf, self._step
         for k, (ok_k, t_k, gyro_k, accel_k, stance_k, svel_k) in enumerate(zip(
                 ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
-                svel_list)):
+                svel_list, strict=True)):
             if ok_k:
                 step(t_k, gyro_k, accel_k, stance_k, svel_k)
                 if gait.version != self._gait_version_seen:
