@@ -118,10 +118,11 @@ class ZuptEkf:
         self._phi_flat = self._phi.reshape(-1)  # a view, for the one indexed store per step
         self._phi_p = np.empty((n_states, n_states))  # scratch for Phi P
         self.q = (1.0, 0.0, 0.0, 0.0)
-        self.vel = [0.0, 0.0, 0.0]
-        self.pos = [0.0, 0.0, 0.0]
-        self.bg = [0.0, 0.0, 0.0]
-        self.ba = [0.0, 0.0, 0.0]
+        # 3-vectors as tuples of floats (immutable: a caller may keep a reference)
+        self.vel = (0.0, 0.0, 0.0)
+        self.pos = (0.0, 0.0, 0.0)
+        self.bg = (0.0, 0.0, 0.0)
+        self.ba = (0.0, 0.0, 0.0)
         self.cov = np.zeros((n_states, n_states))
         self.gravity_m_s2 = 0.0
         self._w_prev = (0.0, 0.0, 0.0)
@@ -154,10 +155,10 @@ class ZuptEkf:
         """Start the nominal state with the last raw sample (the trapezoid's first point)."""
         self.q = _qnormalize(tuple(float(c) for c in q_bn))
         self.gravity_m_s2 = float(gravity_m_s2)
-        self.pos = [0.0] * 3 if position_m is None else [float(c) for c in position_m]
-        self.vel = [0.0] * 3 if velocity_mps is None else [float(c) for c in velocity_mps]
+        self.pos = (0.0,) * 3 if position_m is None else tuple(float(c) for c in position_m)
+        self.vel = (0.0,) * 3 if velocity_mps is None else tuple(float(c) for c in velocity_mps)
         if gyro_bias_rad_s is not None:
-            self.bg = [float(c) for c in gyro_bias_rad_s]
+            self.bg = tuple(float(c) for c in gyro_bias_rad_s)
         self.cov = np.array(cov0, dtype=float)
         self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
         self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
@@ -213,8 +214,8 @@ class ZuptEkf:
             pf[2] + f_nav[2]) * 0.5
         v, p = self.vel, self.pos
         vx, vy, vz = v[0] + fmx * dt_s, v[1] + fmy * dt_s, v[2] + (fmz + self.gravity_m_s2) * dt_s
-        self.pos = [p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h]
-        self.vel = [vx, vy, vz]
+        self.pos = (p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h)
+        self.vel = (vx, vy, vz)
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = self._phi
         if self.n == 15:
@@ -291,12 +292,12 @@ class ZuptEkf:
         w, x, y, z = w * norm, x * norm, y * norm, z * norm
         self.q = (w, x, y, z)
         v, p = self.vel, self.pos
-        self.vel = [v[0] + dx[3], v[1] + dx[4], v[2] + dx[5]]
-        self.pos = [p[0] + dx[6], p[1] + dx[7], p[2] + dx[8]]
+        self.vel = (v[0] + dx[3], v[1] + dx[4], v[2] + dx[5])
+        self.pos = (p[0] + dx[6], p[1] + dx[7], p[2] + dx[8])
         if self.n == 15:
             bg, ba = self.bg, self.ba
-            self.bg = [bg[0] + dx[9], bg[1] + dx[10], bg[2] + dx[11]]
-            self.ba = [ba[0] + dx[12], ba[1] + dx[13], ba[2] + dx[14]]
+            self.bg = (bg[0] + dx[9], bg[1] + dx[10], bg[2] + dx[11])
+            self.ba = (ba[0] + dx[12], ba[1] + dx[13], ba[2] + dx[14])
             pw, pf = self._w_prev, self._f_body_prev
             self._w_prev = (pw[0] - dx[9], pw[1] - dx[10], pw[2] - dx[11])
             self._f_body_prev = fbx, fby, fbz = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])

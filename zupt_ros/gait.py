@@ -45,6 +45,11 @@ class GaitEstimator:
 
     def update(self, t_s: float, stance: bool, north_m: float, east_m: float) -> None:
         self.samples += 1
+        if stance == self._was_stance and (stance or self._end_t is None):
+            # the common case, mid-stance or mid-swing with nothing pending: only count
+            if stance:
+                self.stance_samples += 1
+            return
         if stance:
             self.stance_samples += 1
         if stance and not self._was_stance:

@@ -17,6 +17,7 @@ detector, whose decisions are identical to the streaming one's. So both give the
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass, field
 
@@ -110,6 +111,7 @@ class Navigator:
             accel_bias_rw_m_s2_per_sqrt_s=c.imu.accel_bias_rw_m_s2_per_sqrt_s,
             zaru_sigma_rad_s=math.radians(c.zupt.zaru_sigma_deg_s))
         self.gait = GaitEstimator()
+        self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
         self._detector_params = None
         self._pending = []  # samples held until the rate is known (streaming only)
@@ -228,27 +230,35 @@ class Navigator:
         accepted_list = (self._accepted - int(ok.sum()) + np.cumsum(ok)).tolist()
         svel_list = [None] * n if svel is None else svel.tolist()
         ekf, step = self.ekf, self._step
-        for k, (ok_k, t_k, gyro_k, accel_k, stance_k, svel_k) in enumerate(zip(
-                ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
-                svel_list, strict=True)):
-            if ok_k:
-                step(t_k, gyro_k, accel_k, stance_k, svel_k)
-                if gait.version != self._gait_version_seen:
-                    self._note_gait(accepted_list[k], t_k)
-                    snapshots.setdefault(gait.version, self._gait_tuple())
-            if self._aligned:
-                pos_rows.append(ekf.pos)
-                vel_rows.append(ekf.vel)
-                aligned_rows.append(True)
-            else:
-                pos_rows.append(self._position_keep)
-                vel_rows.append(_ZERO3)
-                aligned_rows.append(False)
-            q_rows.append(ekf.q)
-            cov_refs.append(ekf.cov)
-            gait_rows.append(gait.version)
-            if len(cov_refs) == _COV_FLUSH_ROWS:
-                cov_done = self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
+        # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
+        # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            for k, (ok_k, t_k, gyro_k, accel_k, stance_k, svel_k) in enumerate(zip(
+                    ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
+                    svel_list, strict=True)):
+                if ok_k:
+                    step(t_k, gyro_k, accel_k, stance_k, svel_k)
+                    if gait.version != self._gait_version_seen:
+                        self._note_gait(accepted_list[k], t_k)
+                        snapshots.setdefault(gait.version, self._gait_tuple())
+                if self._aligned:
+                    pos_rows.append(ekf.pos)
+                    vel_rows.append(ekf.vel)
+                    aligned_rows.append(True)
+                else:
+                    pos_rows.append(self._position_keep)
+                    vel_rows.append(_ZERO3)
+                    aligned_rows.append(False)
+                q_rows.append(ekf.q)
+                cov_refs.append(ekf.cov)
+                gait_rows.append(gait.version)
+                if len(cov_refs) == _COV_FLUSH_ROWS:
+                    cov_done = self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
         self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
         out_pos = np.array(pos_rows, dtype=float).reshape(n, 3)
         out_vel = np.array(vel_rows, dtype=float).reshape(n, 3)
@@ -355,7 +365,7 @@ class Navigator:
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
         self._stance = stance
-        if self._aligned and dt is not None and dt > self.cfg.input.max_gap_s:
+        if self._aligned and dt is not None and dt > self._max_gap_s:
             # A gap: the motion across it is unknown. Pause and re-align at the next rest,
             # keeping position and heading (their covariance is kept too).
             self.gaps += 1
@@ -365,7 +375,7 @@ class Navigator:
             self.realignments += 1
             self._align_reset()
         if not self._aligned:
-            if dt is not None and dt > self.cfg.input.max_gap_s:
+            if dt is not None and dt > self._max_gap_s:
                 self._align_reset()  # a rest does not span a gap
             self._align(t, gyro, accel, stance, None if dt is None else t - dt)
             return
@@ -373,7 +383,7 @@ class Navigator:
         ekf.propagate(dt, gyro, accel)
         if stance:
             ekf.zero_velocity_update(stance_velocity)
-            if self.cfg.zupt.zaru:
+            if self._zaru:
                 ekf.zero_angular_rate_update(gyro)
         self.gait.update(t, stance, ekf.pos[0], ekf.pos[1])
 
