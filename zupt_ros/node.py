@@ -349,6 +349,18 @@ class ZuptNode(Node):
                 break
             self._process(queued)
 
+    def take_queued_imu(self, limit: int = IMU_DRAIN_MAX) -> int:
+        """Process up to ``limit`` IMU messages waiting in the subscription queue (the
+        executor-free path of `spin`); returns how many were taken."""
+        taken = 0
+        while taken < limit:
+            msg = self._take_queued()
+            if msg is None:
+                break
+            self._process(msg)
+            taken += 1
+        return taken
+
     def _take_queued(self):
         """The next queued Imu message or None. Uses the subscription handle the way rclpy's
         executor does (not public API); disabled for good if that ever fails."""
@@ -746,6 +758,66 @@ class ZuptNode(Node):
         self._diag_pub.publish(arr)
 
 
+# -- spinning ---------------------------------------------------------------------------------
+#: Longest wait of `spin`'s IMU-only loop before the full executor looks at services, timers and
+#: parameter requests (s); they are answered at most this late.
+HOUSEKEEPING_PERIOD_S = 0.02
+
+
+def spin(node: ZuptNode, executor=None) -> None:
+    """Spin the node until shutdown, with a cheap path for the 800 Hz IMU stream.
+
+    rclpy's executor rebuilds its wait set from every entity of the node at each wake-up (nine
+    services, a timer, guard conditions), which at 800 messages/s costs more CPU than the
+    navigation. Here a wait set holding only the IMU subscription and a SIGINT guard is waited
+    on, and every queued message is taken when it fires; the full executor runs (without
+    blocking) every `HOUSEKEEPING_PERIOD_S` for everything else. The wait set and the message
+    take are the calls rclpy's executor itself makes (rclpy internals, not public API): should
+    any of them fail, the node logs it once and falls back to ``executor.spin()``.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerGuardCondition
+
+    executor = executor or SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    context = node.context
+    period_ns = int(HOUSEKEEPING_PERIOD_S * 1e9)
+    try:
+        sigint = SignalHandlerGuardCondition(context)
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+        sub = node._imu_sub
+    except Exception as exc:  # noqa: BLE001 - an rclpy without these internals
+        node.get_logger().info(f'IMU fast path unavailable ({exc!r}); using the executor')
+        executor.spin()
+        return
+    try:
+        next_housekeeping = time.monotonic_ns()
+        while context.ok():
+            now = time.monotonic_ns()
+            if now >= next_housekeeping:
+                executor.spin_once(timeout_sec=0.0)
+                next_housekeeping = now + period_ns
+                continue
+            try:
+                with sub.handle, sigint.handle, context.handle:
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(sub.handle)
+                    wait_set.add_guard_condition(sigint.handle)
+                    wait_set.wait(next_housekeeping - now)
+                    ready = bool(wait_set.get_ready_entities('subscription'))
+            except Exception as exc:  # noqa: BLE001
+                if not context.ok():
+                    break
+                node.get_logger().info(f'IMU fast path failed ({exc!r}); using the executor')
+                executor.spin()
+                return
+            if ready:
+                node.take_queued_imu()
+    finally:
+        sigint.destroy()
+
+
 # -- command line -----------------------------------------------------------------------------
 USAGE = """usage: zupt_node [--ros-args --params-file config/zupt.yaml [-p key:=value ...]
                   [-r imu:=imu/data_raw]]
@@ -786,7 +858,7 @@ def main(argv=None) -> int:
     node = None
     try:
         node = ZuptNode()
-        rclpy.spin(node)
+        spin(node)
     except ConfigError as exc:
         print(f'zupt_node: {exc}', file=sys.stderr)
         return 2
