@@ -5,16 +5,19 @@ Starts the installed ``zupt_node`` as a subprocess (default parameters file plus
 sensor_msgs/Imu at the given rate with sensor-data QoS, as a driver would, and prints:
 
 - dropped samples: messages published minus messages the node counted (its diagnostics);
-- end-to-end latency: IMU message publication -> arrival of the ~/pose it produced (the pose
-  carries the IMU stamp), p50 / p99 / max; it includes DDS both ways and this process's own
-  scheduling;
+- receive-to-publish latency (the spec's figure), from the node's diagnostics: DDS reception
+  of an IMU message in the node (the middleware's received_timestamp) -> the ~/pose it
+  produced published, p50 / p99 / max over the poses (medians of the 1 s windows);
+- end-to-end latency: IMU message publication here -> DDS reception here of the ~/pose it
+  produced (the pose carries the IMU stamp; both times from the system clock, so this
+  process's own executor delays are not counted), p50 / p99 / max: DDS both ways plus the node;
 - the node's own processing time per IMU message (start to end of its handling, incl.
   publishing), from its diagnostics: wall time p50 / p99 / max and CPU time p99 (the latter
   does not count time the process was preempted);
 - the node's CPU use over the stream, from /proc/<pid>/stat (utime + stime), % of one core.
 
-Targets (spec): no drops, p99 < 2 ms, CPU < 30 % of one core. The machine's load average is
-printed too: on a shared machine other processes inflate latency.
+Targets (spec): no drops, receive-to-publish p99 < 2 ms, CPU < 30 % of one core. The machine's
+load average is printed too: on a shared machine other processes inflate latency.
 
     .venv/bin/python bench/bench_node.py                # 300 s, as the spec
     .venv/bin/python bench/bench_node.py --duration 30  # a quick run
@@ -74,7 +77,7 @@ class Bench:
     def __init__(self, rate_hz: float):
         self.node = rclpy.create_node('zupt_bench')
         self.pub = self.node.create_publisher(Imu, 'imu', qos_profile_sensor_data)
-        self.publish_ns = {}  # IMU stamp ns -> perf_counter_ns at publication
+        self.publish_ns = {}  # IMU stamp ns -> system clock ns at publication
         self.latency_ns = []
         self.diags = []
         self.node.create_subscription(PoseWithCovarianceStamped, '/zupt_node/pose',
@@ -84,10 +87,11 @@ class Bench:
         self.executor.add_node(self.node)
         self.rate_hz = rate_hz
 
-    def _on_pose(self, msg):
+    def _on_pose(self, msg, info):
         t = self.publish_ns.get(stamp_to_ns(msg.header.stamp))
+        received = info['received_timestamp'] or time.time_ns()
         if t is not None:
-            self.latency_ns.append(time.perf_counter_ns() - t)
+            self.latency_ns.append(received - t)
 
     def spin_for(self, seconds: float):
         end = time.monotonic() + seconds
@@ -132,7 +136,7 @@ class Bench:
             w, f = m.angular_velocity, m.linear_acceleration
             w.x, w.y, w.z = g[k]
             f.x, f.y, f.z = a[k]
-            self.publish_ns[stamp] = time.perf_counter_ns()
+            self.publish_ns[stamp] = time.time_ns()
             self.pub.publish(m)
         return len(g)
 
@@ -205,8 +209,11 @@ def main(argv=None) -> int:
     p99s = [float(diag_values(a)['processing_latency_p99_ms']) for a in stream_diags]
     maxs = [float(diag_values(a)['processing_latency_max_ms']) for a in stream_diags]
     cpu99s = [float(diag_values(a)['processing_cpu_p99_ms']) for a in stream_diags]
-    p50s, p99s, maxs, cpu99s = ([x for x in v if np.isfinite(x)]
-                                for v in (p50s, p99s, maxs, cpu99s))
+    r50s = [float(diag_values(a)['receive_to_publish_p50_ms']) for a in stream_diags]
+    r99s = [float(diag_values(a)['receive_to_publish_p99_ms']) for a in stream_diags]
+    rmaxs = [float(diag_values(a)['receive_to_publish_max_ms']) for a in stream_diags]
+    p50s, p99s, maxs, cpu99s, r50s, r99s, rmaxs = (
+        [x for x in v if np.isfinite(x)] for v in (p50s, p99s, maxs, cpu99s, r50s, r99s, rmaxs))
     cpu_pct = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
     load = os.getloadavg()
     print(f'published {sent}, node received {node_received} (plus {probes} start-up probes, '
@@ -215,8 +222,13 @@ def main(argv=None) -> int:
     print(f"node: aligned {final['aligned']}, poses published {final['poses_published']}, "
           f"strides {final['strides']}, input_rate_hz {float(final['input_rate_hz']):.2f}, "
           f"level message: {bench.diags[-1].status[0].message!r}")
+    if r99s:
+        print(f'receive-to-publish latency in the node (IMU received -> its ~/pose published, '
+              f'per 1 s window): p50 median {np.median(r50s):.3f} ms, p99 median '
+              f'{np.median(r99s):.3f} ms (worst window {max(r99s):.3f} ms), max '
+              f'{max(rmaxs):.3f} ms')
     if lat.size:
-        print(f'end-to-end latency IMU publish -> ~/pose arrival ({lat.size} poses): '
+        print(f'end-to-end latency IMU publish -> ~/pose received here ({lat.size} poses): '
               f'p50 {np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, '
               f'max {lat.max():.3f} ms')
     if p99s:
@@ -229,11 +241,11 @@ def main(argv=None) -> int:
     print(f'load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on '
           f'{os.cpu_count()} CPUs')
     e2e_p99 = float(np.percentile(lat, 99)) if lat.size else float('nan')
-    print('targets: no drops {}; p99 < 2 ms end-to-end {} (node processing {}); '
-          'CPU < 30 % {}'.format(
+    print('targets: no drops {}; receive-to-publish p99 < 2 ms {} (end-to-end incl. DDS both '
+          'ways: {}); CPU < 30 % {}'.format(
               'PASS' if dropped == 0 else 'FAIL',
-              'PASS' if e2e_p99 < 2.0 else 'FAIL',
-              'PASS' if p99s and np.median(p99s) < 2.0 else 'FAIL',
+              'PASS' if r99s and np.median(r99s) < 2.0 else 'FAIL',
+              'p99 < 2 ms' if e2e_p99 < 2.0 else f'p99 {e2e_p99:.2f} ms >= 2 ms',
               'PASS' if cpu_pct < 30.0 else 'FAIL'))
     if 'Traceback' in (err or ''):
         print(f'zupt_node stderr had a traceback:\n{err}', file=sys.stderr)

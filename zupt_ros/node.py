@@ -170,6 +170,14 @@ def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
     return d
 
 
+def _received_ns(info) -> int:
+    """The DDS reception time (ns, system clock) from a message-info dict, or 0."""
+    try:
+        return int(info['received_timestamp'] or 0)
+    except (TypeError, KeyError, ValueError):
+        return 0
+
+
 def _fmt(value) -> str:
     """A diagnostics value: integers as such, floats with 9 significant digits, 'nan' if
     unknown."""
@@ -212,6 +220,8 @@ class ZuptNode(Node):
         self._rate_stamps = deque(maxlen=RATE_WINDOW_SAMPLES)
         self._latency_ns = deque(maxlen=_LATENCY_KEEP)  # wall time per message
         self._cpu_ns = deque(maxlen=_LATENCY_KEEP)  # CPU time of this thread per message
+        # DDS reception of an IMU message -> its ~/pose published (wall clock), per pose
+        self._receive_to_pose_ns = deque(maxlen=_LATENCY_KEEP)
         self._last_arrival = None
         self._drain = True
         self._diag_wall = time.monotonic()
@@ -338,32 +348,29 @@ class ZuptNode(Node):
         self._next_publish_ns = None
 
     # -- input --------------------------------------------------------------------------------
-    def _on_imu(self, msg: Imu) -> None:
+    def _on_imu(self, msg: Imu, info=None) -> None:
         """Subscription callback: this message, then any already queued behind it (up to
         `IMU_DRAIN_MAX`), so a backlog after a stall is worked off without one executor
         wake-up per message."""
-        self._process(msg)
-        for _ in range(IMU_DRAIN_MAX):
-            queued = self._take_queued()
-            if queued is None:
-                break
-            self._process(queued)
+        self._process(msg, _received_ns(info))
+        self.take_queued_imu(IMU_DRAIN_MAX)
 
     def take_queued_imu(self, limit: int = IMU_DRAIN_MAX) -> int:
         """Process up to ``limit`` IMU messages waiting in the subscription queue (the
         executor-free path of `spin`); returns how many were taken."""
         taken = 0
         while taken < limit:
-            msg = self._take_queued()
-            if msg is None:
+            got = self._take_queued()
+            if got is None:
                 break
-            self._process(msg)
+            self._process(got[0], _received_ns(got[1]))
             taken += 1
         return taken
 
     def _take_queued(self):
-        """The next queued Imu message or None. Uses the subscription handle the way rclpy's
-        executor does (not public API); disabled for good if that ever fails."""
+        """The next queued (Imu message, message info dict) or None. Uses the subscription
+        handle the way rclpy's executor does (not public API); disabled for good if that ever
+        fails."""
         if not self._drain:
             return None
         sub = self._imu_sub
@@ -374,9 +381,12 @@ class ZuptNode(Node):
             self._drain = False
             self.get_logger().info(f'queued-message draining disabled ({exc!r})')
             return None
-        return None if got is None else got[0]
+        return got
 
-    def _process(self, msg: Imu) -> None:
+    def _process(self, msg: Imu, received_ns: int = 0) -> None:
+        """Handle one message; ``received_ns``: its DDS reception time (system clock, ns; 0 if
+        the middleware did not say), for the receive-to-publish latency."""
+        poses = self.poses_published
         start = time.perf_counter_ns()
         start_cpu = time.thread_time_ns()
         self.messages_received += 1
@@ -390,6 +400,8 @@ class ZuptNode(Node):
                 f'skipped, {self.internal_errors} so far', throttle_duration_sec=5.0)
         self._latency_ns.append(time.perf_counter_ns() - start)
         self._cpu_ns.append(time.thread_time_ns() - start_cpu)
+        if received_ns and self.poses_published != poses:
+            self._receive_to_pose_ns.append(time.time_ns() - received_ns)
 
     def _handle(self, msg: Imu) -> None:
         stamp = msg.header.stamp
@@ -659,8 +671,10 @@ class ZuptNode(Node):
                 if len(stamps) > 1 and stamps[-1] > stamps[0] else nan)
         lat = np.array(self._latency_ns, dtype=float) / 1e6
         cpu = np.array(self._cpu_ns, dtype=float) / 1e6
+        r2p = np.array(self._receive_to_pose_ns, dtype=float) / 1e6
         self._latency_ns.clear()
         self._cpu_ns.clear()
+        self._receive_to_pose_ns.clear()
         rejected = self.rejection_counts()
         values = {
             'aligned': aligned,
@@ -695,6 +709,9 @@ class ZuptNode(Node):
             'processing_latency_max_ms': float(lat.max()) if lat.size else nan,
             'processing_cpu_p50_ms': float(np.percentile(cpu, 50)) if cpu.size else nan,
             'processing_cpu_p99_ms': float(np.percentile(cpu, 99)) if cpu.size else nan,
+            'receive_to_publish_p50_ms': float(np.percentile(r2p, 50)) if r2p.size else nan,
+            'receive_to_publish_p99_ms': float(np.percentile(r2p, 99)) if r2p.size else nan,
+            'receive_to_publish_max_ms': float(r2p.max()) if r2p.size else nan,
         }
         if st is not None:
             values['position_east_m'], values['position_north_m'], values['position_up_m'] = (
@@ -812,8 +829,10 @@ def spin(node: ZuptNode, executor=None) -> None:
                 node.get_logger().info(f'IMU fast path failed ({exc!r}); using the executor')
                 executor.spin()
                 return
-            if ready:
-                node.take_queued_imu()
+            if ready and not node.take_queued_imu() and not node._drain:
+                node.get_logger().info('IMU fast path cannot take messages; using the executor')
+                executor.spin()
+                return
     finally:
         sigint.destroy()
 
