@@ -229,7 +229,8 @@ class ZuptNode(Node):
         self._diag_errors = 0
         self._diag_rejected = 0
         self._diag_gaps = 0
-        self.last_state = None
+        self._last_state = None
+        self._state_source = None  # a navigator whose last accepted sample is not in _last_state
         self.last_stamp_ns = None
         self.poses_published = 0
         self._reset_navigation_outputs()
@@ -468,12 +469,12 @@ class ZuptNode(Node):
     def _push(self, t, ns, gyro, accel) -> None:
         nav = self.navigator
         gaps = nav.gaps
-        state = nav.push(t, gyro, accel)
-        if not state.accepted:
-            self._warn_rejected(state.rejection, t)
+        rejection = nav.feed(t, gyro, accel)
+        if rejection is not None:
+            self._warn_rejected(rejection, t)
             return
         self.samples_accepted += 1
-        self.last_state = state
+        self._state_source = nav  # `last_state` is built from it when read
         self.last_stamp_ns = ns
         self._rate_stamps.append(t)
         if nav.gaps != gaps:
@@ -481,7 +482,7 @@ class ZuptNode(Node):
                 f'gap in IMU stamps before t = {t:.3f} s (longer than input.max_gap_s = '
                 f'{nav.cfg.input.max_gap_s:g} s): navigation paused until the next rest; '
                 f'{self.gaps} gap(s) so far', throttle_duration_sec=5.0)
-        stance = state.stance
+        stance = nav.stance
         onset = stance and not self._prev_stance
         stance_changed = stance != self._prev_stance
         self._prev_stance = stance
@@ -496,7 +497,7 @@ class ZuptNode(Node):
                 self._next_publish_ns += ((ns - self._next_publish_ns) // period + 1) * period
         if tick or stance_changed:
             self._stance_pub.publish(Bool(data=bool(stance)))
-        if not state.aligned:
+        if not nav.aligned:
             self._was_aligned = False
             return
         if not self._ever_aligned:
@@ -506,9 +507,9 @@ class ZuptNode(Node):
         first_since_alignment = not self._was_aligned
         self._was_aligned = True
         if tick or first_since_alignment or (onset and self._publish_on_stance):
-            self._publish_navigation(state, ns, gyro)
+            self._publish_navigation(self.last_state, ns, gyro)
         if onset or first_since_alignment:
-            self._append_path(state, ns)
+            self._append_path(self.last_state, ns)
 
     def _reject_node(self, reason: str, detail: str) -> None:
         self._node_rejections[reason] += 1
@@ -588,6 +589,19 @@ class ZuptNode(Node):
         path.header = ps.header
         path.poses = list(self._path)
         self._path_pub.publish(path)
+
+    @property
+    def last_state(self):
+        """The navigator's `NavState` after the last accepted sample (None before any, and
+        after a reset); built only when read, since most samples are not published."""
+        if self._state_source is not None:
+            self._last_state = self._state_source.state()
+            self._state_source = None
+        return self._last_state
+
+    @last_state.setter
+    def last_state(self, value) -> None:
+        self._last_state, self._state_source = value, None
 
     # -- counters -----------------------------------------------------------------------------
     @property

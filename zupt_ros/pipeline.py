@@ -151,12 +151,21 @@ class Navigator:
         """Process one sample; return the state for it (a rejected sample returns the last
         state, marked ``accepted=False`` with the reason). ``stance`` overrides the detector.
         """
-        gyro = np.asarray(gyro_rad_s, dtype=float).reshape(3)
-        accel = np.asarray(accel_m_s2, dtype=float).reshape(3)
+        reason = self.feed(t_s, gyro_rad_s, accel_m_s2, stance_velocity_mps, stance)
+        if reason is not None:
+            return self._rejected_state(float(t_s), reason)
+        return self._state(self._t_last)
+
+    def feed(self, t_s: float, gyro_rad_s, accel_m_s2, stance_velocity_mps=None,
+             stance: bool | None = None) -> str | None:
+        """`push` without building the `NavState`: returns None if the sample was accepted,
+        else the rejection reason. `state` gives the state after the last accepted sample, when
+        it is wanted (the ROS node publishes a fraction of the samples)."""
+        gyro, accel = _vector3(gyro_rad_s, "gyro_rad_s"), _vector3(accel_m_s2, "accel_m_s2")
         t = float(t_s)
         reason = self._check(t, gyro, accel)
         if reason is not None:
-            return self._rejected_state(t, reason)
+            return reason
         if self._detector is None:
             rate = self._rate_hint
             if rate is None:
@@ -169,10 +178,24 @@ class Navigator:
             decision = bool(stance)
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
-        self._step(t, gyro.tolist(), accel.tolist(), decision, stance_velocity_mps)
+        self._step(t, gyro, accel, decision, stance_velocity_mps)
         if self.gait.version != self._gait_version_seen:
             self._note_gait(self._accepted, t)
-        return self._state(t)
+        return None
+
+    def state(self) -> NavState | None:
+        """The state after the last accepted sample (None before any)."""
+        if self._t_last is None:
+            return None
+        last = self._last_state
+        if last is not None and last.t_s == self._t_last and last.accepted:
+            return last
+        return self._state(self._t_last)
+
+    @property
+    def stance(self) -> bool:
+        """The stance decision of the last accepted sample."""
+        return self._stance
 
     def run(self, t_s, gyro_rad_s, accel_m_s2, stance=None, stance_velocity_mps=None,
             keep_full_covariance: bool = False) -> NavResult:
@@ -518,11 +541,23 @@ class Navigator:
         return st
 
     def _rejected_state(self, t, reason) -> NavState:
-        last = self._last_state
+        last = self.state()  # the last accepted sample's (built here if `feed` was used)
         if last is None:
             last = self._state(t)
         out = NavState(**{**last.__dict__, "accepted": False, "rejection": reason})
         return out
+
+
+def _vector3(v, name: str) -> tuple:
+    """A 3-vector (any sequence or array of 3 numbers) as a tuple of Python floats."""
+    if isinstance(v, np.ndarray):
+        if v.size != 3:
+            raise ValueError(f"{name} must have 3 components, got shape {v.shape}")
+        return tuple(v.astype(float).reshape(3).tolist())
+    out = tuple(float(c) for c in v)
+    if len(out) != 3:
+        raise ValueError(f"{name} must have 3 components, got {len(out)}")
+    return out
 
 
 def _median_rate(t: np.ndarray) -> float:
