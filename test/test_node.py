@@ -20,13 +20,14 @@ from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from zupt_ros import frames
 from zupt_ros.config import ConfigError, parameter_schema
-from zupt_ros.node import ZuptNode, ns_to_stamp, relative_time_s, stamp_to_ns
+from zupt_ros.node import ZuptNode, decode_imu_cdr, ns_to_stamp, relative_time_s, stamp_to_ns
 from zupt_ros.pipeline import Navigator
 from zupt_ros.sim import simulate_walk
 from zupt_ros.so3 import quaternion_to_dcm
@@ -614,3 +615,27 @@ def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, 
     status = node.diagnostic_status()
     assert not any(math.isinf(float(kv.value)) for kv in status.values
                    if kv.value not in ('true', 'false'))
+
+
+@settings(max_examples=200, deadline=None)
+@given(frame_id=st.text(max_size=40), sec=st.integers(-2**31, 2**31 - 1),
+       nanosec=st.integers(0, 2**32 - 1),
+       values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6))
+def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, nanosec, values):
+    """The node's subscription is raw: its decoder must read what rclpy serialises, bit for bit
+    (NaN, inf, any frame id, any stamp), and decline anything else."""
+    m = Imu()
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    m.header.frame_id = frame_id
+    w, a = m.angular_velocity, m.linear_acceleration
+    w.x, w.y, w.z, a.x, a.y, a.z = values
+    m.orientation_covariance[0] = -1.0  # "no orientation": ignored
+    raw = serialize_message(m)
+    got_sec, got_nsec, got_frame, gyro, accel = decode_imu_cdr(raw)
+    assert (got_sec, got_nsec, got_frame) == (sec, nanosec, frame_id)
+    expected = np.array(values)
+    assert np.array_equal(np.array(gyro + accel), expected, equal_nan=True)
+    # not the plain little-endian CDR layout: None (the node then lets rclpy decode it)
+    assert decode_imu_cdr(raw[:-1]) is None
+    assert decode_imu_cdr(raw[:12]) is None
+    assert decode_imu_cdr(b'\x00\x00' + raw[2:]) is None  # big-endian encapsulation

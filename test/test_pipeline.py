@@ -82,6 +82,34 @@ def test_push_continues_a_run_seamlessly():
     assert np.abs(np.array([s.position_m for s in states]) - whole.position[half:]).max() < 1e-9
 
 
+def test_feed_is_push_without_the_state_and_state_builds_it_on_demand():
+    walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=9)
+    pushed, fed = Navigator(NOISY, rate_hz=100.0), Navigator(NOISY, rate_hz=100.0)
+    assert fed.state() is None
+    for k in range(len(walk.t_s)):
+        a = pushed.push(walk.t_s[k], walk.gyro_rad_s[k], walk.accel_m_s2[k])
+        # feed takes tuples of floats too (what the ROS node passes)
+        assert fed.feed(walk.t_s[k], tuple(walk.gyro_rad_s[k].tolist()),
+                        tuple(walk.accel_m_s2[k].tolist())) is None
+        if k % 97 == 0 or k == len(walk.t_s) - 1:
+            b = fed.state()
+            assert b.t_s == a.t_s and b.stance == a.stance == fed.stance
+            assert np.array_equal(b.position_m, a.position_m)
+            assert np.array_equal(b.covariance, a.covariance)
+            assert (b.sigma_par_m, b.sigma_perp_analytic_m) == (a.sigma_par_m,
+                                                                a.sigma_perp_analytic_m)
+    assert fed.aligned
+    # a rejection is a reason, and a rejected push repeats the state of the last accepted one
+    assert fed.feed(walk.t_s[-1], walk.gyro_rad_s[-1], walk.accel_m_s2[-1]) == (
+        "time_not_increasing")
+    assert fed.feed(walk.t_s[-1] + 0.01, [math.nan, 0, 0], walk.accel_m_s2[-1]) == "non_finite"
+    rejected = fed.push(walk.t_s[-1] + 0.02, [0, 0, 0], [1e9, 0, 0])
+    assert not rejected.accepted and rejected.rejection == "saturated"
+    assert np.array_equal(rejected.position_m, fed.state().position_m)
+    with pytest.raises(ValueError, match="3 components"):
+        fed.feed(walk.t_s[-1] + 0.03, [0.0, 0.0], walk.accel_m_s2[-1])
+
+
 @pytest.mark.parametrize("path", ["straight", "loop"])
 def test_noise_free_walk_drifts_less_than_a_thousandth_of_distance(path):
     walk = simulate_walk(60, rate_hz=400.0, path=path, mounting_rpy_rad=(0.1, -0.2, 0.0))

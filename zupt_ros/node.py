@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import sys
 import time
 from collections import deque
@@ -82,6 +83,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -170,6 +172,33 @@ def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
     return d
 
 
+_IMU_CDR_HEAD = struct.Struct('<iII')  # header.stamp.sec, .nanosec, frame_id length (with NUL)
+_VEC3 = struct.Struct('<3d')
+#: Offsets (in doubles, after the frame id) of angular_velocity and linear_acceleration: they
+#: follow orientation (4) + its covariance (9), and angular_velocity + its covariance (3 + 9).
+_GYRO_DOUBLE, _ACCEL_DOUBLE, _IMU_DOUBLES = 13, 25, 37
+
+
+def decode_imu_cdr(raw: bytes):
+    """(sec, nanosec, frame_id, gyro (3,), accel (3,)) of a serialized sensor_msgs/msg/Imu in
+    little-endian CDR (what ROS 2 middlewares send), or None for any other layout (then rclpy's
+    own deserialisation is used). Body layout after the 4-byte encapsulation header: int32 sec,
+    uint32 nanosec, uint32 length + frame id bytes + NUL, then 37 doubles aligned to 8."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+        return None
+    sec, nanosec, strlen = _IMU_CDR_HEAD.unpack_from(raw, 4)
+    first_double = 4 + ((12 + strlen + 7) & ~7)
+    if strlen < 1 or len(raw) < first_double + 8 * _IMU_DOUBLES or raw[15 + strlen] != 0:
+        return None
+    try:
+        frame_id = raw[16:15 + strlen].decode('utf-8')
+    except UnicodeDecodeError:
+        return None
+    return (sec, nanosec, frame_id,
+            _VEC3.unpack_from(raw, first_double + 8 * _GYRO_DOUBLE),
+            _VEC3.unpack_from(raw, first_double + 8 * _ACCEL_DOUBLE))
+
+
 def _received_ns(info) -> int:
     """The DDS reception time (ns, system clock) from a message-info dict, or 0."""
     try:
@@ -243,8 +272,10 @@ class ZuptNode(Node):
         # second), which costs more CPU than the navigation itself. The IMU subscription is
         # best effort, compatible with every publisher; the outputs use the default QoS.
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
+        # raw: the callback gets the serialized message, decoded by `decode_imu_cdr` in about
+        # a microsecond instead of rclpy's ~40 us conversion to a Python Imu object.
         self._imu_sub = self.create_subscription(Imu, 'imu', self._on_imu, imu_qos,
-                                                 event_callbacks=quiet_sub)
+                                                 event_callbacks=quiet_sub, raw=True)
 
         def publisher(kind, topic, depth):
             return self.create_publisher(
@@ -384,7 +415,7 @@ class ZuptNode(Node):
             return None
         return got
 
-    def _process(self, msg: Imu, received_ns: int = 0) -> None:
+    def _process(self, msg, received_ns: int = 0) -> None:
         """Handle one message; ``received_ns``: its DDS reception time (system clock, ns; 0 if
         the middleware did not say), for the receive-to-publish latency."""
         poses = self.poses_published
@@ -404,14 +435,20 @@ class ZuptNode(Node):
         if received_ns and self.poses_published != poses:
             self._receive_to_pose_ns.append(time.time_ns() - received_ns)
 
-    def _handle(self, msg: Imu) -> None:
-        stamp = msg.header.stamp
-        if stamp.sec < 0 or stamp.nanosec >= _NS_PER_S or (stamp.sec == 0
-                                                            and stamp.nanosec == 0):
-            self._reject_node('invalid_stamp', f'header stamp {stamp.sec}.{stamp.nanosec:09d} '
+    def _handle(self, msg) -> None:
+        """One message: serialized CDR bytes (the subscription is raw) or an Imu object."""
+        fields = decode_imu_cdr(msg) if isinstance(msg, bytes) else None
+        if fields is None:
+            if isinstance(msg, bytes):  # not the plain little-endian layout: let rclpy decode
+                msg = deserialize_message(msg, Imu)
+            stamp, w, a = msg.header.stamp, msg.angular_velocity, msg.linear_acceleration
+            fields = (stamp.sec, stamp.nanosec, msg.header.frame_id, (w.x, w.y, w.z),
+                      (a.x, a.y, a.z))
+        sec, nanosec, frame_id, gyro, accel = fields
+        if sec < 0 or nanosec >= _NS_PER_S or (sec == 0 and nanosec == 0):
+            self._reject_node('invalid_stamp', f'header stamp {sec}.{nanosec:09d} '
                               '(zero, negative or nanosec >= 1e9; does the driver stamp?)')
             return
-        frame_id = msg.header.frame_id
         if self._frame_id is None:
             self._frame_id = frame_id
         elif frame_id != self._frame_id:
@@ -419,13 +456,10 @@ class ZuptNode(Node):
                               f'frame_id {frame_id!r} differs from the stream\'s '
                               f'{self._frame_id!r} (call ~/reset to switch sensors)')
             return
-        ns = stamp_to_ns(stamp)
+        ns = sec * _NS_PER_S + nanosec
         if self.epoch_ns is None:
             self.epoch_ns = ns
         t = relative_time_s(ns, self.epoch_ns)
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        gyro = (w.x, w.y, w.z)
-        accel = (a.x, a.y, a.z)
         if self.navigator is None:
             self._buffer(t, ns, gyro, accel)
         else:
