@@ -27,24 +27,30 @@ from . import kalman
 _dot = np.dot  # less per-call overhead than @ on small arrays
 
 
-def _rotation_quaternion(rx: float, ry: float, rz: float):
-    """exp of a rotation vector (rad) as a unit quaternion (w, x, y, z)."""
+def _rotated_quaternion(q, rx: float, ry: float, rz: float, on_the_left: bool):
+    """The unit quaternion q * exp(r), or exp(r) * q with ``on_the_left`` (q = (w, x, y, z),
+    r a rotation vector in rad), normalised with w >= 0. exp(r) is exact; below 1e-6 rad its
+    Taylor series is, to double precision."""
     angle_sq = rx * rx + ry * ry + rz * rz
     if angle_sq < 1e-12:
         s = 0.5 - angle_sq / 48.0
-        return (1.0 - angle_sq / 8.0, rx * s, ry * s, rz * s)
-    angle = math.sqrt(angle_sq)
-    s = math.sin(0.5 * angle) / angle
-    return (math.cos(0.5 * angle), rx * s, ry * s, rz * s)
-
-
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+        ew = 1.0 - angle_sq / 8.0
+    else:
+        angle = math.sqrt(angle_sq)
+        s = math.sin(0.5 * angle) / angle
+        ew = math.cos(0.5 * angle)
+    if on_the_left:
+        (aw, ax, ay, az), (bw, bx, by, bz) = (ew, rx * s, ry * s, rz * s), q
+    else:
+        (aw, ax, ay, az), (bw, bx, by, bz) = q, (ew, rx * s, ry * s, rz * s)
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0:
+        n = -n
+    return (w * n, x * n, y * n, z * n)
 
 
 def _qnormalize(q):
@@ -67,14 +73,15 @@ def _rotate(q, vx, vy, vz):
             vz + w * tz + (x * ty - y * tx))
 
 
-def _dcm_entries(q) -> tuple:
-    """The 9 entries of C(q), row by row, as Python floats."""
+def _dcm_entries(q, scale: float = 1.0) -> tuple:
+    """The 9 entries of scale * C(q), row by row, as Python floats."""
     w, x, y, z = q
     xx, yy, zz, xy, xz, yz, wx, wy, wz = (x * x, y * y, z * z, x * y, x * z, y * z, w * x,
                                           w * y, w * z)
-    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+    t = 2.0 * scale
+    return (scale - t * (yy + zz), t * (xy - wz), t * (xz + wy),
+            t * (xy + wz), scale - t * (xx + zz), t * (yz - wx),
+            t * (xz - wy), t * (yz + wx), scale - t * (xx + yy))
 
 
 def quaternion_to_dcm_tuple(q) -> np.ndarray:
@@ -95,7 +102,7 @@ def relevel_quaternion(q_bn, mean_specific_force_body):
         return tuple(q_bn)
     angle = math.atan2(sin_angle, float(up @ target))
     rx, ry, rz = (float(v) for v in axis * (angle / sin_angle))
-    return _qnormalize(_qmul(_rotation_quaternion(rx, ry, rz), q_bn))
+    return _rotated_quaternion(q_bn, rx, ry, rz, on_the_left=True)
 
 
 class ZuptEkf:
@@ -166,11 +173,7 @@ class ZuptEkf:
 
     # -- prediction ---------------------------------------------------------------------------
     def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2) -> None:
-        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5).
-
-        The quaternion algebra of `_rotation_quaternion`, `_qmul`, `_qnormalize`, `_rotate` and
-        `_dcm_entries` is written out inline: this runs once per IMU sample.
-        """
+        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5)."""
         gx, gy, gz = gyro_rad_s
         ax, ay, az = accel_m_s2
         bg, ba = self.bg, self.ba
@@ -184,31 +187,8 @@ class ZuptEkf:
         rx = (pwx + wx) * h + c * (pwy * wz - pwz * wy)
         ry = (pwy + wy) * h + c * (pwz * wx - pwx * wz)
         rz = (pwz + wz) * h + c * (pwx * wy - pwy * wx)
-        angle_sq = rx * rx + ry * ry + rz * rz
-        if angle_sq < 1e-12:
-            s = 0.5 - angle_sq / 48.0
-            bw = 1.0 - angle_sq / 8.0
-        else:
-            angle = math.sqrt(angle_sq)
-            s = math.sin(0.5 * angle) / angle
-            bw = math.cos(0.5 * angle)
-        bx, by, bz = rx * s, ry * s, rz * s
-        aw, ax_, ay_, az_ = self.q
-        w = aw * bw - ax_ * bx - ay_ * by - az_ * bz
-        x = aw * bx + ax_ * bw + ay_ * bz - az_ * by
-        y = aw * by - ax_ * bz + ay_ * bw + az_ * bx
-        z = aw * bz + ax_ * by - ay_ * bx + az_ * bw
-        norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        if w < 0:
-            norm = -norm
-        w, x, y, z = w * norm, x * norm, y * norm, z * norm
-        self.q = (w, x, y, z)
-        # f_nav = C(q) f_body
-        tx = 2.0 * (y * fbz - z * fby)
-        ty = 2.0 * (z * fbx - x * fbz)
-        tz = 2.0 * (x * fby - y * fbx)
-        f_nav = (fbx + w * tx + (y * tz - z * ty), fby + w * ty + (z * tx - x * tz),
-                 fbz + w * tz + (x * ty - y * tx))
+        self.q = q = _rotated_quaternion(self.q, rx, ry, rz, False)
+        f_nav = _rotate(q, fbx, fby, fbz)
         pf = self._f_nav_prev
         fmx, fmy, fmz = (pf[0] + f_nav[0]) * 0.5, (pf[1] + f_nav[1]) * 0.5, (
             pf[2] + f_nav[2]) * 0.5
@@ -219,16 +199,8 @@ class ZuptEkf:
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = self._phi
         if self.n == 15:
-            # -C(q) dt, row by row
-            m = -dt_s
-            t2 = 2.0 * m
-            xx, yy, zz, xy, xz, yz, wx_, wy_, wz_ = (x * x, y * y, z * z, x * y, x * z, y * z,
-                                                     w * x, w * y, w * z)
-            kalman.write_transition_15(
-                self._phi_flat, fmx * dt_s, fmy * dt_s, fmz * dt_s, dt_s,
-                (m - t2 * (yy + zz), t2 * (xy - wz_), t2 * (xz + wy_),
-                 t2 * (xy + wz_), m - t2 * (xx + zz), t2 * (yz - wx_),
-                 t2 * (xz - wy_), t2 * (yz + wx_), m - t2 * (xx + yy)))
+            kalman.write_transition_15(self._phi_flat, fmx * dt_s, fmy * dt_s, fmz * dt_s, dt_s,
+                                       _dcm_entries(q, -dt_s))  # -C(q) dt
         else:
             kalman.transition_matrix((fmx, fmy, fmz), None, dt_s, 9, out=phi)
         cov = _dot(_dot(phi, self.cov, out=self._phi_p), phi.T)
@@ -268,29 +240,8 @@ class ZuptEkf:
         return nis
 
     def _apply(self, dx) -> None:
-        """Feed the error estimate back into the nominal state (q <- exp(phi) q, v, p, b += ...).
-
-        The quaternion algebra is written out inline (see `propagate`)."""
-        rx, ry, rz = dx[0], dx[1], dx[2]
-        angle_sq = rx * rx + ry * ry + rz * rz
-        if angle_sq < 1e-12:
-            s = 0.5 - angle_sq / 48.0
-            aw = 1.0 - angle_sq / 8.0
-        else:
-            angle = math.sqrt(angle_sq)
-            s = math.sin(0.5 * angle) / angle
-            aw = math.cos(0.5 * angle)
-        ax, ay, az = rx * s, ry * s, rz * s
-        bw, bx, by, bz = self.q
-        w = aw * bw - ax * bx - ay * by - az * bz
-        x = aw * bx + ax * bw + ay * bz - az * by
-        y = aw * by - ax * bz + ay * bw + az * bx
-        z = aw * bz + ax * by - ay * bx + az * bw
-        norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        if w < 0:
-            norm = -norm
-        w, x, y, z = w * norm, x * norm, y * norm, z * norm
-        self.q = (w, x, y, z)
+        """Feed the error estimate back: q <- exp(phi) q, v += dv, p += dp, b += db."""
+        self.q = _rotated_quaternion(self.q, dx[0], dx[1], dx[2], True)
         v, p = self.vel, self.pos
         self.vel = (v[0] + dx[3], v[1] + dx[4], v[2] + dx[5])
         self.pos = (p[0] + dx[6], p[1] + dx[7], p[2] + dx[8])
@@ -300,12 +251,6 @@ class ZuptEkf:
             self.ba = (ba[0] + dx[12], ba[1] + dx[13], ba[2] + dx[14])
             pw, pf = self._w_prev, self._f_body_prev
             self._w_prev = (pw[0] - dx[9], pw[1] - dx[10], pw[2] - dx[11])
-            self._f_body_prev = fbx, fby, fbz = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])
-        else:
-            fbx, fby, fbz = self._f_body_prev
-        # f_nav of the previous sample with the corrected attitude and bias: C(q) f_body
-        tx = 2.0 * (y * fbz - z * fby)
-        ty = 2.0 * (z * fbx - x * fbz)
-        tz = 2.0 * (x * fby - y * fbx)
-        self._f_nav_prev = (fbx + w * tx + (y * tz - z * ty), fby + w * ty + (z * tx - x * tz),
-                            fbz + w * tz + (x * ty - y * tx))
+            self._f_body_prev = (pf[0] - dx[12], pf[1] - dx[13], pf[2] - dx[14])
+        # f_nav of the previous sample with the corrected attitude and bias
+        self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
