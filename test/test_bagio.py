@@ -31,6 +31,7 @@ from zupt_ros.bagio import (
     write_ros1_imu_bag,
 )
 from zupt_ros.datasets import load_preset
+from zupt_ros.sim import simulate_walk
 
 NS = 1_000_000_000
 
@@ -324,6 +325,24 @@ def test_corrupted_compressed_chunk_fails_while_reading(tmp_path, walk):
     data = bytearray(data_file.read_bytes())
     middle = len(data) // 2
     data[middle : middle + 64] = b'\xff' * 64
+    data_file.write_bytes(bytes(data))
+    with pytest.raises(BagError, match='corrupt'):
+        read_imu_bag(path)
+    with pytest.raises(BagError, match='corrupt'):
+        list(iter_imu_messages(path))
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_bytes_overwritten_in_an_uncompressed_bag_never_read_as_fewer_samples(tmp_path, seed):
+    """4000 random bytes in the middle of an uncompressed mcap: the storage reader may skip the
+    damaged records without a word (it does for seed 0: 1222 of 2336 messages); the reader and
+    the stream check the count against the bag's index and refuse the bag as corrupt."""
+    path = tmp_path / 'bag'
+    write_recording_bag(path, simulate_walk(20.0, rate_hz=100.0, seed=1))
+    data_file = path / 'bag.mcap'
+    data = bytearray(data_file.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 4000] = np.random.default_rng(seed).bytes(4000)
     data_file.write_bytes(bytes(data))
     with pytest.raises(BagError, match='corrupt'):
         read_imu_bag(path)

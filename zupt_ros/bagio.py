@@ -666,16 +666,25 @@ def _decoded_batches(reader: AnyReader, bag: Path, topic: str, conns) -> Iterato
         return _generic_fields(msg)
 
     raws: list[bytes] = []
+    n_read = 0
     try:
         for _conn, _t, raw in reader.messages(connections=conns):
             raws.append(raw)
             if len(raws) >= _BATCH:
+                n_read += len(raws)
                 yield _decode_fixed(raws, ros1, fallback)
                 raws = []
     except BagError:
         raise
     except Exception as err:
         raise BagError(f'cannot read bag {bag}: corrupt or truncated ({_describe(err)})') from None
+    n_read += len(raws)
+    # A damaged record can be skipped silently by the storage reader: the index's count of the
+    # topic's messages (when the bag has one) must match what was read.
+    expected = sum(int(getattr(c, 'msgcount', 0) or 0) for c in conns)
+    if expected and n_read != expected:
+        raise BagError(f'bag {bag} is corrupt: its index lists {expected} messages on {topic}, '
+                       f'{n_read} could be read')
     if raws:
         yield _decode_fixed(raws, ros1, fallback)
 
