@@ -7,7 +7,8 @@ sensor_msgs/Imu at the given rate with sensor-data QoS, as a driver would, and p
 - dropped samples: messages published minus messages the node counted (its diagnostics);
 - receive-to-publish latency (the spec's figure), from the node's diagnostics: DDS reception
   of an IMU message in the node (the middleware's received_timestamp) -> the ~/pose it
-  produced published, p50 / p99 / max over the poses (medians of the 1 s windows);
+  produced published (with odometry and analytic pose), p50 / p99 over every pose of the run,
+  plus the spread of the 1 s windows' p99;
 - end-to-end latency: IMU message publication here -> DDS reception here of the ~/pose it
   produced (the pose carries the IMU stamp; both times from the system clock, so this
   process's own executor delays are not counted), p50 / p99 / max: DDS both ways plus the node;
@@ -222,11 +223,13 @@ def main(argv=None) -> int:
     print(f"node: aligned {final['aligned']}, poses published {final['poses_published']}, "
           f"strides {final['strides']}, input_rate_hz {float(final['input_rate_hz']):.2f}, "
           f"level message: {bench.diags[-1].status[0].message!r}")
+    run_p50 = float(final['receive_to_publish_run_p50_ms'])
+    run_p99 = float(final['receive_to_publish_run_p99_ms'])
     if r99s:
-        print(f'receive-to-publish latency in the node (IMU received -> its ~/pose published, '
-              f'per 1 s window): p50 median {np.median(r50s):.3f} ms, p99 median '
-              f'{np.median(r99s):.3f} ms (worst window {max(r99s):.3f} ms), max '
-              f'{max(rmaxs):.3f} ms')
+        print(f"receive-to-publish latency in the node (IMU received -> its ~/pose published), "
+              f"all {final['receive_to_publish_run_poses']} poses: p50 {run_p50:.3f} ms, "
+              f"p99 {run_p99:.3f} ms, max {max(rmaxs):.3f} ms; p99 of the 1 s windows: median "
+              f"{np.median(r99s):.3f} ms, worst {max(r99s):.3f} ms")
     if lat.size:
         print(f'end-to-end latency IMU publish -> ~/pose received here ({lat.size} poses): '
               f'p50 {np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, '
@@ -244,7 +247,7 @@ def main(argv=None) -> int:
     print('targets: no drops {}; receive-to-publish p99 < 2 ms {} (end-to-end incl. DDS both '
           'ways: {}); CPU < 30 % {}'.format(
               'PASS' if dropped == 0 else 'FAIL',
-              'PASS' if r99s and np.median(r99s) < 2.0 else 'FAIL',
+              'PASS' if run_p99 < 2.0 else 'FAIL',
               'p99 < 2 ms' if e2e_p99 < 2.0 else f'p99 {e2e_p99:.2f} ms >= 2 ms',
               'PASS' if cpu_pct < 30.0 else 'FAIL'))
     if 'Traceback' in (err or ''):

@@ -41,6 +41,19 @@ def test_structured_velocity_update_equals_the_general_joseph_update():
         assert np.linalg.eigvalsh(p1).min() > -1e-12
 
 
+def test_velocity_update_of_a_degenerate_covariance_is_the_general_joseph_update():
+    """An indefinite velocity block (a diverged filter) gives no math error: the structured
+    update hands over to the general Joseph form."""
+    p = np.eye(15) * 1e-3
+    p[3:6, 3:6] = [[1.0, 1.0000001, 0.0], [1.0000001, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    h = np.zeros((3, 15))
+    h[:, 3:6] = np.eye(3)
+    y = np.array([0.1, -0.2, 0.05])
+    dx1, p1, nis1 = kalman.velocity_update(p, y, 1e-8)
+    dx2, p2, nis2 = kalman.joseph_update(p, h, np.eye(3) * 1e-8, y)
+    assert np.array_equal(dx1, dx2) and np.array_equal(p1, p2) and nis1 == nis2
+
+
 def test_transition_matrix_blocks():
     f = np.array([1.0, -2.0, -9.8])
     c = np.eye(3)

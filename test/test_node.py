@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -618,7 +618,7 @@ def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, 
 
 
 @settings(max_examples=200, deadline=None)
-@given(frame_id=st.text(max_size=40), sec=st.integers(-2**31, 2**31 - 1),
+@given(frame_id=st.text(max_size=40) | st.just('a\x00b'), sec=st.integers(-2**31, 2**31 - 1),
        nanosec=st.integers(0, 2**32 - 1),
        values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6))
 def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, nanosec, values):
@@ -632,9 +632,15 @@ def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, na
     m.orientation_covariance[0] = -1.0  # "no orientation": ignored
     raw = serialize_message(m)
     got_sec, got_nsec, got_frame, gyro, accel = decode_imu_cdr(raw)
-    assert (got_sec, got_nsec, got_frame) == (sec, nanosec, frame_id)
+    # rclpy's own reading of the frame id (it stops at an embedded NUL)
+    assert (got_sec, got_nsec, got_frame) == (sec, nanosec,
+                                              deserialize_message(raw, Imu).header.frame_id)
     expected = np.array(values)
     assert np.array_equal(np.array(gyro + accel), expected, equal_nan=True)
+    for buffer in (bytearray(raw), memoryview(raw)):  # any bytes-like buffer reads the same
+        other = decode_imu_cdr(buffer)
+        assert other[:3] == (got_sec, got_nsec, got_frame)
+        assert np.array_equal(np.array(other[3] + other[4]), expected, equal_nan=True)
     # not the plain little-endian CDR layout: None (the node then lets rclpy decode it)
     assert decode_imu_cdr(raw[:-1]) is None
     assert decode_imu_cdr(raw[:12]) is None

@@ -108,6 +108,15 @@ def test_feed_is_push_without_the_state_and_state_builds_it_on_demand():
     assert np.array_equal(rejected.position_m, fed.state().position_m)
     with pytest.raises(ValueError, match="3 components"):
         fed.feed(walk.t_s[-1] + 0.03, [0.0, 0.0], walk.accel_m_s2[-1])
+    # a state built for a rejected first sample is not mistaken for a later accepted one's
+    nav = Navigator(NOISY, rate_hz=100.0)
+    assert nav.feed(1.0, [math.nan, 0, 0], [0, 0, -9.8]) == "non_finite"
+    assert not nav.push(1.5, [100.0, 0, 0], [0, 0, -9.8]).accepted  # saturated
+    assert nav.feed(1.5, [0.0, 0.0, 0.0], [0.0, 0.0, -9.8]) is None
+    assert nav.state().stance == nav.stance and nav.state().accepted
+    with pytest.raises(ValueError, match="stance_velocity_mps"):
+        Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                             stance_velocity_mps=np.zeros((len(walk.t_s) + 1, 3)))
 
 
 @pytest.mark.parametrize("path", ["straight", "loop"])

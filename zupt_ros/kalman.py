@@ -58,6 +58,8 @@ def transition_matrix(specific_force_nav_m_s2, c_bn, dt_s: float, n_states: int 
         out[6, 3] = out[7, 4] = out[8, 5] = dt_s
         return out
     c = c_bn.ravel().tolist() if isinstance(c_bn, np.ndarray) else c_bn
+    if not out.flags.c_contiguous:
+        raise ValueError("transition_matrix: out must be a C-contiguous array")
     write_transition_15(out.reshape(-1), fx, fy, fz, dt_s, tuple(-x * dt_s for x in c))
     return out
 
@@ -154,11 +156,21 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     w11 = 2.0 * s11 - (s01 * t01 + s11 * t11 + s12 * t21)
     w12 = 2.0 * s12 - (s01 * t02 + s11 * t12 + s12 * t22)
     w22 = 2.0 * s22 - (s02 * t02 + s12 * t12 + s22 * t22)
-    l00 = math.sqrt(w00)  # W = L L^T
+    # W = L L^T. A non-positive pivot means S is not numerically positive definite (only after
+    # the covariance has degenerated): then the general Joseph update does the work.
+    if not w00 > 0.0:
+        return _velocity_update_general(ps, innovation_mps, variance_m2_s2)
+    l00 = math.sqrt(w00)
     l10, l20 = w01 / l00, w02 / l00
-    l11 = math.sqrt(w11 - l10 * l10)
+    d11 = w11 - l10 * l10
+    if not d11 > 0.0:
+        return _velocity_update_general(ps, innovation_mps, variance_m2_s2)
+    l11 = math.sqrt(d11)
     l21 = (w12 - l20 * l10) / l11
-    l22 = math.sqrt(w22 - l20 * l20 - l21 * l21)
+    d22 = w22 - l20 * l20 - l21 * l21
+    if not d22 > 0.0:
+        return _velocity_update_general(ps, innovation_mps, variance_m2_s2)
+    l22 = math.sqrt(d22)
     y0, y1, y2 = innovation_mps
     u0 = s00 * y0 + s01 * y1 + s02 * y2  # u = S^-1 y, so dx = K y = (HP)^T u
     u1 = s01 * y0 + s11 * y1 + s12 * y2
@@ -167,6 +179,13 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     g = g_dx[:3]
     ps -= _dot(g.T, g)
     return g_dx[3], ps, y0 * u0 + y1 * u1 + y2 * u2
+
+
+def _velocity_update_general(p, innovation_mps, variance_m2_s2):
+    """`velocity_update` by the general `joseph_update` (a degenerate S)."""
+    h = np.zeros((3, p.shape[0]))
+    h[:, 3:6] = np.eye(3)
+    return joseph_update(p, h, np.eye(3) * variance_m2_s2, np.asarray(innovation_mps, float))
 
 
 _IDENTITIES = {}

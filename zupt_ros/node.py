@@ -190,8 +190,8 @@ def decode_imu_cdr(raw: bytes):
     first_double = 4 + ((12 + strlen + 7) & ~7)
     if strlen < 1 or len(raw) < first_double + 8 * _IMU_DOUBLES or raw[15 + strlen] != 0:
         return None
-    try:
-        frame_id = raw[16:15 + strlen].decode('utf-8')
+    try:  # up to the first NUL, as rclpy reads a string
+        frame_id = bytes(raw[16:15 + strlen]).split(b'\0', 1)[0].decode('utf-8')
     except UnicodeDecodeError:
         return None
     return (sec, nanosec, frame_id,
@@ -251,6 +251,7 @@ class ZuptNode(Node):
         self._cpu_ns = deque(maxlen=_LATENCY_KEEP)  # CPU time of this thread per message
         # DDS reception of an IMU message -> its ~/pose published (wall clock), per pose
         self._receive_to_pose_ns = deque(maxlen=_LATENCY_KEEP)
+        self._receive_to_pose_run_ns = deque(maxlen=_LATENCY_KEEP)  # the same, never cleared
         self._last_arrival = None
         self._drain = True
         self._diag_wall = time.monotonic()
@@ -380,7 +381,7 @@ class ZuptNode(Node):
         self._next_publish_ns = None
 
     # -- input --------------------------------------------------------------------------------
-    def _on_imu(self, msg: Imu, info=None) -> None:
+    def _on_imu(self, msg, info) -> None:
         """Subscription callback: this message, then any already queued behind it (up to
         `IMU_DRAIN_MAX`), so a backlog after a stall is worked off without one executor
         wake-up per message."""
@@ -433,14 +434,17 @@ class ZuptNode(Node):
         self._latency_ns.append(time.perf_counter_ns() - start)
         self._cpu_ns.append(time.thread_time_ns() - start_cpu)
         if received_ns and self.poses_published != poses:
-            self._receive_to_pose_ns.append(time.time_ns() - received_ns)
+            latency = time.time_ns() - received_ns
+            self._receive_to_pose_ns.append(latency)
+            self._receive_to_pose_run_ns.append(latency)
 
     def _handle(self, msg) -> None:
         """One message: serialized CDR bytes (the subscription is raw) or an Imu object."""
-        fields = decode_imu_cdr(msg) if isinstance(msg, bytes) else None
+        raw = isinstance(msg, (bytes, bytearray, memoryview))
+        fields = decode_imu_cdr(msg) if raw else None
         if fields is None:
-            if isinstance(msg, bytes):  # not the plain little-endian layout: let rclpy decode
-                msg = deserialize_message(msg, Imu)
+            if raw:  # not the plain little-endian layout: let rclpy decode it
+                msg = deserialize_message(bytes(msg), Imu)
             stamp, w, a = msg.header.stamp, msg.angular_velocity, msg.linear_acceleration
             fields = (stamp.sec, stamp.nanosec, msg.header.frame_id, (w.x, w.y, w.z),
                       (a.x, a.y, a.z))
@@ -720,6 +724,7 @@ class ZuptNode(Node):
         lat = np.array(self._latency_ns, dtype=float) / 1e6
         cpu = np.array(self._cpu_ns, dtype=float) / 1e6
         r2p = np.array(self._receive_to_pose_ns, dtype=float) / 1e6
+        r2p_run = np.array(self._receive_to_pose_run_ns, dtype=float) / 1e6
         self._latency_ns.clear()
         self._cpu_ns.clear()
         self._receive_to_pose_ns.clear()
@@ -760,6 +765,12 @@ class ZuptNode(Node):
             'receive_to_publish_p50_ms': float(np.percentile(r2p, 50)) if r2p.size else nan,
             'receive_to_publish_p99_ms': float(np.percentile(r2p, 99)) if r2p.size else nan,
             'receive_to_publish_max_ms': float(r2p.max()) if r2p.size else nan,
+            # the same over the whole run (the last 100,000 poses)
+            'receive_to_publish_run_p50_ms': (float(np.percentile(r2p_run, 50)) if r2p_run.size
+                                              else nan),
+            'receive_to_publish_run_p99_ms': (float(np.percentile(r2p_run, 99)) if r2p_run.size
+                                              else nan),
+            'receive_to_publish_run_poses': int(r2p_run.size),
         }
         if st is not None:
             values['position_east_m'], values['position_north_m'], values['position_up_m'] = (
@@ -827,42 +838,47 @@ class ZuptNode(Node):
 #: Longest wait of `spin`'s IMU-only loop before the full executor looks at services, timers and
 #: parameter requests (s); they are answered at most this late.
 HOUSEKEEPING_PERIOD_S = 0.02
+#: Longest time one housekeeping round keeps running ready callbacks (s).
+HOUSEKEEPING_BUDGET_S = 0.005
 
 
-def spin(node: ZuptNode, executor=None) -> None:
+def spin(node: ZuptNode) -> None:
     """Spin the node until shutdown, with a cheap path for the 800 Hz IMU stream.
 
     rclpy's executor rebuilds its wait set from every entity of the node at each wake-up (nine
     services, a timer, guard conditions), which at 800 messages/s costs more CPU than the
     navigation. Here a wait set holding only the IMU subscription and a SIGINT guard is waited
-    on, and every queued message is taken when it fires; the full executor runs (without
-    blocking) every `HOUSEKEEPING_PERIOD_S` for everything else. The wait set and the message
-    take are the calls rclpy's executor itself makes (rclpy internals, not public API): should
-    any of them fail, the node logs it once and falls back to ``executor.spin()``.
+    on, and every queued message is taken when it fires; every `HOUSEKEEPING_PERIOD_S` a
+    single-threaded executor runs whatever else is ready (services, timers, parameter
+    requests), for at most `HOUSEKEEPING_BUDGET_S`. The wait set and the message take are the
+    calls rclpy's executor itself makes (rclpy internals, not public API): should any of them
+    fail, the node logs it once and falls back to ``executor.spin()``.
     """
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.signals import SignalHandlerGuardCondition
 
-    executor = executor or SingleThreadedExecutor(context=node.context)
+    executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     context = node.context
     period_ns = int(HOUSEKEEPING_PERIOD_S * 1e9)
+    budget_ns = int(HOUSEKEEPING_BUDGET_S * 1e9)
+    sigint = None
     try:
-        sigint = SignalHandlerGuardCondition(context)
-        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
-        sub = node._imu_sub
-    except Exception as exc:  # noqa: BLE001 - an rclpy without these internals
-        node.get_logger().info(f'IMU fast path unavailable ({exc!r}); using the executor')
-        executor.spin()
-        return
-    try:
+        try:
+            sigint = SignalHandlerGuardCondition(context)
+            wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+            sub = node._imu_sub
+        except Exception as exc:  # noqa: BLE001 - an rclpy without these internals
+            node.get_logger().info(f'IMU fast path unavailable ({exc!r}); using the executor')
+            executor.spin()
+            return
         next_housekeeping = time.monotonic_ns()
         while context.ok():
             now = time.monotonic_ns()
             if now >= next_housekeeping:
-                executor.spin_once(timeout_sec=0.0)
-                next_housekeeping = now + period_ns
+                _run_ready_callbacks(executor, now + budget_ns)
+                next_housekeeping = time.monotonic_ns() + period_ns
                 continue
             try:
                 with sub.handle, sigint.handle, context.handle:
@@ -882,7 +898,25 @@ def spin(node: ZuptNode, executor=None) -> None:
                 executor.spin()
                 return
     finally:
-        sigint.destroy()
+        if sigint is not None:
+            sigint.destroy()
+        executor.shutdown(timeout_sec=0.0)
+
+
+def _run_ready_callbacks(executor, deadline_ns: int) -> None:
+    """Execute the executor's ready callbacks without waiting, until none is left or the
+    deadline (time.monotonic_ns) passes; the steps of rclpy's ``spin_once``, repeated."""
+    from rclpy.executors import ConditionReachedException, ShutdownException, TimeoutException
+    while True:
+        try:
+            handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+        except (TimeoutException, ShutdownException, ConditionReachedException):
+            return
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        if time.monotonic_ns() >= deadline_ns:
+            return
 
 
 # -- command line -----------------------------------------------------------------------------

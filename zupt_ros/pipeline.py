@@ -126,6 +126,7 @@ class Navigator:
         self._position_keep = np.zeros(3)
         self._yaw_keep = math.radians(c.alignment.initial_yaw_deg)
         self._last_state = None
+        self._last_state_accepted = -1
         self._stance = False
         self.gravity_m_s2 = c.filter.gravity_m_s2 or float("nan")
         self._gait_version_seen = 0
@@ -187,9 +188,8 @@ class Navigator:
         """The state after the last accepted sample (None before any)."""
         if self._t_last is None:
             return None
-        last = self._last_state
-        if last is not None and last.t_s == self._t_last and last.accepted:
-            return last
+        if self._last_state is not None and self._last_state_accepted == self._accepted:
+            return self._last_state
         return self._state(self._t_last)
 
     @property
@@ -201,6 +201,8 @@ class Navigator:
             keep_full_covariance: bool = False) -> NavResult:
         """Process arrays (N,), (N,3), (N,3); return per-sample arrays (`NavResult`).
 
+        The cyclic garbage collector (process-wide) is paused during the per-sample loop.
+
         ``stance`` (N,) bool overrides the detector (e.g. a simulator's true stance);
         ``stance_velocity_mps`` (N,3) is what the ZUPT measures during stance (default zero).
         """
@@ -211,6 +213,9 @@ class Navigator:
         if gyro.shape != (n, 3) or accel.shape != (n, 3):
             raise ValueError(f"expected t (N,), gyro (N,3), accel (N,3); got {t.shape}, "
                              f"{gyro.shape}, {accel.shape}")
+        svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
+        if svel is not None and svel.shape != (n, 3):
+            raise ValueError(f"stance_velocity_mps must be (N, 3) = ({n}, 3), got {svel.shape}")
         if n == 0:
             empty = np.zeros(0)
             return NavResult(
@@ -235,7 +240,6 @@ class Navigator:
             decisions[idx], _ = self._detector.update_batch(gyro[idx], accel[idx])
         if stance is not None:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
-        svel = None if stance_velocity_mps is None else np.asarray(stance_velocity_mps, float)
 
         # 3. The filter, one sample at a time (the same step as `push`). Per-sample values are
         # collected in Python lists (far cheaper than numpy item assignment) and converted once;
@@ -538,6 +542,7 @@ class Navigator:
             sigma_perp_m=sig[1], sigma_par_analytic_m=sig[2], sigma_perp_analytic_m=sig[3],
             walking_direction_ne=self.gait.direction_ne)
         self._last_state = st
+        self._last_state_accepted = self._accepted  # the accepted-sample count it describes
         return st
 
     def _rejected_state(self, t, reason) -> NavState:
