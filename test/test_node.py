@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
@@ -27,7 +27,15 @@ from std_srvs.srv import Trigger
 
 from zupt_ros import frames
 from zupt_ros.config import ConfigError, parameter_schema
-from zupt_ros.node import ZuptNode, decode_imu_cdr, ns_to_stamp, relative_time_s, stamp_to_ns
+from zupt_ros.node import (
+    ZuptNode,
+    decode_imu_cdr,
+    ns_to_stamp,
+    path_cdr,
+    pose_stamped_cdr_record,
+    relative_time_s,
+    stamp_to_ns,
+)
 from zupt_ros.pipeline import Navigator
 from zupt_ros.sim import simulate_walk
 from zupt_ros.so3 import quaternion_to_dcm
@@ -645,3 +653,36 @@ def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, na
     assert decode_imu_cdr(raw[:-1]) is None
     assert decode_imu_cdr(raw[:12]) is None
     assert decode_imu_cdr(b'\x00\x00' + raw[2:]) is None  # big-endian encapsulation
+
+
+_MAX_STAMP_NS = (2**31 - 1) * 10**9 + 999_999_999  # builtin_interfaces/Time: int32 seconds
+_frame_ids = st.text(alphabet=st.characters(blacklist_characters='\x00',
+                                            blacklist_categories=('Cs',)), max_size=12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(header_frame=_frame_ids, stamp=st.integers(1, _MAX_STAMP_NS),
+       poses=st.lists(st.tuples(st.integers(1, _MAX_STAMP_NS), _frame_ids,
+                                st.lists(st.floats(allow_nan=False), min_size=7, max_size=7)),
+                      max_size=6))
+def test_the_pre_serialized_path_is_what_rclpy_reads_as_that_path(header_frame, stamp, poses):
+    """~/path goes out as bytes built by `path_cdr` (each pose encoded once): rclpy must read
+    them as exactly the Path built the ordinary way, for frame ids of any length (both CDR
+    alignments of the first pose) and any number of poses."""
+    expected = Path()
+    expected.header.stamp = ns_to_stamp(stamp)
+    expected.header.frame_id = header_frame
+    entries = []
+    for ns, frame, values in poses:
+        pos, q = tuple(values[:3]), tuple(values[3:])
+        entries.append((ns, frame, pos, q, pose_stamped_cdr_record(ns, frame, pos, q, phase=0)))
+        ps = PoseStamped()
+        ps.header.stamp = ns_to_stamp(ns)
+        ps.header.frame_id = frame
+        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = pos
+        o = ps.pose.orientation
+        o.x, o.y, o.z, o.w = q
+        expected.poses.append(ps)
+    raw = path_cdr(stamp, header_frame, entries)
+    assert len(raw) == len(serialize_message(expected))
+    assert deserialize_message(raw, Path) == expected

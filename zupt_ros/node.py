@@ -69,7 +69,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -197,6 +197,45 @@ def decode_imu_cdr(raw: bytes):
     return (sec, nanosec, frame_id,
             _VEC3.unpack_from(raw, first_double + 8 * _GYRO_DOUBLE),
             _VEC3.unpack_from(raw, first_double + 8 * _ACCEL_DOUBLE))
+
+
+_POSE_RECORD_HEAD = struct.Struct('<iII')  # stamp sec, nanosec, frame id length (with NUL)
+_POSE_RECORD_POSE = struct.Struct('<7d')  # position x y z, orientation x y z w
+
+
+def pose_stamped_cdr_record(stamp_ns: int, frame_id: str, position, orientation_xyzw,
+                            phase: int) -> bytes:
+    """A geometry_msgs/PoseStamped as little-endian CDR body bytes, starting at an offset
+    congruent to ``phase`` (0 or 4) modulo 8 within the message (CDR aligns each double to 8
+    from the start of the body): stamp, frame id string, then 7 doubles."""
+    name = frame_id.encode('utf-8') + b'\0'
+    end = phase + 12 + len(name)
+    return b''.join((_POSE_RECORD_HEAD.pack(stamp_ns // _NS_PER_S, stamp_ns % _NS_PER_S,
+                                            len(name)),
+                     name, b'\0' * (-end % 8),
+                     _POSE_RECORD_POSE.pack(*position, *orientation_xyzw)))
+
+
+def path_cdr(stamp_ns: int, frame_id: str, poses) -> bytes:
+    """A serialized nav_msgs/Path (little-endian CDR, as rclpy's serialize_message writes it).
+
+    ``poses``: a sequence of (stamp_ns, frame_id, position (3), orientation xyzw (4), record)
+    with ``record`` = `pose_stamped_cdr_record` (..., phase=0). Every pose after the first one
+    starts 8-aligned (a pose ends with doubles), so only the first record is re-encoded, for
+    the phase that the header's frame id leaves."""
+    name = frame_id.encode('utf-8') + b'\0'
+    body = [_POSE_RECORD_HEAD.pack(stamp_ns // _NS_PER_S, stamp_ns % _NS_PER_S, len(name)),
+            name]
+    end = 12 + len(name)
+    pad = -end % 4
+    body += [b'\0' * pad, struct.pack('<I', len(poses))]
+    phase = (end + pad + 4) % 8
+    it = iter(poses)
+    first = next(it, None)
+    if first is not None:
+        body.append(first[4] if phase == 0 else pose_stamped_cdr_record(*first[:4], phase=phase))
+        body.extend(p[4] for p in it)
+    return b'\x00\x01\x00\x00' + b''.join(body)
 
 
 def _received_ns(info) -> int:
@@ -617,16 +656,14 @@ class ZuptNode(Node):
             self._analytic_pub.publish(analytic)
 
     def _append_path(self, state, ns) -> None:
+        """Add a footfall to ~/path and publish it. The path goes out pre-serialized
+        (`path_cdr`): each pose is encoded once, when added, so publishing costs a join rather
+        than rclpy's conversion of up to ``node.path_length`` Python messages (milliseconds)."""
         position, q, _ = self._pose_parts(state)
-        ps = PoseStamped()
-        ps.header.stamp = ns_to_stamp(ns)
-        ps.header.frame_id = self.cfg.node.world_frame
-        self._fill_pose(ps.pose, position, q)
-        self._path.append(ps)
-        path = Path()
-        path.header = ps.header
-        path.poses = list(self._path)
-        self._path_pub.publish(path)
+        frame = self.cfg.node.world_frame
+        pose = (ns, frame, tuple(float(c) for c in position), tuple(float(c) for c in q))
+        self._path.append((*pose, pose_stamped_cdr_record(*pose, phase=0)))
+        self._path_pub.publish(path_cdr(ns, frame, self._path))
 
     @property
     def last_state(self):
