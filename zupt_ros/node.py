@@ -58,6 +58,7 @@ current one in the same callback (`IMU_DRAIN_MAX`), which also works off a backl
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import struct
@@ -897,6 +898,10 @@ def spin(node: ZuptNode) -> None:
 
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    # Everything built so far (modules, message classes, the node) lives as long as the
+    # process: keep it out of the cyclic collector's full passes, which otherwise stall the IMU
+    # loop for tens of milliseconds now and then.
+    gc.freeze()
     context = node.context
     period_ns = int(HOUSEKEEPING_PERIOD_S * 1e9)
     budget_ns = int(HOUSEKEEPING_BUDGET_S * 1e9)
