@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -48,19 +47,11 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from zupt_ros.config import NavConfig  # noqa: E402
-from zupt_ros.node import ns_to_stamp, stamp_to_ns  # noqa: E402
+from zupt_ros.node import node_command, ns_to_stamp, stamp_to_ns  # noqa: E402
 from zupt_ros.sim import ImuNoise, simulate_walk  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf('SC_CLK_TCK')
-
-
-def node_command():
-    script = Path(sys.executable).parent / 'zupt_node'
-    if script.is_file():
-        return [str(script)]
-    found = shutil.which('zupt_node')
-    return [found] if found else [sys.executable, '-m', 'zupt_ros.node']
 
 
 def cpu_seconds(pid: int) -> float:

@@ -8,7 +8,6 @@ Every wait has a timeout; a process still running at the end of a test is killed
 """
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,7 +23,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu
 
-from zupt_ros.node import ns_to_stamp
+from zupt_ros.node import node_command, ns_to_stamp
 from zupt_ros.sim import simulate_walk
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -32,15 +31,6 @@ CONFIG = REPO_ROOT / 'config' / 'zupt.yaml'
 BASE_NS = 1_700_000_000 * 10**9
 START_TIMEOUT_S = 30.0
 EXIT_TIMEOUT_S = 20.0
-
-
-def node_command():
-    """The installed console script, or the module as a fallback."""
-    script = Path(sys.executable).parent / 'zupt_node'
-    if script.is_file():
-        return [str(script)]
-    found = shutil.which('zupt_node')
-    return [found] if found else [sys.executable, '-m', 'zupt_ros.node']
 
 
 def start_node(*ros_args, params_file=CONFIG):
