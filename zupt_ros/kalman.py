@@ -186,13 +186,3 @@ def _velocity_update_general(p, innovation_mps, variance_m2_s2):
     h = np.zeros((3, p.shape[0]))
     h[:, 3:6] = np.eye(3)
     return joseph_update(p, h, np.eye(3) * variance_m2_s2, np.asarray(innovation_mps, float))
-
-
-_IDENTITIES = {}
-
-
-def _identity(n: int) -> np.ndarray:
-    eye = _IDENTITIES.get(n)
-    if eye is None:
-        eye = _IDENTITIES[n] = np.eye(n)
-    return eye.copy()
