@@ -26,10 +26,10 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from zupt_ros import frames
+from zupt_ros.bagio import decode_imu_cdr
 from zupt_ros.config import ConfigError, parameter_schema
 from zupt_ros.node import (
     ZuptNode,
-    decode_imu_cdr,
     ns_to_stamp,
     path_cdr,
     pose_stamped_cdr_record,

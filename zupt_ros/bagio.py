@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections.abc import Iterator, Mapping, Sequence
 from functools import cache
 from pathlib import Path
@@ -208,6 +209,31 @@ def _encode_imu_ros1(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     _pack_stamp_and_frame(buf, stamps_ns, fid, '<u4')
     buf[:, 16 + len(fid) :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
     return buf
+
+
+_IMU_CDR_HEAD = struct.Struct('<iII')  # header.stamp.sec, .nanosec, frame_id length (with NUL)
+_VEC3 = struct.Struct('<3d')
+
+
+def decode_imu_cdr(raw):
+    """(sec, nanosec, frame_id, gyro (3,), accel (3,)) of one serialized sensor_msgs/msg/Imu in
+    little-endian CDR (what ROS 2 middlewares send and bags store), or None for any other layout
+    (the caller then lets a general deserializer decode it). ``raw``: any bytes-like buffer.
+    The frame id ends at its first NUL, as rclpy reads it. The per-message counterpart of the
+    vectorised `_decode_fixed`, for the live node (about a microsecond)."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+        return None
+    sec, nanosec, strlen = _IMU_CDR_HEAD.unpack_from(raw, 4)
+    first_double = 4 + _cdr_doubles_offset(strlen)
+    if strlen < 1 or len(raw) < first_double + 8 * _N_IMU_DOUBLES or raw[15 + strlen] != 0:
+        return None
+    try:
+        frame_id = bytes(raw[16:15 + strlen]).split(b'\0', 1)[0].decode('utf-8')
+    except UnicodeDecodeError:
+        return None
+    # angular_velocity and linear_acceleration: doubles 13:16 and 25:28 (see _N_IMU_DOUBLES)
+    return (sec, nanosec, frame_id, _VEC3.unpack_from(raw, first_double + 8 * 13),
+            _VEC3.unpack_from(raw, first_double + 8 * 25))
 
 
 class _Decoded(NamedTuple):

@@ -92,6 +92,7 @@ from std_srvs.srv import Trigger
 
 from . import frames
 from .analytic import cep50_m
+from .bagio import decode_imu_cdr
 from .config import SECTIONS, ConfigError, NavConfig, parameter_schema
 from .pipeline import REJECTION_REASONS, Navigator
 
@@ -182,33 +183,6 @@ def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
         d.integer_range = [IntegerRange(from_value=lo_i,
                                         to_value=int(2**63 - 1 if hi is None else hi), step=step)]
     return d
-
-
-_IMU_CDR_HEAD = struct.Struct('<iII')  # header.stamp.sec, .nanosec, frame_id length (with NUL)
-_VEC3 = struct.Struct('<3d')
-#: Offsets (in doubles, after the frame id) of angular_velocity and linear_acceleration: they
-#: follow orientation (4) + its covariance (9), and angular_velocity + its covariance (3 + 9).
-_GYRO_DOUBLE, _ACCEL_DOUBLE, _IMU_DOUBLES = 13, 25, 37
-
-
-def decode_imu_cdr(raw: bytes):
-    """(sec, nanosec, frame_id, gyro (3,), accel (3,)) of a serialized sensor_msgs/msg/Imu in
-    little-endian CDR (what ROS 2 middlewares send), or None for any other layout (then rclpy's
-    own deserialisation is used). Body layout after the 4-byte encapsulation header: int32 sec,
-    uint32 nanosec, uint32 length + frame id bytes + NUL, then 37 doubles aligned to 8."""
-    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
-        return None
-    sec, nanosec, strlen = _IMU_CDR_HEAD.unpack_from(raw, 4)
-    first_double = 4 + ((12 + strlen + 7) & ~7)
-    if strlen < 1 or len(raw) < first_double + 8 * _IMU_DOUBLES or raw[15 + strlen] != 0:
-        return None
-    try:  # up to the first NUL, as rclpy reads a string
-        frame_id = bytes(raw[16:15 + strlen]).split(b'\0', 1)[0].decode('utf-8')
-    except UnicodeDecodeError:
-        return None
-    return (sec, nanosec, frame_id,
-            _VEC3.unpack_from(raw, first_double + 8 * _GYRO_DOUBLE),
-            _VEC3.unpack_from(raw, first_double + 8 * _ACCEL_DOUBLE))
 
 
 _POSE_RECORD_HEAD = struct.Struct('<iII')  # stamp sec, nanosec, frame id length (with NUL)
