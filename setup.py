@@ -50,11 +50,11 @@ def _sample_bag_data_files():
 
 
 CONSOLE_SCRIPTS = [
-    'zupt_node = zupt_ros.node:main',
-    'zupt_replay = zupt_ros.replay_cli:main',
-    'zupt_import = zupt_ros.import_cli:main',
-    'zupt_predict = zupt_ros.predict_cli:main',
-    'zupt_demo = zupt_ros.demo:main',
+    'zupt_node = zupt_ros.ros.node:main',
+    'zupt_replay = zupt_ros.cli.replay_cli:main',
+    'zupt_import = zupt_ros.cli.import_cli:main',
+    'zupt_predict = zupt_ros.cli.predict_cli:main',
+    'zupt_demo = zupt_ros.cli.demo:main',
 ]
 
 setup(

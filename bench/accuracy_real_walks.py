@@ -1,7 +1,7 @@
 """Accuracy of the ZUPT navigator on the real foot-IMU walks, with ONE default configuration.
 
-Every recording of `zupt_ros.datasets.DATASETS` is imported (its preset), written to a ROS 2 bag
-(`bagio.write_recording_bag`) and replayed with `zupt_ros.replay.replay_bag` and `NavConfig()`
+Every recording of `zupt_ros.io.datasets.DATASETS` is imported (its preset), written to a ROS 2 bag
+(`bagio.write_recording_bag`) and replayed with `zupt_ros.cli.replay.replay_bag` and `NavConfig()`
 (no per-file tuning). Per-walk outputs (trajectory.csv, summary.json, output_bag/, report.png,
 truth_fit.png) go to ``bench/out/accuracy/<key>/``; the tables to
 ``bench/out/accuracy/results.md`` and ``results.csv``.
@@ -41,10 +41,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from zupt_ros import ConfigError, bagio, datasets, replay  # noqa: E402
-from zupt_ros.config import NavConfig  # noqa: E402
+from zupt_ros import ConfigError
+from zupt_ros.cli import replay
+from zupt_ros.core.config import NavConfig
+from zupt_ros.io import bagio, datasets
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "out" / "accuracy"
@@ -228,7 +228,7 @@ def _plot_fit(path, key, est, ref, fit, label, cov):
     import matplotlib.pyplot as plt
     from matplotlib.patches import Ellipse
 
-    from zupt_ros.report import ellipse_axes
+    from zupt_ros.io.report import ellipse_axes
 
     r, t = fit
     fitted = est @ r.T + t
@@ -293,7 +293,7 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
         f"ZUPT sigma {flat['zupt.sigma_mps']} m/s, ARW {flat['imu.gyro_arw_deg_rt_h']} "
         f"deg/sqrt(h), VRW {flat['imu.accel_vrw_mg_rt_hz']} mg/sqrt(Hz), zaru "
         f"{flat['zupt.zaru']}. Each recording goes CSV -> bag (bagio) -> `zupt_replay` "
-        f"(zupt_ros.replay.replay_bag). Run time {elapsed_s:.0f} s.", "",
+        f"(zupt_ros.cli.replay.replay_bag). Run time {elapsed_s:.0f} s.", "",
         "Containment: a truth point is inside when its error after the fit has Mahalanobis "
         "distance d <= 3 under the filter's horizontal position covariance (rotated by the fit);"
         " for 2 dof this is the chi-square 2-dof test at p = 1 - exp(-4.5) = 0.9889 (the two "

@@ -1,4 +1,4 @@
-"""Throughput of zupt_ros.bagio on a 10-minute 800 Hz Imu bag (480,000 messages).
+"""Throughput of zupt_ros.io.bagio on a 10-minute 800 Hz Imu bag (480,000 messages).
 
 Prints messages/s for: writing (mcap, and mcap + zstd), read_imu_bag (whole topic into arrays),
 iter_imu_messages (the streaming reader the replay tool uses, item by item), and for reference
@@ -10,18 +10,14 @@ rosbags' own generic deserializer. Target: streaming >= 30,000 messages/s includ
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from rosbags.highlevel import AnyReader
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from rosbags.highlevel import AnyReader  # noqa: E402
-
-from zupt_ros.bagio import iter_imu_messages, read_imu_bag, ros2_typestore, write_imu_bag  # noqa: E402
+from zupt_ros.io.bagio import iter_imu_messages, read_imu_bag, ros2_typestore, write_imu_bag
 
 
 def _rate(n: int, seconds: float) -> str:

@@ -10,7 +10,7 @@ import statistics
 import time
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.sim import ImuNoise, simulate_walk
+from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 
 def main():

@@ -36,19 +36,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import rclpy  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
-from sensor_msgs.msg import Imu  # noqa: E402
-
-from zupt_ros.config import NavConfig  # noqa: E402
-from zupt_ros.node import node_command, ns_to_stamp, stamp_to_ns  # noqa: E402
-from zupt_ros.sim import ImuNoise, simulate_walk  # noqa: E402
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.sim import ImuNoise, simulate_walk
+from zupt_ros.ros.node import node_command, ns_to_stamp, stamp_to_ns
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf('SC_CLK_TCK')

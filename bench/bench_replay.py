@@ -1,7 +1,7 @@
 """Throughput of ``zupt_replay`` (offline) on a long bag: messages per second, whole run.
 
 Generates a 10-minute 800 Hz walk (`sim.simulate_walk`, a closed loop, datasheet noise of the
-default config) into a ROS 2 mcap bag (`sim.write_walk_bag`), replays it with
+default config) into a ROS 2 mcap bag (`bagio.write_walk_bag`), replays it with
 ``zupt_replay BAG --out DIR --quiet`` (decoding, navigator, trajectory.csv, output bag,
 summary, exact predictor and report.png included) and prints the figures, with the split
 decode / filter / write / report from summary.json and, for comparison, `Navigator.run` alone
@@ -23,12 +23,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from zupt_ros import bagio, sim  # noqa: E402
-from zupt_ros.config import NavConfig  # noqa: E402
-from zupt_ros.pipeline import Navigator  # noqa: E402
-from zupt_ros.replay_cli import main as replay_main  # noqa: E402
+from zupt_ros.cli.replay_cli import main as replay_main
+from zupt_ros.core import sim
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.io import bagio
 
 TARGET_MSGS_PER_S = 30_000
 
@@ -38,7 +37,7 @@ def make_bag(path: Path, duration_s: float, rate_hz: float) -> int:
     noise = sim.ImuNoise(arw_rad_per_sqrt_s=cfg.imu.arw_rad_per_sqrt_s,
                          vrw_m_s_per_sqrt_s=cfg.imu.vrw_m_s_per_sqrt_s)
     walk = sim.simulate_walk(duration_s, rate_hz=rate_hz, path="loop", noise=noise, seed=1)
-    sim.write_walk_bag(walk, path)
+    bagio.write_walk_bag(walk, path)
     return walk.t_s.shape[0]
 
 

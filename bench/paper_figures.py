@@ -4,7 +4,7 @@ For every setup point it compares, at the end of a straight walk north (along tr
 cross track = east):
 
 - eq. (11) / eq. (12) as published (s_N read as mean speed), at the walking time;
-- the exact covariance predictor (`zupt_ros.analytic.ExactPredictor`) started from the
+- the exact covariance predictor (`zupt_ros.core.analytic.ExactPredictor`) started from the
   Navigator's own initial covariance, with the same rest before the walk;
 - the EKF's reported sigma (mean over the runs) north / east, i.e. along / across the true path
   like the predictions, from `Navigator.run(...).position_covariance`; and as the Navigator
@@ -45,16 +45,15 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from zupt_ros import NavConfig, Navigator  # noqa: E402
-from zupt_ros import analytic as an  # noqa: E402
-from zupt_ros.sim import GaitSpec, simulate_walk  # noqa: E402
-from zupt_ros.units import (  # noqa: E402
+from zupt_ros import NavConfig, Navigator
+from zupt_ros.core import analytic as an
+from zupt_ros.core.sim import GaitSpec, simulate_walk
+from zupt_ros.core.units import (
     arw_deg_per_sqrt_h_to_rad_per_sqrt_s,
     vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s,
 )
+
+REPO = Path(__file__).resolve().parents[1]
 
 GAIT = GaitSpec(stride_period_s=1.12, stance_s=0.44, stride_length_m=1.4)
 SPEED_MPS = GAIT.mean_speed_mps

@@ -1,4 +1,5 @@
-"""Specification of `zupt_ros.analytic`: the paper's eqs. (11)-(12), CEP50, validity checks and
+"""Specification of `zupt_ros.core.analytic`: the paper's eqs. (11)-(12), CEP50, validity checks
+and
 the exact covariance predictor.
 
 Setups are the paper's: Fig. 2 (107 s straight walk north, 100 Hz, VRW 0.14 mg/sqrt(Hz),
@@ -13,10 +14,10 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from zupt_ros import analytic as an
-from zupt_ros import kalman
-from zupt_ros.sim import GaitSpec, simulate_walk
-from zupt_ros.units import (
+from zupt_ros.core import analytic as an
+from zupt_ros.core import kalman
+from zupt_ros.core.sim import GaitSpec, simulate_walk
+from zupt_ros.core.units import (
     STANDARD_GRAVITY_M_S2,
     arw_deg_per_sqrt_h_to_rad_per_sqrt_s,
     vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s,

@@ -1,4 +1,4 @@
-"""Specification of zupt_ros.bagio: Imu bags in and out, and a small generic bag writer.
+"""Specification of zupt_ros.io.bagio: Imu bags in and out, and a small generic bag writer.
 
 All bags are real files written with rosbags into tmp_path and read back with rosbags'
 AnyReader (mcap, sqlite3, zstd-compressed, ROS 1 .bag). Round trips are exact: header stamps
@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from zupt_ros import bagio
-from zupt_ros.bagio import (
+from zupt_ros.core.sim import simulate_walk
+from zupt_ros.io import bagio
+from zupt_ros.io.bagio import (
     IMU_MSGTYPE,
     BagError,
     BagWriter,
@@ -30,8 +31,7 @@ from zupt_ros.bagio import (
     write_recording_bag,
     write_ros1_imu_bag,
 )
-from zupt_ros.datasets import load_preset
-from zupt_ros.sim import simulate_walk
+from zupt_ros.io.datasets import load_preset
 
 NS = 1_000_000_000
 

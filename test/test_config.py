@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from zupt_ros import ConfigError, NavConfig
-from zupt_ros.config import default_yaml, parameter_schema
+from zupt_ros.core.config import default_yaml, parameter_schema
 
 REPO = Path(__file__).resolve().parents[1]
 

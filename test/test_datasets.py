@@ -1,4 +1,4 @@
-"""Specification of zupt_ros.datasets: real foot-IMU files into SI ImuRecordings.
+"""Specification of zupt_ros.io.datasets: real foot-IMU files into SI ImuRecordings.
 
 Every preset is loaded from the real recordings in ``<repo>/../shared/data`` and checked
 against the facts documented in their PROVENANCE.md files (sample counts, rates, duplicate
@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from scipy.io import savemat
 
-from zupt_ros import datasets
-from zupt_ros.datasets import (
+from zupt_ros.core.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
+from zupt_ros.io import datasets
+from zupt_ros.io.datasets import (
     DATASETS,
     ImuRecording,
     load_csv,
@@ -22,7 +23,6 @@ from zupt_ros.datasets import (
     load_mat,
     load_preset,
 )
-from zupt_ros.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
 
 G = STANDARD_GRAVITY_M_S2
 

@@ -6,7 +6,7 @@ import sys
 
 
 def _run(args, timeout):
-    return subprocess.run([sys.executable, "-m", "zupt_ros.demo", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "zupt_ros.cli.demo", *args], capture_output=True,
                           text=True, timeout=timeout)
 
 

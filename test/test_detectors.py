@@ -13,8 +13,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from zupt_ros import NavConfig, units
-from zupt_ros.detectors import (
+from zupt_ros import NavConfig
+from zupt_ros.core import units
+from zupt_ros.core.detectors import (
     DETECTOR_TYPES,
     DetectorParams,
     DurationFilter,
@@ -22,7 +23,7 @@ from zupt_ros.detectors import (
     detect_batch,
     statistic_batch,
 )
-from zupt_ros.sim import ImuNoise, simulate_walk
+from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 
 def _noisy_walk(rate_hz, path="straight", seed=0, seconds=30):

@@ -1,4 +1,4 @@
-"""Specification of zupt_ros.frames: NED (navigator) <-> ENU (ROS topics), done once.
+"""Specification of zupt_ros.ros.frames: NED (navigator) <-> ENU (ROS topics), done once.
 
 x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned; covariances R P R^T; attitude R C_bn; the
 6x6 ROS pose covariance (x, y, z, rot x, rot y, rot z) from the navigator's error state.
@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from zupt_ros import frames
-from zupt_ros.config import NavConfig
-from zupt_ros.pipeline import Navigator
-from zupt_ros.sim import simulate_walk
-from zupt_ros.so3 import euler_to_dcm, exp_so3, quaternion_to_dcm, skew
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.sim import simulate_walk
+from zupt_ros.core.so3 import euler_to_dcm, exp_so3, quaternion_to_dcm, skew
+from zupt_ros.ros import frames
 
 RNG = np.random.default_rng(20240611)
 

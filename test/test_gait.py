@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from zupt_ros.gait import GaitEstimator
-from zupt_ros.sim import GaitSpec, simulate_walk
+from zupt_ros.core.gait import GaitEstimator
+from zupt_ros.core.sim import GaitSpec, simulate_walk
 
 
 def _feed(est, walk, stance=None):

@@ -1,4 +1,5 @@
-"""Specification of ``zupt_import`` (zupt_ros.import_cli), run as ``python -m zupt_ros.import_cli``
+"""Specification of ``zupt_import`` (zupt_ros.cli.import_cli), run as
+``python -m zupt_ros.cli.import_cli``
 in a subprocess on the real recordings, plus the sample bag shipped in data/xio_short_walk/.
 
 Success: one summary line on stdout, exit 0, a bag that read_imu_bag reads back to exactly the
@@ -14,16 +15,16 @@ import numpy as np
 import pytest
 from scipy.io import savemat
 
-from zupt_ros.bagio import list_topics, read_imu_bag
-from zupt_ros.datasets import load_preset
-from zupt_ros.import_cli import main
+from zupt_ros.cli.import_cli import main
+from zupt_ros.io.bagio import list_topics, read_imu_bag
+from zupt_ros.io.datasets import load_preset
 
 
 def _run(repo_root, *args):
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(repo_root), env.get('PYTHONPATH', '')])
     return subprocess.run(
-        [sys.executable, '-m', 'zupt_ros.import_cli', *map(str, args)],
+        [sys.executable, '-m', 'zupt_ros.cli.import_cli', *map(str, args)],
         cwd=repo_root, env=env, capture_output=True, text=True, timeout=120,
     )
 

@@ -11,10 +11,10 @@ Specification:
 import numpy as np
 import pytest
 
-from zupt_ros import kalman
-from zupt_ros.ekf import ZuptEkf
-from zupt_ros.sim import ImuNoise, simulate_walk
-from zupt_ros.so3 import dcm_to_quaternion
+from zupt_ros.core import kalman
+from zupt_ros.core.ekf import ZuptEkf
+from zupt_ros.core.sim import ImuNoise, simulate_walk
+from zupt_ros.core.so3 import dcm_to_quaternion
 
 
 def _spd(n, seed):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from zupt_ros.config import NavConfig
+from zupt_ros.core.config import NavConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = REPO_ROOT / 'launch' / 'zupt.launch.py'
@@ -94,7 +94,7 @@ def test_defines_generate_launch_description_and_imports_only_launch_apis(tree):
 
 def test_starts_zupt_node_of_zupt_ros_which_is_a_console_script(tree):
     """Exactly one Node action: package zupt_ros, executable zupt_node, node name zupt_node
-    (the key of config/zupt.yaml); setup.py installs that executable (zupt_ros.node:main)."""
+    (the key of config/zupt.yaml); setup.py installs that executable (zupt_ros.ros.node:main)."""
     constants = _constants(tree)
     nodes = _calls(tree, 'Node')
     assert len(nodes) == 1
@@ -102,7 +102,7 @@ def test_starts_zupt_node_of_zupt_ros_which_is_a_console_script(tree):
     assert kw['package'] == 'zupt_ros'
     assert kw['executable'] == 'zupt_node'
     assert kw['name'] == 'zupt_node'
-    assert _console_scripts()['zupt_node'] == 'zupt_ros.node:main'
+    assert _console_scripts()['zupt_node'] == 'zupt_ros.ros.node:main'
     assert (REPO_ROOT / 'zupt_ros' / 'node.py').is_file()
 
 

@@ -8,7 +8,7 @@ import resource
 import numpy as np
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.sim import ImuNoise, simulate_walk
+from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 
 def test_one_hour_at_800_hz_keeps_a_proper_covariance_in_bounded_memory():

@@ -1,4 +1,4 @@
-"""Specification of zupt_ros.node.ZuptNode, in-process, over real rclpy + DDS.
+"""Specification of zupt_ros.ros.node.ZuptNode, in-process, over real rclpy + DDS.
 
 A feeder node publishes sensor_msgs/Imu on ``imu``; one SingleThreadedExecutor spins it and the
 ZuptNode. Messages go out in bursts and the executor is spun until the node has received every
@@ -25,10 +25,13 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from zupt_ros import frames
-from zupt_ros.bagio import decode_imu_cdr
-from zupt_ros.config import ConfigError, parameter_schema
-from zupt_ros.node import (
+from zupt_ros.core.config import ConfigError, parameter_schema
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.sim import simulate_walk
+from zupt_ros.core.so3 import quaternion_to_dcm
+from zupt_ros.io.bagio import decode_imu_cdr
+from zupt_ros.ros import frames
+from zupt_ros.ros.node import (
     ZuptNode,
     ns_to_stamp,
     path_cdr,
@@ -36,9 +39,6 @@ from zupt_ros.node import (
     relative_time_s,
     stamp_to_ns,
 )
-from zupt_ros.pipeline import Navigator
-from zupt_ros.sim import simulate_walk
-from zupt_ros.so3 import quaternion_to_dcm
 
 BASE_NS = 1_700_000_000 * 10**9  # an epoch-like first stamp
 RATE_HZ = 100.0

@@ -1,7 +1,8 @@
 """Specification of the installed ``zupt_node`` executable, run as a separate process.
 
 The console script (``pip install -e .`` puts it next to the interpreter; else
-``python -m zupt_ros.node``) is started with ``--ros-args --params-file config/zupt.yaml``; this
+``python -m zupt_ros.ros.node``) is started with ``--ros-args --params-file
+config/zupt.yaml``; this
 process feeds it a simulated walk over DDS and listens to its outputs. Bad parameter files make
 it exit with code 2 and one line on stderr; SIGINT ends it cleanly with code 0.
 Every wait has a timeout; a process still running at the end of a test is killed.
@@ -23,8 +24,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu
 
-from zupt_ros.node import node_command, ns_to_stamp
-from zupt_ros.sim import simulate_walk
+from zupt_ros.core.sim import simulate_walk
+from zupt_ros.ros.node import node_command, ns_to_stamp
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONFIG = REPO_ROOT / 'config' / 'zupt.yaml'
@@ -263,7 +264,8 @@ def test_help_and_unexpected_arguments():
 
 
 def test_python_dash_m_entry_point_is_the_same_program():
-    """``python -m zupt_ros.node --help`` runs the same main()."""
-    proc = subprocess.run([sys.executable, '-m', 'zupt_ros.node', '--help'], capture_output=True,
+    """``python -m zupt_ros.ros.node --help`` runs the same main()."""
+    proc = subprocess.run([sys.executable, '-m', 'zupt_ros.ros.node', '--help'],
+                          capture_output=True,
                           text=True, timeout=EXIT_TIMEOUT_S, check=False, cwd=REPO_ROOT)
     assert proc.returncode == 0 and 'usage: zupt_node' in proc.stdout

@@ -22,11 +22,11 @@ PACKAGE = 'zupt_ros'
 
 # The command-line tools and the module each one runs (entry point ``<module>:main``).
 CONSOLE_SCRIPTS = {
-    'zupt_node': 'zupt_ros.node',
-    'zupt_replay': 'zupt_ros.replay_cli',
-    'zupt_import': 'zupt_ros.import_cli',
-    'zupt_predict': 'zupt_ros.predict_cli',
-    'zupt_demo': 'zupt_ros.demo',
+    'zupt_node': 'zupt_ros.ros.node',
+    'zupt_replay': 'zupt_ros.cli.replay_cli',
+    'zupt_import': 'zupt_ros.cli.import_cli',
+    'zupt_predict': 'zupt_ros.cli.predict_cli',
+    'zupt_demo': 'zupt_ros.cli.demo',
 }
 ROS_EXEC_DEPENDS = [
     'rclpy', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'std_msgs', 'diagnostic_msgs',

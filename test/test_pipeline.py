@@ -18,7 +18,7 @@ import pytest
 from scipy import stats
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.sim import ImuNoise, simulate_walk
+from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 # The paper's setting: 9 error states, ZUPT noise w = 0.01 m/s; a noisy MEMS-like IMU.
 PAPER = NavConfig().replace(**{"filter.states": 9, "zupt.sigma_mps": 0.01})

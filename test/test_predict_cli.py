@@ -1,4 +1,4 @@
-"""Specification of the `zupt_predict` command (zupt_ros.predict_cli), run as a subprocess.
+"""Specification of the `zupt_predict` command (zupt_ros.cli.predict_cli), run as a subprocess.
 
 Forward: eqs. (11)/(12) as published and the exact covariance predictor at one time, with the
 validity flags; --json for scripts; --plot for a log-log figure. Inverse: the largest ARW with a
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from zupt_ros import analytic as an
-from zupt_ros.sim import GaitSpec
-from zupt_ros.units import (
+from zupt_ros.core import analytic as an
+from zupt_ros.core.sim import GaitSpec
+from zupt_ros.core.units import (
     arw_deg_per_sqrt_h_to_rad_per_sqrt_s,
     vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s,
 )
@@ -30,7 +30,7 @@ DEFAULTS = {"vrw_mg_rt_hz": 0.14, "rate_hz": 100.0, "zupt_sigma_mps": 0.01,
 def run(*args, timeout=120):
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "zupt_ros.predict_cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "zupt_ros.cli.predict_cli", *map(str, args)],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
 
 
@@ -42,7 +42,7 @@ def run_json(*args):
 
 def test_forward_json_reports_eq11_eq12_and_the_exact_predictor():
     """Keys sigma_parallel_m, sigma_perpendicular_m, cep50_m (as published) and an `exact`
-    block with the same keys; values are those of `zupt_ros.analytic` for the same inputs."""
+    block with the same keys; values are those of `zupt_ros.core.analytic` for the same inputs."""
     out = run_json("--arw-deg-rt-h", 1.0)
     assert out["inputs"] == {"arw_deg_rt_h": 1.0, **DEFAULTS}
     gait = (1.12, 0.44, 100.0, 0.01)
@@ -176,7 +176,7 @@ def test_unwritable_plot_path_is_a_clean_error(tmp_path):
 
 def test_main_is_callable_in_process(capsys):
     """`main(argv)` returns the exit status (used by the console script `zupt_predict`)."""
-    from zupt_ros.predict_cli import main
+    from zupt_ros.cli.predict_cli import main
 
     assert main(["--arw-deg-rt-h", "0.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

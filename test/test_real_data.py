@@ -3,7 +3,7 @@
 import numpy as np
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.datasets import load_preset
+from zupt_ros.io.datasets import load_preset
 
 
 def test_xio_short_walk_closes_its_loop_within_ten_centimetres(shared_data):

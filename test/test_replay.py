@@ -1,9 +1,10 @@
-"""Specification of `zupt_ros.replay`: a bag in, trajectory.csv + summary.json + an output bag +
+"""Specification of `zupt_ros.cli.replay`: a bag in, trajectory.csv + summary.json + an output
+bag +
 report.png out, with the numbers of `Navigator.run` on the same samples.
 
 The main fixture replays the shipped sample bag (data/xio_short_walk/bag: the x-io short walk, a
 closed loop of about 23 m) once. Reference values come from the navigator run directly on
-`bagio.read_imu_bag` of the same bag, and the ENU conversions from `zupt_ros.frames`.
+`bagio.read_imu_bag` of the same bag, and the ENU conversions from `zupt_ros.ros.frames`.
 """
 
 import csv
@@ -16,9 +17,11 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from zupt_ros import bagio, frames, replay
-from zupt_ros.pipeline import Navigator
-from zupt_ros.so3 import quaternion_to_dcm
+from zupt_ros.cli import replay
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.so3 import quaternion_to_dcm
+from zupt_ros.io import bagio
+from zupt_ros.ros import frames
 
 SAMPLE_BAG = 'data/xio_short_walk/bag'
 
@@ -399,7 +402,7 @@ def test_output_selector_is_chunking_invariant():
 
 def test_exact_predictor_curve_reports_why_not():
     """Without a gait estimate the exact predictor curve is skipped with a reason."""
-    from zupt_ros.config import NavConfig
+    from zupt_ros.core.config import NavConfig
 
     curve, status = replay.exact_predictor_curve(
         NavConfig(), {'stride_period_s': math.nan, 'stance_s': 0.5, 'stride_length_m': 1.4},

@@ -1,4 +1,4 @@
-"""Specification of ``zupt_replay`` (zupt_ros.replay_cli), on real bags written with bagio from
+"""Specification of ``zupt_replay`` (zupt_ros.cli.replay_cli), on real bags written with bagio from
 the shipped sample (data/xio_short_walk/bag) and on copies of them damaged on purpose.
 
 Success: exit 0, one line per bag on stdout, nothing on stderr (no progress bar when stderr is
@@ -19,8 +19,9 @@ import time
 import numpy as np
 import pytest
 
-from zupt_ros import bagio, replay
-from zupt_ros.replay_cli import INCOMPLETE_MARKER, SUMMARY_CSV_COLUMNS, Progress, main
+from zupt_ros.cli import replay
+from zupt_ros.cli.replay_cli import INCOMPLETE_MARKER, SUMMARY_CSV_COLUMNS, Progress, main
+from zupt_ros.io import bagio
 
 SAMPLE_BAG = 'data/xio_short_walk/bag'
 N_SMALL = 5000  # samples of the small bags: initial rest and a few strides, 12.5 s
@@ -135,8 +136,8 @@ def _umask():
 
 
 def test_runs_as_a_module(repo_root):
-    """`python -m zupt_ros.replay_cli --help` works (the console script is the same main)."""
-    result = subprocess.run([sys.executable, '-m', 'zupt_ros.replay_cli', '--help'],
+    """`python -m zupt_ros.cli.replay_cli --help` works (the console script is the same main)."""
+    result = subprocess.run([sys.executable, '-m', 'zupt_ros.cli.replay_cli', '--help'],
                             cwd=repo_root, env=_env(repo_root), capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0 and '--live' in result.stdout and '--jobs' in result.stdout
@@ -144,7 +145,7 @@ def test_runs_as_a_module(repo_root):
 
 def test_offline_mode_does_not_import_rclpy(repo_root, bags, tmp_path):
     """rclpy (and any DDS) is loaded only by --live: an offline replay runs without it."""
-    code = ('import sys; from zupt_ros.replay_cli import main; '
+    code = ('import sys; from zupt_ros.cli.replay_cli import main; '
             f'status = main([{str(bags["mcap"])!r}, "--out", {str(tmp_path / "o")!r}, '
             '"--no-report", "--quiet"]); '
             'print(status, "rclpy" in sys.modules, "rosbags" in sys.modules)')
@@ -339,7 +340,7 @@ def test_interrupted_run_leaves_a_marked_staging_directory(repo_root, tmp_path, 
     does not create --out, and leaves its hidden staging directory holding INCOMPLETE."""
     out = tmp_path / 'out'
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'zupt_ros.replay_cli', str(repo_root / SAMPLE_BAG), '--out',
+        [sys.executable, '-m', 'zupt_ros.cli.replay_cli', str(repo_root / SAMPLE_BAG), '--out',
          str(out)], cwd=repo_root, env=_env(repo_root), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     try:
@@ -404,7 +405,7 @@ def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
     spinner.start()
     try:
         result = subprocess.run(
-            [sys.executable, '-m', 'zupt_ros.replay_cli', str(bag), '--live', '--live-topic',
+            [sys.executable, '-m', 'zupt_ros.cli.replay_cli', str(bag), '--live', '--live-topic',
              topic, '--rate', '10', '--wait-for-subscribers', '1', '--wait-timeout', '30',
              '--queue-depth', str(n)],
             cwd=repo_root, env=_env(repo_root), capture_output=True, text=True, timeout=120)
@@ -433,7 +434,7 @@ def test_live_publishes_every_message_with_its_stamp(repo_root, rec, tmp_path):
 def test_live_reports_a_missing_subscriber(bags, repo_root):
     """--wait-for-subscribers with nobody listening gives up after --wait-timeout: exit 2."""
     result = subprocess.run(
-        [sys.executable, '-m', 'zupt_ros.replay_cli', str(bags['mcap']), '--live',
+        [sys.executable, '-m', 'zupt_ros.cli.replay_cli', str(bags['mcap']), '--live',
          '--live-topic', f'/nobody_{os.getpid()}/imu', '--wait-for-subscribers', '1',
          '--wait-timeout', '0.5'], cwd=repo_root, env=_env(repo_root), capture_output=True,
         text=True, timeout=60)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from zupt_ros import sim
-from zupt_ros.so3 import quaternion_to_dcm
+from zupt_ros.core import sim
+from zupt_ros.core.so3 import quaternion_to_dcm
 
 
 def _walk(**kw):
@@ -100,12 +100,12 @@ def test_bad_arguments_are_refused():
 
 
 def test_walk_is_written_as_a_real_ros2_bag_with_truth(tmp_path):
-    from zupt_ros import bagio
+    from zupt_ros.io import bagio
 
     w = _walk(rate_hz=100.0, n_strides=3, noise=sim.ImuNoise(1e-4, 1e-3))
     bag = tmp_path / "walk"
     truth = tmp_path / "truth.csv"
-    sim.write_walk_bag(w, bag, truth, stamp_offset_s=1000.0)
+    bagio.write_walk_bag(w, bag, truth, stamp_offset_s=1000.0)
     rec = bagio.read_imu_bag(bag)
     assert np.allclose(rec.t_s, w.t_s + 1000.0, atol=1e-9)
     assert np.array_equal(rec.gyro_rad_s, w.gyro_rad_s)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from zupt_ros import so3
+from zupt_ros.core import so3
 
 
 def _random_rotvecs(n, scale, seed=0):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from zupt_ros import units
+from zupt_ros.core import units
 
 
 def test_arw_one_degree_per_root_hour_is_2_909e_4_rad_per_root_second():

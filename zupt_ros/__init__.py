@@ -7,8 +7,8 @@ sensor's own right-handed axes. ROS adapters (node, bag tools) convert to ENU (R
 at the topic boundary.
 """
 
-from .config import ConfigError, NavConfig
-from .pipeline import Navigator, NavResult, NavState
+from zupt_ros.core.config import ConfigError, NavConfig
+from zupt_ros.core.pipeline import Navigator, NavResult, NavState
 
 __all__ = ["ConfigError", "NavConfig", "Navigator", "NavResult", "NavState"]
 __version__ = "0.1.0"

@@ -21,7 +21,7 @@ an interrupted run (Ctrl-C, SIGTERM: exit 130) leaves that staging directory and
 never touches an existing ``--out``. ``--force`` replaces an existing ``--out`` only after the new
 output is complete, and only if it is a previous zupt_replay output (holds summary.csv).
 
-Also runnable as ``python -m zupt_ros.replay_cli``. rclpy is imported only with ``--live``.
+Also runnable as ``python -m zupt_ros.cli.replay_cli``. rclpy is imported only with ``--live``.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from . import bagio
-from .config import ConfigError, NavConfig
+from zupt_ros.core.config import ConfigError, NavConfig
+from zupt_ros.io import bagio
 
 PROG = "zupt_replay"
 EXIT_USAGE = 2
@@ -299,7 +299,7 @@ def write_summary_csv(path: Path, rows: list[tuple[str, str, dict]]) -> None:
 def _replay_one(bag: str, out_dir: str, cfg: NavConfig, topic: str | None, count: int,
                 publish_rate_hz: float | None, report: bool, progress=None) -> dict:
     """Worker: replay one bag into ``out_dir`` (created if missing); returns the summary."""
-    from .replay import replay_bag
+    from zupt_ros.cli.replay import replay_bag
 
     Path(out_dir).mkdir(exist_ok=True)
     res = replay_bag(bag, out_dir, cfg, topic=topic, publish_rate_hz=publish_rate_hz,

@@ -17,7 +17,7 @@ import numpy as np
 
 def sample_bag_path() -> Path:
     """The shipped sample bag: in the source tree, or installed under share/zupt_ros."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the zupt_ros package directory
     candidates = [here.parent / "data" / "xio_short_walk" / "bag",
                   Path(sys.prefix) / "share" / "zupt_ros" / "data" / "xio_short_walk" / "bag"]
     for c in candidates:
@@ -27,9 +27,10 @@ def sample_bag_path() -> Path:
 
 
 def run_offline(bag: Path) -> dict:
-    from . import bagio
-    from .config import NavConfig
-    from .pipeline import Navigator
+    from zupt_ros.core.config import NavConfig
+    from zupt_ros.core.pipeline import Navigator
+    from zupt_ros.io import bagio
+    from zupt_ros.ros.frames import ned_to_enu_vector
 
     rec = bagio.read_imu_bag(bag)
     nav = Navigator(NavConfig())
@@ -37,7 +38,7 @@ def run_offline(bag: Path) -> dict:
     p = res.position[res.aligned]
     return {
         "samples": len(rec.t_s), "duration_s": float(rec.t_s[-1] - rec.t_s[0]),
-        "final_position_enu_m": [float(p[-1, 1]), float(p[-1, 0]), float(-p[-1, 2])],
+        "final_position_enu_m": [float(v) for v in ned_to_enu_vector(p[-1])],
         "loop_closure_m": float(np.linalg.norm(p[-1, :2] - p[0, :2])),
         "distance_m": float(nav.gait.distance_m), "strides": nav.gait.strides,
         "sigma_par_m": float(res.sigma_par[-1]), "sigma_perp_m": float(res.sigma_perp[-1]),
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
         return 2
     if not args.offline:
         try:
-            from .demo_live import run_live
+            from zupt_ros.cli.demo_live import run_live
         except ImportError as exc:  # node or rclpy not available: say so, run offline
             print(f"zupt_demo: live mode unavailable ({exc}); running offline", file=sys.stderr)
         else:

@@ -6,12 +6,12 @@ north (navigation frame NED: x north = along track, y east = cross track), plus:
 - the exact CEP50 of the resulting 2-D Gaussian (and the paper's "1.2 x semi-axes" reading);
 - validity checks for the two assumptions the closed form rests on (VRW negligible; propagated
   velocity covariance at stance much smaller than w^2, which fails at high ARW);
-- `ExactPredictor`: the covariance of the linearised 9-state error model of `zupt_ros.kalman`
+- `ExactPredictor`: the covariance of the linearised 9-state error model of `zupt_ros.core.kalman`
   propagated over repeated gait cycles with the same step order as the EKF (propagate with the
   specific force of each sample, then a ZUPT velocity update on stance samples).
 
 Units are SI throughout: ARW in rad/sqrt(s), VRW in (m/s)/sqrt(s), w (ZUPT velocity sigma) in m/s,
-rates in Hz, times in s, lengths in m (see `zupt_ros.units` for datasheet conversions).
+rates in Hz, times in s, lengths in m (see `zupt_ros.core.units` for datasheet conversions).
 
 Reading of the published equations (GUIDE.md section 3):
 - the s_N of eq. (12) comes from eq. (10), where the sum over strides gives
@@ -40,9 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kalman
-from .sim import gait_cycle_profile, simulate_walk
-from .units import STANDARD_GRAVITY_M_S2
+from zupt_ros.core import kalman
+from zupt_ros.core.sim import gait_cycle_profile, simulate_walk
+from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
 #: Ratios above which the validity checks raise their flag (the "<<" of the paper read as < 0.1).
 VRW_FLAG_RATIO = 0.1

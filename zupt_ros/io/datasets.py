@@ -4,7 +4,7 @@ Frames and units: every array an :class:`ImuRecording` holds is SI and in the se
 right-handed axes, exactly as the device reported them (no mounting rotation is applied):
 time in s, angular rate in rad/s, specific force (accelerometer output, +g on an up axis at
 rest) in m/s^2. File units (deg/s, g, ms, sample indices) convert once, here, with the
-constants of :mod:`zupt_ros.units`.
+constants of :mod:`zupt_ros.core.units`.
 
 Quirks handled (each seen in the recordings under ``shared/data``): rows with a non-increasing
 time stamp (x-io duplicates) and non-finite or unparsable rows are dropped and counted; files
@@ -26,7 +26,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
+from zupt_ros.core.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
 
 __all__ = [
     'DATASETS',
@@ -868,7 +868,7 @@ class DatasetEntry:
 
 def default_data_root() -> Path:
     """``<repo>/../shared/data`` (the repository is cloned next to ``shared/``)."""
-    return Path(__file__).resolve().parents[1].parent / 'shared' / 'data'
+    return Path(__file__).resolve().parents[2].parent / 'shared' / 'data'
 
 
 def _entry(key, relpath, preset, truth, truth_relpath=None, description='', **kwargs):

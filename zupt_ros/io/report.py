@@ -4,7 +4,7 @@ Left: the track in the ENU world frame (x east, y north, m) with the filter's 3-
 position ellipses at evenly spaced times (magnified by a stated factor when they would be too
 small to see). Right: sigma along (par) and across (perp) the walking direction versus time:
 the filter's, eqs. (11)/(12) of Wang et al. 2018 from the online gait, and the exact covariance
-predictor of `zupt_ros.analytic` for a straight walk with the same gait when available.
+predictor of `zupt_ros.core.analytic` for a straight walk with the same gait when available.
 
 matplotlib (Agg backend) is imported only when a report is written.
 """

@@ -20,9 +20,9 @@ import json
 import math
 import sys
 
-from . import analytic
-from .sim import GaitSpec
-from .units import (
+from zupt_ros.core import analytic
+from zupt_ros.core.sim import GaitSpec
+from zupt_ros.core.units import (
     arw_deg_per_sqrt_h_to_rad_per_sqrt_s,
     deg_to_rad,
     vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s,

@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import analytic, analytic_bridge
-from .config import NavConfig
-from .detectors import StreamingDetector
-from .ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
-from .gait import GaitEstimator
-from .so3 import dcm_to_quaternion, euler_to_dcm
+from zupt_ros.core import analytic, analytic_bridge
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.detectors import StreamingDetector
+from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
+from zupt_ros.core.gait import GaitEstimator
+from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 
 REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
 _ZERO3 = (0.0, 0.0, 0.0)

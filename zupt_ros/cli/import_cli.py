@@ -8,7 +8,7 @@ file's time stamps).
     zupt_import walk.mat --out bag            # imu_data N x 6 (m/s^2, rad/s) + timestamps
 
 Prints one summary line. Errors: one line on stderr, exit status 2. ``--out`` ending in
-``.bag`` writes ROS 1. Also runnable as ``python -m zupt_ros.import_cli``.
+``.bag`` writes ROS 1. Also runnable as ``python -m zupt_ros.cli.import_cli``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import bagio, datasets
+from zupt_ros.io import bagio, datasets
 
 EXIT_USAGE = 2
 

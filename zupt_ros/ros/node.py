@@ -1,4 +1,4 @@
-"""``zupt_node``: the live ROS 2 adapter over `zupt_ros.pipeline.Navigator` (rclpy, Jazzy).
+"""``zupt_node``: the live ROS 2 adapter over `zupt_ros.core.pipeline.Navigator` (rclpy, Jazzy).
 
 Interface (names relative to the node; ENU world frame ``node.world_frame``, REP-103/105):
 
@@ -28,7 +28,7 @@ Interface (names relative to the node; ENU world frame ``node.world_frame``, REP
   ``~/reset``; the next alignment uses it. The same holds for every numerical parameter (imu.*,
   detector.*, zupt.*, alignment.*, input.*): it applies at the next reset, or at once while the
   navigator has not aligned yet. ``node.*`` parameters apply at once.
-- parameters: every key of `zupt_ros.config.parameter_schema` (config/zupt.yaml), with its
+- parameters: every key of `zupt_ros.core.config.parameter_schema` (config/zupt.yaml), with its
   description, unit, range (FloatingPointRange / IntegerRange) and read-only flag. A bad value in
   a params file makes ``zupt_node`` print one line and exit with code 2; at run time
   ``set_parameters`` answers ``successful=False`` with the reason.
@@ -90,11 +90,11 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from . import frames
-from .analytic import cep50_m
-from .bagio import decode_imu_cdr
-from .config import SECTIONS, ConfigError, NavConfig, parameter_schema
-from .pipeline import REJECTION_REASONS, Navigator
+from zupt_ros.core.analytic import cep50_m
+from zupt_ros.core.config import SECTIONS, ConfigError, NavConfig, parameter_schema
+from zupt_ros.core.pipeline import REJECTION_REASONS, Navigator
+from zupt_ros.io.bagio import decode_imu_cdr
+from zupt_ros.ros import frames
 
 NODE_NAME = 'zupt_node'
 #: Messages buffered to estimate the sample rate when input.nominal_rate_hz is 0.
@@ -128,12 +128,12 @@ _TYPE_WORDS = {bool: 'true or false', int: 'an integer', float: 'a floating-poin
 
 def node_command() -> list:
     """The command that starts zupt_node in a new process: the console script installed next
-    to this Python, else the one on PATH, else ``python -m zupt_ros.node``."""
+    to this Python, else the one on PATH, else ``python -m zupt_ros.ros.node``."""
     script = os.path.join(os.path.dirname(sys.executable), 'zupt_node')
     if os.path.isfile(script):
         return [script]
     found = shutil.which('zupt_node')
-    return [found] if found else [sys.executable, '-m', 'zupt_ros.node']
+    return [found] if found else [sys.executable, '-m', 'zupt_ros.ros.node']
 
 
 def stamp_to_ns(stamp) -> int:
@@ -964,7 +964,7 @@ def _params_files(args) -> list:
 
 
 def main(argv=None) -> int:
-    """Console script ``zupt_node`` (and ``python -m zupt_ros.node``); returns the exit code."""
+    """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code."""
     args = list(sys.argv if argv is None else argv)
     user_args = args[1:args.index('--ros-args')] if '--ros-args' in args else args[1:]
     if '-h' in user_args or '--help' in user_args:

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from . import kalman
+from zupt_ros.core import kalman
 
 _dot = np.dot  # less per-call overhead than @ on small arrays
 

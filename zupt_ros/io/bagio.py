@@ -2,7 +2,7 @@
 
 - :func:`write_imu_bag` / :func:`write_ros1_imu_bag`: ``sensor_msgs/msg/Imu`` from arrays
   (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145).
-- :func:`read_imu_bag` -> :class:`~zupt_ros.datasets.ImuRecording` (header stamps, not receive
+- :func:`read_imu_bag` -> :class:`~zupt_ros.io.datasets.ImuRecording` (header stamps, not receive
   time) and :func:`iter_imu_messages`, a streaming reader in stamp order.
 - :class:`BagWriter`: a small writer for other message types, with builders for
   ``geometry_msgs/msg/PoseWithCovarianceStamped``, ``nav_msgs/msg/Odometry`` and
@@ -34,7 +34,7 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_typestore
 
-from .datasets import ImuRecording
+from zupt_ros.io.datasets import ImuRecording
 
 __all__ = [
     'BAG_STORAGES',
@@ -53,6 +53,7 @@ __all__ = [
     'ros2_typestore',
     'write_imu_bag',
     'write_recording_bag',
+    'write_walk_bag',
     'write_ros1_imu_bag',
 ]
 
@@ -908,3 +909,22 @@ def iter_imu_messages(path: str | Path, topic: str | None = None, **kw) -> ImuMe
     :class:`BagError` at once for a missing/corrupt bag or a missing/ambiguous topic.
     """
     return ImuMessageStream(path, topic, **kw)
+
+
+def write_walk_bag(walk, bag_path, truth_csv_path=None, *, storage: str = "mcap",
+                   topic: str = "/imu/data_raw", frame_id: str = "imu_link",
+                   stamp_offset_s: float = 0.0):
+    """Write a `zupt_ros.core.sim.SimulatedWalk` as a ROS 2 bag of sensor_msgs/msg/Imu.
+
+    Optionally also a truth CSV.
+
+    The truth CSV has t, position NED (m), velocity NED (m/s), attitude quaternion wxyz, stance.
+    """
+    write_imu_bag(bag_path, walk.t_s + stamp_offset_s, walk.gyro_rad_s, walk.accel_m_s2,
+                  topic=topic, frame_id=frame_id, storage=storage)
+    if truth_csv_path is not None:
+        data = np.column_stack([walk.t_s + stamp_offset_s, walk.position_m, walk.velocity_mps,
+                                walk.attitude_q_wxyz, walk.stance.astype(float)])
+        header = "t,north_m,east_m,down_m,vn,ve,vd,qw,qx,qy,qz,stance"
+        np.savetxt(truth_csv_path, data, delimiter=",", header=header, comments="",
+                   fmt="%.9f")

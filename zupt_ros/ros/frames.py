@@ -26,13 +26,13 @@ import math
 
 import numpy as np
 
-from .so3 import dcm_to_quaternion, quaternion_to_dcm
+from zupt_ros.core.so3 import dcm_to_quaternion, quaternion_to_dcm
 
 #: NED -> ENU (and ENU -> NED) rotation; symmetric, orthogonal, det +1.
 R_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 R_ENU_TO_NED = R_NED_TO_ENU.T
 
-# Error-state layout of the navigator's covariance (zupt_ros.kalman / pipeline.NavState).
+# Error-state layout of the navigator's covariance (zupt_ros.core.kalman / pipeline.NavState).
 _ATT = slice(0, 3)
 _VEL = slice(3, 6)
 _POS = slice(6, 9)

@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import units
-from .detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, DetectorParams
+from zupt_ros.core import units
+from zupt_ros.core.detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, DetectorParams
 
 
 class ConfigError(ValueError):

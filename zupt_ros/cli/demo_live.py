@@ -18,7 +18,7 @@ from pathlib import Path
 
 
 def _config_path() -> Path:
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the zupt_ros package directory
     for c in (here.parent / "config" / "zupt.yaml",
               Path(sys.prefix) / "share" / "zupt_ros" / "config" / "zupt.yaml"):
         if c.exists():
@@ -34,7 +34,7 @@ def run_live(bag: Path, rate: float, timeout_s: float = 120.0) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
-    node_cmd = [sys.executable, "-m", "zupt_ros.node", "--ros-args", "--params-file",
+    node_cmd = [sys.executable, "-m", "zupt_ros.ros.node", "--ros-args", "--params-file",
                 str(_config_path()), "-r", "imu:=/imu/data_raw"]
     node_proc = subprocess.Popen(node_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     rclpy.init()
@@ -67,7 +67,7 @@ def run_live(bag: Path, rate: float, timeout_s: float = 120.0) -> dict:
                 raise RuntimeError("zupt_node did not start: " + (err[-1] if err else "?"))
             rclpy.spin_once(listener, timeout_sec=0.1)
         replay = subprocess.Popen(
-            [sys.executable, "-m", "zupt_ros.replay_cli", str(bag), "--live", "--rate",
+            [sys.executable, "-m", "zupt_ros.cli.replay_cli", str(bag), "--live", "--rate",
              str(rate), "--wait-for-subscribers", "1", "--quiet"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         end = time.monotonic() + timeout_s

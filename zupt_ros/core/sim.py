@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .so3 import dcm_to_quaternion, euler_to_dcm
-from .units import STANDARD_GRAVITY_M_S2
+from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
+from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
 
 @dataclass
@@ -310,22 +310,3 @@ def gait_cycle_profile(rate_hz: float, gait: GaitSpec | None = None, gravity_m_s
     start = int(round(gait.stride_period_s * rate_hz))  # second cycle: away from the ends
     sl = slice(start, start + m)
     return walk.t_s[sl] - walk.t_s[start], walk.specific_force_nav_m_s2[sl], walk.stance[sl]
-
-
-def write_walk_bag(walk: SimulatedWalk, bag_path, truth_csv_path=None, *, storage: str = "mcap",
-                   topic: str = "/imu/data_raw", frame_id: str = "imu_link",
-                   stamp_offset_s: float = 0.0):
-    """Write the walk's IMU samples as a ROS 2 bag of sensor_msgs/msg/Imu (+ optional truth CSV).
-
-    The truth CSV has t, position NED (m), velocity NED (m/s), attitude quaternion wxyz, stance.
-    """
-    from . import bagio  # rosbags is only needed here
-
-    bagio.write_imu_bag(bag_path, walk.t_s + stamp_offset_s, walk.gyro_rad_s, walk.accel_m_s2,
-                        topic=topic, frame_id=frame_id, storage=storage)
-    if truth_csv_path is not None:
-        data = np.column_stack([walk.t_s + stamp_offset_s, walk.position_m, walk.velocity_mps,
-                                walk.attitude_q_wxyz, walk.stance.astype(float)])
-        header = "t,north_m,east_m,down_m,vn,ve,vd,qw,qx,qy,qz,stance"
-        np.savetxt(truth_csv_path, data, delimiter=",", header=header, comments="",
-                   fmt="%.9f")

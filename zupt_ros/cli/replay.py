@@ -17,9 +17,9 @@ so chunked == batch and memory stays bounded), and writes into an existing direc
   analytic pose at the first accepted sample at or after each tick of a ``node.publish_rate_hz``
   grid (50 Hz by default) in stamp time, once aligned; stance at every tick and every change.
   Header stamps and bag times are the stamps of the IMU samples that produced them.
-- ``summary.json`` (see `replay_bag`), and ``report.png`` (`zupt_ros.report`).
+- ``summary.json`` (see `replay_bag`), and ``report.png`` (`zupt_ros.io.report`).
 
-The NED -> ENU conversions are `zupt_ros.frames` (the node's), applied to whole chunks; the
+The NED -> ENU conversions are `zupt_ros.ros.frames` (the node's), applied to whole chunks; the
 walking direction of the analytic pose is the navigator's own (`NavResult.walking_direction_ne`).
 The output bag's messages are CDR-encoded with numpy on their fixed layout (checked byte for byte
 against the rosbags serializer in the tests). No rclpy, no rosbags import here: `bagio` does the
@@ -36,10 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bagio, frames
-from .config import NavConfig
-from .pipeline import Navigator
-from .so3 import quaternion_to_dcm
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.so3 import quaternion_to_dcm
+from zupt_ros.io import bagio
+from zupt_ros.ros import frames
 
 __all__ = [
     "DEFAULT_CHUNK_SAMPLES",
@@ -292,7 +293,7 @@ class _OutputSelector:
 
 
 # ---------------------------------------------------------------------------------------------
-# Exact predictor (zupt_ros.analytic), if available
+# Exact predictor (zupt_ros.core.analytic), if available
 # ---------------------------------------------------------------------------------------------
 
 
@@ -306,8 +307,8 @@ def exact_predictor_curve(cfg: NavConfig, gait: dict, rate_hz: float, duration_s
     Returns ((t_s, sigma_par_m, sigma_perp_m) or None, status string).
     """
     try:
-        from .analytic import ExactPredictor
-        from .sim import GaitSpec
+        from zupt_ros.core.analytic import ExactPredictor
+        from zupt_ros.core.sim import GaitSpec
     except ImportError as err:  # pragma: no cover - analytic.py is part of the package
         return None, f"exact predictor not available ({err})"
     values = [gait.get(k) for k in ("stride_period_s", "stance_s", "stride_length_m")]
@@ -523,7 +524,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     summary = _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s,
                        walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
     if write_report and report_data:
-        from .report import write_report as _write_report
+        from zupt_ros.io.report import write_report as _write_report
 
         _write_report(out_dir / "report.png", report_data, title=_report_title(bag, summary))
     timings["report"] = time.perf_counter() - t_rep
