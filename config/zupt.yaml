@@ -50,8 +50,12 @@ zupt_node:
     filter:
       # error states: 9 (attitude, velocity, position, as in the paper) or 15 (+ gyro and accelerometer biases) (read-only)
       states: 15
+      # error formulation of the 15-state filter: invariant (right-invariant EKF on SE_2(3), heading stays unobservable) or standard; the 9-state filter is always the paper's standard EKF
+      formulation: "invariant"
       # gravity magnitude; 0 = estimate from the initial rest [m/s^2]
       gravity_m_s2: 0.0
+      # how far above a clipped gyro reading the true rate may be (the clipped sample's rotation noise: excess uniform in [0, this]) [deg/s]
+      clip_excess_rate_deg_s: 500.0
     alignment:
       # initial heading of the sensor x axis from north (NED yaw) [deg]
       initial_yaw_deg: 0.0

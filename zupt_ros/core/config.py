@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from zupt_ros.core import units
+from zupt_ros.core import kalman, units
 from zupt_ros.core.detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, DetectorParams
 
 
@@ -130,8 +130,24 @@ class FilterConfig:
     states: int = _p(15, "error states: 9 (attitude, velocity, position, as in the paper) or 15 "
                      "(+ gyro and accelerometer biases)", "", 9, 15, read_only=True,
                      choices=(9, 15))
+    formulation: str = _p("invariant", "error formulation of the 15-state filter: invariant "
+                          "(right-invariant EKF on SE_2(3), heading stays unobservable) or "
+                          "standard; the 9-state filter is always the paper's standard EKF", "",
+                          choices=kalman.FORMULATIONS)
     gravity_m_s2: float = _p(0.0, "gravity magnitude; 0 = estimate from the initial rest",
                              "m/s^2", 0.0, 20.0)
+    clip_excess_rate_deg_s: float = _p(
+        500.0, "how far above a clipped gyro reading the true rate may be (the clipped "
+        "sample's rotation noise: excess uniform in [0, this])", "deg/s", 0.0, 1.0e5)
+
+    @property
+    def formulation_used(self) -> str:
+        """The formulation the filter runs: 9 states are always the paper's standard EKF."""
+        return self.formulation if self.states == 15 else "standard"
+
+    @property
+    def clip_excess_rate_rad_s(self) -> float:
+        return self.clip_excess_rate_deg_s * units.DEG_TO_RAD
 
 
 @dataclass

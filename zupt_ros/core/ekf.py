@@ -2,15 +2,27 @@
 
 Nominal state (navigation frame NED, SI): attitude of the sensor body as a unit quaternion
 q_bn (w, x, y, z; C_bn maps body to NED), velocity (m/s), position (m), and with 15 states gyro
-bias (rad/s) and accelerometer bias (m/s^2). The error state, its dynamics and discretisation
-are those of `kalman` (paper Sec. II, eqs. 1-5).
+bias (rad/s) and accelerometer bias (m/s^2). The error models are those of `kalman`:
+``standard`` (paper Sec. II, eqs. 1-5) or ``invariant`` (right-invariant EKF on SE_2(3)). Either
+way `cov` is the standard NED error covariance (attitude, velocity, position[, biases]); the
+invariant filter's covariance of xi is J^-1 cov J^-T (`kalman.ned_to_invariant`).
+
+Why the invariant filter can keep P in NED coordinates: with J_k = J(v_k, p_k), the standard
+first-order Phi (f_n the trapezoid mean, v_k+1 = v_k + (f_n + g_n) dt) equals J_k+1 Phi_xi J_k^-1
+except an O(dt^2) position-from-attitude entry, and the standard Q equals J Q_xi J^T exactly
+(the gyro noise's [v x], [p x] terms are J's); position errors are unobservable with ZUPTs, so
+that entry cannot leak information. Propagation is therefore the standard fast path. The
+invariant filter differs in its updates: they are made on xi (ZUPT: H = [0 I 0]), the
+correction is X <- exp(dx) X on SE_2(3), and the covariance returns to NED coordinates at the
+corrected estimate (J(v+, p+), the reset the standard EKF omits). That keeps the direction of
+a rotation about gravity, (e_z, -[v x] e_z, -[p x] e_z) in NED coordinates, exactly out of
+reach of every ZUPT.
 
 Mechanization per sample (second order): attitude by the exact exponential map of the rotation
 vector of a linearly varying rate over the step (trapezoid + coning term, q <- q * exp(theta)),
 velocity by the trapezoid of the specific force in NED plus gravity (0, 0, g), position by the
 trapezoid of velocity. After each update the
-estimated errors are fed back (q <- exp(phi / 2) * q, v += dv, p += dp, b += db) and the error
-mean is reset to zero.
+estimated errors are fed back (`ZuptEkf._apply`) and the error mean is reset to zero.
 
 The nominal state is kept in plain Python floats: for 3- and 4-vectors that is several times
 faster than small numpy arrays, and the filter runs once per IMU sample.
@@ -24,7 +36,7 @@ import numpy as np
 
 from zupt_ros.core import kalman
 
-_dot = np.dot  # less per-call overhead than @ on small arrays
+_dot, _array = np.dot, np.array  # less per-call overhead than @ on small arrays
 
 
 def _rotated_quaternion(q, rx: float, ry: float, rz: float, on_the_left: bool):
@@ -110,12 +122,22 @@ class ZuptEkf:
 
     def __init__(self, *, n_states: int, arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
                  zupt_sigma_mps: float, gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
-                 accel_bias_rw_m_s2_per_sqrt_s: float = 0.0, zaru_sigma_rad_s: float = 0.0):
+                 accel_bias_rw_m_s2_per_sqrt_s: float = 0.0, zaru_sigma_rad_s: float = 0.0,
+                 formulation: str = "standard", gyro_clip_excess_rad_s: float = 0.0):
+        """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
+        W: how far above a clipped reading the true rate may be (see `propagate`)."""
         if n_states not in (9, 15):
             raise ValueError("n_states must be 9 or 15")
+        if formulation not in kalman.FORMULATIONS:
+            raise ValueError(f"formulation must be one of {kalman.FORMULATIONS}, "
+                             f"got {formulation!r}")
         self.n = n_states
+        self.formulation = formulation
+        self._invariant = formulation == "invariant"
         self.zupt_var = zupt_sigma_mps**2
         self.zaru_var = zaru_sigma_rad_s**2
+        self._clip_excess_sq = gyro_clip_excess_rad_s**2
+        self._clip_run = [0, 0, 0]  # consecutive clipped samples per gyro axis
         self._q_rate = kalman.process_noise_diagonal_rate(
             arw_rad_per_sqrt_s, vrw_m_s_per_sqrt_s, n_states, gyro_bias_rw_rad_s_per_sqrt_s,
             accel_bias_rw_m_s2_per_sqrt_s)
@@ -124,6 +146,11 @@ class ZuptEkf:
         self._phi = np.eye(n_states)
         self._phi_flat = self._phi.reshape(-1)  # a view, for the one indexed store per step
         self._phi_p = np.empty((n_states, n_states))  # scratch for Phi P
+        # invariant: J (NED from xi) and J^-1, identity but for [v x], [p x] in column ATT
+        self._j, self._j_inv = np.eye(n_states), np.eye(n_states)
+        self._j_flat, self._j_inv_flat = self._j.reshape(-1), self._j_inv.reshape(-1)
+        self._j_idx = np.array([(r0 + r) * n_states + c for r0 in (3, 6)
+                                for r, c in ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))])
         self.q = (1.0, 0.0, 0.0, 0.0)
         # 3-vectors as tuples of floats (immutable: a caller may keep a reference)
         self.vel = (0.0, 0.0, 0.0)
@@ -135,7 +162,6 @@ class ZuptEkf:
         self._w_prev = (0.0, 0.0, 0.0)
         self._f_body_prev = (0.0, 0.0, 0.0)
         self._f_nav_prev = (0.0, 0.0, 0.0)
-        self.last_nis = float("nan")
         self.last_specific_force_nav_m_s2 = (0.0, 0.0, 0.0)  # f used by the last transition
 
     # -- views --------------------------------------------------------------------------------
@@ -159,7 +185,8 @@ class ZuptEkf:
     # -- set-up -------------------------------------------------------------------------------
     def initialize(self, q_bn, gravity_m_s2: float, gyro_rad_s, accel_m_s2, cov0: np.ndarray,
                    position_m=None, velocity_mps=None, gyro_bias_rad_s=None) -> None:
-        """Start the nominal state with the last raw sample (the trapezoid's first point)."""
+        """Start the nominal state with the last raw sample (the trapezoid's first point).
+        ``cov0``: the standard NED error covariance."""
         self.q = _qnormalize(tuple(float(c) for c in q_bn))
         self.gravity_m_s2 = float(gravity_m_s2)
         self.pos = (0.0,) * 3 if position_m is None else tuple(float(c) for c in position_m)
@@ -167,13 +194,23 @@ class ZuptEkf:
         if gyro_bias_rad_s is not None:
             self.bg = tuple(float(c) for c in gyro_bias_rad_s)
         self.cov = np.array(cov0, dtype=float)
+        self._clip_run = [0, 0, 0]
         self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
         self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
         self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
 
     # -- prediction ---------------------------------------------------------------------------
-    def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2) -> None:
-        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5)."""
+    def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2, clipped_gyro_axes=None) -> None:
+        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (`kalman`,
+        standard first-order Phi and Q for both formulations: module docstring).
+
+        ``clipped_gyro_axes``: three flags, True where the gyro axis read its range limit. The
+        reading is used as it is; the true rate is at least that. Model: over one run of
+        consecutive clipped samples the excess rate is one unknown constant of the clip's sign,
+        uniform in [0, W] (mean square W^2 / 3), so after k clipped samples the angle error on
+        that body axis has mean square (k dt)^2 W^2 / 3; each sample adds the increment
+        (2k - 1) dt^2 W^2 / 3 as rotation noise about that axis.
+        """
         gx, gy, gz = gyro_rad_s
         ax, ay, az = accel_m_s2
         bg, ba = self.bg, self.ba
@@ -198,53 +235,124 @@ class ZuptEkf:
         self.vel = (vx, vy, vz)
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
         phi = self._phi
+        if dt_s != self._q_dt:
+            self._q_dt, self._q_step = dt_s, self._q_per_s * dt_s
         if self.n == 15:
             kalman.write_transition_15(self._phi_flat, fmx * dt_s, fmy * dt_s, fmz * dt_s, dt_s,
                                        _dcm_entries(q, -dt_s))  # -C(q) dt
         else:
             kalman.transition_matrix((fmx, fmy, fmz), None, dt_s, 9, out=phi)
         cov = _dot(_dot(phi, self.cov, out=self._phi_p), phi.T)
-        if dt_s != self._q_dt:
-            self._q_dt, self._q_step = dt_s, self._q_per_s * dt_s
         cov += self._q_step
         self.cov = cov
+        if clipped_gyro_axes is not None:
+            self._add_clipping_noise(clipped_gyro_axes, q, dt_s)
         self._w_prev = (wx, wy, wz)
         self._f_body_prev = (fbx, fby, fbz)
         self._f_nav_prev = f_nav
 
+    def _add_clipping_noise(self, clipped_gyro_axes, q, dt_s: float) -> None:
+        """The rotation noise of clipped gyro samples (model in `propagate`)."""
+        runs = self._clip_run
+        for axis in range(3):
+            if not clipped_gyro_axes[axis]:
+                runs[axis] = 0
+                continue
+            runs[axis] += 1
+            var = (2 * runs[axis] - 1) * dt_s * dt_s * self._clip_excess_sq / 3.0
+            body_axis = [0.0, 0.0, 0.0]
+            body_axis[axis] = 1.0
+            self.add_rotation_noise(_rotate(q, *body_axis), var)
+
+    def add_rotation_noise(self, axis_ned, variance_rad2: float) -> None:
+        """Add rotation noise of ``variance_rad2`` (rad^2) about a unit NED axis a: the
+        attitude error covariance gets variance * a a^T (its velocity and position
+        counterparts in xi follow through J)."""
+        a = np.asarray(axis_ned, dtype=float)
+        cov = self.cov.copy()  # a new array: callers may hold the previous one
+        cov[kalman.ATT, kalman.ATT] += variance_rad2 * np.outer(a, a)
+        self.cov = cov
+
+    def add_heading_noise(self, variance_rad2: float) -> None:
+        """Rotation noise about the NED vertical (a heading kick), variance in rad^2."""
+        self.add_rotation_noise((0.0, 0.0, 1.0), variance_rad2)
+
     # -- updates ------------------------------------------------------------------------------
     def zero_velocity_update(self, stance_velocity_mps=None) -> float:
-        """ZUPT: the foot's velocity is measured as zero (or a given stance velocity), noise w.
+        """ZUPT: the foot's velocity is measured as zero (or a given stance velocity z), noise w.
 
-        Innovation y = z - v_est, H = [0 I 0 ...], R = w^2 I (Joseph form). Returns the NIS.
+        Innovation y = z - v_est, R = w^2 I (Joseph form). Standard: H = [0 I 0 ...].
+        Invariant, on xi: y = dx_v - [z x] dx_R to first order, so H = [-[z x] I 0 ...], which
+        is [0 I 0 ...] for a ZUPT (z = 0) whatever the estimate. Returns the NIS.
         """
         v = self.vel
-        if stance_velocity_mps is None:
+        if stance_velocity_mps is None or not any(stance_velocity_mps):
             innovation = (-v[0], -v[1], -v[2])
+            z = None
         else:
             z = stance_velocity_mps
             innovation = (z[0] - v[0], z[1] - v[1], z[2] - v[2])
-        dx, self.cov, nis = kalman.velocity_update(self.cov, innovation, self.zupt_var)
+        cov = self._to_invariant() if self._invariant else self.cov
+        if self._invariant and z is not None:
+            h = np.zeros((3, self.n))
+            h[:, kalman.VEL] = np.eye(3)
+            h[:, kalman.ATT] = -kalman._skew(z)
+            dx, cov, nis = kalman.joseph_update(cov, h, np.eye(3) * self.zupt_var,
+                                                np.array(innovation))
+        else:
+            dx, cov, nis = kalman.velocity_update(cov, innovation, self.zupt_var)
         self._apply(dx.tolist())
-        self.last_nis = nis
+        self.cov = self._to_ned(cov) if self._invariant else cov
         return nis
 
     def zero_angular_rate_update(self, gyro_rad_s) -> float:
-        """ZARU (15 states): at rest the gyro reads its bias; y = gyro - b_g, H picks b_g."""
+        """ZARU (15 states): at rest the gyro reads its bias; y = gyro - b_g, H picks b_g (in
+        both formulations: J leaves the bias errors alone)."""
         h = np.zeros((3, self.n))
-        h[:, kalman.GYRO_BIAS] = np.eye(3)
+        h[:, kalman.BG] = np.eye(3)
         innovation = np.asarray(gyro_rad_s, dtype=float) - np.array(self.bg)
-        dx, self.cov, nis = kalman.joseph_update(self.cov, h, np.eye(3) * self.zaru_var,
-                                                 innovation)
+        cov = self._to_invariant() if self._invariant else self.cov
+        dx, cov, nis = kalman.joseph_update(cov, h, np.eye(3) * self.zaru_var, innovation)
         self._apply(dx.tolist())
+        self.cov = self._to_ned(cov) if self._invariant else cov
         return nis
 
-    def _apply(self, dx) -> None:
-        """Feed the error estimate back: q <- exp(phi) q, v += dv, p += dp, b += db."""
-        self.q = _rotated_quaternion(self.q, dx[0], dx[1], dx[2], True)
+    def _to_invariant(self) -> np.ndarray:
+        """J^-1 cov J^-T at the current estimate: the covariance of the invariant error."""
         v, p = self.vel, self.pos
-        self.vel = (v[0] + dx[3], v[1] + dx[4], v[2] + dx[5])
-        self.pos = (p[0] + dx[6], p[1] + dx[7], p[2] + dx[8])
+        self._j_inv_flat[self._j_idx] = (-v[2], v[1], v[2], -v[0], -v[1], v[0],
+                                         -p[2], p[1], p[2], -p[0], -p[1], p[0])  # [v x], [p x]
+        j_inv = self._j_inv
+        return _dot(_dot(j_inv, self.cov), j_inv.T)
+
+    def _to_ned(self, cov_invariant: np.ndarray) -> np.ndarray:
+        """J P J^T at the current (corrected) estimate: back to NED error coordinates."""
+        v, p = self.vel, self.pos
+        self._j_flat[self._j_idx] = (v[2], -v[1], -v[2], v[0], v[1], -v[0],
+                                     p[2], -p[1], -p[2], p[0], p[1], -p[0])  # -[v x], -[p x]
+        j = self._j
+        return _dot(_dot(j, cov_invariant), j.T)
+
+    def _apply(self, dx) -> None:
+        """Feed the error estimate dx back. Standard: q <- exp(phi) q, v += dv, p += dp.
+        Invariant (dx = -xi): X <- exp(dx) X on SE_2(3), i.e. with r = dx_R, q <- exp(r) q,
+        v <- Exp(r) v + J(r) dx_v, p <- Exp(r) p + J(r) dx_p, J(r) = I + [r x] / 2 + O(r^2)
+        the left Jacobian. Both: b += db."""
+        rx, ry, rz = dx[0], dx[1], dx[2]
+        self.q = _rotated_quaternion(self.q, rx, ry, rz, True)
+        v, p = self.vel, self.pos
+        if self._invariant:
+            rot = _rotated_quaternion((1.0, 0.0, 0.0, 0.0), rx, ry, rz, True)
+            v, p = _rotate(rot, *v), _rotate(rot, *p)
+            hx, hy, hz = 0.5 * rx, 0.5 * ry, 0.5 * rz
+            dvx, dvy, dvz, dpx, dpy, dpz = dx[3], dx[4], dx[5], dx[6], dx[7], dx[8]
+            self.vel = (v[0] + dvx + hy * dvz - hz * dvy, v[1] + dvy + hz * dvx - hx * dvz,
+                        v[2] + dvz + hx * dvy - hy * dvx)
+            self.pos = (p[0] + dpx + hy * dpz - hz * dpy, p[1] + dpy + hz * dpx - hx * dpz,
+                        p[2] + dpz + hx * dpy - hy * dpx)
+        else:
+            self.vel = (v[0] + dx[3], v[1] + dx[4], v[2] + dx[5])
+            self.pos = (p[0] + dx[6], p[1] + dx[7], p[2] + dx[8])
         if self.n == 15:
             bg, ba = self.bg, self.ba
             self.bg = (bg[0] + dx[9], bg[1] + dx[10], bg[2] + dx[11])

@@ -1,15 +1,33 @@
 """Kalman filter building blocks as pure functions (no state, no ROS).
 
-Error-state model of a strapdown INS in the NED navigation frame (paper Sec. II).
-State order: attitude error phi (rad, 0:3), velocity error (m/s, 3:6), position error (m, 6:9),
-and with 15 states gyro bias error (rad/s, 9:12) and accelerometer bias error (m/s^2, 12:15).
-Errors are truth minus estimate; the attitude error is defined by C_true = (I + [phi x]) C_est.
+Two error-state models of a strapdown INS in the navigation frame NED (x north, y east, z down),
+state order attitude (rad, `ATT`), velocity (m/s, `VEL`), position (m, `POS`), and with 15
+states gyro bias (rad/s, `BG`) and accelerometer bias (m/s^2, `BA`). Sensor model:
+w_m = w + b_g + n_g, f_m = f + b_a + n_a; biases are random walks.
 
-Continuous dynamics (white noise densities n_g ~ ARW, n_a ~ VRW, bias random walks):
-    phi_dot = -C (b_g + n_g)        v_dot = -[f_n x] phi - C (b_a + n_a)        p_dot = v
-Discretised to first order in dt, as the paper's analysis does (eqs. 1-5):
-    Phi = I + A dt,  Q = diag(ARW^2, VRW^2, 0, sigma_bg^2, sigma_ba^2) * dt
-(the body-to-nav rotation leaves isotropic white noise isotropic, so Q needs no C).
+``standard`` (the paper, Sec. II, eqs. 1-5): errors are truth minus estimate, the attitude error
+phi defined by C_true = (I + [phi x]) C_est:
+    phi_dot = -C db_g - C n_g     dv_dot = -[f_n x] phi - C db_a - C n_a     dp_dot = dv
+
+``invariant`` (right-invariant EKF on SE_2(3), Barrau & Bonnabel, IEEE TAC 2017; biases as
+in their "imperfect" IEKF): with X = (C, v, p) and eta = X_est X^-1 = exp(xi), xi = (xi_R, xi_v,
+xi_p), and zeta = b_est - b,
+    xi_R_dot = -C zeta_g + C n_g
+    xi_v_dot = [g_n x] xi_R - [v x] C zeta_g - C zeta_a + [v x] C n_g + C n_a
+    xi_p_dot = xi_v - [p x] C zeta_g + [p x] C n_g
+The nav block of F does not depend on the estimate, and a rotation about gravity (xi_R along g)
+is in its null space, so ZUPTs (H = [0 I 0], v measured in NED) can never observe heading,
+whatever the estimate. The noise enters through Ad_X (the [v x] C, [p x] C terms). To first
+order the errors relate by (`invariant_to_ned`)
+    phi = -xi_R,   v - v_est = [v_est x] xi_R - xi_v,   p - p_est = [p_est x] xi_R - xi_p,
+    b - b_est = -zeta,
+so the standard (NED) covariance is J P J^T with J = [[I 0 0] [-[v x] I 0] [-[p x] 0 I]]
+(the overall sign cancels).
+
+`continuous_model` writes both as named blocks (the reference); `discrete_model` discretises to
+first order in dt, as the paper's analysis does: Phi = I + F dt, Q = G Qc G^T dt. The filter's
+unrolled hot paths (`transition_matrix`, `write_transition_15`, `ekf.ZuptEkf.propagate`) are
+tested against them.
 """
 
 from __future__ import annotations
@@ -20,11 +38,113 @@ import numpy as np
 
 _dot, _array = np.dot, np.array  # np.dot has less per-call overhead than @ on small arrays
 
-ATTITUDE = slice(0, 3)
-VELOCITY = slice(3, 6)
-POSITION = slice(6, 9)
-GYRO_BIAS = slice(9, 12)
-ACCEL_BIAS = slice(12, 15)
+ATT = slice(0, 3)
+VEL = slice(3, 6)
+POS = slice(6, 9)
+BG = slice(9, 12)
+BA = slice(12, 15)
+NAV = slice(0, 9)
+# Columns of the continuous white noise w = (n_g, n_a, n_bg, n_ba) in G and Qc.
+NOISE_GYRO = slice(0, 3)
+NOISE_ACCEL = slice(3, 6)
+NOISE_GYRO_BIAS = slice(6, 9)
+NOISE_ACCEL_BIAS = slice(9, 12)
+FORMULATIONS = ("invariant", "standard")
+
+
+def _skew(v) -> np.ndarray:
+    """[v x] (3x3) for a 3-sequence."""
+    x, y, z = (float(c) for c in v)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def continuous_model(n_states: int, formulation: str, c_bn, specific_force_nav_m_s2=(0, 0, 0),
+                     velocity_mps=(0, 0, 0), position_m=(0, 0, 0), gravity_m_s2: float = 0.0):
+    """The error dynamics x_dot = F x + G w of the module docstring, written block by block.
+
+    c_bn: body-to-NED rotation (3x3); f: estimated specific force in NED (m/s^2, standard
+    only); v, p: estimated velocity (m/s) and position (m) in NED (invariant only); g: gravity
+    magnitude (m/s^2, invariant only; g_n = (0, 0, g)). Returns F (n, n) and G (n, 6 or 12)
+    for w = (n_g, n_a[, n_bg, n_ba]).
+    """
+    if n_states not in (9, 15):
+        raise ValueError("n_states must be 9 or 15")
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+    c = np.asarray(c_bn, dtype=float).reshape(3, 3)
+    eye = np.eye(3)
+    f_mat = np.zeros((n_states, n_states))
+    g_mat = np.zeros((n_states, 6 if n_states == 9 else 12))
+    if formulation == "standard":
+        f_mat[VEL, ATT] = -_skew(specific_force_nav_m_s2)
+        f_mat[POS, VEL] = eye
+        g_mat[ATT, NOISE_GYRO] = -c
+        g_mat[VEL, NOISE_ACCEL] = -c
+        if n_states == 15:
+            f_mat[ATT, BG] = -c
+            f_mat[VEL, BA] = -c
+    else:
+        skew_v, skew_p = _skew(velocity_mps), _skew(position_m)
+        f_mat[VEL, ATT] = _skew((0.0, 0.0, gravity_m_s2))
+        f_mat[POS, VEL] = eye
+        g_mat[ATT, NOISE_GYRO] = c
+        g_mat[VEL, NOISE_GYRO] = skew_v @ c
+        g_mat[POS, NOISE_GYRO] = skew_p @ c
+        g_mat[VEL, NOISE_ACCEL] = c
+        if n_states == 15:
+            f_mat[ATT, BG] = -c
+            f_mat[VEL, BG] = -skew_v @ c
+            f_mat[POS, BG] = -skew_p @ c
+            f_mat[VEL, BA] = -c
+    if n_states == 15:
+        g_mat[BG, NOISE_GYRO_BIAS] = eye
+        g_mat[BA, NOISE_ACCEL_BIAS] = eye
+    return f_mat, g_mat
+
+
+def noise_densities(n_states: int, arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
+                    gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
+                    accel_bias_rw_m_s2_per_sqrt_s: float = 0.0) -> np.ndarray:
+    """Qc: the power spectral densities of w = (n_g, n_a[, n_bg, n_ba]) as a diagonal matrix."""
+    d = [arw_rad_per_sqrt_s**2] * 3 + [vrw_m_s_per_sqrt_s**2] * 3
+    if n_states == 15:
+        d += [gyro_bias_rw_rad_s_per_sqrt_s**2] * 3 + [accel_bias_rw_m_s2_per_sqrt_s**2] * 3
+    return np.diag(d)
+
+
+def discrete_model(f_mat: np.ndarray, g_mat: np.ndarray, qc: np.ndarray, dt_s: float):
+    """First-order discretisation (paper eqs. 1-5): Phi = I + F dt, Q = G Qc G^T dt."""
+    return np.eye(f_mat.shape[0]) + f_mat * dt_s, g_mat @ qc @ g_mat.T * dt_s
+
+
+def _readout_jacobian(velocity_mps, position_m, n_states: int) -> np.ndarray:
+    """J of the module docstring for arrays of v, p (..., 3): shape (..., n, n)."""
+    v = np.asarray(velocity_mps, dtype=float)
+    p = np.asarray(position_m, dtype=float)
+    j = np.broadcast_to(np.eye(n_states), v.shape[:-1] + (n_states, n_states)).copy()
+    for rows, x in ((VEL, v), (POS, p)):
+        blk = j[..., rows, ATT]
+        blk[..., 0, 1], blk[..., 0, 2] = x[..., 2], -x[..., 1]
+        blk[..., 1, 0], blk[..., 1, 2] = -x[..., 2], x[..., 0]
+        blk[..., 2, 0], blk[..., 2, 1] = x[..., 1], -x[..., 0]
+        j[..., rows, ATT] = blk  # -[x x]
+    return j
+
+
+def invariant_to_ned(p_inv: np.ndarray, velocity_mps, position_m) -> np.ndarray:
+    """The standard NED error covariance J P J^T of an invariant-error covariance (module
+    docstring). Works on stacks: P (..., n, n), v and p (..., 3) in NED (m/s, m)."""
+    p_inv = np.asarray(p_inv, dtype=float)
+    j = _readout_jacobian(velocity_mps, position_m, p_inv.shape[-1])
+    return j @ p_inv @ np.swapaxes(j, -1, -2)
+
+
+def ned_to_invariant(p_ned: np.ndarray, velocity_mps, position_m) -> np.ndarray:
+    """The inverse of `invariant_to_ned`: J^-1 P J^-T, J^-1 = [[I 0 0] [[v x] I 0] [[p x] 0 I]]."""
+    p_ned = np.asarray(p_ned, dtype=float)
+    j_inv = _readout_jacobian(-np.asarray(velocity_mps, float), -np.asarray(position_m, float),
+                              p_ned.shape[-1])
+    return j_inv @ p_ned @ np.swapaxes(j_inv, -1, -2)
 
 
 def _transition_indices_15() -> np.ndarray:
@@ -133,8 +253,8 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
     """
     ps = p + p.T
     ps *= 0.5
-    hp = ps[3:6]  # H P (3 x n, contiguous rows)
-    (a, b, c), (_, e, f), (_, _, i) = hp[:, 3:6].tolist()
+    hp = ps[VEL]  # H P (3 x n, contiguous rows)
+    (a, b, c), (_, e, f), (_, _, i) = hp[:, VEL].tolist()
     a += variance_m2_s2
     e += variance_m2_s2
     i += variance_m2_s2
@@ -184,5 +304,5 @@ def velocity_update(p: np.ndarray, innovation_mps, variance_m2_s2: float):
 def _velocity_update_general(p, innovation_mps, variance_m2_s2):
     """`velocity_update` by the general `joseph_update` (a degenerate S)."""
     h = np.zeros((3, p.shape[0]))
-    h[:, 3:6] = np.eye(3)
+    h[:, VEL] = np.eye(3)
     return joseph_update(p, h, np.eye(3) * variance_m2_s2, np.asarray(innovation_mps, float))

@@ -28,6 +28,7 @@ from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from zupt_ros.core.gait import GaitEstimator
+from zupt_ros.core.kalman import ATT, BA, BG, NAV, POS, VEL
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 
 REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
@@ -65,7 +66,7 @@ class NavState:
 
     @property
     def position_covariance(self) -> np.ndarray:
-        return self.covariance[6:9, 6:9]
+        return self.covariance[POS, POS]
 
 
 @dataclass
@@ -109,7 +110,9 @@ class Navigator:
             vrw_m_s_per_sqrt_s=c.imu.vrw_m_s_per_sqrt_s, zupt_sigma_mps=c.zupt.sigma_mps,
             gyro_bias_rw_rad_s_per_sqrt_s=c.imu.gyro_bias_rw_rad_s_per_sqrt_s,
             accel_bias_rw_m_s2_per_sqrt_s=c.imu.accel_bias_rw_m_s2_per_sqrt_s,
-            zaru_sigma_rad_s=math.radians(c.zupt.zaru_sigma_deg_s))
+            zaru_sigma_rad_s=math.radians(c.zupt.zaru_sigma_deg_s),
+            formulation=c.filter.formulation_used,
+            gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s)
         self.gait = GaitEstimator()
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
@@ -246,7 +249,7 @@ class Navigator:
         # what follows from the inputs alone (clock, stance) is filled in vectorised afterwards.
         n_states = self.cfg.filter.states
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
-        out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
+        out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks (standard, NED)
         t_last_before, stance_before = self._t_last, self._stance
         pos_rows, vel_rows, q_rows, aligned_rows, gait_rows = [], [], [], [], []
         cov_refs = []  # ekf.cov is a fresh array after every step, never changed in place
@@ -300,14 +303,14 @@ class Navigator:
         t_eval = np.where(last_ok >= 0, t[np.maximum(last_ok, 0)],
                           np.nan if t_last_before is None else t_last_before)
         out_stance = np.where(last_ok >= 0, decisions[np.maximum(last_ok, 0)], stance_before)
-        out_pcov = out_cov9[:, 6:9, 6:9]
+        out_pcov = out_cov9[:, POS, POS]
         # A rejected row repeats the last state: its sigmas are those at the last accepted time.
         sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
                                             snapshots)
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
-            position_covariance=out_pcov, velocity_covariance=out_cov9[:, 3:6, 3:6],
-            attitude_covariance=out_cov9[:, 0:3, 0:3], stance=out_stance, aligned=out_aligned,
+            position_covariance=out_pcov, velocity_covariance=out_cov9[:, VEL, VEL],
+            attitude_covariance=out_cov9[:, ATT, ATT], stance=out_stance, aligned=out_aligned,
             accepted=ok,
             sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
             sigma_perp_analytic=sig[3], walking_direction_ne=direction,
@@ -321,7 +324,7 @@ class Navigator:
         """Copy the collected covariance arrays into the output rows; empties ``cov_refs``."""
         if cov_refs:
             block = np.array(cov_refs)
-            out_cov9[done:done + len(cov_refs)] = block[:, :9, :9]
+            out_cov9[done:done + len(cov_refs)] = block[:, NAV, NAV]
             if out_cov is not None:
                 out_cov[done:done + len(cov_refs)] = block
             done += len(cov_refs)
@@ -456,18 +459,19 @@ class Navigator:
                          math.radians(cfg.alignment.tilt_sigma_floor_deg))
         ns = cfg.filter.states
         cov0 = np.zeros((ns, ns)) if first else self.ekf.cov.copy()
-        cov0[0:2, :] = 0.0
-        cov0[:, 0:2] = 0.0
-        cov0[3:6, :] = 0.0
-        cov0[:, 3:6] = 0.0
+        tilt = slice(ATT.start, ATT.start + 2)  # roll and pitch errors
+        cov0[tilt, :] = 0.0
+        cov0[:, tilt] = 0.0
+        cov0[VEL, :] = 0.0
+        cov0[:, VEL] = 0.0
         cov0[0, 0] = cov0[1, 1] = tilt_sigma**2
         if first:
             cov0[2, 2] = math.radians(cfg.alignment.initial_heading_sigma_deg) ** 2
         cov0[3, 3] = cov0[4, 4] = cov0[5, 5] = cfg.zupt.sigma_mps**2
         bias = None
         if ns == 15 and first:
-            cov0[9:12, 9:12] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2
-            cov0[12:15, 12:15] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
+            cov0[BG, BG] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2
+            cov0[BA, BA] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
         if cfg.alignment.estimate_gyro_bias and first:
             bias = np.array(self._align_sum_w) / n
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
