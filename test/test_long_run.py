@@ -1,14 +1,45 @@
-"""A one-hour, 800 Hz run (2.9 M samples): covariance stays symmetric PSD, finite, memory bounded.
+"""Long runs with the default filter.
 
-The recording is fed to one Navigator in one-minute chunks, as the bag tool does with long bags.
+- A one-hour, 800 Hz run (2.9 M samples) fed in one-minute chunks, as the bag tool does with long
+  bags: the covariance stays symmetric PSD and finite, memory stays bounded.
+- 30-minute loops at 100 Hz, 20 seeds, IMU noise equal to the configuration's datasheet values:
+  the final horizontal error lies inside the 3-sigma ellipse in >= 90 % of the seeds, and the
+  heading sigma never decreases from one stance to the next (heading is unobservable with
+  ZUPTs; the standard EKF fails both). The 2-hour figure: bench/consistency_long_walks.py.
 """
 
+import math
 import resource
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from zupt_ros import NavConfig, Navigator
 from zupt_ros.core.sim import ImuNoise, simulate_walk
+
+
+def _loop_30_min(seed: int):
+    """(Mahalanobis distance of the final horizontal error, largest relative drop of the heading
+    sigma between consecutive stance ends) for one seeded loop."""
+    cfg = NavConfig()
+    walk = simulate_walk(30 * 60.0, rate_hz=100.0, path="loop", seed=seed,
+                         noise=ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s))
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    e = res.position[-1, :2] - walk.position_m[-1, :2]
+    d = math.sqrt(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+    sig = np.sqrt(res.attitude_covariance[:, 2, 2])
+    ends = np.flatnonzero(res.stance[:-1] & ~res.stance[1:] & res.aligned[:-1])
+    drop = float(np.max((sig[ends[:-1]] - sig[ends[1:]]) / sig[ends[1:]]))
+    return d, drop, len(ends)
+
+
+def test_30_minute_loops_stay_inside_3_sigma_and_heading_sigma_never_shrinks():
+    with ProcessPoolExecutor(2) as pool:
+        out = list(pool.map(_loop_30_min, range(20)))
+    d = np.array([o[0] for o in out])
+    assert np.mean(d <= 3.0) >= 0.9, d
+    assert all(o[2] > 1000 for o in out)  # stance ends of a 30-min walk
+    assert max(o[1] for o in out) <= 1e-12, [o[1] for o in out]
 
 
 def test_one_hour_at_800_hz_keeps_a_proper_covariance_in_bounded_memory():

@@ -20,8 +20,10 @@ from scipy import stats
 from zupt_ros import NavConfig, Navigator
 from zupt_ros.core.sim import ImuNoise, simulate_walk
 
-# The paper's setting: 9 error states, ZUPT noise w = 0.01 m/s; a noisy MEMS-like IMU.
-PAPER = NavConfig().replace(**{"filter.states": 9, "zupt.sigma_mps": 0.01})
+# The paper's setting: 9 error states, independent ZUPTs of noise w = 0.01 m/s, no heading
+# kicks; a noisy MEMS-like IMU.
+PAPER = NavConfig().replace(**{"filter.states": 9, "zupt.sigma_mps": 0.01,
+                               "zupt.correlation_s": 0.0, "filter.gyro_scale_sigma": 0.0})
 NOISY = PAPER.replace(**{"imu.gyro_arw_deg_rt_h": 2.0, "imu.accel_vrw_mg_rt_hz": 0.5})
 
 
@@ -149,6 +151,35 @@ def test_horizontal_nees_is_chi_square_consistent_over_50_walks():
             0.0, NOISY.zupt.sigma_mps, (len(walk.t_s), 3))
         res = Navigator(NOISY).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
                                    stance=walk.stance, stance_velocity_mps=zupt_noise)
+        e = res.position[-1, :2] - walk.position_m[-1, :2]
+        nees.append(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * runs) / runs
+    assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
+
+
+def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
+    """The default filter (invariant, 15 states) on walks drawn from its own model: biases from
+    the configured prior, bias random walks, ARW / VRW, and a stance velocity of sigma w held
+    for the correlation time (the filter's correlated-ZUPT model). The simulator has no gyro
+    scale-factor error, so that model term is off. Horizontal position NEES after 30 s."""
+    cfg = NavConfig().replace(**{"filter.gyro_scale_sigma": 0.0})
+    imu, runs, rate = cfg.imu, 50, 100.0
+    hold = max(1, int(round(cfg.zupt.correlation_s * rate)))
+    nees = []
+    for seed in range(runs):
+        rng = np.random.default_rng(2000 + seed)
+        noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
+                         gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
+                         accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
+                         gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
+                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s)
+        walk = simulate_walk(30, rate_hz=rate, noise=noise, seed=seed,
+                             mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
+        n = len(walk.t_s)
+        blocks = rng.normal(0.0, cfg.zupt.sigma_mps, (n // hold + 1, 3))
+        zupt_noise = np.repeat(blocks, hold, axis=0)[:n]
+        res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                                 stance=walk.stance, stance_velocity_mps=zupt_noise)
         e = res.position[-1, :2] - walk.position_m[-1, :2]
         nees.append(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * runs) / runs

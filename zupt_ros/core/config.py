@@ -119,6 +119,10 @@ class DetectorConfig:
 class ZuptConfig:
     sigma_mps: float = _p(0.05, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
                           1e-5, 10.0)
+    correlation_s: float = _p(
+        0.0, "correlation time of the foot's residual stance velocity: each ZUPT's variance is "
+        "sigma_mps^2 * max(1, this / dt), so a stance's information does not grow with the "
+        "sample rate; 0 = independent ZUPTs (the paper)", "s", 0.0, 1.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
     zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)",
@@ -139,6 +143,10 @@ class FilterConfig:
     clip_excess_rate_deg_s: float = _p(
         500.0, "how far above a clipped gyro reading the true rate may be (the clipped "
         "sample's rotation noise: excess uniform in [0, this])", "deg/s", 0.0, 1.0e5)
+
+    gyro_scale_sigma: float = _p(
+        0.0, "gyro scale-factor and misalignment error: each step's heading change dpsi adds "
+        "heading noise of sigma this * |dpsi| at the next stance", "", 0.0, 1.0)
 
     @property
     def formulation_used(self) -> str:

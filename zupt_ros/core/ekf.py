@@ -123,9 +123,13 @@ class ZuptEkf:
     def __init__(self, *, n_states: int, arw_rad_per_sqrt_s: float, vrw_m_s_per_sqrt_s: float,
                  zupt_sigma_mps: float, gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
                  accel_bias_rw_m_s2_per_sqrt_s: float = 0.0, zaru_sigma_rad_s: float = 0.0,
-                 formulation: str = "standard", gyro_clip_excess_rad_s: float = 0.0):
+                 formulation: str = "standard", gyro_clip_excess_rad_s: float = 0.0,
+                 zupt_correlation_s: float = 0.0, gyro_scale_sigma: float = 0.0):
         """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
-        W: how far above a clipped reading the true rate may be (see `propagate`)."""
+        W: how far above a clipped reading the true rate may be (see `propagate`).
+        ``zupt_correlation_s``: correlation time of the foot's stance velocity (see
+        `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's scale-factor and
+        misalignment error (fraction), applied once per step to the step's heading change."""
         if n_states not in (9, 15):
             raise ValueError("n_states must be 9 or 15")
         if formulation not in kalman.FORMULATIONS:
@@ -135,6 +139,13 @@ class ZuptEkf:
         self.formulation = formulation
         self._invariant = formulation == "invariant"
         self.zupt_var = zupt_sigma_mps**2
+        self.zupt_correlation_s = zupt_correlation_s
+        self._zupt_var_dt = (None, self.zupt_var)  # (dt, variance) of the last ZUPT step
+        self.gyro_scale_var = gyro_scale_sigma**2
+        self._zupts_in_stance = 0  # ZUPTs since the stance began (0: the last step had none)
+        self._zupted = False
+        self._last_dt_s = 0.0
+        self._yaw_at_last_stance = None
         self.zaru_var = zaru_sigma_rad_s**2
         self._clip_excess_sq = gyro_clip_excess_rad_s**2
         self._clip_run = [0, 0, 0]  # consecutive clipped samples per gyro axis
@@ -195,6 +206,8 @@ class ZuptEkf:
             self.bg = tuple(float(c) for c in gyro_bias_rad_s)
         self.cov = np.array(cov0, dtype=float)
         self._clip_run = [0, 0, 0]
+        self._zupts_in_stance, self._zupted = 0, False
+        self._yaw_at_last_stance = self.yaw_rad
         self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
         self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
         self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
@@ -234,6 +247,10 @@ class ZuptEkf:
         self.pos = (p[0] + (v[0] + vx) * h, p[1] + (v[1] + vy) * h, p[2] + (v[2] + vz) * h)
         self.vel = (vx, vy, vz)
         self.last_specific_force_nav_m_s2 = (fmx, fmy, fmz)
+        self._last_dt_s = dt_s
+        if not self._zupted:
+            self._zupts_in_stance = 0  # a step without a ZUPT ends the stance
+        self._zupted = False
         phi = self._phi
         if dt_s != self._q_dt:
             self._q_dt, self._q_step = dt_s, self._q_per_s * dt_s
@@ -281,10 +298,33 @@ class ZuptEkf:
     def zero_velocity_update(self, stance_velocity_mps=None) -> float:
         """ZUPT: the foot's velocity is measured as zero (or a given stance velocity z), noise w.
 
-        Innovation y = z - v_est, R = w^2 I (Joseph form). Standard: H = [0 I 0 ...].
+        Innovation y = z - v_est, R = r_k I (Joseph form). Standard: H = [0 I 0 ...].
         Invariant, on xi: y = dx_v - [z x] dx_R to first order, so H = [-[z x] I 0 ...], which
         is [0 I 0 ...] for a ZUPT (z = 0) whatever the estimate. Returns the NIS.
+
+        Correlated ZUPTs: a foot on the ground is never perfectly still; its residual velocity
+        (sigma w) is correlated over a time tau, so the samples within tau carry about one
+        measurement's information. Each ZUPT therefore has the variance
+        r = w^2 max(1, tau / dt): the information per second of stance, 1 / (w^2 tau), does not
+        grow with the sample rate (r = w^2 for tau = 0, the paper's independent ZUPTs).
+
+        Heading kicks: at the first ZUPT of a stance, heading noise of variance
+        (s * dpsi)^2 is added, dpsi the heading change since the previous stance began and s
+        the gyro scale-factor / misalignment error: a turn of dpsi is measured as (1 + s) dpsi.
         """
+        k = self._zupts_in_stance = self._zupts_in_stance + 1
+        self._zupted = True
+        dt_s = self._last_dt_s
+        if self._zupt_var_dt[0] != dt_s:
+            self._zupt_var_dt = (dt_s, self.zupt_var * max(1.0, self.zupt_correlation_s / dt_s)
+                                 if dt_s > 0.0 else self.zupt_var)
+        var = self._zupt_var_dt[1]
+        if k == 1 and self.gyro_scale_var > 0.0:
+            yaw = self.yaw_rad
+            if self._yaw_at_last_stance is not None:
+                turn = math.remainder(yaw - self._yaw_at_last_stance, 2.0 * math.pi)
+                self.add_heading_noise(self.gyro_scale_var * turn * turn)
+            self._yaw_at_last_stance = yaw
         v = self.vel
         if stance_velocity_mps is None or not any(stance_velocity_mps):
             innovation = (-v[0], -v[1], -v[2])
@@ -297,10 +337,9 @@ class ZuptEkf:
             h = np.zeros((3, self.n))
             h[:, kalman.VEL] = np.eye(3)
             h[:, kalman.ATT] = -kalman._skew(z)
-            dx, cov, nis = kalman.joseph_update(cov, h, np.eye(3) * self.zupt_var,
-                                                np.array(innovation))
+            dx, cov, nis = kalman.joseph_update(cov, h, np.eye(3) * var, np.array(innovation))
         else:
-            dx, cov, nis = kalman.velocity_update(cov, innovation, self.zupt_var)
+            dx, cov, nis = kalman.velocity_update(cov, innovation, var)
         self._apply(dx.tolist())
         self.cov = self._to_ned(cov) if self._invariant else cov
         return nis

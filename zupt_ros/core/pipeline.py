@@ -112,7 +112,9 @@ class Navigator:
             accel_bias_rw_m_s2_per_sqrt_s=c.imu.accel_bias_rw_m_s2_per_sqrt_s,
             zaru_sigma_rad_s=math.radians(c.zupt.zaru_sigma_deg_s),
             formulation=c.filter.formulation_used,
-            gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s)
+            gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s,
+            zupt_correlation_s=c.zupt.correlation_s,
+            gyro_scale_sigma=c.filter.gyro_scale_sigma)
         self.gait = GaitEstimator()
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
@@ -472,6 +474,15 @@ class Navigator:
         if ns == 15 and first:
             cov0[BG, BG] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2
             cov0[BA, BA] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
+            # Levelling on the raw specific force tilts the estimate by the accelerometer
+            # bias: phi_xy = L b_a with L = [[0, 1/g, 0], [-1/g, 0, 0]] C_bn (first order), so
+            # the tilt errors carry the bias's variance and are fully correlated with it.
+            lev = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]) / gravity @ (
+                quaternion_to_dcm_tuple(q_bn))
+            cov_ba = cov0[BA, BA]
+            cov0[tilt, tilt] += lev @ cov_ba @ lev.T
+            cov0[tilt, BA] = lev @ cov_ba
+            cov0[BA, tilt] = cov0[tilt, BA].T
         if cfg.alignment.estimate_gyro_bias and first:
             bias = np.array(self._align_sum_w) / n
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,

@@ -26,16 +26,16 @@ import math
 
 import numpy as np
 
+# the error-state layout of the navigator's covariance (pipeline.NavState)
+from zupt_ros.core.kalman import ATT as _ATT
+from zupt_ros.core.kalman import POS as _POS
+from zupt_ros.core.kalman import VEL as _VEL
 from zupt_ros.core.so3 import dcm_to_quaternion, quaternion_to_dcm
 
 #: NED -> ENU (and ENU -> NED) rotation; symmetric, orthogonal, det +1.
 R_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 R_ENU_TO_NED = R_NED_TO_ENU.T
 
-# Error-state layout of the navigator's covariance (zupt_ros.core.kalman / pipeline.NavState).
-_ATT = slice(0, 3)
-_VEL = slice(3, 6)
-_POS = slice(6, 9)
 # R as a permutation with signs: component i of an ENU vector is _SIGN[i] * v_ned[_PERM[i]]
 # (exact, and much faster than matrix products on stacks).
 _PERM = np.array([1, 0, 2])

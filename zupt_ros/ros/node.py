@@ -732,7 +732,7 @@ class ZuptNode(Node):
         if aligned:
             par, perp = st.sigma_par_m, st.sigma_perp_m
             a_par, a_perp = st.sigma_par_analytic_m, st.sigma_perp_analytic_m
-            eig = np.linalg.eigvalsh(st.covariance[6:8, 6:8])
+            eig = np.linalg.eigvalsh(st.position_covariance[:2, :2])  # horizontal
             if np.all(np.isfinite(eig)):
                 cep = cep50_m(*np.sqrt(np.maximum(eig, 0.0)))
             if math.isfinite(a_par) and math.isfinite(a_perp):

@@ -1,0 +1,272 @@
+"""ekf: the two error formulations, their models, and what makes the invariant one consistent.
+
+Specification:
+- the fast unrolled transition (`kalman.transition_matrix`, used by `ZuptEkf.propagate`) equals
+  the reference `kalman.continuous_model` discretised by `kalman.discrete_model`;
+- Phi is the Jacobian of the mechanisation: a finite-difference Jacobian of one propagation step
+  of perturbed states agrees with it to first order (the residual shrinks as dt^2), for the
+  standard errors and for the invariant errors on SE_2(3);
+- the invariant filter keeps its covariance in NED coordinates: J Phi_xi J^-1 is the standard
+  Phi (but for an O(dt^2) position-from-attitude entry) and J Q_xi J^T the standard Q;
+- a ZUPT of the invariant filter cannot touch the direction of a rotation about gravity, for any
+  estimate; the standard EKF's ZUPT does, and its heading sigma shrinks on a walk while the
+  invariant filter's never decreases from one stance to the next;
+- clipped gyro samples add rotation noise about the clipped body axis, growing with the length
+  of the clipped run as (2k - 1) dt^2 W^2 / 3.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from zupt_ros.core import kalman
+from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple
+from zupt_ros.core.kalman import ATT, BA, BG, POS, VEL
+from zupt_ros.core.sim import ImuNoise, simulate_walk
+from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm, exp_so3, skew
+
+G = 9.80665
+
+
+def _ekf(n, formulation, **kw):
+    args = dict(n_states=n, arw_rad_per_sqrt_s=3e-4, vrw_m_s_per_sqrt_s=2e-3,
+                zupt_sigma_mps=0.01, gyro_bias_rw_rad_s_per_sqrt_s=1e-5,
+                accel_bias_rw_m_s2_per_sqrt_s=1e-4, formulation=formulation)
+    args.update(kw)
+    return ZuptEkf(**args)
+
+
+def _moving_state(rng):
+    """A swing-like state: tilted, moving, away from the origin, with biases."""
+    c = euler_to_dcm(0.3, -0.4, 1.1)
+    return dict(q=dcm_to_quaternion(c), v=rng.normal(0, 1.0, 3), p=rng.normal(0, 20.0, 3),
+                bg=rng.normal(0, 1e-3, 3), ba=rng.normal(0, 0.05, 3))
+
+
+def _set(ekf, st, gyro, accel):
+    ekf.initialize(st["q"], G, gyro, accel, np.eye(ekf.n) * 1e-6, position_m=st["p"],
+                   velocity_mps=st["v"], gyro_bias_rad_s=st["bg"])
+    ekf.ba = tuple(float(x) for x in st["ba"])
+    ekf.initialize(st["q"], G, gyro, accel, np.eye(ekf.n) * 1e-6, position_m=st["p"],
+                   velocity_mps=st["v"])  # again, so the stored previous sample uses ba
+
+
+@pytest.mark.parametrize("n", [9, 15])
+def test_fast_transition_equals_the_reference_blocks(n):
+    rng = np.random.default_rng(n)
+    for _ in range(5):
+        f = rng.normal(0, 5, 3)
+        c = exp_so3(rng.normal(0, 1, 3))
+        phi_ref, q_ref = kalman.discrete_model(
+            *kalman.continuous_model(n, "standard", c, f),
+            kalman.noise_densities(n, 3e-4, 2e-3, 1e-5, 1e-4), 0.01)
+        assert np.allclose(kalman.transition_matrix(f, c, 0.01, n), phi_ref, rtol=0,
+                           atol=1e-15)
+        assert np.allclose(kalman.process_noise(0.01, 3e-4, 2e-3, n, 1e-5, 1e-4), q_ref,
+                           rtol=0, atol=1e-12 * q_ref.max())  # C C^T = I up to rounding
+        # and the filter's own step writes that Phi
+        ekf = _ekf(n, "standard")
+        ekf.initialize(dcm_to_quaternion(c), G, [0, 0, 0], [0, 0, -G], np.zeros((n, n)))
+        ekf.propagate(0.01, [0.0, 0.0, 0.0], (c.T @ f).tolist())
+        phi_f, _ = kalman.discrete_model(*kalman.continuous_model(
+            n, "standard", ekf.c_bn, ekf.last_specific_force_nav_m_s2),
+            kalman.noise_densities(n, 0, 0), 0.01)
+        assert np.allclose(ekf._phi, phi_f, rtol=0, atol=1e-15)
+
+
+def _standard_error(truth: ZuptEkf, est: ZuptEkf) -> np.ndarray:
+    """Truth minus estimate, attitude by C_true = (I + [phi x]) C_est (to first order)."""
+    d = truth.c_bn @ est.c_bn.T
+    phi = 0.5 * np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+    e = [phi, truth.v - est.v, truth.p - est.p]
+    if est.n == 15:
+        e += [np.array(truth.bg) - est.bg, np.array(truth.ba) - est.ba]
+    return np.concatenate(e)
+
+
+def _invariant_error(truth: ZuptEkf, est: ZuptEkf) -> np.ndarray:
+    """dx = -xi with exp(dx) = X_true X_est^-1 (first order), and b_true - b_est."""
+    d = truth.c_bn @ est.c_bn.T
+    r = 0.5 * np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+    e = [r, truth.v - d @ est.v, truth.p - d @ est.p]
+    if est.n == 15:
+        e += [np.array(truth.bg) - est.bg, np.array(truth.ba) - est.ba]
+    return np.concatenate(e)
+
+
+def _perturbed(st, formulation, dx):
+    """The state exp(dx) X (invariant) or X + dx (standard), with biases b + db."""
+    out = dict(st)
+    c = quaternion_to_dcm_tuple(st["q"])
+    rot = exp_so3(dx[ATT])
+    out["q"] = dcm_to_quaternion(rot @ c)
+    if formulation == "invariant":
+        out["v"] = rot @ st["v"] + dx[VEL]
+        out["p"] = rot @ st["p"] + dx[POS]
+    else:
+        out["v"] = st["v"] + dx[VEL]
+        out["p"] = st["p"] + dx[POS]
+    if len(dx) == 15:
+        out["bg"], out["ba"] = st["bg"] + dx[BG], st["ba"] + dx[BA]
+    return out
+
+
+def _fd_residual(formulation, dt, seed=3):
+    rng = np.random.default_rng(seed)
+    st = _moving_state(rng)
+    gyro0, accel0 = rng.normal(0, 2, 3), np.array([1.0, -2.0, -G]) + rng.normal(0, 1, 3)
+    gyro1, accel1 = gyro0 + rng.normal(0, 0.2, 3), accel0 + rng.normal(0, 0.5, 3)
+    n, eps = 15, 1e-6
+    errors = _invariant_error if formulation == "invariant" else _standard_error
+    est = _ekf(n, formulation)
+    _set(est, st, gyro0, accel0)
+    est.propagate(dt, gyro1.tolist(), accel1.tolist())
+    jac = np.empty((n, n))
+    for i in range(n):
+        dx = np.zeros(n)
+        dx[i] = eps
+        tru = _ekf(n, formulation)
+        _set(tru, _perturbed(st, formulation, dx), gyro0, accel0)
+        tru.propagate(dt, gyro1.tolist(), accel1.tolist())
+        jac[:, i] = errors(tru, est) / eps
+    if formulation == "invariant":
+        phi, _ = kalman.discrete_model(*kalman.continuous_model(
+            n, "invariant", est.c_bn, velocity_mps=est.v, position_m=est.p, gravity_m_s2=G),
+            kalman.noise_densities(n, 0, 0), dt)
+    else:
+        phi, _ = kalman.discrete_model(*kalman.continuous_model(
+            n, "standard", est.c_bn, est.last_specific_force_nav_m_s2),
+            kalman.noise_densities(n, 0, 0), dt)
+    return float(np.abs(jac - phi).max())
+
+
+@pytest.mark.parametrize("formulation", ["standard", "invariant"])
+def test_phi_is_the_first_order_jacobian_of_the_mechanisation(formulation):
+    r1 = _fd_residual(formulation, 0.01)
+    r2 = _fd_residual(formulation, 0.005)
+    # first order in dt: the neglected terms, e.g. -[f x] dt^2 / 2 from attitude to position,
+    # are of order 10 m/s^2 * dt^2; halving dt quarters them
+    assert r1 < 20.0 * 0.01**2, r1
+    assert 3.0 < r1 / r2 < 5.0, (r1, r2)
+
+
+def test_invariant_model_in_ned_coordinates_is_the_standard_model():
+    rng = np.random.default_rng(7)
+    st = _moving_state(rng)
+    ekf = _ekf(15, "invariant")
+    _set(ekf, st, [0.1, 0.2, -0.3], [0.5, 1.0, -G])
+    v0, p0 = ekf.v, ekf.p
+    dt = 0.01
+    ekf.propagate(dt, [0.2, 0.1, -0.2], [0.8, 1.5, -G + 0.5])
+    qc = kalman.noise_densities(15, 3e-4, 2e-3, 1e-5, 1e-4)
+    phi_xi, q_xi = kalman.discrete_model(*kalman.continuous_model(
+        15, "invariant", ekf.c_bn, velocity_mps=ekf.v, position_m=ekf.p, gravity_m_s2=G), qc, dt)
+    phi_std, q_std = kalman.discrete_model(*kalman.continuous_model(
+        15, "standard", ekf.c_bn, ekf.last_specific_force_nav_m_s2), qc, dt)
+    j1 = kalman._readout_jacobian(ekf.v, ekf.p, 15)
+    j0_inv = np.linalg.inv(kalman._readout_jacobian(v0, p0, 15))
+    mapped = j1 @ phi_xi @ j0_inv
+    diff = mapped - phi_std
+    # the only difference: position from attitude, -[(v1 - v0) x] dt / 2 = O(dt^2)
+    assert np.allclose(diff[POS, ATT], -skew(ekf.v - v0) * dt / 2, atol=1e-12)
+    diff[POS, ATT] = 0.0
+    assert np.abs(diff).max() < 1e-12
+    assert np.allclose(j1 @ q_xi @ j1.T, q_std, rtol=1e-9, atol=1e-20)
+    # the readout and its inverse
+    p_ned = np.cov(rng.normal(size=(15, 40)))
+    assert np.allclose(kalman.invariant_to_ned(kalman.ned_to_invariant(p_ned, ekf.v, ekf.p),
+                                               ekf.v, ekf.p), p_ned, atol=1e-12)
+
+
+def _yaw_direction_ned(v, p, n=15):
+    """A rotation about gravity in NED error coordinates: J (e_z, 0, 0, ...)."""
+    return kalman._readout_jacobian(v, p, n)[:, 2]
+
+
+@pytest.mark.parametrize("formulation", ["invariant", "standard"])
+def test_a_zupt_observes_no_rotation_about_gravity_only_in_the_invariant_filter(formulation):
+    """Information form: the update adds H^T R^-1 H in the coordinates of the filter's own
+    linearisation. The yaw direction N (NED coordinates, at the estimate) is unobservable iff
+    the information added along N is zero: N^T (P+^-1 - P-^-1) N = 0."""
+    rng = np.random.default_rng(11)
+    st = _moving_state(rng)
+    st["v"] = np.array([0.05, -0.03, 0.02])  # a stance's small residual velocity
+    ekf = _ekf(15, formulation)
+    _set(ekf, st, [0, 0, 0], [0, 0, -G])
+    a = rng.normal(size=(15, 15))
+    ekf.cov = a @ a.T * 1e-3 + np.eye(15) * 1e-4
+    n_before = _yaw_direction_ned(ekf.v, ekf.p)
+    info_before = np.linalg.inv(ekf.cov)
+    ekf.zero_velocity_update()
+    n_after = _yaw_direction_ned(ekf.v, ekf.p)
+    gained = n_after @ np.linalg.inv(ekf.cov) @ n_after - n_before @ info_before @ n_before
+    scale = n_before @ info_before @ n_before
+    if formulation == "invariant":
+        assert abs(gained) < 1e-6 * scale
+    else:
+        assert gained > 1e-3 * scale
+
+
+def _walk_heading_sigma(formulation, minutes=5.0, seed=2):
+    cfg_arw, cfg_vrw = 1e-3, 3e-3
+    walk = simulate_walk(minutes * 60, rate_hz=100.0, path="loop", seed=seed,
+                         noise=ImuNoise(cfg_arw, cfg_vrw))
+    ekf = _ekf(15, formulation, arw_rad_per_sqrt_s=cfg_arw, vrw_m_s_per_sqrt_s=cfg_vrw,
+               zupt_sigma_mps=0.02)
+    k0 = 50
+    p0 = np.diag([1e-6, 1e-6, 0.0] + [4e-4] * 3 + [0.0] * 3 + [math.radians(0.03) ** 2] * 3
+                 + [1e-4] * 3)
+    ekf.initialize(walk.attitude_q_wxyz[k0], walk.gravity_m_s2, walk.gyro_rad_s[k0],
+                   walk.accel_m_s2[k0], p0)
+    sig, stance_end = [], []
+    for k in range(k0 + 1, len(walk.t_s)):
+        ekf.propagate(walk.t_s[k] - walk.t_s[k - 1], walk.gyro_rad_s[k].tolist(),
+                      walk.accel_m_s2[k].tolist())
+        if walk.stance[k]:
+            ekf.zero_velocity_update()
+        if walk.stance[k - 1] and not walk.stance[k]:
+            stance_end.append(math.sqrt(ekf.cov[2, 2]))
+        sig.append(math.sqrt(ekf.cov[2, 2]))
+    return np.array(stance_end)
+
+
+def test_heading_sigma_never_decreases_from_stance_to_stance_in_the_invariant_filter():
+    inv = _walk_heading_sigma("invariant")
+    std = _walk_heading_sigma("standard")
+    assert len(inv) > 200
+    assert np.all(np.diff(inv) >= -1e-12 * inv[1:])
+    assert inv[-1] > 2.0 * inv[len(inv) // 10]  # and it grows (gyro noise, vertical bias)
+    # the standard EKF gains heading information it does not have
+    assert np.diff(std).min() < -1e-3 * std.max()
+    assert std[-1] < 0.7 * inv[-1]
+
+
+@pytest.mark.parametrize("formulation", ["invariant", "standard"])
+def test_clipped_gyro_samples_add_rotation_noise_about_the_clipped_axis(formulation):
+    w = math.radians(500.0)
+    ekf = _ekf(15, formulation, gyro_clip_excess_rad_s=w)
+    ref = _ekf(15, formulation, gyro_clip_excess_rad_s=w)
+    c = euler_to_dcm(0.2, 0.1, 0.7)
+    for e in (ekf, ref):
+        e.initialize(dcm_to_quaternion(c), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    dt = 0.01
+    for k in range(1, 4):
+        ekf.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G], clipped_gyro_axes=(False, True, False))
+        ref.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+        added = ekf.cov - ref.cov  # at rest, the attitude block just accumulates the noise
+        axis = ekf.c_bn[:, 1]  # the body y axis in NED
+        expected = (k * dt) ** 2 * w**2 / 3.0  # the angle error's mean square after k samples
+        assert axis @ added[ATT, ATT] @ axis == pytest.approx(expected, rel=0.02)
+        assert np.allclose(added[ATT, ATT], np.outer(axis, axis) * expected,
+                           atol=0.02 * expected)
+    # a sample without clipping ends the run: the next clipped sample starts at k = 1 again
+    ekf.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G], clipped_gyro_axes=(False, False, False))
+    before = ekf.cov.copy()
+    ekf.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G], clipped_gyro_axes=(True, False, False))
+    ref2 = _ekf(15, formulation)
+    ref2.initialize(ekf.q, G, [0, 0, 0], [0, 0, -G], before)
+    ref2.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+    axis = ekf.c_bn[:, 0]
+    assert axis @ (ekf.cov - ref2.cov)[ATT, ATT] @ axis == pytest.approx(dt**2 * w**2 / 3,
+                                                                          rel=0.02)
