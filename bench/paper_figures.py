@@ -106,7 +106,9 @@ def nav_config(arw_deg_rt_h: float) -> NavConfig:
     return NavConfig.from_flat({
         "imu.gyro_arw_deg_rt_h": arw_deg_rt_h, "imu.accel_vrw_mg_rt_hz": VRW_MG_RT_HZ,
         "zupt.sigma_mps": ZUPT_SIGMA_MPS, "filter.states": 9,
-        "alignment.initial_heading_sigma_deg": 0.0})
+        "alignment.initial_heading_sigma_deg": 0.0,
+        # the paper's model: independent ZUPTs, no heading kicks
+        "zupt.correlation_s": 0.0, "filter.gyro_scale_sigma": 0.0})
 
 
 def run_one(task):

@@ -44,7 +44,7 @@ zupt_node:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
       sigma_mps: 0.05
       # correlation time of the foot's residual stance velocity: each ZUPT's variance is sigma_mps^2 * max(1, this / dt), so a stance's information does not grow with the sample rate; 0 = independent ZUPTs (the paper) [s]
-      correlation_s: 0.0
+      correlation_s: 0.02
       # also apply a zero-angular-rate update during stance (needs filter.states = 15)
       zaru: false
       # ZARU angular rate noise (foot micro-motion included) [deg/s]
@@ -59,7 +59,7 @@ zupt_node:
       # how far above a clipped gyro reading the true rate may be (the clipped sample's rotation noise: excess uniform in [0, this]) [deg/s]
       clip_excess_rate_deg_s: 500.0
       # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance
-      gyro_scale_sigma: 0.0
+      gyro_scale_sigma: 0.01
     alignment:
       # initial heading of the sensor x axis from north (NED yaw) [deg]
       initial_yaw_deg: 0.0

@@ -345,3 +345,11 @@ def test_realignment_after_a_gap_keeps_the_heading_for_any_mounting(pitch_deg):
     assert nav.gaps == 1
     # the gap costs no more than a few centimetres against the same walk without it
     assert np.linalg.norm(res.position[-1, :2] - no_gap.position[-1, :2]) < 0.05
+
+
+def test_the_default_filter_is_invariant_and_nine_states_are_the_papers_standard_ekf():
+    assert Navigator(NavConfig()).ekf.formulation == "invariant"
+    assert Navigator(NavConfig().replace(**{"filter.formulation": "standard"})).ekf.formulation \
+        == "standard"
+    assert Navigator(PAPER).ekf.formulation == "standard"
+    assert Navigator(NavConfig().replace(**{"filter.states": 9})).ekf.n == 9

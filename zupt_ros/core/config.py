@@ -120,7 +120,7 @@ class ZuptConfig:
     sigma_mps: float = _p(0.05, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
                           1e-5, 10.0)
     correlation_s: float = _p(
-        0.0, "correlation time of the foot's residual stance velocity: each ZUPT's variance is "
+        0.02, "correlation time of the foot's residual stance velocity: each ZUPT's variance is "
         "sigma_mps^2 * max(1, this / dt), so a stance's information does not grow with the "
         "sample rate; 0 = independent ZUPTs (the paper)", "s", 0.0, 1.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
@@ -145,7 +145,7 @@ class FilterConfig:
         "sample's rotation noise: excess uniform in [0, this])", "deg/s", 0.0, 1.0e5)
 
     gyro_scale_sigma: float = _p(
-        0.0, "gyro scale-factor and misalignment error: each step's heading change dpsi adds "
+        0.01, "gyro scale-factor and misalignment error: each step's heading change dpsi adds "
         "heading noise of sigma this * |dpsi| at the next stance", "", 0.0, 1.0)
 
     @property

@@ -85,6 +85,17 @@ def _rotate(q, vx, vy, vz):
             vz + w * tz + (x * ty - y * tx))
 
 
+def _small_rotation(rx: float, ry: float, rz: float, u) -> tuple:
+    """Exp(r) u (r a rotation vector, rad): u + r x u + (r x (r x u)) / 2 for |r| < 1e-2 (a
+    filter correction; the neglected term is below 2e-7 |u|), else exactly."""
+    if rx * rx + ry * ry + rz * rz > 1e-4:
+        return _rotate(_rotated_quaternion((1.0, 0.0, 0.0, 0.0), rx, ry, rz, True), *u)
+    ux, uy, uz = u
+    cx, cy, cz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
+    return (ux + cx + 0.5 * (ry * cz - rz * cy), uy + cy + 0.5 * (rz * cx - rx * cz),
+            uz + cz + 0.5 * (rx * cy - ry * cx))
+
+
 def _dcm_entries(q, scale: float = 1.0) -> tuple:
     """The 9 entries of scale * C(q), row by row, as Python floats."""
     w, x, y, z = q
@@ -381,8 +392,7 @@ class ZuptEkf:
         self.q = _rotated_quaternion(self.q, rx, ry, rz, True)
         v, p = self.vel, self.pos
         if self._invariant:
-            rot = _rotated_quaternion((1.0, 0.0, 0.0, 0.0), rx, ry, rz, True)
-            v, p = _rotate(rot, *v), _rotate(rot, *p)
+            v, p = _small_rotation(rx, ry, rz, v), _small_rotation(rx, ry, rz, p)
             hx, hy, hz = 0.5 * rx, 0.5 * ry, 0.5 * rz
             dvx, dvy, dvz, dpx, dpy, dpz = dx[3], dx[4], dx[5], dx[6], dx[7], dx[8]
             self.vel = (v[0] + dvx + hy * dvz - hz * dvy, v[1] + dvy + hz * dvx - hx * dvz,
