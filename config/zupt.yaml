@@ -43,7 +43,7 @@ zupt_node:
     zupt:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
       sigma_mps: 0.05
-      # correlation time of the foot's residual stance velocity: each ZUPT's variance is sigma_mps^2 * max(1, this / dt), so a stance's information does not grow with the sample rate; 0 = independent ZUPTs (the paper) [s]
+      # correlation time of the foot's residual stance velocity: one ZUPT per this interval of a stance (decimated, variance sigma_mps^2), so a stance's information does not grow with the sample rate; 0 = a ZUPT at every sample (the paper) [s]
       correlation_s: 0.02
       # also apply a zero-angular-rate update during stance (needs filter.states = 15)
       zaru: false

@@ -120,9 +120,9 @@ class ZuptConfig:
     sigma_mps: float = _p(0.05, "ZUPT velocity measurement noise w (paper: 0.001-0.1)", "m/s",
                           1e-5, 10.0)
     correlation_s: float = _p(
-        0.02, "correlation time of the foot's residual stance velocity: each ZUPT's variance is "
-        "sigma_mps^2 * max(1, this / dt), so a stance's information does not grow with the "
-        "sample rate; 0 = independent ZUPTs (the paper)", "s", 0.0, 1.0)
+        0.02, "correlation time of the foot's residual stance velocity: one ZUPT per this "
+        "interval of a stance (decimated, variance sigma_mps^2), so a stance's information does "
+        "not grow with the sample rate; 0 = a ZUPT at every sample (the paper)", "s", 0.0, 1.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
     zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)",

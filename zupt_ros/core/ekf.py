@@ -151,7 +151,7 @@ class ZuptEkf:
         self._invariant = formulation == "invariant"
         self.zupt_var = zupt_sigma_mps**2
         self.zupt_correlation_s = zupt_correlation_s
-        self._zupt_var_dt = (None, self.zupt_var)  # (dt, variance) of the last ZUPT step
+        self._zupt_var_dt = (None, self.zupt_var, 1)  # (dt, variance, decimation) last used
         self.gyro_scale_var = gyro_scale_sigma**2
         self._zupts_in_stance = 0  # ZUPTs since the stance began (0: the last step had none)
         self._zupted = False
@@ -311,13 +311,16 @@ class ZuptEkf:
 
         Innovation y = z - v_est, R = r_k I (Joseph form). Standard: H = [0 I 0 ...].
         Invariant, on xi: y = dx_v - [z x] dx_R to first order, so H = [-[z x] I 0 ...], which
-        is [0 I 0 ...] for a ZUPT (z = 0) whatever the estimate. Returns the NIS.
+        is [0 I 0 ...] for a ZUPT (z = 0) whatever the estimate. Returns the NIS (NaN for a
+        decimated sample).
 
         Correlated ZUPTs: a foot on the ground is never perfectly still; its residual velocity
         (sigma w) is correlated over a time tau, so the samples within tau carry about one
-        measurement's information. Each ZUPT therefore has the variance
-        r = w^2 max(1, tau / dt): the information per second of stance, 1 / (w^2 tau), does not
-        grow with the sample rate (r = w^2 for tau = 0, the paper's independent ZUPTs).
+        measurement's information. The stance's ZUPTs are therefore decimated: the first of
+        each stance and then every m-th, m = max(1, round(tau / dt)), with the variance
+        r = w^2 tau / (m dt) (w^2 when tau <= dt): the information per second of stance,
+        1 / (w^2 tau), does not grow with the sample rate (tau = 0: the paper's independent
+        ZUPTs at every sample).
 
         Heading kicks: at the first ZUPT of a stance, heading noise of variance
         (s * dpsi)^2 is added, dpsi the heading change since the previous stance began and s
@@ -327,9 +330,12 @@ class ZuptEkf:
         self._zupted = True
         dt_s = self._last_dt_s
         if self._zupt_var_dt[0] != dt_s:
-            self._zupt_var_dt = (dt_s, self.zupt_var * max(1.0, self.zupt_correlation_s / dt_s)
-                                 if dt_s > 0.0 else self.zupt_var)
-        var = self._zupt_var_dt[1]
+            ratio = self.zupt_correlation_s / dt_s if dt_s > 0.0 else 0.0
+            every = max(1, int(round(ratio)))
+            self._zupt_var_dt = (dt_s, self.zupt_var * max(1.0, ratio / every), every)
+        _, var, every = self._zupt_var_dt
+        if every > 1 and (k - 1) % every:
+            return math.nan
         if k == 1 and self.gyro_scale_var > 0.0:
             yaw = self.yaw_rad
             if self._yaw_at_last_stance is not None:
