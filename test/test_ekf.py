@@ -270,3 +270,54 @@ def test_clipped_gyro_samples_add_rotation_noise_about_the_clipped_axis(formulat
     axis = ekf.c_bn[:, 0]
     assert axis @ (ekf.cov - ref2.cov)[ATT, ATT] @ axis == pytest.approx(dt**2 * w**2 / 3,
                                                                           rel=0.02)
+
+
+def _stance_zupts(ekf, n_samples, dt):
+    """NIS of ``n_samples`` consecutive stance samples (NaN where a ZUPT was decimated)."""
+    out = []
+    for _ in range(n_samples):
+        ekf.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+        out.append(ekf.zero_velocity_update())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rate_hz, every", [(100.0, 2), (400.0, 8), (50.0, 1)])
+def test_correlated_zupts_are_decimated_to_one_per_correlation_time(rate_hz, every):
+    dt = 1.0 / rate_hz
+    ekf = _ekf(15, "invariant", zupt_correlation_s=0.02, zupt_sigma_mps=0.05)
+    ekf.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-4)
+    nis = _stance_zupts(ekf, 3 * every + 1, dt)
+    applied = np.flatnonzero(np.isfinite(nis))
+    assert applied.tolist() == list(range(0, 3 * every + 1, every))
+    # a step without a ZUPT (swing) ends the stance: the next stance starts with a ZUPT
+    ekf.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+    assert np.isfinite(_stance_zupts(ekf, 1, dt)[0])
+    # the information per second of stance does not depend on the rate: velocity variance
+    # after 0.5 s of stance from a wide velocity prior is that of 0.5 s / tau ZUPTs of sigma w
+    ekf = _ekf(15, "invariant", zupt_correlation_s=0.02, zupt_sigma_mps=0.05,
+               vrw_m_s_per_sqrt_s=0.0)
+    p0 = np.eye(15) * 1e-14
+    p0[VEL, VEL] = np.eye(3)
+    ekf.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], p0)
+    _stance_zupts(ekf, int(round(0.5 * rate_hz)), dt)
+    n_eff = 0.5 / max(0.02, dt)
+    assert ekf.cov[5, 5] == pytest.approx(0.05**2 / n_eff, rel=0.15)
+
+
+def test_each_stance_adds_heading_noise_for_the_steps_turn():
+    s = 0.01
+    ekf = _ekf(15, "invariant", gyro_scale_sigma=s)
+    ref = _ekf(15, "invariant")
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    turn = math.radians(90.0)
+    dt = 0.01
+    for e in (ekf, ref):
+        for _ in range(100):  # a swing that turns by 90 deg about the vertical
+            e.propagate(dt, [0.0, 0.0, turn], [0.0, 0.0, -G])
+        e.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+        e.cov[BG, :] = e.cov[:, BG] = 0.0  # isolate the kick from the bias's heading drift
+        before = e.cov[2, 2]
+        e.zero_velocity_update()
+        e.kick = e.cov[2, 2] - before
+    assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
