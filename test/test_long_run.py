@@ -63,9 +63,11 @@ def test_one_hour_at_800_hz_keeps_a_proper_covariance_in_bounded_memory():
         del res, walk
         if minute == 4:
             rss_after_warmup = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+            heading_var_at_5_min = nav.ekf.cov[2, 2]
     assert samples >= 2.8e6
     assert nav.aligned and nav.gaps == 0
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_after_warmup
     assert grown_kib < 100 * 1024, f"peak memory grew by {grown_kib / 1024:.0f} MiB"
-    # heading is unobservable, so cross-track uncertainty keeps growing, but it stays finite
-    assert 0.0 < nav.ekf.cov[2, 2] < 1.0
+    # heading is unobservable, so its variance keeps growing (ARW, the vertical gyro bias
+    # prior), as does the cross-track uncertainty; it stays finite
+    assert heading_var_at_5_min < nav.ekf.cov[2, 2] < math.inf
