@@ -219,7 +219,7 @@ def _walk_heading_sigma(formulation, minutes=5.0, seed=2):
                  + [1e-4] * 3)
     ekf.initialize(walk.attitude_q_wxyz[k0], walk.gravity_m_s2, walk.gyro_rad_s[k0],
                    walk.accel_m_s2[k0], p0)
-    sig, stance_end = [], []
+    stance_end = []
     for k in range(k0 + 1, len(walk.t_s)):
         ekf.propagate(walk.t_s[k] - walk.t_s[k - 1], walk.gyro_rad_s[k].tolist(),
                       walk.accel_m_s2[k].tolist())
@@ -227,7 +227,6 @@ def _walk_heading_sigma(formulation, minutes=5.0, seed=2):
             ekf.zero_velocity_update()
         if walk.stance[k - 1] and not walk.stance[k]:
             stance_end.append(math.sqrt(ekf.cov[2, 2]))
-        sig.append(math.sqrt(ekf.cov[2, 2]))
     return np.array(stance_end)
 
 
