@@ -24,7 +24,10 @@ Metrics (horizontal = 2-D; all positions ENU, m):
   p = 0.9889). For loops the only truth point is the end (true end = start);
 - the ratio of filter sigma to analytic sigma (eqs. 11, 12) at the end, along and across.
 
-    python bench/accuracy_real_walks.py [--data-root DIR] [--out DIR]
+    python bench/accuracy_real_walks.py [--data DIR] [--out DIR]
+
+The recordings are read from ``--data DIR`` (default: ``shared/data`` beside the repository,
+with each folder's PROVENANCE.md); without it the bench says so in one line and exits 2.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from zupt_ros.core.config import NavConfig
 from zupt_ros.io import bagio, datasets
 
 HERE = Path(__file__).resolve().parent
+DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 DEFAULT_OUT = HERE / "out" / "accuracy"
 D_MAX = 3.0  # Mahalanobis radius of the 3-sigma ellipse (2 dof: p = 0.9889)
 START_FIT_WALK_S = 8.0
@@ -444,13 +448,19 @@ def _target_text(by, key):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-root", type=Path, default=datasets.default_data_root())
+    ap.add_argument("--data", "--data-root", dest="data_root", type=Path, default=DEFAULT_DATA,
+                    help="folder holding the recordings of datasets.DATASETS")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a configuration key for a what-if run, e.g. "
                          "--set detector.type=adaptive (the reported targets use the defaults)")
     ap.add_argument("--only", default="", help="comma list of dataset keys to run")
     args = ap.parse_args(argv)
+    if not args.data_root.is_dir():
+        print(f"accuracy_real_walks: recordings not found at {args.data_root} "
+              "(give --data DIR: the folder holding xio-gait-tracking/, gaitmap/, ...)",
+              file=sys.stderr)
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
     overrides = {}
     for item in args.set:

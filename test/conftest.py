@@ -3,9 +3,8 @@
 - makes this checkout's ``zupt_ros`` importable (only if it is not already the one found);
 - gives every test run a ROS domain of its own unless ROS_DOMAIN_ID is set (``make test``
   sets one per run), so parallel runs on one machine do not hear each other;
-- ``repo_root`` and ``shared_data`` fixtures. The repository is cloned next to ``shared/``;
-  ``shared_data`` is ``<repo>/../shared/data`` and a test that asks for it FAILS (not skips)
-  when it is missing.
+- ``repo_root`` and ``data_dir`` fixtures: ``data_dir`` is ``<repo>/test/data``, the real
+  recordings shipped for the tests (see its README); nothing outside the repository is read.
 """
 
 import importlib.util
@@ -16,7 +15,7 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA_DIR = REPO_ROOT.parent / 'shared' / 'data'
+TEST_DATA_DIR = REPO_ROOT / 'test' / 'data'
 
 
 def _checkout_package_is_importable():
@@ -42,15 +41,9 @@ def repo_root():
 
 
 @pytest.fixture(scope='session')
-def shared_data():
-    """Path of the shared real recordings, ``<repo>/../shared/data``; fails if absent."""
-    if not (SHARED_DATA_DIR / 'README.md').is_file():
-        pytest.fail(
-            f'shared data not found at {SHARED_DATA_DIR}: clone zupt_ros next to the '
-            "'shared' directory (expected layout: <parent>/zupt_ros and <parent>/shared/data)",
-            pytrace=False,
-        )
-    return SHARED_DATA_DIR
+def data_dir():
+    """Path of the real recordings shipped for the tests, ``<repo>/test/data``."""
+    return TEST_DATA_DIR
 
 
 @pytest.fixture(scope='module')

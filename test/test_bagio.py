@@ -37,9 +37,9 @@ NS = 1_000_000_000
 
 
 @pytest.fixture(scope='module')
-def walk(shared_data):
-    """The real x-io short walk (16334 samples, device stamps from 0 s)."""
-    return load_preset('xio', shared_data / 'xio-gait-tracking' / 'short_walk.csv')
+def walk(data_dir):
+    """The first 18 s of the real x-io short walk (7056 samples, device stamps from 0 s)."""
+    return load_preset('xio', data_dir / 'xio-gait-tracking' / 'short_walk.csv')
 
 
 def _random_imu(n=500, seed=7):
@@ -110,7 +110,7 @@ def test_round_trip_is_exact_in_every_storage(tmp_path, walk, case):
 
 
 def test_compression_really_compresses(tmp_path, walk):
-    """compress=True makes each storage smaller (the real walk: 6 MB -> ~1 MB in mcap)."""
+    """compress=True makes each storage less than half as large on the real walk."""
     for name, kw in (('bag', {}), ('bag', {'storage': 'sqlite3'}), ('walk.bag', {})):
         plain, packed = tmp_path / 'plain' / name, tmp_path / 'packed' / name
         plain.parent.mkdir(exist_ok=True)

@@ -1,12 +1,14 @@
 """Specification of zupt_ros.io.datasets: real foot-IMU files into SI ImuRecordings.
 
-Every preset is loaded from the real recordings in ``<repo>/../shared/data`` and checked
-against the facts documented in their PROVENANCE.md files (sample counts, rates, duplicate
-rows, |accel| at rest, gyro peaks); the generic reader is checked on small files written to
-tmp_path; wrong unit declarations must fail loudly.
+Every preset is loaded from the real recordings shipped in ``test/data`` (the first seconds
+of each file, bytes unchanged, at the same relative paths as the full collection) and checked
+against the facts documented in their PROVENANCE.md files (row and duplicate counts of the
+excerpts, rates, |accel| at rest, gyro peaks); the generic reader is checked on small files
+written to tmp_path; wrong unit declarations must fail loudly.
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +28,8 @@ from zupt_ros.io.datasets import (
 
 G = STANDARD_GRAVITY_M_S2
 
-# Mean |accel| over the initial rest, m/s^2, as documented in each PROVENANCE.md.
+# Mean |accel| over the initial rest (first 0.5 s, inside every excerpt), m/s^2, as documented
+# in each PROVENANCE.md of the full collection.
 DOCUMENTED_REST_NORM_M_S2 = {
     'xio_short_walk': 1.0005 * G,
     'xio_long_walk': 0.9930 * G,
@@ -44,9 +47,9 @@ LOW_SCALE_KEYS = {'gaitmap_stair_up_right', 'gaitmap_stair_down_right'}
 
 
 @pytest.fixture(scope='module')
-def recordings(shared_data):
-    """Every DATASETS entry loaded once with its preset."""
-    return {entry.key: entry.load(shared_data) for entry in DATASETS}
+def recordings(data_dir):
+    """Every DATASETS entry loaded once with its preset, from the excerpts in test/data."""
+    return {entry.key: entry.load(data_dir) for entry in DATASETS}
 
 
 def _initial_rest_norm(rec):
@@ -56,7 +59,7 @@ def _initial_rest_norm(rec):
 
 @pytest.mark.parametrize('key', [e.key for e in DATASETS])
 def test_every_preset_gives_si_arrays_with_plausible_magnitudes(recordings, key):
-    """Each shared recording loads as (N,3) SI arrays on a strictly increasing clock; |accel|
+    """Each recording loads as (N,3) SI arrays on a strictly increasing clock; |accel|
     over the first 0.5 s (rest) is within 0.5 % of the documented value and within 3 % of
     9.81 m/s^2 (3.5 % for the documented low-scale sensor); gyro peaks are 5-25 rad/s (a
     walking foot; deg/s left unconverted would be ~600)."""
@@ -73,15 +76,16 @@ def test_every_preset_gives_si_arrays_with_plausible_magnitudes(recordings, key)
 
 
 def test_xio_walks_drop_their_documented_duplicate_rows(recordings):
-    """short_walk.csv has 16539 rows of which 205 repeat the previous time stamp, long_walk.csv
-    28132 with 252; the device clock gives ~398.3 / 398.6 Hz; units deg/s and g convert."""
+    """The short_walk.csv excerpt has 7149 rows of which 93 repeat the previous time stamp, the
+    long_walk.csv excerpt 5966 with 50; the device clock gives ~398.3 / 398.5 Hz; units deg/s
+    and g convert."""
     short, long_ = recordings['xio_short_walk'], recordings['xio_long_walk']
-    assert short.dropped_duplicates == 205 and len(short) == 16539 - 205
-    assert long_.dropped_duplicates == 252 and len(long_) == 28132 - 252
+    assert short.dropped_duplicates == 93 and len(short) == 7149 - 93
+    assert long_.dropped_duplicates == 50 and len(long_) == 5966 - 50
     assert short.notes['dropped_time_reversals'] == 0
     assert short.rate_hz == pytest.approx(398.3, abs=0.1)
-    assert long_.rate_hz == pytest.approx(398.6, abs=0.1)
-    assert short.duration_s == pytest.approx(41.62, abs=0.01)
+    assert long_.rate_hz == pytest.approx(398.5, abs=0.1)
+    assert short.duration_s == pytest.approx(17.998, abs=0.001)
     # first data row: 0,-0.1428319,-0.7708032,-0.2320606,-0.4937814,0.2420433,0.8312204
     assert short.t_s[0] == 0.0
     np.testing.assert_allclose(
@@ -92,10 +96,11 @@ def test_xio_walks_drop_their_documented_duplicate_rows(recordings):
 
 
 def test_openshoe_has_no_time_column_so_t_is_index_over_820_hz(recordings):
-    """OpenShoeDataSet.txt: 51055 headerless rows, t = i / 820 exactly, accel columns first."""
+    """OpenShoeDataSet.txt (excerpt): 4510 headerless rows, t = i / 820 exactly, accel columns
+    first."""
     rec = recordings['openshoe_figure8']
-    assert len(rec) == 51055
-    np.testing.assert_array_equal(rec.t_s, np.arange(51055) / 820.0)
+    assert len(rec) == 4510
+    np.testing.assert_array_equal(rec.t_s, np.arange(4510) / 820.0)
     assert rec.rate_hz == pytest.approx(820.0, rel=1e-9)
     # first row: 0.19594386,-0.42454505,9.86250782,-0.00349064,-0.01745320,-0.02443448
     np.testing.assert_array_equal(rec.accel_m_s2[0], [0.19594386, -0.42454505, 9.86250782])
@@ -104,20 +109,20 @@ def test_openshoe_has_no_time_column_so_t_is_index_over_820_hz(recordings):
 
 def test_gaitmap_index_column_is_samples_in_the_walk_and_seconds_in_the_stairs(recordings):
     """imu_sample.csv counts samples (0, 1, 2...), the stair files count seconds (1/204.8);
-    both give 204.8 Hz and the documented durations 38.71 / 25.04 / 21.91 s."""
+    both give 204.8 Hz, and the excerpts' 1024 / 1229 / 1434 rows span (n - 1) / 204.8 s."""
     walk = recordings['gaitmap_walk_left']
     up = recordings['gaitmap_stair_up_left']
     down = recordings['gaitmap_stair_down_right']
-    for rec, duration_s in ((walk, 38.71), (up, 25.04), (down, 21.91)):
+    for rec, n_rows in ((walk, 1024), (up, 1229), (down, 1434)):
         assert rec.rate_hz == pytest.approx(204.8, rel=1e-9)
-        assert rec.duration_s == pytest.approx(duration_s, abs=0.01)
-    assert len(walk) == 7928 and len(up) == 5130 and len(down) == 4488
+        assert len(rec) == n_rows
+        assert rec.duration_s == pytest.approx((n_rows - 1) / 204.8, rel=1e-12)
 
 
-def test_gaitmap_feet_are_different_columns_and_foot_is_required(shared_data):
+def test_gaitmap_feet_are_different_columns_and_foot_is_required(data_dir):
     """Both feet share one file: left and right are different signals; omitting foot is an
     error rather than a silent choice."""
-    path = shared_data / 'gaitmap' / 'imu_sample.csv'
+    path = data_dir / 'gaitmap' / 'imu_sample.csv'
     left = load_preset('gaitmap', path, foot='left')
     right = load_preset('gaitmap', path, foot='right')
     # first data row: left acc_x 0.8808..., right acc_x 0.3115...
@@ -129,10 +134,10 @@ def test_gaitmap_feet_are_different_columns_and_foot_is_required(shared_data):
 
 
 def test_koroglu_scaled_variant_reads_g_and_rad_s(recordings):
-    """SensorConnectData_31.csv: 8549 samples at 200.03 Hz, accel in g, gyro in rad/s."""
+    """SensorConnectData_31.csv (excerpt): 1300 samples at ~200 Hz, accel in g, gyro in rad/s."""
     rec = recordings['koroglu_31']
-    assert len(rec) == 8549 and rec.dropped_duplicates == 0
-    assert rec.rate_hz == pytest.approx(200.03, abs=0.01)
+    assert len(rec) == 1300 and rec.dropped_duplicates == 0
+    assert rec.rate_hz == pytest.approx(200.0, abs=0.05)
     assert rec.notes['variant'] == 'scaled'
     # first row: 0,0.580411494,0.159624532,-0.801277399,0.003722398,-0.002670883,0.0052455
     np.testing.assert_allclose(rec.accel_m_s2[0], np.array([0.580411494, 0.159624532,
@@ -140,11 +145,11 @@ def test_koroglu_scaled_variant_reads_g_and_rad_s(recordings):
     np.testing.assert_allclose(rec.gyro_rad_s[0], [0.003722398, -0.002670883, 0.0052455])
 
 
-def test_koroglu_estimated_variant_reads_m_s2_and_drops_invalid_rows(shared_data, tmp_path):
+def test_koroglu_estimated_variant_reads_m_s2_and_drops_invalid_rows(data_dir, tmp_path):
     """The exp >= 41 layout (estCompensatedAccel m/s^2, estAngularRate rad/s, ':valid' flags)
     built from exp 31's real samples reads back the same SI values; flagged rows are dropped."""
-    src = load_preset('koroglu', shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_31.csv')
-    n = 2000
+    src = load_preset('koroglu', data_dir / 'koroglu-gcp' / 'own' / 'SensorConnectData_31.csv')
+    n = 1000
     prefix = 'inertial-6253.76535:'
     cols = ['Time']
     for field in ('estCompensatedAccel', 'estAngularRate'):
@@ -227,9 +232,9 @@ def test_load_csv_without_time_column_needs_a_rate(tmp_path):
                  accel_units='m/s2', delimiter=None)
 
 
-def test_unknown_column_and_out_of_range_index_are_named_in_the_error(shared_data):
+def test_unknown_column_and_out_of_range_index_are_named_in_the_error(data_dir):
     """A misspelt header name lists the real columns; an index past the end says how many."""
-    path = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    path = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     kw = dict(gyro_units='deg/s', accel_units='g', time_column=0)
     with pytest.raises(ValueError, match=r"'Gyro X' not found .*'Gyroscope X \(deg/s\)'"):
         load_csv(path, gyro_columns=['Gyro X', 2, 3], accel_columns=[4, 5, 6], **kw)
@@ -239,9 +244,9 @@ def test_unknown_column_and_out_of_range_index_are_named_in_the_error(shared_dat
         load_csv(path, gyro_columns=[1, 2], accel_columns=[4, 5, 6], **kw)
 
 
-def test_a_non_monotonic_time_column_is_rejected_not_cleaned(shared_data):
+def test_a_non_monotonic_time_column_is_rejected_not_cleaned(data_dir):
     """Using a gyro column as time would 'drop' most rows: that is an error, not a quirk."""
-    path = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    path = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     with pytest.raises(ValueError, match='time stamps do not increase'):
         load_csv(path, time_column=1, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
                  gyro_units='deg/s', accel_units='g')
@@ -267,26 +272,26 @@ OPENSHOE_COLS = dict(rate_hz=820.0, gyro_columns=[3, 4, 5], accel_columns=[0, 1,
          "gyro units 'deg/s' look wrong.*in rad/s"),
     ],
 )
-def test_wrong_unit_declarations_are_caught_with_the_fix(shared_data, file, cols, gyro_units,
+def test_wrong_unit_declarations_are_caught_with_the_fix(data_dir, file, cols, gyro_units,
                                                           accel_units, message):
     """Declaring g for m/s^2 (and back), or rad/s for deg/s (and back), on real walks raises
     a ValueError naming the likely right unit."""
     with pytest.raises(ValueError, match=message):
-        load_csv(shared_data / file, gyro_units=gyro_units, accel_units=accel_units, **cols)
+        load_csv(data_dir / file, gyro_units=gyro_units, accel_units=accel_units, **cols)
 
 
-def test_swapped_gyro_and_accel_columns_are_caught(shared_data):
+def test_swapped_gyro_and_accel_columns_are_caught(data_dir):
     """Accel columns holding gyro data give |a| at rest ~0: implausible in any unit."""
     with pytest.raises(ValueError, match='expected about 9.8 m/s'):
-        load_csv(shared_data / 'openshoe-820hz/OpenShoeDataSet.txt', rate_hz=820.0,
+        load_csv(data_dir / 'openshoe-820hz/OpenShoeDataSet.txt', rate_hz=820.0,
                  gyro_columns=[0, 1, 2], accel_columns=[3, 4, 5], gyro_units='rad/s',
                  accel_units='m/s2')
 
 
-def test_units_check_can_be_disabled_and_unknown_units_are_rejected(shared_data):
+def test_units_check_can_be_disabled_and_unknown_units_are_rejected(data_dir):
     """check=False trusts the caller (values then scale by the declared factor); an unknown
     unit string is an error."""
-    path = shared_data / 'xio-gait-tracking/short_walk.csv'
+    path = data_dir / 'xio-gait-tracking/short_walk.csv'
     rec = load_csv(path, gyro_units='rad/s', accel_units='g', check=False, **XIO_COLS)
     assert rec.gyro_rad_s[0, 0] == pytest.approx(-0.1428319)
     with pytest.raises(ValueError, match='gyro units must be one of'):
@@ -296,10 +301,10 @@ def test_units_check_can_be_disabled_and_unknown_units_are_rejected(shared_data)
 # --------------------------------------------------------------------------- .mat and presets
 
 
-def test_load_mat_reads_koroglu_llio_layout(shared_data, tmp_path):
+def test_load_mat_reads_koroglu_llio_layout(data_dir, tmp_path):
     """A .mat with imu_data (N x 6: accel m/s^2 then gyro rad/s) and timestamps reads back
     exactly; without timestamps it needs a rate."""
-    src = load_preset('koroglu', shared_data / 'koroglu-gcp/own/SensorConnectData_31.csv')
+    src = load_preset('koroglu', data_dir / 'koroglu-gcp/own/SensorConnectData_31.csv')
     path = tmp_path / 'walk_LLIO.mat'
     savemat(path, {'imu_data': np.column_stack([src.accel_m_s2, src.gyro_rad_s]),
                    'timestamps': src.t_s[None, :]})
@@ -341,10 +346,11 @@ def test_imu_recording_validates_its_arrays():
 # --------------------------------------------------------------------------- ground truth
 
 
-def test_koroglu_gcp_from_mat_has_floor_positions_and_imu_indices(shared_data, recordings):
+def test_koroglu_gcp_from_mat_has_floor_positions_and_imu_indices(data_dir, recordings):
     """Walk 31: 34 footprints (strides 0..33) starting at (0, 0), with the IMU sample index and
-    time of each stride from the stride CSV; the index points at that time in the recording."""
-    gcp = load_koroglu_gcp(shared_data / 'koroglu-gcp/own/SensorConnectData_31.mat')
+    time of each stride from the stride CSV; each index inside the excerpt (the first four)
+    points at that time in the recording."""
+    gcp = load_koroglu_gcp(data_dir / 'koroglu-gcp/own/SensorConnectData_31.mat')
     assert gcp.frame == 'gcp_mat' and gcp.exist_and_correct
     np.testing.assert_array_equal(gcp.stride_number, np.arange(34))
     np.testing.assert_array_equal(gcp.xy_m[0], [0.0, 0.0])
@@ -352,15 +358,17 @@ def test_koroglu_gcp_from_mat_has_floor_positions_and_imu_indices(shared_data, r
     assert gcp.tile_edge_length_m == pytest.approx(0.597)
     assert gcp.imu_index[:3].tolist() == [427, 615, 895]
     rec = recordings['koroglu_31']
-    np.testing.assert_allclose(rec.t_s[gcp.imu_index], gcp.t_s, atol=1e-12)
+    inside = gcp.imu_index < len(rec)
+    assert inside.sum() == 4
+    np.testing.assert_allclose(rec.t_s[gcp.imu_index[inside]], gcp.t_s[inside], atol=1e-12)
 
 
-def test_koroglu_stride_csv_is_a_mirrored_rotation_of_the_mat_positions(shared_data):
+def test_koroglu_stride_csv_is_a_mirrored_rotation_of_the_mat_positions(data_dir):
     """The stride CSV's x/y are GCP_meters rotated and mirrored (a 2x2 map with det = -1),
     which an evaluation must know before fitting a rigid transform."""
     for n in range(31, 37):
-        mat = load_koroglu_gcp(shared_data / f'koroglu-gcp/own/SensorConnectData_{n}.mat')
-        csv = load_koroglu_gcp(shared_data / 'koroglu-gcp/stride_gcp_csv/'
+        mat = load_koroglu_gcp(data_dir / f'koroglu-gcp/own/SensorConnectData_{n}.mat')
+        csv = load_koroglu_gcp(data_dir / 'koroglu-gcp/stride_gcp_csv/'
                                f'SensorConnectData_{n}_strideIndex_timestamp_gcpX_gcpY.csv')
         assert csv.frame == 'pyshoe_nav'
         np.testing.assert_array_equal(csv.imu_index, mat.imu_index)
@@ -369,31 +377,39 @@ def test_koroglu_stride_csv_is_a_mirrored_rotation_of_the_mat_positions(shared_d
         assert np.linalg.det(m) == pytest.approx(-1.0, abs=1e-9)
 
 
-def test_gaitmap_mocap_heel_positions_are_in_metres(shared_data):
-    """mocap_sample.csv (mm, 100 Hz): heel markers travel ~20.2-20.4 m out and return to
-    within 0.13 m of the start, as documented; 3870 frames = 38.69 s."""
-    for foot, excursion_m in (('left', 20.24), ('right', 20.36)):
-        mocap = load_gaitmap_mocap(shared_data / 'gaitmap/mocap_sample.csv', foot)
-        assert mocap.position_m.shape == (3870, 3) and mocap.t_s[-1] == pytest.approx(38.69)
+def test_gaitmap_mocap_heel_positions_are_in_metres(data_dir):
+    """mocap_sample.csv (excerpt: 500 frames, mm, 100 Hz): the heel (FCC) columns of the first
+    row read in m, t = index / 100 s, and within the first 5 s of walking each heel moves
+    several metres (a walking pace of ~1 m/s, not 1000x that)."""
+    path = data_dir / 'gaitmap/mocap_sample.csv'
+    # first data row: L_FCC 33250.77734375,10563.830078125,45.80315017700195 and
+    # R_FCC 33243.19140625,10666.857421875,44.71524429321289 (mm)
+    first_mm = {'left': [33250.77734375, 10563.830078125, 45.80315017700195],
+                'right': [33243.19140625, 10666.857421875, 44.71524429321289]}
+    for foot in ('left', 'right'):
+        mocap = load_gaitmap_mocap(path, foot)
+        assert mocap.position_m.shape == (500, 3) and mocap.t_s[-1] == pytest.approx(4.99)
+        np.testing.assert_allclose(mocap.position_m[0], np.array(first_mm[foot]) * 1e-3,
+                                   rtol=1e-15)
         horizontal = np.linalg.norm(mocap.position_m[:, :2] - mocap.position_m[0, :2], axis=1)
-        assert horizontal.max() == pytest.approx(excursion_m, abs=0.01)
-        assert 0.12 < horizontal[-1] < 0.14
+        assert 2.0 < horizontal.max() < 8.0
     with pytest.raises(ValueError, match="'left' or 'right'"):
-        load_gaitmap_mocap(shared_data / 'gaitmap/mocap_sample.csv', 'L')
+        load_gaitmap_mocap(path, 'L')
 
 
-def test_registry_lists_existing_files_with_known_truth_kinds(shared_data):
-    """Every DATASETS entry names an existing file, a known preset and ground-truth kind, and
-    a truth file where the kind needs one."""
+def test_registry_lists_existing_files_with_known_truth_kinds(data_dir):
+    """Every DATASETS entry names a relative path that exists in test/data (so every entry has
+    an excerpt), a known preset and ground-truth kind, and a truth file where the kind needs
+    one."""
     assert len({e.key for e in DATASETS}) == len(DATASETS)
     kinds = {e.truth for e in DATASETS}
     assert kinds <= {'closed_loop', 'mocap', 'gcp', 'none'}
     assert {'closed_loop', 'mocap', 'gcp'} <= kinds
     for entry in DATASETS:
-        assert entry.path(shared_data).is_file(), entry.relpath
+        assert not Path(entry.relpath).is_absolute()
+        assert entry.path(data_dir).is_file(), entry.relpath
         assert entry.preset in datasets.PRESETS
         if entry.truth in ('mocap', 'gcp'):
-            assert entry.truth_path(shared_data).is_file()
+            assert entry.truth_path(data_dir).is_file()
         else:
-            assert entry.truth_path(shared_data) is None
-    assert datasets.default_data_root().resolve() == shared_data.resolve()
+            assert entry.truth_path(data_dir) is None

@@ -1,6 +1,7 @@
 """Specification of ``zupt_import`` (zupt_ros.cli.import_cli), run as
 ``python -m zupt_ros.cli.import_cli``
-in a subprocess on the real recordings, plus the sample bag shipped in data/xio_short_walk/.
+in a subprocess on the real recordings of test/data (the first seconds of each file), plus the
+sample bag shipped in data/xio_short_walk/.
 
 Success: one summary line on stdout, exit 0, a bag that read_imu_bag reads back to exactly the
 samples the dataset loader gives. Failure: exit 2, one line on stderr, no traceback, no output
@@ -13,11 +14,12 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 from scipy.io import savemat
 
 from zupt_ros.cli.import_cli import main
 from zupt_ros.io.bagio import list_topics, read_imu_bag
-from zupt_ros.io.datasets import load_preset
+from zupt_ros.io.datasets import load_koroglu_gcp, load_preset
 
 
 def _run(repo_root, *args):
@@ -44,14 +46,15 @@ def _fails(result, message):
     assert 'Traceback' not in result.stderr and result.stdout == ''
 
 
-def test_xio_preset_end_to_end(repo_root, shared_data, tmp_path):
-    """The x-io short walk becomes a compressed mcap bag of 16334 Imu messages (16539 rows less
-    205 duplicates); the summary line says so; values equal the dataset loader's exactly."""
-    src = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+def test_xio_preset_end_to_end(repo_root, data_dir, tmp_path):
+    """The x-io short walk excerpt becomes a compressed mcap bag of 7056 Imu messages (7149
+    rows less 93 duplicates); the summary line says so; values equal the dataset loader's
+    exactly."""
+    src = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     out = tmp_path / 'walk_bag'
     line = _ok(_run(repo_root, src, '--preset', 'xio', '--out', out, '--compress'))
-    assert '16334 samples' in line and '41.62 s' in line and '398.3 Hz' in line
-    assert 'dropped 205 duplicate' in line
+    assert '7056 samples' in line and '18.00 s' in line and '398.3 Hz' in line
+    assert 'dropped 93 duplicate' in line
     rec = read_imu_bag(out)
     ref = load_preset('xio', src)
     np.testing.assert_array_equal(rec.t_s, ref.t_s)
@@ -61,46 +64,46 @@ def test_xio_preset_end_to_end(repo_root, shared_data, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ['walk_bag']  # no staging left over
 
 
-def test_other_presets_storages_and_ros1_output(repo_root, shared_data, tmp_path):
+def test_other_presets_storages_and_ros1_output(repo_root, data_dir, tmp_path):
     """OpenShoe into sqlite3 with a custom topic/frame, gaitmap right foot, Koroglu into a
     ROS 1 .bag: each reads back with the loader's sample count and values."""
-    openshoe = shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
+    openshoe = data_dir / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
     _ok(_run(repo_root, openshoe, '--preset', 'openshoe', '--out', tmp_path / 'os',
              '--storage', 'sqlite3', '--topic', '/foot/imu', '--frame-id', 'foot'))
     rec = read_imu_bag(tmp_path / 'os')
-    assert len(rec) == 51055 and rec.notes['storage'] == 'sqlite3'
+    assert len(rec) == 4510 and rec.notes['storage'] == 'sqlite3'
     assert rec.notes['topic'] == '/foot/imu' and rec.notes['frame_id'] == 'foot'
-    gaitmap = shared_data / 'gaitmap' / 'imu_sample.csv'
+    gaitmap = data_dir / 'gaitmap' / 'imu_sample.csv'
     _ok(_run(repo_root, gaitmap, '--preset', 'gaitmap', '--foot', 'right', '--out',
              tmp_path / 'gm'))
     np.testing.assert_array_equal(read_imu_bag(tmp_path / 'gm').gyro_rad_s,
                                   load_preset('gaitmap', gaitmap, foot='right').gyro_rad_s)
-    koroglu = shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
+    koroglu = data_dir / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
     line = _ok(_run(repo_root, koroglu, '--preset', 'koroglu', '--out', tmp_path / 'k34.bag'))
-    assert '(ros1)' in line and '5200 samples' in line
+    assert '(ros1)' in line and '1300 samples' in line
     rec = read_imu_bag(tmp_path / 'k34.bag')
-    assert rec.notes['storage'] == 'ros1' and len(rec) == 5200
+    assert rec.notes['storage'] == 'ros1' and len(rec) == 1300
 
 
-def test_generic_columns_by_name_and_by_index_with_a_rate(repo_root, shared_data, tmp_path):
+def test_generic_columns_by_name_and_by_index_with_a_rate(repo_root, data_dir, tmp_path):
     """Without a preset the layout comes from the options: header names with a time column, or
     indices with --rate-hz for a headerless file."""
-    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    xio = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     _ok(_run(repo_root, xio, '--out', tmp_path / 'named', '--time-column', 'Time (s)',
              '--gyro-columns', 'Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s)',
              '--accel-columns', '4,5,6', '--gyro-units', 'deg/s', '--accel-units', 'g'))
     np.testing.assert_array_equal(read_imu_bag(tmp_path / 'named').accel_m_s2,
                                   load_preset('xio', xio).accel_m_s2)
-    openshoe = shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
+    openshoe = data_dir / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
     line = _ok(_run(repo_root, openshoe, '--out', tmp_path / 'idx', '--gyro-columns', '3,4,5',
                     '--accel-columns', '0,1,2', '--gyro-units', 'rad/s', '--accel-units',
                     'm/s2', '--rate-hz', '820'))
-    assert '51055 samples' in line and '820.0 Hz' in line
+    assert '4510 samples' in line and '820.0 Hz' in line
 
 
-def test_mat_input_with_imu_data_and_timestamps(repo_root, shared_data, tmp_path):
+def test_mat_input_with_imu_data_and_timestamps(repo_root, data_dir, tmp_path):
     """A Koroglu-style .mat (imu_data N x 6 in m/s^2 and rad/s, timestamps) imports directly."""
-    src = load_preset('koroglu', shared_data / 'koroglu-gcp/own/SensorConnectData_35.csv')
+    src = load_preset('koroglu', data_dir / 'koroglu-gcp/own/SensorConnectData_35.csv')
     mat = tmp_path / 'walk_LLIO.mat'
     savemat(mat, {'imu_data': np.column_stack([src.accel_m_s2, src.gyro_rad_s]),
                   'timestamps': src.t_s})
@@ -110,17 +113,17 @@ def test_mat_input_with_imu_data_and_timestamps(repo_root, shared_data, tmp_path
     np.testing.assert_array_equal(rec.t_s, src.t_s)
 
 
-def test_existing_output_is_kept_unless_force(repo_root, shared_data, tmp_path):
+def test_existing_output_is_kept_unless_force(repo_root, data_dir, tmp_path):
     """A second import to the same --out fails and leaves the first bag intact; --force
     replaces it; --force never deletes something that is not a bag."""
-    koroglu = shared_data / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
-    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    koroglu = data_dir / 'koroglu-gcp' / 'own' / 'SensorConnectData_34.csv'
+    xio = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     out = tmp_path / 'bag'
     _ok(_run(repo_root, koroglu, '--preset', 'koroglu', '--out', out))
     _fails(_run(repo_root, xio, '--preset', 'xio', '--out', out), 'use --force')
-    assert len(read_imu_bag(out)) == 5200
+    assert len(read_imu_bag(out)) == 1300
     _ok(_run(repo_root, xio, '--preset', 'xio', '--out', out, '--force'))
-    assert len(read_imu_bag(out)) == 16334
+    assert len(read_imu_bag(out)) == 7056
     precious = tmp_path / 'precious'
     precious.mkdir()
     (precious / 'thesis.txt').write_text('do not delete')
@@ -168,16 +171,16 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize('case', list(BAD_INPUTS))
-def test_bad_input_exits_2_with_one_line_and_writes_nothing(repo_root, shared_data, tmp_path,
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(repo_root, data_dir, tmp_path,
                                                             case):
     """Each bad input or option gives exit status 2 and one 'zupt_import: error:' line on
     stderr naming the problem, and leaves nothing in the output directory."""
     args, message = BAD_INPUTS[case]
     paths = {
         'tmp': tmp_path,
-        'xio': shared_data / 'xio-gait-tracking' / 'short_walk.csv',
-        'gaitmap': shared_data / 'gaitmap' / 'imu_sample.csv',
-        'openshoe': shared_data / 'openshoe-820hz' / 'OpenShoeDataSet.txt',
+        'xio': data_dir / 'xio-gait-tracking' / 'short_walk.csv',
+        'gaitmap': data_dir / 'gaitmap' / 'imu_sample.csv',
+        'openshoe': data_dir / 'openshoe-820hz' / 'OpenShoeDataSet.txt',
         'mcap': repo_root / 'data' / 'xio_short_walk' / 'bag' / 'bag.mcap',
     }
     args = [a.format(**paths) for a in args]
@@ -187,18 +190,19 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(repo_root, shared_da
     assert list(tmp_path.iterdir()) == []
 
 
-def test_main_returns_the_exit_status_in_process(shared_data, tmp_path, capsys):
+def test_main_returns_the_exit_status_in_process(data_dir, tmp_path, capsys):
     """main(argv) returns 0 or 2 instead of exiting, for use from other tools."""
-    xio = shared_data / 'xio-gait-tracking' / 'short_walk.csv'
+    xio = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     assert main([str(xio), '--preset', 'xio', '--out', str(tmp_path / 'b')]) == 0
     assert main([str(xio), '--preset', 'xio', '--out', str(tmp_path / 'b')]) == 2
     captured = capsys.readouterr()
     assert captured.out.count('\n') == 1 and captured.err.count('\n') == 1
 
 
-def test_shipped_sample_bag_is_the_converted_short_walk(repo_root, shared_data):
+def test_shipped_sample_bag_is_the_converted_short_walk(repo_root, data_dir):
     """data/xio_short_walk/bag: a compressed mcap bag (< 3 MB) with one Imu topic holding the
-    16334 samples of short_walk.csv, exactly as the xio preset loads them, next to the MIT
+    16334 samples of short_walk.csv (16539 rows less 205 duplicates, as its metadata records),
+    the first 18 s exactly as the xio preset loads the test/data excerpt, next to the MIT
     licence and a README naming the source commit."""
     sample = repo_root / 'data' / 'xio_short_walk'
     bag = sample / 'bag'
@@ -206,13 +210,65 @@ def test_shipped_sample_bag_is_the_converted_short_walk(repo_root, shared_data):
     assert list_topics(bag) == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
     rec = read_imu_bag(bag)
     assert len(rec) == 16539 - 205 and rec.notes['storage'] == 'mcap'
-    ref = load_preset('xio', shared_data / 'xio-gait-tracking' / 'short_walk.csv')
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    custom = metadata['rosbag2_bagfile_information']['custom_data']
+    assert custom['zupt_import.dropped_duplicates'] == '205'
+    ref = load_preset('xio', data_dir / 'xio-gait-tracking' / 'short_walk.csv')
+    n = len(ref)
     # the shipped stamps are the CSV's device times + 1695600000 s (a valid, non-zero ROS time)
     stamp_ns = np.asarray(rec.notes['stamp_ns'], dtype=np.int64) - 1_695_600_000 * 10**9
-    np.testing.assert_allclose(stamp_ns * 1e-9, ref.t_s, rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
-    np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
+    np.testing.assert_allclose(stamp_ns[:n] * 1e-9, ref.t_s, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rec.gyro_rad_s[:n], ref.gyro_rad_s)
+    np.testing.assert_array_equal(rec.accel_m_s2[:n], ref.accel_m_s2)
     licence = (sample / 'LICENSE').read_text()
     assert 'MIT License' in licence and 'Copyright (c) 2022 x-io Technologies' in licence
     readme = (sample / 'README.md').read_text()
     assert 'ac0dbf6271d1ceb3d6ea90cec09976ec4bd9dc76' in readme and 'closed loop' in readme.lower()
+
+
+def test_shipped_running_trial_bag_matches_its_footprint_truth(data_dir):
+    """test/data/koroglu-running: run 51 as a compressed mcap bag of 7700 Imu messages at 200 Hz
+    (stamps = .mat times + 1757203200 s), with its 42 footprints (~91 m of path); each
+    footprint's IMU index points at its time stamp (to the ns rounding of the bag), and the
+    pitch gyro saturates near 8.7-8.9 rad/s on ~8 % of the samples, as documented."""
+    folder = data_dir / 'koroglu-running'
+    bag = folder / 'SensorConnectData_51_bag'
+    assert list_topics(bag) == {'/imu/data_raw': 'sensor_msgs/msg/Imu'}
+    rec = read_imu_bag(bag)
+    assert len(rec) == 7700 and rec.rate_hz == pytest.approx(200.0, abs=0.01)
+    t_s = (np.asarray(rec.notes['stamp_ns'], dtype=np.int64) - 1_757_203_200 * 10**9) * 1e-9
+    gcp = load_koroglu_gcp(folder / 'SensorConnectData_51_strideIndex_timestamp_gcpX_gcpY.csv')
+    assert len(gcp.xy_m) == 42
+    np.testing.assert_allclose(t_s[gcp.imu_index], gcp.t_s, rtol=0, atol=1e-9)
+    path_m = np.sum(np.linalg.norm(np.diff(gcp.xy_m, axis=0), axis=1))
+    assert path_m == pytest.approx(90.8, abs=0.1)
+    saturated = (np.abs(rec.gyro_rad_s) > 8.5).any(axis=1).mean()
+    assert saturated == pytest.approx(0.08, abs=0.015)
+    assert np.abs(rec.gyro_rad_s).max() < 9.0
+
+
+def test_shipped_umn_right_foot_bag_and_its_decimated_reference(data_dir):
+    """test/data/umn-dual-foot-mocap: the right foot's 7201 samples as a bag at exactly 60 Hz
+    (stamp of sample i = 1746921600 s + i / 60 s, rounded to the ns), and the motion-capture
+    reference at every 6th sample (10 Hz, 1201 rows, m): ~74 m of horizontal path."""
+    folder = data_dir / 'umn-dual-foot-mocap'
+    rec = read_imu_bag(folder / 'imuMeasRight_bag')
+    assert len(rec) == 7201 and rec.notes['frame_id'] == 'right_foot_imu'
+    stamp_ns = np.asarray(rec.notes['stamp_ns'], dtype=np.int64) - 1_746_921_600 * 10**9
+    np.testing.assert_array_equal(stamp_ns, np.rint(np.arange(7201) * 1e9 / 60.0))
+    truth = np.loadtxt(folder / 'positionGtRight_10hz.csv', delimiter=',', skiprows=1)
+    np.testing.assert_array_equal(truth[:, 0], np.arange(0, 7201, 6))
+    path_m = np.sum(np.linalg.norm(np.diff(truth[:, 1:3], axis=0), axis=1))
+    assert 65.0 < path_m < 80.0
+
+
+def test_every_test_data_folder_has_its_licence_and_provenance(data_dir):
+    """Each dataset folder in test/data keeps the source's LICENSE and a PROVENANCE.md naming
+    the source repository and the command that made its files."""
+    folders = sorted(p for p in data_dir.iterdir() if p.is_dir())
+    assert len(folders) == 6
+    for folder in folders:
+        assert (folder / 'LICENSE').stat().st_size > 500, folder.name
+        provenance = (folder / 'PROVENANCE.md').read_text()
+        assert 'https://github.com/' in provenance and 'commit' in provenance, folder.name
+        assert 'head -n' in provenance or 'zupt_import' in provenance, folder.name

@@ -6,7 +6,7 @@ time in s, angular rate in rad/s, specific force (accelerometer output, +g on an
 rest) in m/s^2. File units (deg/s, g, ms, sample indices) convert once, here, with the
 constants of :mod:`zupt_ros.core.units`.
 
-Quirks handled (each seen in the recordings under ``shared/data``): rows with a non-increasing
+Quirks handled (each seen in the recordings of :data:`DATASETS`): rows with a non-increasing
 time stamp (x-io duplicates) and non-finite or unparsable rows are dropped and counted; files
 without a time column get ``t = i / rate``; multi-row headers are joined with ``/``; a wrong
 unit declaration is caught from the data (|accel| at rest, gyro peak) with a ``ValueError``.
@@ -35,7 +35,6 @@ __all__ = [
     'ImuRecording',
     'MocapTruth',
     'check_units',
-    'default_data_root',
     'load_csv',
     'load_gaitmap_mocap',
     'load_koroglu_gcp',
@@ -502,7 +501,7 @@ def load_mat(
 
 
 # ---------------------------------------------------------------------------------------------
-# Presets for the recordings in shared/data
+# Presets for the known recordings
 # ---------------------------------------------------------------------------------------------
 
 XIO_RATE_HZ = 400.0  # nominal (gait_tracking.py); the device time stamps give ~398.3 Hz
@@ -830,16 +829,18 @@ def load_gaitmap_mocap(path: str | Path, foot: str, *, marker: str = 'FCC') -> M
 
 
 # ---------------------------------------------------------------------------------------------
-# Registry of the shared recordings
+# Registry of the known recordings (paths relative to a data root the caller gives)
 # ---------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class DatasetEntry:
-    """One recording in ``shared/data``.
+    """One known recording, at ``relpath`` under a data root given by the caller.
 
-    ``truth`` is 'closed_loop' (start = end), 'mocap' (``truth_relpath`` -> load_gaitmap_mocap
-    with the entry's foot), 'gcp' (``truth_relpath`` -> load_koroglu_gcp) or 'none'.
+    The root is the full collection (the bench's ``--data DIR``) or the repository's excerpts
+    in ``test/data`` (same relative paths). ``truth`` is 'closed_loop' (start = end), 'mocap'
+    (``truth_relpath`` -> load_gaitmap_mocap with the entry's foot), 'gcp' (``truth_relpath``
+    -> load_koroglu_gcp) or 'none'.
     """
 
     key: str
@@ -850,25 +851,21 @@ class DatasetEntry:
     truth_relpath: str | None = None
     description: str = ''
 
-    def path(self, root: str | Path | None = None) -> Path:
-        """Absolute path of the recording under ``root`` (default: :func:`default_data_root`)."""
-        return Path(root if root is not None else default_data_root()) / self.relpath
+    def path(self, root: str | Path) -> Path:
+        """Path of the recording under the data root ``root``."""
+        return Path(root) / self.relpath
 
-    def truth_path(self, root: str | Path | None = None) -> Path | None:
+    def truth_path(self, root: str | Path) -> Path | None:
+        """Path of the ground-truth file under ``root``; None when the kind needs no file."""
         if self.truth_relpath is None:
             return None
-        return Path(root if root is not None else default_data_root()) / self.truth_relpath
+        return Path(root) / self.truth_relpath
 
-    def load(self, root: str | Path | None = None) -> ImuRecording:
-        """Load the recording with its preset."""
+    def load(self, root: str | Path) -> ImuRecording:
+        """Load the recording under ``root`` with its preset."""
         rec = load_preset(self.preset, self.path(root), **dict(self.kwargs))
         rec.notes['dataset_key'] = self.key
         return rec
-
-
-def default_data_root() -> Path:
-    """``<repo>/../shared/data`` (the repository is cloned next to ``shared/``)."""
-    return Path(__file__).resolve().parents[2].parent / 'shared' / 'data'
 
 
 def _entry(key, relpath, preset, truth, truth_relpath=None, description='', **kwargs):
