@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -45,10 +46,20 @@ from sensor_msgs.msg import Imu
 
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.sim import ImuNoise, simulate_walk
-from zupt_ros.ros.node import node_command, ns_to_stamp, stamp_to_ns
+from zupt_ros.ros.node import ns_to_stamp, stamp_to_ns
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def node_command() -> list:
+    """The command that starts zupt_node in a new process: the console script installed next
+    to this Python, else the one on PATH, else ``python -m zupt_ros.ros.node``."""
+    script = os.path.join(os.path.dirname(sys.executable), 'zupt_node')
+    if os.path.isfile(script):
+        return [script]
+    found = shutil.which('zupt_node')
+    return [found] if found else [sys.executable, '-m', 'zupt_ros.ros.node']
 
 
 def cpu_seconds(pid: int) -> float:

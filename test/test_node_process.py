@@ -9,6 +9,7 @@ Every wait has a timeout; a process still running at the end of a test is killed
 """
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -25,13 +26,23 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu
 
 from zupt_ros.core.sim import simulate_walk
-from zupt_ros.ros.node import node_command, ns_to_stamp
+from zupt_ros.ros.node import ns_to_stamp
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONFIG = REPO_ROOT / 'config' / 'zupt.yaml'
 BASE_NS = 1_700_000_000 * 10**9
 START_TIMEOUT_S = 30.0
 EXIT_TIMEOUT_S = 20.0
+
+
+def node_command() -> list:
+    """The command that starts zupt_node in a new process: the console script installed next
+    to this Python, else the one on PATH, else ``python -m zupt_ros.ros.node``."""
+    script = os.path.join(os.path.dirname(sys.executable), 'zupt_node')
+    if os.path.isfile(script):
+        return [script]
+    found = shutil.which('zupt_node')
+    return [found] if found else [sys.executable, '-m', 'zupt_ros.ros.node']
 
 
 def start_node(*ros_args, params_file=CONFIG):

@@ -149,6 +149,15 @@ def test_setup_py_takes_name_and_version_from_manifest(manifest, setup_metadata)
     assert setup_metadata['version'] == manifest.findtext('version')
 
 
+def test_package_version_is_the_manifest_version(manifest):
+    """zupt_ros.__version__ is read (installed metadata, else package.xml), never written twice."""
+    import zupt_ros
+
+    assert zupt_ros.__version__ == manifest.findtext('version')
+    init_text = (REPO_ROOT / PACKAGE / '__init__.py').read_text()
+    assert manifest.findtext('version') not in init_text
+
+
 # ---------------------------------------------------------------------------------------
 # setup.py and requirements
 # ---------------------------------------------------------------------------------------

@@ -11,4 +11,24 @@ from zupt_ros.core.config import ConfigError, NavConfig
 from zupt_ros.core.pipeline import Navigator, NavResult, NavState
 
 __all__ = ["ConfigError", "NavConfig", "Navigator", "NavResult", "NavState"]
-__version__ = "0.1.0"
+
+
+def _version() -> str:
+    """The installed distribution's version; in a source tree without an install, the
+    ``<version>`` of package.xml beside the package (package.xml is the single source)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("zupt_ros")
+    except PackageNotFoundError:
+        from pathlib import Path
+        from xml.etree import ElementTree
+
+        manifest = Path(__file__).resolve().parents[1] / "package.xml"
+        try:
+            return ElementTree.parse(manifest).getroot().findtext("version", "unknown")
+        except (OSError, ElementTree.ParseError):
+            return "unknown"
+
+
+__version__ = _version()

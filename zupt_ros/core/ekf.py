@@ -135,7 +135,6 @@ class ZuptEkf:
         self._w_prev = (0.0, 0.0, 0.0)
         self._f_body_prev = (0.0, 0.0, 0.0)
         self._f_nav_prev = (0.0, 0.0, 0.0)
-        self.last_nis = float("nan")
         self.last_specific_force_nav_m_s2 = (0.0, 0.0, 0.0)  # f used by the last transition
 
     # -- views --------------------------------------------------------------------------------
@@ -226,7 +225,6 @@ class ZuptEkf:
             innovation = (z[0] - v[0], z[1] - v[1], z[2] - v[2])
         dx, self.cov, nis = kalman.velocity_update(self.cov, innovation, self.zupt_var)
         self._apply(dx.tolist())
-        self.last_nis = nis
         return nis
 
     def zero_angular_rate_update(self, gyro_rad_s) -> float:

@@ -114,10 +114,8 @@ class Navigator:
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
         self._detector_params = None
-        self._pending = []  # samples held until the rate is known (streaming only)
         self._t_last = None
         self._t_last_checked = None
-        self._t_last_before_run = None
         self._t_first = None
         self._accepted = 0
         self._aligned = False
@@ -356,7 +354,6 @@ class Navigator:
 
     def _check_batch(self, t, gyro, accel):
         """`_check` for arrays: the same rules, vectorised except the time order."""
-        self._t_last_before_run = self._t_last_checked
         finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
         with np.errstate(invalid="ignore"):
             saturated = ((np.abs(gyro) >= self.cfg.imu.gyro_range_rad_s).any(axis=1)

@@ -61,7 +61,6 @@ from __future__ import annotations
 import gc
 import math
 import os
-import shutil
 import struct
 import sys
 import time
@@ -124,16 +123,6 @@ _PARAM_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER
                 float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
 _TYPE_WORDS = {bool: 'true or false', int: 'an integer', float: 'a floating-point number '
                '(write 1.0, not 1)', str: 'a string'}
-
-
-def node_command() -> list:
-    """The command that starts zupt_node in a new process: the console script installed next
-    to this Python, else the one on PATH, else ``python -m zupt_ros.ros.node``."""
-    script = os.path.join(os.path.dirname(sys.executable), 'zupt_node')
-    if os.path.isfile(script):
-        return [script]
-    found = shutil.which('zupt_node')
-    return [found] if found else [sys.executable, '-m', 'zupt_ros.ros.node']
 
 
 def stamp_to_ns(stamp) -> int:
