@@ -341,12 +341,10 @@ def write_plot(model: Model, path: str) -> None:
     ax.loglog(t, b.sigma_perpendicular_m, "m--", label="eq. (12) sigma_perp")
     ax.loglog(t_ex, out.sigma_parallel_m[keep], "b-", label="exact predictor, along track")
     ax.loglog(t_ex, out.sigma_perpendicular_m[keep], "c-", label="exact predictor, cross track")
-    k = analytic.along_track_variance_rate_m2_per_s(a.stride_period_s, a.stance_s, a.rate_hz,
-                                                    a.zupt_sigma_mps)
-    c3 = arw_rad**2 * model.speed_mps**2 / 3.0
     # Reference slopes, drawn at half the size of the terms they follow so they stay visible.
-    ax.loglog(t, 0.5 * np.sqrt(k * t), ":", color="0.4", lw=1.2, label="slope t^1/2 (ZUPT term)")
-    ax.loglog(t, 0.5 * np.sqrt(c3 * t**3), "-.", color="0.4", lw=1.2,
+    ax.loglog(t, 0.5 * np.sqrt(b.zupt_variance_m2), ":", color="0.4", lw=1.2,
+              label="slope t^1/2 (ZUPT term)")
+    ax.loglog(t, 0.5 * np.sqrt(b.heading_random_walk_variance_m2), "-.", color="0.4", lw=1.2,
               label="slope t^3/2 (heading term)")
     if a.stride_period_s < t_c < a.time_s:
         ax.axvspan(a.stride_period_s, t_c, color="tab:green", alpha=0.06)

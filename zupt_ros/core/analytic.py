@@ -13,24 +13,23 @@ north (navigation frame NED: x north = along track, y east = cross track), plus:
 Units are SI throughout: ARW in rad/sqrt(s), VRW in (m/s)/sqrt(s), w (ZUPT velocity sigma) in m/s,
 rates in Hz, times in s, lengths in m (see `zupt_ros.core.units` for datasheet conversions).
 
-Reading of the published equations (GUIDE.md section 3):
+Reading of the published equations:
 - the s_N of eq. (12) comes from eq. (10), where the sum over strides gives
   (1/2) ARW^2 (s_N / t_stride) t^2, so it acts as the mean walking speed v (m/s); the printed
   form (stride length) equals the speed form only when t_stride = 1 s;
 - eq. (12) assumes a perfectly known initial heading; a heading sigma psi0 adds (v t psi0)^2 to
   sigma_perp^2. That term is kept separate and is 0 by default (= as published).
 
-What the exact predictor shows about the published forms (measured; see the tests):
-- eq. (11) is above the exact covariance of the same model: sigma_par(exact) / eq. (11) is about
-  0.76 for the paper's Fig. 2 setup (100 Hz, w = 0.01 m/s, VRW 0.14 mg/sqrt(Hz), 107 s), 0.73 at
-  25 Hz to 0.85 at 800 Hz (Fig. 4); the growth rate of P_nn after the first 20 s corresponds to a
-  factor ~1.0 in place of (2 - t_stride/4) = 1.72 (~0.6 without VRW);
+What the exact predictor shows about the published forms (figures in the README and
+docs/paper_reproduction/results.md; the tests check them):
+- eq. (11) is above the exact covariance of the same model at every rate of Fig. 4: the growth
+  rate of P_nn corresponds to a smaller factor than (2 - t_stride/4);
 - eq. (11) also presumes that every stance is informative, i.e. that the velocity variance built
   up during a swing (from VRW and ARW) is large against w^2 / (t_stance f). For a near-perfect
   IMU it is not, and the exact along-track sigma falls below eq. (11) (towards 0 with the noise):
   contrary to the paper's remark, it is not independent of the IMU;
-- the heading term of eq. (12) is within a few per cent of the exact cross-track sigma once it
-  dominates (ARW >= ~1 deg/sqrt(h) in Fig. 2).
+- the heading term of eq. (12) matches the exact cross-track sigma closely once it dominates
+  (high ARW in Fig. 2).
 """
 
 from __future__ import annotations
@@ -111,6 +110,21 @@ def _scalar_or_array(values: np.ndarray, like):
 # eqs. (11), (12)
 
 
+def _eq11_rate_m2_per_s(t_stride, t_stance, f, w):
+    """k = (2 - t_stride/4) t_stride w^2 / (t_stance f), m^2/s, on validated floats (eq. 11)."""
+    return (2.0 - t_stride / 4.0) * t_stride * w * w / (t_stance * f)
+
+
+def _heading_rw_var_m2(arw, v, t):
+    """(1/3) ARW^2 v^2 t^3, m^2 (second term of eq. 12); t a float or an array, s."""
+    return arw * arw * v * v * t**3 / 3.0
+
+
+def _initial_heading_var_m2(v, t, psi0):
+    """(v t psi0)^2, m^2 (initial-heading extension of eq. 12); t a float or an array, s."""
+    return (v * t * psi0) ** 2
+
+
 def along_track_variance_rate_m2_per_s(stride_period_s, stance_s, rate_hz, zupt_sigma_mps):
     """Coefficient of t in eq. (11): (2 - t_stride/4) t_stride w^2 / (t_stance f), in m^2/s.
 
@@ -118,8 +132,7 @@ def along_track_variance_rate_m2_per_s(stride_period_s, stance_s, rate_hz, zupt_
     factor (2 - t_stride/4) is not dimensionless (2 is a number, t_stride/4 a time), so it is only
     meaningful with t_stride in seconds. t_stance f is the number of ZUPT updates per stance.
     """
-    t_stride, t_stance, f, w = _check_gait(stride_period_s, stance_s, rate_hz, zupt_sigma_mps)
-    return (2.0 - t_stride / 4.0) * t_stride * w * w / (t_stance * f)
+    return _eq11_rate_m2_per_s(*_check_gait(stride_period_s, stance_s, rate_hz, zupt_sigma_mps))
 
 
 def sigma_parallel_m(time_s, stride_period_s, stance_s, rate_hz, zupt_sigma_mps):
@@ -141,8 +154,7 @@ def heading_random_walk_variance_m2(time_s, arw_rad_per_sqrt_s, mean_speed_mps):
     """
     arw = _non_negative("arw_rad_per_sqrt_s", arw_rad_per_sqrt_s)
     v = _non_negative("mean_speed_mps", mean_speed_mps)
-    t = _time_array(time_s)
-    return _scalar_or_array(arw * arw * v * v * t**3 / 3.0, time_s)
+    return _scalar_or_array(_heading_rw_var_m2(arw, v, _time_array(time_s)), time_s)
 
 
 def initial_heading_variance_m2(time_s, mean_speed_mps, initial_heading_sigma_rad):
@@ -152,8 +164,7 @@ def initial_heading_variance_m2(time_s, mean_speed_mps, initial_heading_sigma_ra
     """
     v = _non_negative("mean_speed_mps", mean_speed_mps)
     psi0 = _non_negative("initial_heading_sigma_rad", initial_heading_sigma_rad)
-    t = _time_array(time_s)
-    return _scalar_or_array((v * t * psi0) ** 2, time_s)
+    return _scalar_or_array(_initial_heading_var_m2(v, _time_array(time_s), psi0), time_s)
 
 
 def sigma_perpendicular_m(time_s, stride_period_s, stance_s, rate_hz, zupt_sigma_mps,
@@ -170,7 +181,7 @@ def sigma_perpendicular_m(time_s, stride_period_s, stance_s, rate_hz, zupt_sigma
     v = _non_negative("mean_speed_mps", mean_speed_mps)
     psi0 = _non_negative("initial_heading_sigma_rad", initial_heading_sigma_rad)
     t = _time_array(time_s)
-    var = k * t + arw * arw * v * v * t**3 / 3.0 + (v * t * psi0) ** 2
+    var = k * t + _heading_rw_var_m2(arw, v, t) + _initial_heading_var_m2(v, t, psi0)
     return _scalar_or_array(np.sqrt(var), time_s)
 
 
@@ -181,8 +192,8 @@ def crossover_time_s(stride_period_s, stance_s, rate_hz, zupt_sigma_mps, arw_rad
     Before it sigma_perp grows like t^(1/2) (ZUPT-noise term), after it like t^(3/2) (heading).
     """
     k = along_track_variance_rate_m2_per_s(stride_period_s, stance_s, rate_hz, zupt_sigma_mps)
-    c = _positive("arw_rad_per_sqrt_s", arw_rad_per_sqrt_s) ** 2 * _positive(
-        "mean_speed_mps", mean_speed_mps) ** 2 / 3.0
+    c = _heading_rw_var_m2(_positive("arw_rad_per_sqrt_s", arw_rad_per_sqrt_s),
+                           _positive("mean_speed_mps", mean_speed_mps), 1.0)
     return math.sqrt(k / c)
 
 
@@ -384,23 +395,20 @@ def analytic_bounds(time_s, *, stride_period_s, stance_s, rate_hz, zupt_sigma_mp
     vrw = _non_negative("vrw_m_s_per_sqrt_s", vrw_m_s_per_sqrt_s)
     psi0 = _non_negative("initial_heading_sigma_rad", initial_heading_sigma_rad)
     g = _positive("gravity_m_s2", gravity_m_s2)
-    k = (2.0 - t_stride / 4.0) * t_stride * w * w / (t_stance * f)
+    k = _eq11_rate_m2_per_s(t_stride, t_stance, f, w)
     if isinstance(time_s, (int, float)) and not isinstance(time_s, bool):
         t = float(time_s)
         if not (t >= 0.0 and math.isfinite(t)):
             raise ValueError(f"time_s must be finite and >= 0, got {time_s!r}")
-        var_k = k * t
-        var_h = arw * arw * v * v * t * t * t / 3.0
-        var_0 = (v * t * psi0) ** 2
-        s_par = math.sqrt(var_k)
-        s_perp = math.sqrt(var_k + var_h + var_0)
+        sqrt = math.sqrt
     else:
         t = _time_array(time_s)
-        var_k = k * t
-        var_h = arw * arw * v * v * t**3 / 3.0
-        var_0 = (v * t * psi0) ** 2
-        s_par = np.sqrt(var_k)
-        s_perp = np.sqrt(var_k + var_h + var_0)
+        sqrt = np.sqrt
+    var_k = k * t
+    var_h = _heading_rw_var_m2(arw, v, t)
+    var_0 = _initial_heading_var_m2(v, t, psi0)
+    s_par = sqrt(var_k)
+    s_perp = sqrt(var_k + var_h + var_0)
     t_swing = t_stride - t_stance
     r_vrw = vrw * vrw * t_swing * t_stance * f / (w * w)
     r_arw = g * g * arw * arw * t_swing**3 / (3.0 * w * w)
@@ -717,10 +725,3 @@ def _check_covariance(p0) -> np.ndarray:
     if np.linalg.eigvalsh(p).min() < -1e-12 * max(1.0, np.abs(p).max()):
         raise ValueError("p0 must be positive semi-definite")
     return p
-
-
-def predict_covariance(specific_force_nav_m_s2, stance, rate_hz, arw_rad_per_sqrt_s,
-                       vrw_m_s_per_sqrt_s, zupt_sigma_mps, duration_s=None, **kwargs):
-    """Functional form of `ExactPredictor(...).predict(duration_s, **kwargs)` (SI units)."""
-    return ExactPredictor(specific_force_nav_m_s2, stance, rate_hz, arw_rad_per_sqrt_s,
-                          vrw_m_s_per_sqrt_s, zupt_sigma_mps).predict(duration_s, **kwargs)

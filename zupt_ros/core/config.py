@@ -33,8 +33,9 @@ class ImuConfig:
 
     The defaults are deliberately conservative for a consumer MEMS IMU on a shoe: the effective
     noise of a foot-mounted IMU includes foot micro-motion, vibration and scale errors that no
-    datasheet lists. They were chosen once, jointly on all recordings in shared/data (never per
-    file); set your own IMU's datasheet values for the analytic bounds of eqs. (11)/(12).
+    datasheet lists. They are one setting for all the real recordings of the accuracy bench
+    (never per file; README, accuracy section); set your own IMU's datasheet values for the
+    analytic bounds of eqs. (11)/(12).
     """
 
     gyro_arw_deg_rt_h: float = _p(2.0, "gyro angle random walk", "deg/sqrt(h)", 0.0, 1000.0)
@@ -275,11 +276,6 @@ class NavConfig:
         if self.zupt.zaru and self.filter.states != 15:
             raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
                               "observes the gyro bias, which the 9-state filter does not have)")
-
-    # -- SI views -----------------------------------------------------------------------------
-    @property
-    def zupt_variance_m2_s2(self) -> float:
-        return self.zupt.sigma_mps**2
 
 
 def parameter_schema() -> dict:
