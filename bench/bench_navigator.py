@@ -1,6 +1,6 @@
 """Benchmark: Navigator.run and Navigator.push throughput (prints figures; not a test).
 
-Targets (issue 2): run >= 50,000 samples/s on a 10-minute 100 Hz simulated walk; push median
+Targets: run >= 50,000 samples/s on a 10-minute 100 Hz simulated walk; push median
 < 50 microseconds per sample. Both the default (15-state) and the paper's 9-state filter are
 measured. Usage: python bench/bench_navigator.py [--minutes 10] [--rate 100]
 """

@@ -327,7 +327,7 @@ def test_predictor_does_not_depend_on_the_chunk_length():
 
 @pytest.mark.parametrize("arw_deg", [0.1, 1.0, 10.0])
 def test_predictor_matches_a_covariance_ekf_along_a_simulated_walk(arw_deg):
-    """Issue requirement: within 5 % of the EKF covariance propagated along `simulate_walk`'s
+    """Within 5 % of the EKF covariance propagated along `simulate_walk`'s
     truth (specific force and stance of the real walk: 2 s rest, then 95 strides, ~107 s)."""
     walk = simulate_walk(n_strides=95, rate_hz=100.0, gait=GAIT, initial_rest_s=2.0,
                          final_rest_s=0.0, seed=None)
@@ -377,8 +377,8 @@ def fig2_sweep():
 
 
 def test_fig2_eq12_agrees_with_the_exact_covariance_at_high_arw():
-    """Issue requirement: eq. (12) within 15 % of the filter covariance at ARW >= 1 deg/sqrt(h).
-    Measured: 0.99 at 1.26 deg/sqrt(h), 0.965 at 10 deg/sqrt(h) (the high-ARW flag region)."""
+    """Eq. (12) within 15 % of the filter covariance at ARW >= 1 deg/sqrt(h) (up to the high-ARW
+    flag region)."""
     rows = fig2_sweep()
     high = rows[rows[:, 0] >= 1.0]
     assert high.shape[0] == 4
@@ -387,7 +387,7 @@ def test_fig2_eq12_agrees_with_the_exact_covariance_at_high_arw():
 
 
 def test_fig2_eq11_overestimates_the_along_track_sigma():
-    """Measured, not fudged: eq. (11) is ~30 % above the exact along-track sigma (ratio ~0.76,
+    """Eq. (11) is ~30 % above the exact along-track sigma (ratio ~0.76,
     nearly independent of ARW), i.e. outside the paper's 15 %; the same factor sets eq. (12) at
     low ARW, where the ZUPT term dominates the cross-track sigma too."""
     rows = fig2_sweep()
@@ -398,9 +398,8 @@ def test_fig2_eq11_overestimates_the_along_track_sigma():
 
 def test_fig3_vn200_power_laws():
     """Fig. 3 (VN-200, 800 Hz, 160 s): exact sigma_perp grows ~t^0.5 early and ~t^1.5 late.
-    Measured exponents: 0.66 over 2-6 s (transient and heading term already present; eq. 12
-    gives 0.55 there), 1.49 over 80-160 s (eq. 12: 1.48); the end value matches eq. (12) to 1 %.
-    """
+    Over 2-6 s the transient and the heading term already steepen it (eq. 12 itself gives 0.55
+    there); the end value matches eq. (12)."""
     out = an.ExactPredictor.from_gait(GAIT, 800.0, arw(0.21), VRW, W).predict(160.0)
     t, s = out.t_s, out.sigma_perpendicular_m
     early, late = (t >= 2.0) & (t <= 6.0), (t >= 80.0) & (t <= 160.0)

@@ -1,6 +1,6 @@
 """Specification of launch/zupt.launch.py, checked statically.
 
-``launch`` and ``launch_ros`` are not installable here (GUIDE.md section 1), so the file is
+``launch`` and ``launch_ros`` are not on PyPI (they need a ROS install), so the file is
 parsed with ``ast`` instead of executed: it must start the ``zupt_node`` executable of package
 ``zupt_ros`` (a console script of setup.py) with the installed config/zupt.yaml as default
 parameters file (a launch argument), and remap the node's ``imu`` input to ``imu/data_raw``.

@@ -1,11 +1,11 @@
 """Specification of bench/paper_figures.py, the reproduction of the paper's Figs. 2-4 with the
 real Navigator: run small (8 seeded runs per point, shortened walks) as a subprocess, then check
-its tables against the issue's requirements:
+its tables against these requirements:
 
 - the exact predictor agrees with the EKF's reported sigma within 5 % (both axes at ARW <= 1
   deg/sqrt(h), cross-track always; along-track at high ARW the EKF is larger, see below);
 - eq. (12) agrees with the EKF within 15 % at ARW >= 1 deg/sqrt(h);
-- eq. (11) is more than 15 % above the EKF (measured ~1.3: reported, not hidden);
+- eq. (11) is more than 15 % above the EKF (reported, not hidden);
 - the Monte-Carlo spread of the true error is consistent with the EKF's sigma.
 """
 
@@ -54,7 +54,7 @@ def test_writes_tables_plots_and_prints_the_time(results):
 
 
 def test_exact_predictor_matches_the_navigator_ekf(results):
-    """Issue requirement: within 5 %. Along track at 10 deg/sqrt(h) the EKF's north sigma is
+    """Within 5 %. Along track at 10 deg/sqrt(h) the EKF's north sigma is
     larger: it linearises about its own (wrong by ~ARW sqrt(t)) heading, which leaks a part of
     the large cross-track sigma into north."""
     out, _ = results

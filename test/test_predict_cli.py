@@ -62,7 +62,7 @@ def test_forward_json_reports_eq11_eq12_and_the_exact_predictor():
                                                              rel=1e-9)
     assert out["exact"]["sigma_perpendicular_m"] == pytest.approx(
         exact.final_sigma_perpendicular_m, rel=1e-9)
-    # The measured gap: eq. (11) ~30 % above the exact along-track sigma, eq. (12) within 2 %.
+    # Eq. (11) is ~30 % above the exact along-track sigma, eq. (12) within 2 %.
     assert out["exact"]["sigma_parallel_m"] < 0.85 * out["sigma_parallel_m"]
     assert out["exact"]["sigma_perpendicular_m"] == pytest.approx(out["sigma_perpendicular_m"],
                                                                   rel=0.02)

@@ -539,8 +539,8 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     status = main()
     if status == EXIT_INTERRUPTED:
-        # Leave at once with 130: under load a late KeyboardInterrupt during interpreter
-        # shutdown was seen to turn the exit into "killed by SIGINT" (-2).
+        # Leave at once with 130: a KeyboardInterrupt arriving during interpreter shutdown
+        # would turn the exit into "killed by SIGINT" (-2).
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)

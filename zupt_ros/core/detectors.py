@@ -32,7 +32,7 @@ DETECTOR_TYPES = ("shoe", "are", "mv", "mag", "adaptive")
 
 # Default thresholds of each statistic with the default noise scales (sigma_a 0.01 m/s^2,
 # sigma_w 0.1 deg/s), chosen on simulated walks at 100-400 Hz and checked on the real recordings
-# in shared/data (see the README's accuracy section). "adaptive" falls back to the SHOE value.
+# of the accuracy bench (README, accuracy section). "adaptive" falls back to the SHOE value.
 DEFAULT_THRESHOLDS = {"shoe": 3.0e4, "are": 3.0e4, "mv": 1.0e2, "mag": 3.0e3, "adaptive": 3.0e4}
 
 
