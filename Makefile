@@ -4,7 +4,8 @@
 #   make venv    create .venv (if missing) and install requirements-dev.txt + `pip install -e .`
 #   make test    run the whole test-suite with a per-run ROS_DOMAIN_ID
 #   make demo    run the demo (zupt_demo)
-#   make bench   run every bench/*.py script in turn
+#   make bench   run every bench/*.py script in turn (one that exits 2, e.g. without
+#                ../shared/data, is reported as skipped)
 #   make clean   remove build products (keeps .venv; `make distclean` removes it too)
 
 VENV = .venv
@@ -42,11 +43,13 @@ demo: $(STAMP)
 	$(VENV)/bin/zupt_demo
 
 bench: $(STAMP)
-	@set -e; for script in bench/*.py; do \
+	@status=0; for script in bench/*.py; do \
 	    [ -f "$$script" ] || continue; \
 	    echo "== $$script"; \
-	    $(PY) "$$script"; \
-	done
+	    $(PY) "$$script"; rc=$$?; \
+	    if [ $$rc -eq 2 ]; then echo "   (skipped: see the line above)"; \
+	    elif [ $$rc -ne 0 ]; then status=$$rc; fi; \
+	done; exit $$status
 
 clean:
 	rm -rf build install log out bench/out .pytest_cache .hypothesis .ruff_cache *.egg-info
