@@ -13,10 +13,14 @@ zupt_node:
       gyro_bias_sigma_deg_h: 100.0
       # initial accelerometer bias uncertainty (15-state filter only) [micro-g]
       accel_bias_sigma_ug: 5000.0
-      # gyro saturation magnitude per axis (2000 deg/s) [rad/s]
+      # gyro full scale per axis (2000 deg/s): a sample at or beyond it is used, flagged clipped on that axis [rad/s]
       gyro_range_rad_s: 34.9
-      # accelerometer saturation per axis (16 g) [m/s^2]
+      # accelerometer full scale per axis (16 g): a sample at or beyond it is used, flagged clipped [m/s^2]
       accel_range_m_s2: 156.9
+      # gyro magnitude per axis beyond which a sample is physically impossible and rejected (beyond_hard_limit) [rad/s]
+      gyro_hard_limit_rad_s: 69.8
+      # accelerometer magnitude per axis beyond which a sample is physically impossible and rejected [m/s^2]
+      accel_hard_limit_m_s2: 490.3
     detector:
       # stance detector
       type: "shoe"

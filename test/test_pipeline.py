@@ -7,8 +7,9 @@ Specification:
 - Monte-Carlo consistency: over 50 seeded noisy walks the normalised estimation error squared
   (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
-- bad samples (NaN/inf, time going backwards or repeating, saturation) are rejected and counted
-  and never change the state; a gap pauses navigation and re-aligns at the next rest.
+- bad samples (NaN/inf, time going backwards or repeating, values beyond the hard limits) are
+  rejected by the input gate, counted, and never change the state; a sample at full scale is
+  navigated, flagged clipped on its axes; a gap pauses navigation and re-aligns at the next rest.
 """
 
 import math
@@ -104,14 +105,14 @@ def test_feed_is_push_without_the_state_and_state_builds_it_on_demand():
         "time_not_increasing")
     assert fed.feed(walk.t_s[-1] + 0.01, [math.nan, 0, 0], walk.accel_m_s2[-1]) == "non_finite"
     rejected = fed.push(walk.t_s[-1] + 0.02, [0, 0, 0], [1e9, 0, 0])
-    assert not rejected.accepted and rejected.rejection == "saturated"
+    assert not rejected.accepted and rejected.rejection == "beyond_hard_limit"
     assert np.array_equal(rejected.position_m, fed.state().position_m)
     with pytest.raises(ValueError, match="3 components"):
         fed.feed(walk.t_s[-1] + 0.03, [0.0, 0.0], walk.accel_m_s2[-1])
     # a state built for a rejected first sample is not mistaken for a later accepted one's
     nav = Navigator(NOISY, rate_hz=100.0)
     assert nav.feed(1.0, [math.nan, 0, 0], [0, 0, -9.8]) == "non_finite"
-    assert not nav.push(1.5, [100.0, 0, 0], [0, 0, -9.8]).accepted  # saturated
+    assert not nav.push(1.5, [100.0, 0, 0], [0, 0, -9.8]).accepted  # beyond the hard limit
     assert nav.feed(1.5, [0.0, 0.0, 0.0], [0.0, 0.0, -9.8]) is None
     assert nav.state().stance == nav.stance and nav.state().accepted
     with pytest.raises(ValueError, match="stance_velocity_mps"):
@@ -201,18 +202,20 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
     clean = Navigator(NOISY).run(t, g, a)
     bad_t, bad_g, bad_a = list(t), list(g), list(a)
     # insert bad rows after row 600: NaN, inf, a repeated stamp, a stamp from the past,
-    # a saturated gyro
+    # gyros beyond the hard limit (physically impossible)
     inserts = [(t[600], [np.nan, 0, 0], a[600]), (t[600] + 0.001, g[600], [np.inf, 0, 0]),
                (t[600], g[600], a[600]), (t[300], g[600], a[600]),
                (t[600] + 0.002, [100.0, 0, 0], a[600]),
-               (t[600] + 0.003, [1e308, 1e308, 1e308], a[600])]  # huge but finite: saturated
+               (t[600] + 0.003, [1e308, 1e308, 1e308], a[600])]  # huge but finite
     for i, (tt, gg, aa) in enumerate(inserts):
         bad_t.insert(601 + i, tt)
         bad_g.insert(601 + i, np.asarray(gg, float))
         bad_a.insert(601 + i, np.asarray(aa, float))
     nav = Navigator(NOISY)
     res = nav.run(np.array(bad_t), np.array(bad_g), np.array(bad_a))
-    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2, "saturated": 2}
+    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2,
+                              "beyond_hard_limit": 2, "invalid_stamp": 0,
+                              "frame_id_changed": 0, "rate_unknown": 0}
     assert res.accepted.sum() == len(t)
     assert np.abs(res.position[res.accepted] - clean.position).max() < 1e-9
     # a rejected row repeats the last good state
@@ -225,6 +228,27 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
         if 601 <= k < 607:
             assert not s.accepted and s.rejection is not None
     assert nav2.rejections == nav.rejections
+
+
+def test_a_sample_at_full_scale_is_navigated_and_flagged_clipped_on_its_axes():
+    """A gyro z at the 2000 deg/s full scale and an accel x at 16 g mid-swing: accepted (not
+    rejected), counted per axis, flagged in NavResult.clipped_gyro; push and run agree."""
+    walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=8)
+    g, a = walk.gyro_rad_s.copy(), walk.accel_m_s2.copy()
+    k = next(i for i in range(500, len(g)) if not walk.stance[i])
+    g[k, 2] = NOISY.imu.gyro_range_rad_s
+    a[k + 1, 0] = -NOISY.imu.accel_range_m_s2 - 1.0
+    nav = Navigator(NOISY)
+    res = nav.run(walk.t_s, g, a)
+    assert res.accepted.all() and sum(nav.rejections.values()) == 0
+    assert res.clipped_gyro[k].tolist() == [False, False, True]
+    assert res.clipped_gyro.sum() == 1
+    assert nav.clipped == {"clipped_gyro_x": 0, "clipped_gyro_y": 0, "clipped_gyro_z": 1,
+                           "clipped_accel_x": 1, "clipped_accel_y": 0, "clipped_accel_z": 0}
+    pushed = Navigator(NOISY, rate_hz=nav.sample_rate_hz)
+    states = [pushed.push(walk.t_s[i], g[i], a[i]) for i in range(len(g))]
+    assert pushed.clipped == nav.clipped
+    assert np.abs(states[-1].position_m - res.position[-1]).max() < 1e-9
 
 
 def test_a_gap_pauses_navigation_and_realigns_keeping_position():

@@ -50,10 +50,21 @@ class ImuConfig:
     accel_bias_sigma_ug: float = _p(
         5000.0, "initial accelerometer bias uncertainty (15-state filter only)", "micro-g",
         0.0, 1.0e6)
-    gyro_range_rad_s: float = _p(34.9, "gyro saturation magnitude per axis (2000 deg/s)",
-                                 "rad/s", 0.1, 1000.0)
-    accel_range_m_s2: float = _p(156.9, "accelerometer saturation per axis (16 g)", "m/s^2",
-                                 1.0, 10000.0)
+    gyro_range_rad_s: float = _p(34.9, "gyro full scale per axis (2000 deg/s): a sample at or "
+                                 "beyond it is used, flagged clipped on that axis", "rad/s",
+                                 0.1, 1000.0)
+    accel_range_m_s2: float = _p(156.9, "accelerometer full scale per axis (16 g): a sample at "
+                                 "or beyond it is used, flagged clipped", "m/s^2", 1.0, 10000.0)
+    # Hard limits: no MEMS gyro or accelerometer on a foot outputs values this far beyond its
+    # full scale (the analog path saturates at the range); such a value is a bus, decoding or
+    # driver error. Twice the largest common gyro range (2 x 2000 deg/s) and 50 g (3 x a 16 g
+    # range, above any heel-strike peak a 16 g part can report).
+    gyro_hard_limit_rad_s: float = _p(69.8, "gyro magnitude per axis beyond which a sample is "
+                                      "physically impossible and rejected (beyond_hard_limit)",
+                                      "rad/s", 0.1, 10000.0)
+    accel_hard_limit_m_s2: float = _p(490.3, "accelerometer magnitude per axis beyond which a "
+                                      "sample is physically impossible and rejected", "m/s^2",
+                                      1.0, 100000.0)
 
     @property
     def arw_rad_per_sqrt_s(self) -> float:
@@ -270,6 +281,12 @@ class NavConfig:
         for key, value in self.to_flat().items():
             meta = schema_entry(key)
             _check_range(key, value, meta)
+        if self.imu.gyro_hard_limit_rad_s < self.imu.gyro_range_rad_s:
+            raise ConfigError("imu.gyro_hard_limit_rad_s must not be below imu.gyro_range_rad_s "
+                              "(samples at full scale are used, flagged clipped)")
+        if self.imu.accel_hard_limit_m_s2 < self.imu.accel_range_m_s2:
+            raise ConfigError("imu.accel_hard_limit_m_s2 must not be below "
+                              "imu.accel_range_m_s2 (samples at full scale are used)")
         if self.alignment.min_rest_s > self.alignment.rest_s:
             raise ConfigError("alignment.min_rest_s must not exceed alignment.rest_s")
         if self.zupt.zaru and self.filter.states != 15:

@@ -172,8 +172,10 @@ class ZuptEkf:
         self._f_nav_prev = _rotate(self.q, *self._f_body_prev)
 
     # -- prediction ---------------------------------------------------------------------------
-    def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2) -> None:
-        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5)."""
+    def propagate(self, dt_s: float, gyro_rad_s, accel_m_s2, clipped_gyro_axes=None) -> None:
+        """Strapdown step over ``dt_s`` to this sample, and P <- Phi P Phi^T + Q (eqs. 1-5).
+        ``clipped_gyro_axes``: (3,) bools of the gyro axes at full scale, or None (not used
+        yet: the noise model for clipped samples goes here)."""
         gx, gy, gz = gyro_rad_s
         ax, ay, az = accel_m_s2
         bg, ba = self.bg, self.ba

@@ -1,7 +1,9 @@
 """The streaming navigation pipeline: the one object the ROS node and the bag tool both drive.
 
 `Navigator` takes IMU samples (time stamp s, gyro rad/s, specific force m/s^2, sensor frame),
-checks them, detects stance, aligns at the first rest, runs the ZUPT-EKF and the online gait
+passes them through its `InputGate` (the one set of input rules, shared with the ROS node and
+the bag replay; saturated axes are used and flagged, see `zupt_ros.core.input_gate`), detects
+stance, aligns at the first rest, runs the ZUPT-EKF and the online gait
 estimate, and reports per sample the state with the filter's and the paper's analytic position
 uncertainty along and across the walking direction.
 
@@ -28,9 +30,10 @@ from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from zupt_ros.core.gait import GaitEstimator
+from zupt_ros.core.input_gate import REJECTION_REASONS, InputGate, estimate_rate_hz
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 
-REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
+__all__ = ["REJECTION_REASONS", "NavResult", "NavState", "Navigator"]
 _ZERO3 = (0.0, 0.0, 0.0)
 _COV_FLUSH_ROWS = 2048  # covariance arrays held before they are copied into `run`'s output
 
@@ -53,6 +56,7 @@ class NavState:
     sigma_par_analytic_m: float
     sigma_perp_analytic_m: float
     walking_direction_ne: tuple
+    gyro_bias_rad_s: tuple  # the filter's gyro bias estimate (sensor frame; zeros for 9 states)
 
     @property
     def attitude_q_wxyz(self) -> np.ndarray:
@@ -87,20 +91,29 @@ class NavResult:
     sigma_par_analytic: np.ndarray
     sigma_perp_analytic: np.ndarray
     walking_direction_ne: np.ndarray = None  # (N, 2) unit (north, east) of the last stride
+    gyro_bias: np.ndarray = None  # (N, 3) rad/s, the filter's gyro bias estimate (sensor frame)
+    clipped_gyro: np.ndarray = None  # (N, 3) bool, gyro axes at or beyond full scale
     rejections: dict = field(default_factory=dict)
+    clipped: dict = field(default_factory=dict)  # per-axis clip counts (`input_gate.CLIP_KEYS`)
 
     def __len__(self) -> int:
         return self.t_s.shape[0]
 
 
 class Navigator:
-    """Streaming ZUPT navigation. ``push`` one sample, or ``run`` whole arrays."""
+    """Streaming ZUPT navigation. ``push`` one sample, or ``run`` whole arrays.
 
-    def __init__(self, cfg: NavConfig | None = None, rate_hz: float | None = None):
+    ``gate``: the `InputGate` to use (a ROS adapter that applies the header rules first passes
+    its own, whose counters outlive the navigator); default a new one from ``cfg.imu``.
+    """
+
+    def __init__(self, cfg: NavConfig | None = None, rate_hz: float | None = None,
+                 gate: InputGate | None = None):
         self.cfg = cfg or NavConfig()
         self._rate_hint_user = rate_hz  # as given; `run` may infer `_rate_hint` from stamps
         self._rate_hint = rate_hz
-        self.rejections = {k: 0 for k in REJECTION_REASONS}
+        self._gate_given = gate
+        self.gate = gate if gate is not None else InputGate(self.cfg.imu)
         self.gaps = 0
         self.realignments = 0
         c = self.cfg
@@ -114,19 +127,15 @@ class Navigator:
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
         self._detector_params = None
-        self._pending = []  # samples held until the rate is known (streaming only)
         self._t_last = None
-        self._t_last_checked = None
-        self._t_last_before_run = None
-        self._t_first = None
-        self._accepted = 0
+        self._steps = 0  # accepted samples navigated by this navigator
         self._aligned = False
         self._nav_start_t = None
         self._align_reset()
         self._position_keep = np.zeros(3)
         self._yaw_keep = math.radians(c.alignment.initial_yaw_deg)
         self._last_state = None
-        self._last_state_accepted = -1
+        self._last_state_steps = -1
         self._stance = False
         self.gravity_m_s2 = c.filter.gravity_m_s2 or float("nan")
         self._gait_version_seen = 0
@@ -138,10 +147,29 @@ class Navigator:
         return self._aligned
 
     @property
+    def rejections(self) -> dict:
+        """Rejected samples per reason (`REJECTION_REASONS`), the gate's counters."""
+        return self.gate.rejections
+
+    @property
+    def clipped(self) -> dict:
+        """Accepted samples at or beyond full scale, per axis (`input_gate.CLIP_KEYS`)."""
+        return self.gate.clipped
+
+    @property
     def rate_hz(self) -> float:
-        if self._accepted < 2 or self._t_last == self._t_first:
-            return self._rate_hint or float("nan")
-        return (self._accepted - 1) / (self._t_last - self._t_first)
+        """The input rate measured on the accepted stamps (`estimate_rate_hz` over the recent
+        ones); the configured / inferred rate before two samples."""
+        rate = self.gate.rate_hz
+        if math.isnan(rate):
+            return self._rate_hint or math.nan
+        return rate
+
+    @property
+    def sample_rate_hz(self) -> float:
+        """The rate the navigator works at (detector windows, per-sample noise, eqs. 11/12):
+        the given ``rate_hz``, else inferred by `run` from its first samples; NaN before."""
+        return self._rate_hint or math.nan
 
     def detector_params(self, rate_hz: float):
         g = self.cfg.filter.gravity_m_s2 or 9.80665
@@ -164,7 +192,8 @@ class Navigator:
         it is wanted (the ROS node publishes a fraction of the samples)."""
         gyro, accel = _vector3(gyro_rad_s, "gyro_rad_s"), _vector3(accel_m_s2, "accel_m_s2")
         t = float(t_s)
-        reason = self._check(t, gyro, accel)
+        gate = self.gate
+        reason = gate.check(t, gyro, accel)
         if reason is not None:
             return reason
         if self._detector is None:
@@ -179,16 +208,16 @@ class Navigator:
             decision = bool(stance)
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
-        self._step(t, gyro, accel, decision, stance_velocity_mps)
+        self._step(t, gyro, accel, decision, stance_velocity_mps, gate.last_clip_gyro)
         if self.gait.version != self._gait_version_seen:
-            self._note_gait(self._accepted, t)
+            self._note_gait()
         return None
 
     def state(self) -> NavState | None:
         """The state after the last accepted sample (None before any)."""
         if self._t_last is None:
             return None
-        if self._last_state is not None and self._last_state_accepted == self._accepted:
+        if self._last_state is not None and self._last_state_steps == self._steps:
             return self._last_state
         return self._state(self._t_last)
 
@@ -198,13 +227,15 @@ class Navigator:
         return self._stance
 
     def run(self, t_s, gyro_rad_s, accel_m_s2, stance=None, stance_velocity_mps=None,
-            keep_full_covariance: bool = False) -> NavResult:
+            keep_full_covariance: bool = False, header_codes=None) -> NavResult:
         """Process arrays (N,), (N,3), (N,3); return per-sample arrays (`NavResult`).
 
         The cyclic garbage collector (process-wide) is paused during the per-sample loop.
 
         ``stance`` (N,) bool overrides the detector (e.g. a simulator's true stance);
-        ``stance_velocity_mps`` (N,3) is what the ZUPT measures during stance (default zero).
+        ``stance_velocity_mps`` (N,3) is what the ZUPT measures during stance (default zero);
+        ``header_codes`` (N,) the codes of `InputGate.check_headers` (rows it rejected stay
+        rejected; their ``t_s`` is not read).
         """
         t = np.asarray(t_s, dtype=float).reshape(-1)
         gyro = np.asarray(gyro_rad_s, dtype=float)
@@ -225,15 +256,16 @@ class Navigator:
                 stance=np.zeros(0, bool), aligned=np.zeros(0, bool), accepted=np.zeros(0, bool),
                 sigma_par=empty, sigma_perp=empty, sigma_par_analytic=empty,
                 sigma_perp_analytic=empty, walking_direction_ne=np.zeros((0, 2)),
-                rejections=dict(self.rejections))
-        # 1. Input checks (time order depends on the last accepted sample: sequential).
-        ok, reasons = self._check_batch(t, gyro, accel)
+                gyro_bias=np.zeros((0, 3)), clipped_gyro=np.zeros((0, 3), bool),
+                rejections=dict(self.rejections), clipped=dict(self.clipped))
+        # 1. The input gate (time order depends on the last accepted sample: sequential).
+        ok, _, clip_gyro = self.gate.check_batch(t, gyro, accel, header_codes)
         # 2. Stance detection on the accepted samples, vectorised, continuing the stream.
         decisions = np.zeros(n, dtype=bool)
         idx = np.flatnonzero(ok)
         if idx.size:
             if self._detector is None:
-                rate = self._rate_hint or _median_rate(t[idx])
+                rate = self._rate_hint or _inferred_rate(t[idx])
                 self._rate_hint = rate
                 self._detector_params = self.detector_params(rate)
                 self._detector = StreamingDetector(self._detector_params)
@@ -248,27 +280,29 @@ class Navigator:
         out_cov = np.empty((n, n_states, n_states)) if keep_full_covariance else None
         out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks
         t_last_before, stance_before = self._t_last, self._stance
-        pos_rows, vel_rows, q_rows, aligned_rows, gait_rows = [], [], [], [], []
+        pos_rows, vel_rows, q_rows, aligned_rows, gait_rows, bias_rows = [], [], [], [], [], []
         cov_refs = []  # ekf.cov is a fresh array after every step, never changed in place
         cov_done = 0
         gait = self.gait
         snapshots = {gait.version: self._gait_tuple()}
         # Python floats: the per-sample scalar arithmetic is several times faster on them.
-        accepted_list = (self._accepted - int(ok.sum()) + np.cumsum(ok)).tolist()
         svel_list = [None] * n if svel is None else svel.tolist()
+        clip_list = [None] * n
+        for k in np.flatnonzero(clip_gyro.any(axis=1)).tolist():
+            clip_list[k] = tuple(clip_gyro[k].tolist())
         ekf, step = self.ekf, self._step
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
         gc_was_enabled = gc.isenabled()
         gc.disable()
         try:
-            for k, (ok_k, t_k, gyro_k, accel_k, stance_k, svel_k) in enumerate(zip(
+            for ok_k, t_k, gyro_k, accel_k, stance_k, svel_k, clip_k in zip(
                     ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
-                    svel_list, strict=True)):
+                    svel_list, clip_list, strict=True):
                 if ok_k:
-                    step(t_k, gyro_k, accel_k, stance_k, svel_k)
+                    step(t_k, gyro_k, accel_k, stance_k, svel_k, clip_k)
                     if gait.version != self._gait_version_seen:
-                        self._note_gait(accepted_list[k], t_k)
+                        self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
                 if self._aligned:
                     pos_rows.append(ekf.pos)
@@ -279,6 +313,7 @@ class Navigator:
                     vel_rows.append(_ZERO3)
                     aligned_rows.append(False)
                 q_rows.append(ekf.q)
+                bias_rows.append(ekf.bg)
                 cov_refs.append(ekf.cov)
                 gait_rows.append(gait.version)
                 if len(cov_refs) == _COV_FLUSH_ROWS:
@@ -311,7 +346,8 @@ class Navigator:
             accepted=ok,
             sigma_par=sig[0], sigma_perp=sig[1], sigma_par_analytic=sig[2],
             sigma_perp_analytic=sig[3], walking_direction_ne=direction,
-            rejections=dict(self.rejections))
+            gyro_bias=np.array(bias_rows, dtype=float).reshape(n, 3), clipped_gyro=clip_gyro,
+            rejections=dict(self.rejections), clipped=dict(self.clipped))
         if out_cov is not None:
             res.covariance = out_cov
         return res
@@ -329,68 +365,26 @@ class Navigator:
         return done
 
     def reset(self) -> None:
-        """Re-initialise: navigation restarts at the next rest from the origin."""
-        self.__init__(self.cfg, self._rate_hint_user)
+        """Re-initialise: navigation restarts at the next rest from the origin. A gate given at
+        construction is kept (`InputGate.restart`: counters continue), else a new one is made."""
+        gate = self._gate_given
+        if gate is not None:
+            gate.configure(self.cfg.imu)
+            gate.restart()
+        self.__init__(self.cfg, self._rate_hint_user, gate)
 
     # -- internals ----------------------------------------------------------------------------
-    def _check(self, t, gyro, accel) -> str | None:
-        """Input guard: returns a rejection reason, or None (and advances the clock)."""
-        isfinite = math.isfinite
-        if not (isfinite(t) and isfinite(gyro[0]) and isfinite(gyro[1]) and isfinite(gyro[2])
-                and isfinite(accel[0]) and isfinite(accel[1]) and isfinite(accel[2])):
-            reason = "non_finite"
-        elif self._t_last_checked is not None and t <= self._t_last_checked:
-            reason = "time_not_increasing"
-        elif (max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) >= self.cfg.imu.gyro_range_rad_s
-              or max(abs(accel[0]), abs(accel[1]), abs(accel[2]))
-              >= self.cfg.imu.accel_range_m_s2):
-            reason = "saturated"
-        else:
-            if self._t_first is None:
-                self._t_first = t
-            self._accepted += 1
-            self._t_last_checked = t
-            return None
-        self.rejections[reason] += 1
-        return reason
-
-    def _check_batch(self, t, gyro, accel):
-        """`_check` for arrays: the same rules, vectorised except the time order."""
-        self._t_last_before_run = self._t_last_checked
-        finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
-        with np.errstate(invalid="ignore"):
-            saturated = ((np.abs(gyro) >= self.cfg.imu.gyro_range_rad_s).any(axis=1)
-                         | (np.abs(accel) >= self.cfg.imu.accel_range_m_s2).any(axis=1))
-        reasons = np.zeros(t.shape[0], dtype=np.int8)  # 0 ok, 1.. REJECTION_REASONS
-        last = self._t_last_checked
-        for k, (tk, fin, sat) in enumerate(zip(t.tolist(), finite.tolist(),
-                                               saturated.tolist(), strict=True)):
-            if not fin:
-                reasons[k] = 1
-            elif last is not None and tk <= last:
-                reasons[k] = 2
-            elif sat:
-                reasons[k] = 3
-            else:
-                last = tk
-        self._t_last_checked = last
-        ok = reasons == 0
-        if ok.any() and self._t_first is None:
-            self._t_first = float(t[np.argmax(ok)])
-        self._accepted += int(ok.sum())
-        for i, name in enumerate(REJECTION_REASONS):
-            self.rejections[name] += int((reasons == i + 1).sum())
-        return ok, reasons
-
     def _align_reset(self):
         self._align_n = 0
         self._align_sum_a = [0.0, 0.0, 0.0]
         self._align_sum_w = [0.0, 0.0, 0.0]
         self._align_t0 = None
 
-    def _step(self, t, gyro, accel, stance, stance_velocity) -> None:
+    def _step(self, t, gyro, accel, stance, stance_velocity, clipped_gyro_axes) -> None:
+        """One accepted sample. ``clipped_gyro_axes``: the gate's per-axis clip flags or None."""
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
+        self._steps += 1
         self._stance = stance
         if self._aligned and dt is not None and dt > self._max_gap_s:
             # A gap: the motion across it is unknown. Pause and re-align at the next rest,
@@ -407,7 +401,7 @@ class Navigator:
             self._align(t, gyro, accel, stance, None if dt is None else t - dt)
             return
         ekf = self.ekf
-        ekf.propagate(dt, gyro, accel)
+        ekf.propagate(dt, gyro, accel, clipped_gyro_axes=clipped_gyro_axes)
         if stance:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:
@@ -477,12 +471,10 @@ class Navigator:
             self._nav_start_t = t
         self._align_reset()
 
-    def _note_gait(self, accepted: int, t: float) -> None:
-        """Record the sample rate (as `rate_hz` gives it at this sample) with a new gait."""
+    def _note_gait(self) -> None:
+        """Record the sample rate (`sample_rate_hz`) with a new gait estimate."""
         self._gait_version_seen = self.gait.version
-        span = t - self._t_first
-        self._gait_rate_hz = ((accepted - 1) / span if accepted >= 2 and span > 0
-                              else (self._rate_hint or math.nan))
+        self._gait_rate_hz = self._rate_hint or math.nan
 
     def _analytic(self, time_s, gait_tuple):
         """Eqs. (11)/(12) (`analytic.analytic_bounds`) for a gait snapshot; NaN if not known."""
@@ -540,9 +532,9 @@ class Navigator:
             velocity_mps=ekf.v.copy() if self._aligned else np.zeros(3),
             attitude_q=ekf.q, covariance=ekf.cov.copy(), sigma_par_m=sig[0],
             sigma_perp_m=sig[1], sigma_par_analytic_m=sig[2], sigma_perp_analytic_m=sig[3],
-            walking_direction_ne=self.gait.direction_ne)
+            walking_direction_ne=self.gait.direction_ne, gyro_bias_rad_s=ekf.bg)
         self._last_state = st
-        self._last_state_accepted = self._accepted  # the accepted-sample count it describes
+        self._last_state_steps = self._steps  # the navigated-sample count it describes
         return st
 
     def _rejected_state(self, t, reason) -> NavState:
@@ -565,9 +557,8 @@ def _vector3(v, name: str) -> tuple:
     return out
 
 
-def _median_rate(t: np.ndarray) -> float:
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
+def _inferred_rate(t: np.ndarray) -> float:
+    rate = estimate_rate_hz(t)
+    if math.isnan(rate):
         raise ValueError("cannot infer the sample rate from fewer than two time stamps")
-    return float(1.0 / np.median(dt))
+    return rate

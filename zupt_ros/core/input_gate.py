@@ -1,0 +1,254 @@
+"""The input gate: the one set of rules deciding which IMU samples navigation uses.
+
+`Navigator` (``push`` / ``feed`` / ``run``), the ROS node and the bag replay all pass their
+samples through an `InputGate`, so the same input is accepted or rejected alike everywhere and
+counted under the same reasons (`REJECTION_REASONS`):
+
+- ``invalid_stamp``: a header stamp at or before 0 ns, or a nanosec field >= 1e9 (header rules:
+  node and replay, which see ROS header stamps);
+- ``frame_id_changed``: a frame id other than the stream's (the first valid message's);
+- ``non_finite``: NaN or inf in the time, the angular rate or the specific force;
+- ``time_not_increasing``: a time not after the last accepted sample's (repeat or backwards);
+- ``beyond_hard_limit``: an axis beyond ``imu.gyro_hard_limit_rad_s`` /
+  ``imu.accel_hard_limit_m_s2`` (physically impossible for the sensor: a bus or decoding error);
+- ``rate_unknown``: samples a caller discarded because their stamps gave no plausible rate
+  (`RATE_LIMITS_HZ`), counted through `InputGate.discard`.
+
+Saturation is not a rejection: an axis at or beyond the sensor's full scale
+(``imu.gyro_range_rad_s``, ``imu.accel_range_m_s2``) is accepted and flagged as clipped on that
+axis, counted per axis (`CLIP_KEYS`). The true value was at least the clipped one; the gyro
+flags go to `ZuptEkf.propagate` (``clipped_gyro_axes``), which accounts for it.
+
+Time base (header rules): stamps in integer ns become seconds since the epoch, the first valid
+stamp: ``(stamp_ns - epoch_ns) / 1e9``, exact to the ns for epoch-based stamps.
+
+Sample rate: `estimate_rate_hz`, the reciprocal of the median positive time step, everywhere a
+rate is inferred from stamps (robust to gaps, outlier stamps and dropped repeats).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+#: Every rejection reason, in the order the rules are applied.
+REJECTION_REASONS = ("invalid_stamp", "frame_id_changed", "non_finite", "time_not_increasing",
+                     "beyond_hard_limit", "rate_unknown")
+#: Per-axis counters of accepted samples at or beyond the sensor's full scale.
+CLIP_KEYS = ("clipped_gyro_x", "clipped_gyro_y", "clipped_gyro_z",
+             "clipped_accel_x", "clipped_accel_y", "clipped_accel_z")
+#: Plausible IMU sample rates (Hz); an estimate outside them comes from garbage stamps.
+RATE_LIMITS_HZ = (1.0, 10000.0)
+#: Accepted times kept for `InputGate.rate_hz`.
+RATE_WINDOW_SAMPLES = 1000
+
+_NS_PER_S = 1_000_000_000
+_CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
+
+
+def estimate_rate_hz(t_s) -> float:
+    """Sample rate (Hz) from time stamps (s): 1 / median of the positive steps; NaN when there
+    is no positive step. Gaps, single outlier stamps and repeated stamps do not move it."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    if t.size < 2:
+        return math.nan
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        return math.nan
+    return float(1.0 / np.median(dt))
+
+
+def plausible_rate_hz(rate_hz: float) -> bool:
+    """True for a rate within `RATE_LIMITS_HZ`."""
+    lo, hi = RATE_LIMITS_HZ
+    return math.isfinite(rate_hz) and lo <= rate_hz <= hi
+
+
+def reason_of(code: int) -> str | None:
+    """The rejection reason of a `check_batch` code (None for 0, accepted)."""
+    return None if code == 0 else REJECTION_REASONS[code - 1]
+
+
+class InputGate:
+    """Input rules, per-reason counters, clip counters, time base and rate of one IMU stream.
+
+    ``imu``: the `ImuConfig` (full scales and hard limits, rad/s and m/s^2). `restart` forgets
+    the stream (time order, frame id) and keeps the counters and the epoch.
+    """
+
+    def __init__(self, imu):
+        self.rejections = dict.fromkeys(REJECTION_REASONS, 0)
+        self.clipped = dict.fromkeys(CLIP_KEYS, 0)
+        self.accepted = 0
+        self.epoch_ns = None
+        self.configure(imu)
+        self.restart()
+
+    def configure(self, imu) -> None:
+        """Take the limits of an `ImuConfig` (at construction and at a reset)."""
+        self.gyro_range_rad_s = float(imu.gyro_range_rad_s)
+        self.accel_range_m_s2 = float(imu.accel_range_m_s2)
+        self.gyro_hard_limit_rad_s = float(imu.gyro_hard_limit_rad_s)
+        self.accel_hard_limit_m_s2 = float(imu.accel_hard_limit_m_s2)
+
+    def restart(self) -> None:
+        """Forget the stream: the next valid sample is accepted whatever its time or frame."""
+        self.frame_id = None
+        self.t_first_s = None
+        self.t_last_s = None
+        self.last_clip_gyro = None
+        self._recent = deque(maxlen=RATE_WINDOW_SAMPLES)
+
+    # -- counters -----------------------------------------------------------------------------
+    def discard(self, reason: str, n: int = 1) -> None:
+        """Count ``n`` samples a caller rejects itself (e.g. ``rate_unknown``)."""
+        self.rejections[reason] += int(n)
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.rejections.values())
+
+    @property
+    def rate_hz(self) -> float:
+        """`estimate_rate_hz` over the last `RATE_WINDOW_SAMPLES` accepted times (NaN before
+        two)."""
+        return estimate_rate_hz(self._recent) if len(self._recent) > 1 else math.nan
+
+    # -- header rules (ROS stamps and frame ids) ----------------------------------------------
+    def check_header(self, sec: int, nanosec: int, frame_id: str) -> str | None:
+        """The header rules for one message; None if it passes (the first valid one sets the
+        epoch and the stream's frame id), else the reason, counted."""
+        if sec < 0 or nanosec >= _NS_PER_S or nanosec < 0 or (sec == 0 and nanosec == 0):
+            self.rejections["invalid_stamp"] += 1
+            return "invalid_stamp"
+        if self.frame_id is None:
+            self.frame_id = frame_id
+        elif frame_id != self.frame_id:
+            self.rejections["frame_id_changed"] += 1
+            return "frame_id_changed"
+        if self.epoch_ns is None:
+            self.epoch_ns = sec * _NS_PER_S + nanosec
+        return None
+
+    def time_s(self, stamp_ns: int) -> float:
+        """Seconds since the epoch of a stamp (ns) that passed `check_header`."""
+        return (stamp_ns - self.epoch_ns) / 1e9
+
+    def check_headers(self, stamps_ns, frame_ids):
+        """`check_header` for arrays: (codes (N,) int8, 0 = passed, else 1 + the index in
+        `REJECTION_REASONS`; t_s (N,) seconds since the epoch, NaN where rejected)."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        n = stamps.shape[0]
+        codes = np.zeros(n, dtype=np.int8)
+        valid = stamps > 0
+        codes[~valid] = _CODE["invalid_stamp"]
+        idx = np.flatnonzero(valid)
+        if idx.size and self.frame_id is None:
+            self.frame_id = frame_ids[idx[0]]
+        if idx.size:
+            frames = np.asarray(frame_ids, dtype=object).reshape(-1)
+            other = np.flatnonzero(valid & (frames != self.frame_id))
+            codes[other] = _CODE["frame_id_changed"]
+        passed = np.flatnonzero(codes == 0)
+        if passed.size and self.epoch_ns is None:
+            self.epoch_ns = int(stamps[passed[0]])
+        for name in ("invalid_stamp", "frame_id_changed"):
+            self.rejections[name] += int((codes == _CODE[name]).sum())
+        t = np.full(n, np.nan)
+        if passed.size:
+            t[passed] = (stamps[passed] - np.int64(self.epoch_ns)) / 1e9
+        return codes, t
+
+    # -- sample rules (everyone) --------------------------------------------------------------
+    def check(self, t, gyro, accel) -> str | None:
+        """The sample rules for one sample (s, rad/s, m/s^2; sequences of 3 floats). None if
+        accepted (the clock advances; `last_clip_gyro` holds the per-axis clip flags, or None),
+        else the reason, counted."""
+        isfinite = math.isfinite
+        g0, g1, g2 = gyro
+        a0, a1, a2 = accel
+        if not (isfinite(t) and isfinite(g0) and isfinite(g1) and isfinite(g2)
+                and isfinite(a0) and isfinite(a1) and isfinite(a2)):
+            reason = "non_finite"
+        elif self.t_last_s is not None and t <= self.t_last_s:
+            reason = "time_not_increasing"
+        else:
+            g0, g1, g2, a0, a1, a2 = abs(g0), abs(g1), abs(g2), abs(a0), abs(a1), abs(a2)
+            gh, ah = self.gyro_hard_limit_rad_s, self.accel_hard_limit_m_s2
+            if g0 > gh or g1 > gh or g2 > gh or a0 > ah or a1 > ah or a2 > ah:
+                reason = "beyond_hard_limit"
+            else:
+                gr, ar = self.gyro_range_rad_s, self.accel_range_m_s2
+                clip = None
+                if g0 >= gr or g1 >= gr or g2 >= gr:
+                    clip = (g0 >= gr, g1 >= gr, g2 >= gr)
+                    self._count_clip(clip, 0)
+                if a0 >= ar or a1 >= ar or a2 >= ar:
+                    self._count_clip((a0 >= ar, a1 >= ar, a2 >= ar), 3)
+                self.last_clip_gyro = clip
+                if self.t_first_s is None:
+                    self.t_first_s = t
+                self.t_last_s = t
+                self.accepted += 1
+                self._recent.append(t)
+                return None
+        self.rejections[reason] += 1
+        return reason
+
+    def _count_clip(self, flags, offset) -> None:
+        for i in range(3):
+            if flags[i]:
+                self.clipped[CLIP_KEYS[offset + i]] += 1
+
+    def check_batch(self, t, gyro, accel, codes=None):
+        """`check` for arrays (N,), (N,3), (N,3): the same rules, vectorised except the time
+        order. ``codes``: rows already rejected (and counted) by `check_headers`, kept as they
+        are. Returns (ok (N,) bool, codes (N,) int8, clipped gyro axes (N,3) bool)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n = t.shape[0]
+        codes = np.zeros(n, dtype=np.int8) if codes is None else np.array(codes, np.int8)
+        pre = codes != 0
+        finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            abs_g, abs_a = np.abs(gyro), np.abs(accel)
+            beyond = ((abs_g > self.gyro_hard_limit_rad_s).any(axis=1)
+                      | (abs_a > self.accel_hard_limit_m_s2).any(axis=1))
+            clip_g = abs_g >= self.gyro_range_rad_s
+            clip_a = abs_a >= self.accel_range_m_s2
+        codes[~pre & ~finite] = _CODE["non_finite"]
+        candidates = np.flatnonzero(~pre & finite)
+        last = self.t_last_s
+        late, beyond_code = _CODE["time_not_increasing"], _CODE["beyond_hard_limit"]
+        for k, tk, bk in zip(candidates.tolist(), t[candidates].tolist(),
+                             beyond[candidates].tolist(), strict=True):
+            if last is not None and tk <= last:
+                codes[k] = late
+            elif bk:
+                codes[k] = beyond_code
+            else:
+                last = tk
+        ok = codes == 0
+        self.t_last_s = last
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            if self.t_first_s is None:
+                self.t_first_s = float(t[idx[0]])
+            self.accepted += int(idx.size)
+            self._recent.extend(t[idx[-RATE_WINDOW_SAMPLES:]].tolist())
+            clip_g = clip_g & ok[:, None]
+            sums = np.concatenate([clip_g.sum(axis=0), (clip_a & ok[:, None]).sum(axis=0)])
+            for key, count in zip(CLIP_KEYS, sums.tolist(), strict=True):
+                self.clipped[key] += int(count)
+            self.last_clip_gyro = _clip_tuple(clip_g[idx[-1]])
+        else:
+            clip_g = np.zeros((n, 3), dtype=bool)
+        for name in ("non_finite", "time_not_increasing", "beyond_hard_limit"):
+            self.rejections[name] += int((codes[~pre] == _CODE[name]).sum())
+        return ok, codes, clip_g
+
+
+def _clip_tuple(row) -> tuple | None:
+    return tuple(bool(c) for c in row) if row.any() else None
