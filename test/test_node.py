@@ -29,16 +29,10 @@ from zupt_ros.core.config import ConfigError, parameter_schema
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
-from zupt_ros.io.bagio import decode_imu_cdr
+from zupt_ros.core.input_gate import relative_time_s
+from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
 from zupt_ros.ros import frames
-from zupt_ros.ros.node import (
-    ZuptNode,
-    ns_to_stamp,
-    path_cdr,
-    pose_stamped_cdr_record,
-    relative_time_s,
-    stamp_to_ns,
-)
+from zupt_ros.ros.node import ZuptNode, ns_to_stamp, stamp_to_ns
 
 BASE_NS = 1_700_000_000 * 10**9  # an epoch-like first stamp
 RATE_HZ = 100.0
@@ -319,8 +313,8 @@ def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, 
 
 
 def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, walk_north):
-    """NaN and inf values, a backwards and a repeated stamp, a saturated sample, a frame_id
-    change and a zero stamp, injected during a stance: each is rejected and counted under its
+    """NaN and inf values, a backwards and a repeated stamp, an acceleration beyond the hard
+    limit (100 g), a frame_id change and a zero stamp, injected during a stance: each is rejected and counted under its
     reason; the filter state is bit-identical afterwards and the rest of the walk gives the
     same track as the reference without the bad messages. A 0.5 s gap mid-swing then pauses
     navigation until the next rest (gaps = 1) and the track still equals the reference."""
@@ -338,7 +332,7 @@ def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, 
         imu_msg(s + 2_000_000, g, [0, math.inf, 0]),
         imu_msg(s - 5_000_000, g, a),  # backwards
         imu_msg(s, g, a),  # repeated
-        imu_msg(s + 3_000_000, g, [0.0, 0.0, -1000.0]),  # beyond 16 g
+        imu_msg(s + 3_000_000, g, [0.0, 0.0, -1000.0]),  # beyond 50 g
         imu_msg(s + 4_000_000, g, a, frame_id='other_imu'),
         imu_msg(0, g, a, sec=0, nanosec=0),
     ]
@@ -349,7 +343,7 @@ def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, 
         before[0], before[1], before[2], before[4])
     np.testing.assert_array_equal(ekf.cov, before[3])
     assert node.rejection_counts() == {'non_finite': 2, 'time_not_increasing': 2,
-                                       'saturated': 1, 'invalid_stamp': 1,
+                                       'beyond_hard_limit': 1, 'invalid_stamp': 1,
                                        'frame_id_changed': 1, 'rate_unknown': 0}
     status, v = harness.latest_diagnostics(
         lambda v: v['messages_received'] == node.messages_received)

@@ -12,18 +12,18 @@ so chunked == batch and memory stays bounded), and writes into an existing direc
   along / across the walking direction; the ``_analytic`` columns are eqs. (11) and (12) of
   Wang et al. 2018 from the online gait estimate (nan before alignment / before the gait is
   known). The covariance is the filter's own (NED inside, rotated to ENU here).
-- ``output_bag/``: a ROS 2 bag (mcap) of the node's output topics (`OUTPUT_TOPICS`) with the
-  node's publication rules (`_OutputSelector`): pose, odometry and (once the gait is known) the
-  analytic pose at the first accepted sample at or after each tick of a ``node.publish_rate_hz``
-  grid (50 Hz by default) in stamp time, once aligned; stance at every tick and every change.
-  Header stamps and bag times are the stamps of the IMU samples that produced them.
+- ``output_bag/``: a ROS 2 bag (mcap) of the node's output topics (`OUTPUT_TOPICS`: pose,
+  odometry, analytic pose, stance; not ~/path, whose every message repeats the footfalls so far)
+  holding the messages zupt_node publishes for the same input: the node's input gate
+  (`zupt_ros.core.input_gate`: stamps, frame id, values) and its output policy
+  (`zupt_ros.ros.output_policy`: what is published when, and what each message holds, in ENU),
+  CDR-encoded by `zupt_ros.io.cdr`. Header stamps and bag times are the stamps of the IMU
+  samples that produced them.
 - ``summary.json`` (see `replay_bag`), and ``report.png`` (`zupt_ros.io.report`).
 
-The NED -> ENU conversions are `zupt_ros.ros.frames` (the node's), applied to whole chunks; the
-walking direction of the analytic pose is the navigator's own (`NavResult.walking_direction_ne`).
-The output bag's messages are CDR-encoded with numpy on their fixed layout (checked byte for byte
-against the rosbags serializer in the tests). No rclpy, no rosbags import here: `bagio` does the
-bag I/O.
+The navigator's time is the node's: seconds since the first valid stamp, from integer ns. The
+NED -> ENU conversions are `zupt_ros.ros.frames`, applied to whole chunks. No rclpy, no rosbags
+import here: `bagio` does the bag I/O.
 """
 
 from __future__ import annotations
@@ -37,10 +37,11 @@ from pathlib import Path
 import numpy as np
 
 from zupt_ros.core.config import NavConfig
+from zupt_ros.core.input_gate import CLIP_KEYS
 from zupt_ros.core.pipeline import Navigator
-from zupt_ros.core.so3 import quaternion_to_dcm
-from zupt_ros.io import bagio
+from zupt_ros.io import bagio, cdr
 from zupt_ros.ros import frames
+from zupt_ros.ros.output_policy import PublicationSchedule, navigation_records
 
 __all__ = [
     "DEFAULT_CHUNK_SAMPLES",
@@ -49,9 +50,6 @@ __all__ = [
     "SUMMARY_KEYS",
     "TRAJECTORY_COLUMNS",
     "ReplayResult",
-    "encode_bool_cdr",
-    "encode_odometry_cdr",
-    "encode_pose_with_covariance_cdr",
     "exact_predictor_curve",
     "format_csv_rows",
     "replay_bag",
@@ -82,7 +80,7 @@ SUMMARY_KEYS = (
     "bag", "topic", "frame_id", "samples", "duration_s", "rate_hz", "aligned", "aligned_at_s",
     "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
-    "timings_s", "rejections", "dropped_duplicates", "dropped_nonfinite", "gaps",
+    "timings_s", "rejections", "clipped", "dropped_duplicates", "dropped_nonfinite", "gaps",
     "realignments", "publish_rate_hz", "output_messages", "exact_predictor", "walk_start_s",
     "frame", "config",
 )
@@ -185,114 +183,6 @@ def _trajectory_rows(stamps_ns, pos_enu, q_xyzw, vel_enu, stance, sigmas, cov_en
 
 
 # ---------------------------------------------------------------------------------------------
-# CDR encoding of the output messages (little-endian, plain layout as rosbags writes it)
-# ---------------------------------------------------------------------------------------------
-
-
-def _cdr_messages(stamps_ns, strings, doubles) -> list[bytes]:
-    """Messages of layout: Header (stamp, frame_id = strings[0]), further strings, then float64
-    fields (8-aligned). ``doubles`` is (N, k)."""
-    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-    doubles = np.ascontiguousarray(doubles, dtype="<f8")
-    n = stamps_ns.shape[0]
-    pieces = []  # (offset, bytes) of the constant strings
-    pos = 8
-    for s in strings:
-        raw = s.encode("utf-8") + b"\x00"
-        pos = (pos + 3) & ~3
-        pieces.append((pos, np.uint32(len(raw)).astype("<u4").tobytes() + raw))
-        pos += 4 + len(raw)
-    dbl = (pos + 7) & ~7
-    buf = np.zeros((n, 4 + dbl + 8 * doubles.shape[1]), dtype=np.uint8)
-    buf[:, 1] = 1  # CDR little endian
-    buf[:, 4:8] = (stamps_ns // _NS_PER_S).astype("<i4").view(np.uint8).reshape(n, 4)
-    buf[:, 8:12] = (stamps_ns % _NS_PER_S).astype("<u4").view(np.uint8).reshape(n, 4)
-    for off, raw in pieces:
-        buf[:, 4 + off : 4 + off + len(raw)] = np.frombuffer(raw, np.uint8)
-    buf[:, 4 + dbl :] = doubles.view(np.uint8).reshape(n, -1)
-    return [row.tobytes() for row in buf]
-
-
-def encode_pose_with_covariance_cdr(stamps_ns, frame_id, position_m, orientation_xyzw,
-                                    covariance_6x6) -> list[bytes]:
-    """CDR ``geometry_msgs/msg/PoseWithCovarianceStamped`` messages, one per row."""
-    n = len(stamps_ns)
-    doubles = np.concatenate([np.reshape(position_m, (n, 3)), np.reshape(orientation_xyzw, (n, 4)),
-                              np.reshape(covariance_6x6, (n, 36))], axis=1)
-    return _cdr_messages(stamps_ns, [frame_id], doubles)
-
-
-def encode_odometry_cdr(stamps_ns, frame_id, child_frame_id, position_m, orientation_xyzw,
-                        pose_covariance, linear_m_s, angular_rad_s, twist_covariance):
-    """CDR ``nav_msgs/msg/Odometry`` messages, one per row (twist in ``child_frame_id``)."""
-    n = len(stamps_ns)
-    doubles = np.concatenate([
-        np.reshape(position_m, (n, 3)), np.reshape(orientation_xyzw, (n, 4)),
-        np.reshape(pose_covariance, (n, 36)), np.reshape(linear_m_s, (n, 3)),
-        np.reshape(angular_rad_s, (n, 3)), np.reshape(twist_covariance, (n, 36))], axis=1)
-    return _cdr_messages(stamps_ns, [frame_id, child_frame_id], doubles)
-
-
-def encode_bool_cdr(values) -> list[bytes]:
-    """CDR ``std_msgs/msg/Bool`` messages."""
-    return [b"\x00\x01\x00\x00\x01" if v else b"\x00\x01\x00\x00\x00" for v in values]
-
-
-# ---------------------------------------------------------------------------------------------
-# The publication grid
-# ---------------------------------------------------------------------------------------------
-
-
-class _OutputSelector:
-    """Which samples of a chunk produce output messages, with the node's rules (zupt_node):
-
-    - a tick is the first accepted sample at or after each point of a grid of period
-      round(1e9 / publish_rate_hz) ns started at the first accepted sample (stamps in ns);
-    - ``stance``: at every tick and at every change of the stance flag (also before alignment);
-    - pose, odometry, analytic pose: at ticks while aligned, and at the first sample of each
-      aligned stretch. Rejected samples publish nothing.
-    """
-
-    def __init__(self, rate_hz: float):
-        self.period_ns = max(1, round(_NS_PER_S / float(rate_hz)))
-        self.t0 = None
-        self.next_tick = 0
-        self.stance_prev = False
-        self.aligned_prev = False
-
-    def _ticks(self, stamps_ns: np.ndarray) -> np.ndarray:
-        if stamps_ns.size == 0:
-            return np.empty(0, dtype=np.int64)
-        if self.t0 is None:
-            self.t0 = int(stamps_ns[0])
-        last = int(stamps_ns[-1])
-        j_max = (last - self.t0) // self.period_ns  # grid points <= last
-        if j_max < self.next_tick:
-            return np.empty(0, dtype=np.int64)
-        grid = self.t0 + np.arange(self.next_tick, j_max + 1, dtype=np.int64) * self.period_ns
-        self.next_tick = j_max + 1
-        return np.unique(np.searchsorted(stamps_ns, grid, side="left"))
-
-    def select(self, stamps_ns, accepted, stance, aligned):
-        """(stance sample indices, navigation sample indices) of one chunk, sorted."""
-        acc = np.flatnonzero(accepted)
-        if acc.size == 0:
-            empty = np.empty(0, dtype=np.int64)
-            return empty, empty
-        ticks = acc[self._ticks(stamps_ns[acc])]
-        st = stance[acc]
-        prev = np.concatenate([[self.stance_prev], st[:-1]])
-        changes = acc[st != prev]
-        al = aligned[acc]
-        prev_al = np.concatenate([[self.aligned_prev], al[:-1]])
-        starts = acc[al & ~prev_al]
-        self.stance_prev, self.aligned_prev = bool(st[-1]), bool(al[-1])
-        stance_idx = np.union1d(ticks, changes)
-        nav_idx = np.union1d(ticks[aligned[ticks]], starts)
-        return stance_idx, nav_idx
-
-
-# ---------------------------------------------------------------------------------------------
 # Exact predictor (zupt_ros.core.analytic), if available
 # ---------------------------------------------------------------------------------------------
 
@@ -367,20 +257,17 @@ def _clean_json(obj):
 
 
 class _Chunks:
-    """Chunks of (stamps_ns, t_s, gyro, accel) arrays of about ``chunk_samples`` rows from a
-    bagio Imu stream's decoded blocks."""
+    """Chunks of (stamps_ns, stamp s, gyro, accel, frame ids) arrays of about ``chunk_samples``
+    rows from a bagio Imu stream's decoded blocks."""
 
     def __init__(self, stream, chunk_samples: int):
         self.stream = stream
         self.chunk = int(chunk_samples)
-        self.frame_id = None
 
     def __iter__(self):
         parts, rows = [], 0
         for block in self.stream.iter_blocks():
-            if self.frame_id is None:
-                self.frame_id = str(block[4][0])
-            parts.append(block[:4])
+            parts.append(block)
             rows += block[0].size
             while rows >= self.chunk:
                 joined = [np.concatenate(col) for col in zip(*parts, strict=True)]
@@ -422,10 +309,8 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True)
     chunks = _Chunks(stream, chunk_samples)
     nav = Navigator(cfg)
-    selector = _OutputSelector(rate_pub)
+    schedule = PublicationSchedule(rate_pub, cfg.node.publish_on_stance)
     world, child = cfg.node.world_frame, cfg.node.base_frame
-    gyro_var = cfg.imu.arw_rad_per_sqrt_s**2  # x the sample rate: per-sample variance
-    gyro_rate_hz = None
     counts = dict.fromkeys(OUTPUT_TOPICS, 0)
     timings = {"decode": 0.0, "filter": 0.0, "write": 0.0, "report": 0.0}
     kept = []  # decimated samples for the report
@@ -444,10 +329,12 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
             for name, msgtype in OUTPUT_TOPICS.items():
                 writer.add_topic(name, msgtype)
             tick = time.perf_counter()
-            for stamps, t, gyro, accel in chunks:
+            for stamps, t, gyro, accel, frame_ids in chunks:
                 t1 = time.perf_counter()
                 timings["decode"] += t1 - tick
-                res = nav.run(t, gyro, accel, keep_full_covariance=True)
+                codes, t_nav = nav.gate.check_headers(stamps, frame_ids)
+                res = nav.run(t_nav, gyro, accel, keep_full_covariance=True,
+                              header_codes=codes)
                 t2 = time.perf_counter()
                 timings["filter"] += t2 - t1
                 direction = res.walking_direction_ne
@@ -459,14 +346,11 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                           res.sigma_perp_analytic)
                 csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
                                                 sigmas, cov_enu))
-                stance_idx, nav_idx = selector.select(stamps, res.accepted, res.stance,
-                                                      res.aligned)
-                if gyro_rate_hz is None:  # the node's: median stamp step of the first samples
-                    steps = np.diff(t)
-                    steps = steps[steps > 0]
-                    gyro_rate_hz = 1.0 / float(np.median(steps)) if steps.size else 0.0
-                _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu,
-                         direction, gyro - nav.ekf.bg, world, child, gyro_var * gyro_rate_hz)
+                stance_idx, nav_idx, _ = schedule.select(stamps, res.accepted, res.stance,
+                                                         res.aligned)
+                gyro_var = cfg.imu.arw_rad_per_sqrt_s**2 * nav.sample_rate_hz  # per sample
+                _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var,
+                         world, child)
                 if nav_idx.size:
                     kept.append({"t_s": t[nav_idx], "aligned": res.aligned[nav_idx],
                                  "position_enu": pos_enu[nav_idx],
@@ -521,7 +405,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                                                     lead_in_rest_s=lead_in)
         if exact is not None:
             report_data["exact"] = (exact[0] + aligned_at_s, exact[1], exact[2])
-    summary = _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s,
+    summary = _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s,
                        walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
     if write_report and report_data:
         from zupt_ros.io.report import write_report as _write_report
@@ -540,42 +424,39 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     return ReplayResult(summary=summary, out_dir=out_dir, arrays=arrays, report_data=report_data)
 
 
-def _publish(writer, counts, stance_idx, nav_idx, stamps, res, pos_enu, q_enu, direction,
-             angular_rad_s, world, child, gyro_var):
-    """Write the output topics for the selected samples of one chunk (see `_OutputSelector`).
-    ``angular_rad_s``: the gyro less the filter's gyro bias estimate, for the odometry twist
-    (`NavResult` has no per-sample bias: the estimate at the end of the chunk is used, exact
-    for the 9-state filter, within the bias drift over one chunk for the 15-state one)."""
+def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, world,
+             child):
+    """Write the output topics for the selected samples of one chunk (`PublicationSchedule`),
+    with the records of `navigation_records` (what the node publishes)."""
     if stance_idx.size:
-        raws = encode_bool_cdr(res.stance[stance_idx].tolist())
+        raws = cdr.encode_bool_cdr(res.stance[stance_idx].tolist())
         for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True):
             writer.write_serialized("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
         counts["/zupt_node/stance"] += stance_idx.size
     sel = nav_idx
     if sel.size == 0:
         return
-    stamp_a = stamps[sel]
-    cov = res.covariance[sel]
-    pose_cov = frames.pose_covariance_enu(cov)
-    c_bn = quaternion_to_dcm(res.attitude[sel])
-    v_ned = res.velocity[sel]
-    v_body = frames.body_velocity(c_bn, v_ned)
-    twist_cov = frames.twist_covariance_body(cov, c_bn, v_ned, gyro_var)
-    poses = encode_pose_with_covariance_cdr(stamp_a, world, pos_enu[sel], q_enu[sel], pose_cov)
-    odoms = encode_odometry_cdr(stamp_a, world, child, pos_enu[sel], q_enu[sel], pose_cov,
-                                v_body, angular_rad_s[sel], twist_cov)
-    for raw_pose, raw_odom, stamp in zip(poses, odoms, stamp_a.tolist(), strict=True):
+    rec = navigation_records(
+        stamps[sel], res.position[sel], res.attitude[sel], res.velocity[sel],
+        res.covariance[sel], gyro[sel], res.gyro_bias[sel], res.sigma_par_analytic[sel],
+        res.sigma_perp_analytic[sel], res.walking_direction_ne[sel], gyro_var)
+    poses = cdr.encode_pose_with_covariance_cdr(rec.stamp_ns, world, rec.position_m,
+                                                rec.orientation_xyzw, rec.pose_covariance)
+    odoms = cdr.encode_odometry_cdr(rec.stamp_ns, world, child, rec.position_m,
+                                    rec.orientation_xyzw, rec.pose_covariance,
+                                    rec.linear_velocity_m_s, rec.angular_velocity_rad_s,
+                                    rec.twist_covariance)
+    for raw_pose, raw_odom, stamp in zip(poses, odoms, rec.stamp_ns.tolist(), strict=True):
         writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
         writer.write_serialized("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp)
     counts["/zupt_node/pose"] += sel.size
     counts["/zupt_node/odom"] += sel.size
-    known = np.isfinite(res.sigma_par_analytic[sel]) & np.isfinite(res.sigma_perp_analytic[sel])
+    known = rec.has_analytic
     if known.any():
-        k = sel[known]
-        cov_a = frames.analytic_pose_covariance_enu(pose_cov[known], res.sigma_par_analytic[k],
-                                                    res.sigma_perp_analytic[k], direction[k])
-        raws = encode_pose_with_covariance_cdr(stamps[k], world, pos_enu[k], q_enu[k], cov_a)
-        for raw, stamp in zip(raws, stamps[k].tolist(), strict=True):
+        raws = cdr.encode_pose_with_covariance_cdr(
+            rec.stamp_ns[known], world, rec.position_m[known], rec.orientation_xyzw[known],
+            rec.analytic_covariance[known])
+        for raw, stamp in zip(raws, rec.stamp_ns[known].tolist(), strict=True):
             writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, raw, stamp)
         counts["/zupt_node/analytic_pose"] += int(known.sum())
 
@@ -585,7 +466,7 @@ def _ratio(a, b):
     return a / b if a is not None and b else None
 
 
-def _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s, walk_start_s,
+def _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s, walk_start_s,
              gait_values, last, exact, exact_status, counts, rate_pub) -> dict:
     gait = nav.gait
     end = np.asarray(last.get("position_enu", np.full(3, np.nan)), dtype=float)
@@ -604,7 +485,7 @@ def _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s, wa
         "tool": "zupt_replay",
         "bag": str(bag),
         "topic": stream.topic,
-        "frame_id": chunks.frame_id,
+        "frame_id": nav.gate.frame_id,
         "samples": n_done,
         "duration_s": duration_s,
         "rate_hz": nav.rate_hz,
@@ -626,6 +507,7 @@ def _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s, wa
                                        if aligned and distance > 0 else None),
         },
         "rejections": dict(nav.rejections),
+        "clipped": {k: nav.clipped[k] for k in CLIP_KEYS},
         "dropped_duplicates": stream.dropped_duplicates,
         "dropped_nonfinite": stream.dropped_nonfinite,
         "gaps": nav.gaps,

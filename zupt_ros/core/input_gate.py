@@ -61,6 +61,12 @@ def estimate_rate_hz(t_s) -> float:
     return float(1.0 / np.median(dt))
 
 
+def relative_time_s(stamp_ns: int, epoch_ns: int) -> float:
+    """The navigator's time (s) of a stamp: ns since the epoch / 1e9 (float64 keeps ns
+    resolution even for epoch-based stamps)."""
+    return (stamp_ns - epoch_ns) / 1e9
+
+
 def plausible_rate_hz(rate_hz: float) -> bool:
     """True for a rate within `RATE_LIMITS_HZ`."""
     lo, hi = RATE_LIMITS_HZ
@@ -107,6 +113,14 @@ class InputGate:
         """Count ``n`` samples a caller rejects itself (e.g. ``rate_unknown``)."""
         self.rejections[reason] += int(n)
 
+    def discard_accepted(self, reason: str, n: int) -> None:
+        """Turn the last ``n`` accepted samples into rejections for ``reason`` (a caller held
+        them and then found them unusable); the time order restarts."""
+        self.accepted -= int(n)
+        self.rejections[reason] += int(n)
+        self.t_first_s = self.t_last_s = None
+        self._recent.clear()
+
     @property
     def rejected(self) -> int:
         return sum(self.rejections.values())
@@ -135,7 +149,7 @@ class InputGate:
 
     def time_s(self, stamp_ns: int) -> float:
         """Seconds since the epoch of a stamp (ns) that passed `check_header`."""
-        return (stamp_ns - self.epoch_ns) / 1e9
+        return relative_time_s(stamp_ns, self.epoch_ns)
 
     def check_headers(self, stamps_ns, frame_ids):
         """`check_header` for arrays: (codes (N,) int8, 0 = passed, else 1 + the index in

@@ -196,6 +196,19 @@ class Navigator:
         reason = gate.check(t, gyro, accel)
         if reason is not None:
             return reason
+        self._navigate(t, gyro, accel, stance_velocity_mps, stance, gate.last_clip_gyro)
+        return None
+
+    def feed_admitted(self, t_s: float, gyro_rad_s, accel_m_s2, stance_velocity_mps=None,
+                      stance: bool | None = None, clipped_gyro_axes=None) -> None:
+        """Navigate a sample that has passed this navigator's gate already (`InputGate.check`;
+        the ROS node holds samples so until the rate is known). ``clipped_gyro_axes``: the
+        gate's clip flags of that sample."""
+        self._navigate(float(t_s), _vector3(gyro_rad_s, "gyro_rad_s"),
+                       _vector3(accel_m_s2, "accel_m_s2"), stance_velocity_mps, stance,
+                       clipped_gyro_axes)
+
+    def _navigate(self, t, gyro, accel, stance_velocity_mps, stance, clipped_gyro_axes):
         if self._detector is None:
             rate = self._rate_hint
             if rate is None:
@@ -208,10 +221,9 @@ class Navigator:
             decision = bool(stance)
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
-        self._step(t, gyro, accel, decision, stance_velocity_mps, gate.last_clip_gyro)
+        self._step(t, gyro, accel, decision, stance_velocity_mps, clipped_gyro_axes)
         if self.gait.version != self._gait_version_seen:
             self._note_gait()
-        return None
 
     def state(self) -> NavState | None:
         """The state after the last accepted sample (None before any)."""

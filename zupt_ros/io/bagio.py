@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import struct
 from collections.abc import Iterator, Mapping, Sequence
 from functools import cache
 from pathlib import Path
@@ -34,6 +33,8 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_typestore
 
+from zupt_ros.io.cdr import N_IMU_DOUBLES as _N_IMU_DOUBLES
+from zupt_ros.io.cdr import cdr_doubles_offset
 from zupt_ros.io.datasets import ImuRecording
 
 __all__ = [
@@ -60,7 +61,6 @@ __all__ = [
 IMU_MSGTYPE = 'sensor_msgs/msg/Imu'
 BAG_STORAGES = ('mcap', 'sqlite3')
 _ROS1_MAGIC = b'#ROSBAG V2.0\n'
-_N_IMU_DOUBLES = 37  # orientation 4, its covariance 9, gyro 3 + 9, accel 3 + 9
 _BATCH = 4096
 _NS_PER_S = 1_000_000_000
 
@@ -172,11 +172,6 @@ def _imu_doubles(gyro, accel, av_cov, la_cov) -> np.ndarray:
     return doubles
 
 
-def _cdr_doubles_offset(strlen_with_nul: int) -> int:
-    """Offset of the first double in the CDR body (after the 4-byte encapsulation header)."""
-    return (12 + strlen_with_nul + 7) & ~7
-
-
 def _pack_stamp_and_frame(buf, stamps_ns, fid: bytes, sec_dtype: str) -> None:
     """Write header stamp (sec, nanosec) at bytes 4-12 and the frame id string (uint32 length +
     bytes) from byte 12 of every row: the layout both ROS 2 CDR and ROS 1 share there."""
@@ -193,7 +188,7 @@ def _encode_imu_cdr(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     """(N, L) uint8 little-endian CDR ``sensor_msgs/msg/Imu`` messages, identical to rosbags'
     serialize_cdr output."""
     fid = frame_id.encode('utf-8') + b'\x00'
-    off = _cdr_doubles_offset(len(fid))
+    off = cdr_doubles_offset(len(fid))
     n = stamps_ns.shape[0]
     buf = np.zeros((n, 4 + off + 8 * _N_IMU_DOUBLES), dtype=np.uint8)
     buf[:, 1] = 1  # CDR_LE encapsulation
@@ -210,31 +205,6 @@ def _encode_imu_ros1(stamps_ns, doubles, frame_id: str) -> np.ndarray:
     _pack_stamp_and_frame(buf, stamps_ns, fid, '<u4')
     buf[:, 16 + len(fid) :] = doubles.astype('<f8').view(np.uint8).reshape(n, -1)
     return buf
-
-
-_IMU_CDR_HEAD = struct.Struct('<iII')  # header.stamp.sec, .nanosec, frame_id length (with NUL)
-_VEC3 = struct.Struct('<3d')
-
-
-def decode_imu_cdr(raw):
-    """(sec, nanosec, frame_id, gyro (3,), accel (3,)) of one serialized sensor_msgs/msg/Imu in
-    little-endian CDR (what ROS 2 middlewares send and bags store), or None for any other layout
-    (the caller then lets a general deserializer decode it). ``raw``: any bytes-like buffer.
-    The frame id ends at its first NUL, as rclpy reads it. The per-message counterpart of the
-    vectorised `_decode_fixed`, for the live node (about a microsecond)."""
-    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
-        return None
-    sec, nanosec, strlen = _IMU_CDR_HEAD.unpack_from(raw, 4)
-    first_double = 4 + _cdr_doubles_offset(strlen)
-    if strlen < 1 or len(raw) < first_double + 8 * _N_IMU_DOUBLES or raw[15 + strlen] != 0:
-        return None
-    try:
-        frame_id = bytes(raw[16:15 + strlen]).split(b'\0', 1)[0].decode('utf-8')
-    except UnicodeDecodeError:
-        return None
-    # angular_velocity and linear_acceleration: doubles 13:16 and 25:28 (see _N_IMU_DOUBLES)
-    return (sec, nanosec, frame_id, _VEC3.unpack_from(raw, first_double + 8 * 13),
-            _VEC3.unpack_from(raw, first_double + 8 * 25))
 
 
 class _Decoded(NamedTuple):

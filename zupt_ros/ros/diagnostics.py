@@ -1,0 +1,184 @@
+"""The node's diagnostics as pure functions of a snapshot (numpy only, no rclpy).
+
+`ZuptNode` gathers a `DiagnosticSnapshot` (its counters, the navigator's last state, the gait,
+the input gate's counters and rate, the latency statistics); `diagnostic_values` turns it into
+the numeric key-values and `assess` into a level and a message, against the counters of the
+previous publication (`DiagnosticMark`). Nothing here changes state: the node moves the mark
+and resets the latency window explicitly after publishing.
+
+Levels are those of diagnostic_msgs/DiagnosticStatus (`OK`, `WARN`, `ERROR`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from zupt_ros.core.analytic import cep50_m
+from zupt_ros.ros import frames
+
+OK, WARN, ERROR = 0, 1, 2
+#: Thresholds.
+RATIO_WARN = 3.0  # filter sigma / analytic sigma
+RATE_LOW_FRACTION = 0.9  # measured / input.nominal_rate_hz
+NO_STANCE_WARN_S = 10.0  # IMU-stamp time without a stance while aligned
+INPUT_STALE_S = 5.0  # wall time without any IMU message (after the first)
+
+_GAIT_KEYS = ('stride_period_s', 'stance_s', 'stance_fraction', 'stride_length_m',
+              'mean_speed_mps')
+
+
+@dataclass(frozen=True)
+class DiagnosticSnapshot:
+    """What the diagnostics are computed from (read at one instant)."""
+
+    state: object  # the navigator's last NavState, or None
+    gait: dict  # _GAIT_KEYS (NaN when unknown) and 'strides'
+    input_rate_hz: float
+    nominal_rate_hz: float
+    navigator_rate_hz: float
+    imu_publishers: int
+    messages_received: int
+    samples_accepted: int
+    poses_published: int
+    rejections: dict
+    clipped: dict
+    gaps: int
+    realignments: int
+    internal_errors: int
+    latency: dict  # `LatencyStats.snapshot`
+    wall_s: float  # time.monotonic() at the snapshot
+    last_arrival_s: float | None  # time.monotonic() of the last IMU message
+    rate_known: bool
+    last_stance_t_s: float | None  # navigator time of the last stance while aligned
+    imu_topic: str = ''
+
+
+@dataclass(frozen=True)
+class DiagnosticMark:
+    """Counters at the previous diagnostics publication."""
+
+    wall_s: float
+    messages_received: int = 0
+    internal_errors: int = 0
+    rejected_total: int = 0
+    gaps: int = 0
+
+
+@dataclass(frozen=True)
+class Assessment:
+    level: int
+    message: str
+    receive_rate_hz: float
+    errors: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+
+def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
+    """The numeric diagnostics (NaN where unknown)."""
+    nan = math.nan
+    st = snap.state
+    aligned = bool(st is not None and st.aligned)
+    par = perp = a_par = a_perp = cep = a_cep = nan
+    if aligned:
+        par, perp = st.sigma_par_m, st.sigma_perp_m
+        a_par, a_perp = st.sigma_par_analytic_m, st.sigma_perp_analytic_m
+        eig = np.linalg.eigvalsh(st.position_covariance[0:2, 0:2])
+        if np.all(np.isfinite(eig)):
+            cep = cep50_m(*np.sqrt(np.maximum(eig, 0.0)))
+        if math.isfinite(a_par) and math.isfinite(a_perp):
+            a_cep = cep50_m(a_par, a_perp)
+    ratios = [f / a for f, a in ((par, a_par), (perp, a_perp))
+              if math.isfinite(f) and math.isfinite(a) and a > 0]
+    gait = snap.gait
+    values = {
+        'aligned': aligned,
+        'stance': bool(st is not None and st.stance),
+        'sigma_parallel_m': par,
+        'sigma_perpendicular_m': perp,
+        'sigma_parallel_analytic_m': a_par,
+        'sigma_perpendicular_analytic_m': a_perp,
+        'cep50_m': cep,
+        'cep50_analytic_m': a_cep,
+        'filter_to_analytic_ratio': max(ratios) if ratios else nan,
+        **{k: gait.get(k, nan) for k in _GAIT_KEYS},
+        'strides': gait.get('strides', 0),
+        'input_rate_hz': snap.input_rate_hz,
+        'nominal_rate_hz': snap.nominal_rate_hz,
+        'navigator_rate_hz': snap.navigator_rate_hz,
+        'imu_publishers': snap.imu_publishers,
+        'messages_received': snap.messages_received,
+        'samples_accepted': snap.samples_accepted,
+        'poses_published': snap.poses_published,
+        'rejected_total': sum(snap.rejections.values()),
+        **{f'rejected_{k}': v for k, v in snap.rejections.items()},
+        **snap.clipped,
+        'gaps': snap.gaps,
+        'realignments': snap.realignments,
+        'internal_errors': snap.internal_errors,
+        **snap.latency,
+    }
+    if st is not None:
+        values['position_east_m'], values['position_north_m'], values['position_up_m'] = (
+            float(c) for c in frames.ned_to_enu_vector(st.position_m))
+    return values
+
+
+def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Assessment:
+    """Level and reasons from the values, with the changes since ``mark``."""
+    errors, warnings = [], []
+    new_errors = snap.internal_errors - mark.internal_errors
+    new_rejected = values['rejected_total'] - mark.rejected_total
+    new_gaps = values['gaps'] - mark.gaps
+    received = snap.messages_received - mark.messages_received
+    receive_rate = received / max(snap.wall_s - mark.wall_s, 1e-9)
+    if new_errors:
+        errors.append(f'{new_errors} internal error(s) on IMU messages')
+    if snap.last_arrival_s is None:
+        warnings.append(f'no IMU messages received yet on {snap.imu_topic} '
+                        f"({values['imu_publishers']} publisher(s))")
+    elif snap.wall_s - snap.last_arrival_s > INPUT_STALE_S:
+        errors.append(f'no IMU message for {snap.wall_s - snap.last_arrival_s:.0f} s')
+    st = snap.state
+    if st is not None and not np.all(np.isfinite(st.covariance)):
+        errors.append('filter covariance is not finite')
+    if snap.last_arrival_s is not None and not values['aligned']:
+        warnings.append('not aligned: waiting for rest' if snap.rate_known else
+                        'not aligned: estimating the sample rate')
+    ratio = values['filter_to_analytic_ratio']
+    if math.isfinite(ratio) and ratio > RATIO_WARN:
+        warnings.append(f'filter sigma exceeds analytic bound by {ratio:.1f}x')
+    nominal = snap.nominal_rate_hz
+    rate = values['input_rate_hz']
+    if nominal > 0 and math.isfinite(rate) and rate < RATE_LOW_FRACTION * nominal:
+        warnings.append(f'input rate below configured ({rate:.1f} Hz < {nominal:g} Hz)')
+    if (values['aligned'] and snap.last_stance_t_s is not None
+            and st.t_s - snap.last_stance_t_s > NO_STANCE_WARN_S):
+        warnings.append(f'no stance for {st.t_s - snap.last_stance_t_s:.0f} s')
+    if new_rejected:
+        warnings.append(f'{new_rejected} IMU message(s) rejected')
+    if new_gaps:
+        warnings.append(f'{new_gaps} gap(s) in IMU stamps')
+    level = ERROR if errors else WARN if warnings else OK
+    return Assessment(level=level, message='; '.join(errors + warnings) or 'navigating',
+                      receive_rate_hz=receive_rate, errors=errors, warnings=warnings)
+
+
+def mark_of(snap: DiagnosticSnapshot, values: dict) -> DiagnosticMark:
+    """The mark to compare the next publication against."""
+    return DiagnosticMark(wall_s=snap.wall_s, messages_received=snap.messages_received,
+                          internal_errors=snap.internal_errors,
+                          rejected_total=values['rejected_total'], gaps=values['gaps'])
+
+
+def format_value(value) -> str:
+    """A diagnostics value: integers as such, floats with 9 significant digits, 'nan' if
+    unknown."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    value = float(value)
+    return 'nan' if math.isnan(value) else f'{value:.9g}'

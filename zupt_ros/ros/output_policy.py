@@ -1,0 +1,168 @@
+"""The output policy: what zupt_node publishes when, and what each message holds (numpy only).
+
+One set of rules for the live node (`ZuptNode`, which serialises the records as rclpy
+messages) and the offline replay (`zupt_ros.cli.replay`, which CDR-encodes the same records
+into its output bag), so both give the same messages for the same input.
+
+When (`PublicationSchedule`, over accepted samples only; stamps are IMU header stamps, ns):
+
+- a *tick* is the first accepted sample at or after each point of a grid of period
+  round(1e9 / ``node.publish_rate_hz``) ns that starts at the first accepted sample;
+- ``~/stance``: at every tick and at every change of the stance flag (also before alignment);
+- ``~/pose``, ``~/odom``, ``~/analytic_pose`` (the latter once the gait is known): while
+  aligned, at ticks, at the first sample of each aligned stretch and, with
+  ``node.publish_on_stance``, at each stance onset;
+- ``~/path``: a footfall (a pose) at each stance onset and at the first sample of each aligned
+  stretch.
+
+What (`navigation_records`): ENU (REP-103) records built with `zupt_ros.ros.frames`, the one
+NED -> ENU conversion: position (m), orientation quaternion (x, y, z, w) of the sensor frame,
+the 6x6 pose covariance (x, y, z, rot x, rot y, rot z), the body-frame twist (velocity m/s, gyro
+less the filter's gyro bias rad/s) with its first-order covariance, and the analytic pose
+covariance (eqs. 11/12 along / across the walking direction). Header stamps are the stamps of
+the IMU samples that produced them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from zupt_ros.core.so3 import quaternion_to_dcm
+from zupt_ros.ros import frames
+
+__all__ = ["NAVIGATION", "PATH", "STANCE", "NavigationRecords", "PublicationSchedule",
+           "navigation_records", "state_records"]
+
+#: `PublicationSchedule.step` flags.
+STANCE, NAVIGATION, PATH = 1, 2, 4
+_NS_PER_S = 1_000_000_000
+
+
+class PublicationSchedule:
+    """The publication rules above, sample by sample (`step`) or for a chunk (`select`, the
+    same decisions: it runs `step` over the accepted samples)."""
+
+    def __init__(self, publish_rate_hz: float, publish_on_stance: bool = False):
+        self.configure(publish_rate_hz, publish_on_stance)
+        self.reset()
+
+    def configure(self, publish_rate_hz: float, publish_on_stance: bool) -> None:
+        """New ``node.*`` settings: the grid restarts at the next accepted sample."""
+        self.period_ns = max(1, round(_NS_PER_S / float(publish_rate_hz)))
+        self.publish_on_stance = bool(publish_on_stance)
+        self.next_tick_ns = None
+
+    def reset(self) -> None:
+        """A new navigation (node reset): no previous stance, not aligned, a new grid."""
+        self.next_tick_ns = None
+        self.stance_prev = False
+        self.aligned_prev = False
+
+    def step(self, stamp_ns: int, stance: bool, aligned: bool) -> int:
+        """Flags (`STANCE` | `NAVIGATION` | `PATH`) of one accepted sample."""
+        onset = stance and not self.stance_prev
+        changed = stance != self.stance_prev
+        self.stance_prev = stance
+        nxt = self.next_tick_ns
+        tick = nxt is None or stamp_ns >= nxt
+        if tick:
+            period = self.period_ns
+            if nxt is None:
+                self.next_tick_ns = stamp_ns + period
+            else:
+                self.next_tick_ns = nxt + ((stamp_ns - nxt) // period + 1) * period
+        flags = STANCE if tick or changed else 0
+        if not aligned:
+            self.aligned_prev = False
+            return flags
+        first = not self.aligned_prev
+        self.aligned_prev = True
+        if tick or first or (onset and self.publish_on_stance):
+            flags |= NAVIGATION
+        if onset or first:
+            flags |= PATH
+        return flags
+
+    def select(self, stamps_ns, accepted, stance, aligned):
+        """(stance, navigation, path) sample indices of one chunk (sorted int arrays)."""
+        idx = np.flatnonzero(accepted)
+        out = ([], [], [])
+        step = self.step
+        for k, s, st, al in zip(idx.tolist(), np.asarray(stamps_ns)[idx].tolist(),
+                                np.asarray(stance)[idx].tolist(),
+                                np.asarray(aligned)[idx].tolist(), strict=True):
+            flags = step(s, st, al)
+            if flags:
+                if flags & STANCE:
+                    out[0].append(k)
+                if flags & NAVIGATION:
+                    out[1].append(k)
+                if flags & PATH:
+                    out[2].append(k)
+        return tuple(np.array(x, dtype=np.int64) for x in out)
+
+
+@dataclass
+class NavigationRecords:
+    """N navigation outputs (ENU, SI), row k for the IMU sample stamped ``stamp_ns[k]``."""
+
+    stamp_ns: np.ndarray  # (N,) int64
+    position_m: np.ndarray  # (N, 3) ENU
+    orientation_xyzw: np.ndarray  # (N, 4) sensor frame in ENU
+    pose_covariance: np.ndarray  # (N, 6, 6) ROS order, ENU
+    linear_velocity_m_s: np.ndarray  # (N, 3) sensor frame
+    angular_velocity_rad_s: np.ndarray  # (N, 3) sensor frame, gyro less its bias estimate
+    twist_covariance: np.ndarray  # (N, 6, 6) sensor frame
+    has_analytic: np.ndarray  # (N,) bool: the gait is known, ~/analytic_pose goes out
+    analytic_covariance: np.ndarray  # (N, 6, 6); rows without analytic bounds are NaN
+
+    def __len__(self) -> int:
+        return self.stamp_ns.shape[0]
+
+
+def navigation_records(stamps_ns, position_ned, attitude_wxyz, velocity_ned, covariance,
+                       gyro_rad_s, gyro_bias_rad_s, sigma_par_analytic_m,
+                       sigma_perp_analytic_m, walking_direction_ne,
+                       gyro_variance_rad2_s2: float) -> NavigationRecords:
+    """The navigation records of N samples of navigator output (NED, SI): (N,) stamps, (N, 3)
+    position, (N, 4) C_bn quaternion (w, x, y, z), (N, 3) velocity, (N, n, n) filter covariance
+    (n = 9 or 15), (N, 3) gyro and its bias estimate, (N,) analytic sigmas, (N, 2) walking
+    direction (north, east). ``gyro_variance_rad2_s2``: per-sample white gyro noise
+    (ARW^2 x sample rate) for the twist covariance."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    cov = np.asarray(covariance, dtype=float)
+    q_wxyz = np.asarray(attitude_wxyz, dtype=float)
+    v_ned = np.asarray(velocity_ned, dtype=float)
+    c_bn = quaternion_to_dcm(q_wxyz)
+    pose_cov = frames.pose_covariance_enu(cov)
+    a_par = np.asarray(sigma_par_analytic_m, dtype=float)
+    a_perp = np.asarray(sigma_perp_analytic_m, dtype=float)
+    known = np.isfinite(a_par) & np.isfinite(a_perp)
+    analytic = np.full_like(pose_cov, np.nan)
+    if known.any():
+        analytic[known] = frames.analytic_pose_covariance_enu(
+            pose_cov[known], a_par[known], a_perp[known],
+            np.asarray(walking_direction_ne, dtype=float)[known])
+    return NavigationRecords(
+        stamp_ns=stamps,
+        position_m=frames.ned_to_enu_vector(np.asarray(position_ned, dtype=float)),
+        orientation_xyzw=frames.attitude_wxyz_to_enu_quaternion_xyzw(q_wxyz),
+        pose_covariance=pose_cov,
+        linear_velocity_m_s=frames.body_velocity(c_bn, v_ned),
+        angular_velocity_rad_s=(np.asarray(gyro_rad_s, dtype=float)
+                                - np.asarray(gyro_bias_rad_s, dtype=float)),
+        twist_covariance=frames.twist_covariance_body(cov, c_bn, v_ned, gyro_variance_rad2_s2),
+        has_analytic=known, analytic_covariance=analytic)
+
+
+def state_records(state, stamp_ns: int, gyro_rad_s,
+                  gyro_variance_rad2_s2: float) -> NavigationRecords:
+    """`navigation_records` of one `NavState` (the node's path: one row)."""
+    return navigation_records(
+        [stamp_ns], np.reshape(state.position_m, (1, 3)), np.reshape(state.attitude_q, (1, 4)),
+        np.reshape(state.velocity_mps, (1, 3)), state.covariance[None],
+        np.reshape(gyro_rad_s, (1, 3)), np.reshape(state.gyro_bias_rad_s, (1, 3)),
+        [state.sigma_par_analytic_m], [state.sigma_perp_analytic_m],
+        np.reshape(state.walking_direction_ne, (1, 2)), gyro_variance_rad2_s2)
