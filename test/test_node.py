@@ -26,10 +26,10 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from zupt_ros.core.config import ConfigError, parameter_schema
+from zupt_ros.core.input_gate import relative_time_s
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
-from zupt_ros.core.input_gate import relative_time_s
 from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
 from zupt_ros.ros import frames
 from zupt_ros.ros.node import ZuptNode, ns_to_stamp, stamp_to_ns
@@ -314,10 +314,11 @@ def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, 
 
 def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, walk_north):
     """NaN and inf values, a backwards and a repeated stamp, an acceleration beyond the hard
-    limit (100 g), a frame_id change and a zero stamp, injected during a stance: each is rejected and counted under its
-    reason; the filter state is bit-identical afterwards and the rest of the walk gives the
-    same track as the reference without the bad messages. A 0.5 s gap mid-swing then pauses
-    navigation until the next rest (gaps = 1) and the track still equals the reference."""
+    limit (100 g), a frame_id change and a zero stamp, injected during a stance: each is
+    rejected and counted under its reason; the filter state is bit-identical afterwards and
+    the rest of the walk gives the same track as the reference without the bad messages. A
+    0.5 s gap mid-swing then pauses navigation until the next rest (gaps = 1) and the track
+    still equals the reference."""
     node = harness.node
     stamps, msgs = walk_messages(walk_north)
     st_ = walk_north.stance
@@ -381,6 +382,117 @@ def test_gap_warns_and_diagnostics_wait_for_rest_after_it(harness, walk_north):
     assert 'not aligned: waiting for rest' in status.message
     harness.publish(msgs[k_gap + 25:k_gap + 30])
     assert len(harness.out['pose']) == n_poses
+
+
+# ---------------------------------------------------------------------------------------------
+# The node and zupt_replay: one input gate, one output policy
+
+
+def _replay_messages(bag_dir):
+    """{topic: [(bag time ns, message)]} of an output bag (rosbags)."""
+    from rosbags.highlevel import AnyReader
+
+    from zupt_ros.io import bagio
+    out = {}
+    with AnyReader([bag_dir], default_typestore=bagio.ros2_typestore()) as reader:
+        for conn, t_ns, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t_ns, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, walk_north,
+                                                                       tmp_path):
+    """The same Imu messages (a 20 s walk with a NaN, a repeated stamp, a zero stamp, a
+    foreign frame_id, a value beyond the hard limit and two gyro samples at full scale) go
+    to the node over DDS and, as a bag of the same serialized messages, through zupt_replay's
+    engine: both reject the same messages for the same reasons and count the same clipped
+    axes, and every ~/pose, ~/odom, ~/analytic_pose and ~/stance message of the node equals
+    the replay bag's, in order: stamps exactly, frame ids, poses, twists and covariances to
+    1e-9."""
+    from zupt_ros.cli import replay
+    from zupt_ros.io import bagio
+
+    node = harness.node
+    stamps, msgs = walk_messages(walk_north)
+    st_ = walk_north.stance
+    swing = [k for k in range(700, len(st_)) if not st_[k]]
+    g, a = walk_north.gyro_rad_s, walk_north.accel_m_s2
+    full = node.cfg.imu.gyro_range_rad_s
+    clipped = {swing[0]: [g[swing[0], 0], g[swing[0], 1], full],
+               swing[40]: [-full, g[swing[40], 1], g[swing[40], 2]]}
+    for k, gyro in clipped.items():
+        msgs[k] = imu_msg(stamps[k], gyro, a[k])
+    k0 = swing[80]
+    extra = [
+        (k0, imu_msg(stamps[k0] + 1_000_000, [math.nan, 0, 0], a[k0])),
+        (k0 + 5, imu_msg(stamps[k0 + 5], g[k0 + 5], a[k0 + 5])),  # repeated stamp
+        (k0 + 9, imu_msg(0, g[k0], a[k0], sec=0, nanosec=0)),
+        (k0 + 14, imu_msg(stamps[k0 + 14] + 2_000_000, g[k0], a[k0], frame_id='other')),
+        (k0 + 20, imu_msg(stamps[k0 + 20] + 3_000_000, [0.0, 80.0, 0.0], a[k0])),
+    ]
+    sequence = []
+    for k, m in enumerate(msgs):
+        sequence.append(m)
+        sequence += [x for j, x in extra if j == k]
+    harness.publish(sequence)
+    assert node.messages_received == len(sequence)
+
+    bag = tmp_path / 'input_bag'
+    with bagio.BagWriter(bag, storage='mcap') as writer:
+        writer.add_topic('/imu', 'sensor_msgs/msg/Imu')
+        for i, m in enumerate(sequence):
+            writer.write_serialized('/imu', 'sensor_msgs/msg/Imu', serialize_message(m),
+                                    BASE_NS + i)
+    out = tmp_path / 'replay'
+    out.mkdir()
+    res = replay.replay_bag(bag, out, node.cfg, write_report=False, exact_predictor=False)
+    s = res.summary
+    expected = {'non_finite': 1, 'time_not_increasing': 1, 'invalid_stamp': 1,
+                'frame_id_changed': 1, 'beyond_hard_limit': 1, 'rate_unknown': 0}
+    assert node.rejection_counts() == expected
+    # bagio drops repeated and non-finite messages before the gate, and says so
+    replay_rejected = dict(s['rejections'])
+    replay_rejected['non_finite'] += s['dropped_nonfinite']
+    replay_rejected['time_not_increasing'] += s['dropped_duplicates']
+    assert replay_rejected == expected
+    assert s['clipped'] == node.gate.clipped
+    assert (s['clipped']['clipped_gyro_z'], s['clipped']['clipped_gyro_x']) == (1, 1)
+    assert s['samples'] + s['dropped_nonfinite'] + s['dropped_duplicates'] == len(sequence)
+
+    got = _replay_messages(out / replay.OUTPUT_BAG_NAME)
+    mine = {'/zupt_node/pose': harness.out['pose'], '/zupt_node/odom': harness.out['odom'],
+            '/zupt_node/analytic_pose': harness.out['analytic'],
+            '/zupt_node/stance': harness.out['stance']}
+    assert len(mine['/zupt_node/pose']) > 500 and len(mine['/zupt_node/analytic_pose']) > 100
+    for topic, live in mine.items():
+        offline = got[topic]
+        assert len(live) == len(offline), topic
+        if topic == '/zupt_node/stance':
+            assert [m.data for m in live] == [m.data for _, m in offline]
+            continue
+        for m, (t_ns, r) in zip(live, offline, strict=True):
+            assert stamp_to_ns(m.header.stamp) == t_ns == (
+                r.header.stamp.sec * 10**9 + r.header.stamp.nanosec)
+            assert m.header.frame_id == r.header.frame_id
+            pose_a, pose_b = m.pose, r.pose
+            for attr in ('x', 'y', 'z'):
+                assert getattr(pose_a.pose.position, attr) == pytest.approx(
+                    getattr(pose_b.pose.position, attr), abs=1e-9)
+            oa, ob = pose_a.pose.orientation, pose_b.pose.orientation
+            np.testing.assert_allclose([oa.x, oa.y, oa.z, oa.w], [ob.x, ob.y, ob.z, ob.w],
+                                       rtol=0, atol=1e-9)
+            np.testing.assert_allclose(np.array(pose_a.covariance), pose_b.covariance,
+                                       rtol=1e-9, atol=1e-15)
+            if topic == '/zupt_node/odom':
+                assert m.child_frame_id == r.child_frame_id
+                ta, tb = m.twist.twist, r.twist.twist
+                np.testing.assert_allclose(
+                    [ta.linear.x, ta.linear.y, ta.linear.z, ta.angular.x, ta.angular.y,
+                     ta.angular.z],
+                    [tb.linear.x, tb.linear.y, tb.linear.z, tb.angular.x, tb.angular.y,
+                     tb.angular.z], rtol=0, atol=1e-9)
+                np.testing.assert_allclose(np.array(m.twist.covariance), r.twist.covariance,
+                                           rtol=1e-9, atol=1e-15)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from zupt_ros.cli import replay
+from zupt_ros.core.input_gate import CLIP_KEYS
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.so3 import quaternion_to_dcm
 from zupt_ros.io import bagio
@@ -26,20 +27,27 @@ from zupt_ros.ros import frames
 SAMPLE_BAG = 'data/xio_short_walk/bag'
 
 
+def nav_time_s(rec):
+    """The navigator's time of a recording read from a bag: seconds since the first stamp,
+    from the integer ns (the time base of the input gate, the node's and the replay's)."""
+    stamps = rec.notes['stamp_ns']
+    return (stamps - stamps[0]) / 1e9
+
+
 def _chunked_run(rec, chunk):
     """`Navigator.run` over the recording in chunks, results joined (full covariance kept)."""
     nav = Navigator()
-    parts, biases = [], []
+    parts = []
+    t = nav_time_s(rec)
     for a in range(0, len(rec), chunk):
-        parts.append(nav.run(rec.t_s[a:a + chunk], rec.gyro_rad_s[a:a + chunk],
+        parts.append(nav.run(t[a:a + chunk], rec.gyro_rad_s[a:a + chunk],
                              rec.accel_m_s2[a:a + chunk], keep_full_covariance=True))
-        biases += [list(nav.ekf.bg)] * len(parts[-1].t_s)
     joined = {name: np.concatenate([getattr(p, name) for p in parts])
               for name in ('t_s', 'position', 'velocity', 'attitude', 'position_covariance',
                            'covariance', 'stance', 'aligned', 'sigma_par', 'sigma_perp',
-                           'sigma_par_analytic', 'sigma_perp_analytic')}
+                           'sigma_par_analytic', 'sigma_perp_analytic', 'gyro_bias')}
     joined['rejections'] = parts[-1].rejections
-    joined['gyro_bias_at_chunk_end'] = np.array(biases)
+    joined['clipped'] = parts[-1].clipped
     return nav, SimpleNamespace(**joined)
 
 
@@ -52,7 +60,7 @@ def sample(repo_root, tmp_path_factory):
     result = replay.replay_bag(bag, out, keep_arrays=True)
     rec = bagio.read_imu_bag(bag)
     nav, ref = _chunked_run(rec, replay.DEFAULT_CHUNK_SAMPLES)
-    batch = Navigator().run(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
+    batch = Navigator().run(nav_time_s(rec), rec.gyro_rad_s, rec.accel_m_s2)
     return {'out': out, 'result': result, 'rec': rec, 'ref': ref, 'nav': nav, 'bag': bag,
             'batch': batch}
 
@@ -140,7 +148,7 @@ def test_chunked_replay_equals_batch_navigator(sample):
     `Navigator.run` over all samples (positions to 1e-6 m, identical stance and alignment)."""
     arrays = sample['result'].arrays
     ref = sample['batch']
-    np.testing.assert_array_equal(arrays['t_s'], ref.t_s)
+    np.testing.assert_array_equal(arrays['stamp_ns'], sample['rec'].notes['stamp_ns'])
     np.testing.assert_array_equal(arrays['stance'], ref.stance)
     np.testing.assert_array_equal(arrays['aligned'], ref.aligned)
     np.testing.assert_allclose(arrays['position'], ref.position, atol=1e-6, rtol=0)
@@ -151,7 +159,8 @@ def test_chunked_replay_equals_batch_navigator(sample):
 def test_summary_json(sample):
     """summary.json is strict JSON (no NaN) holding every key of SUMMARY_KEYS, consistent with
     the navigator: samples, duration, rate, gait, strides, final position (ENU), final sigmas
-    (filter, analytic, exact predictor), loop closure, throughput, rejections."""
+    (filter, analytic, exact predictor), loop closure, throughput, rejections, per-axis clip
+    counts."""
     text = (sample['out'] / 'summary.json').read_text()
 
     def no_constants(name):
@@ -182,6 +191,7 @@ def test_summary_json(sample):
     assert s['final_sigma_ratio_filter_to_analytic']['par'] == pytest.approx(
         sig['filter']['par'] / sig['analytic']['par'])
     assert s['rejections'] == ref.rejections and s['samples_per_s'] > 0
+    assert s['clipped'] == ref.clipped == dict.fromkeys(CLIP_KEYS, 0)
     assert s['frame_id'] == 'imu_link' and s['topic'] == '/imu/data_raw'
     assert s['config']['node.publish_rate_hz'] == 50.0
 
@@ -225,7 +235,7 @@ def test_output_bag_messages_match_the_navigator(sample):
     navigator's state there in ENU: pose and its 6x6 covariance (frames.pose_covariance_enu of
     the full error-state covariance, cross terms included); odometry in 'odom' with the twist in
     the sensor frame 'imu_link' (frames.body_velocity, frames.twist_covariance_body; angular rate
-    = gyro less the filter's bias estimate at the end of the chunk); the analytic
+    = gyro less the filter's bias estimate at that sample); the analytic
     pose's horizontal covariance has eigenvalues eq. (11)^2 and eq. (12)^2; stance equals the
     detector flag."""
     _, msgs = _messages(sample['out'] / replay.OUTPUT_BAG_NAME)
@@ -246,7 +256,8 @@ def test_output_bag_messages_match_the_navigator(sample):
         np.testing.assert_allclose(msg.pose.covariance.reshape(6, 6),
                                    frames.pose_covariance_enu(ref.covariance[k]),
                                    rtol=1e-12, atol=1e-20)
-    first = sample['rec'].t_s[:replay.DEFAULT_CHUNK_SAMPLES]  # rate: median step of chunk 1
+    # the navigator's rate: 1 / median step of the first chunk
+    first = nav_time_s(sample['rec'])[:replay.DEFAULT_CHUNK_SAMPLES]
     gyro_var = Navigator().cfg.imu.arw_rad_per_sqrt_s**2 / np.median(np.diff(first))
     odoms = msgs['/zupt_node/odom']
     for t_ns, msg in odoms[:: max(1, len(odoms) // 40)]:
@@ -258,7 +269,7 @@ def test_output_bag_messages_match_the_navigator(sample):
                                    frames.body_velocity(c_bn, ref.velocity[k]), atol=1e-12)
         ang = msg.twist.twist.angular
         np.testing.assert_allclose([ang.x, ang.y, ang.z], sample['rec'].gyro_rad_s[k]
-                                   - ref.gyro_bias_at_chunk_end[k], atol=1e-15)
+                                   - ref.gyro_bias[k], atol=1e-15)
         np.testing.assert_allclose(
             msg.twist.covariance.reshape(6, 6),
             frames.twist_covariance_body(ref.covariance[k], c_bn, ref.velocity[k], gyro_var),
@@ -277,11 +288,12 @@ def test_walking_direction_follows_the_navigator(sample, repo_root):
     navigator's (`NavResult.walking_direction_ne`, chunk by chunk) and it equals
     `NavState.walking_direction_ne` of a sample-by-sample (`push`) run."""
     rec = sample['rec']
-    nav = Navigator(rate_hz=1.0 / np.median(np.diff(rec.t_s)))  # as `run` infers it
+    t = nav_time_s(rec)
+    nav = Navigator(rate_hz=1.0 / np.median(np.diff(t)))  # as `run` infers it
     got = sample['result'].arrays['direction_ne']
     picks = set(np.linspace(0, len(rec) - 1, 400).astype(int).tolist())
     for k in range(len(rec)):
-        state = nav.push(rec.t_s[k], rec.gyro_rad_s[k], rec.accel_m_s2[k])
+        state = nav.push(t[k], rec.gyro_rad_s[k], rec.accel_m_s2[k])
         if k in picks:
             np.testing.assert_allclose(got[k], state.walking_direction_ne, atol=1e-6)
     assert nav.gait.strides == sample['nav'].gait.strides
@@ -307,32 +319,6 @@ def test_chunk_size_does_not_change_the_output(sample, tmp_path):
 
 
 # -- building blocks --------------------------------------------------------------------------
-
-
-def test_cdr_encoders_equal_the_rosbags_serializer():
-    """The numpy CDR encoders give byte for byte what rosbags' serializer makes of the bagio
-    builders' messages, for frame ids of every alignment case and large / negative stamps."""
-    rng = np.random.default_rng(7)
-    ts = bagio.ros2_typestore()
-    for frame, child in (('odom', 'imu_link'), ('', 'b'), ('ab', ''), ('map123', 'xyz_45678'),
-                         ('w' * 13, 'c' * 6)):
-        n = 5
-        stamps = np.array([0, 1, 999_999_999, 1_700_000_000_123_456_789, 2**31 * 10**9 - 1])
-        pos, quat = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
-        cov, lin, ang = rng.normal(size=(n, 36)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
-        tw = rng.normal(size=(n, 36))
-        poses = replay.encode_pose_with_covariance_cdr(stamps, frame, pos, quat, cov)
-        odoms = replay.encode_odometry_cdr(stamps, frame, child, pos, quat, cov, lin, ang, tw)
-        for k in range(n):
-            msg = bagio.make_pose_with_covariance_stamped(int(stamps[k]), frame, pos[k], quat[k],
-                                                          cov[k])
-            assert poses[k] == bytes(ts.serialize_cdr(msg, replay.POSE_MSGTYPE))
-            msg = bagio.make_odometry(int(stamps[k]), frame, child, pos[k], quat[k], cov[k],
-                                      lin[k], ang[k], tw[k])
-            assert odoms[k] == bytes(ts.serialize_cdr(msg, replay.ODOM_MSGTYPE))
-    for value in (True, False):
-        assert replay.encode_bool_cdr([value])[0] == bytes(
-            ts.serialize_cdr(bagio.make_bool(value), replay.BOOL_MSGTYPE))
 
 
 def _csv_text(fields):
@@ -363,41 +349,6 @@ def test_stamp_and_row_assembly():
     text = _csv_text([replay._stamp_field(stamps), replay._fixed_field(np.arange(4.0), 1)])
     assert text == ('0.000000000,0.0\n0.000000005,1.0\n1700000000.123456789,2.0\n'
                     '41.618029590,3.0\n')
-
-
-def test_output_selector_is_chunking_invariant():
-    """Output ticks: first accepted sample at or after each 20 ms grid point from the first
-    accepted sample; stance also at each change; pose at ticks while aligned and at each
-    alignment start. Rejected samples never publish. Chunk boundaries change nothing."""
-    rng = np.random.default_rng(5)
-    n = 3000
-    stamps = np.cumsum(rng.integers(1_000_000, 9_000_000, size=n)).astype(np.int64)
-    accepted = rng.random(n) > 0.05
-    stance = (np.arange(n) // 37) % 2 == 0
-    aligned = (np.arange(n) > 400) & ~((np.arange(n) > 1500) & (np.arange(n) < 1600))
-
-    def run(cuts):
-        sel = replay._OutputSelector(50.0)
-        st, nv = [], []
-        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
-            s_idx, n_idx = sel.select(stamps[a:b], accepted[a:b], stance[a:b], aligned[a:b])
-            st.append(s_idx + a)
-            nv.append(n_idx + a)
-        return np.concatenate(st), np.concatenate(nv)
-
-    whole = run([])
-    for cuts in ([1], [500, 501, 1599, 1600], list(range(7, n, 211))):
-        for x, y in zip(run(cuts), whole, strict=True):
-            np.testing.assert_array_equal(x, y)
-    stance_idx, nav_idx = whole
-    acc = np.flatnonzero(accepted)
-    grid = stamps[acc[0]] + 20_000_000 * np.arange((stamps[-1] - stamps[acc[0]]) // 20_000_000
-                                                   + 1)
-    ticks = np.unique(acc[np.searchsorted(stamps[acc], grid)])
-    changes = acc[1:][stance[acc][1:] != stance[acc][:-1]]
-    np.testing.assert_array_equal(stance_idx, np.union1d(ticks, changes))
-    starts = [acc[acc > 400][0], acc[acc >= 1600][0]]
-    np.testing.assert_array_equal(nav_idx, np.union1d(ticks[aligned[ticks]], starts))
 
 
 def test_exact_predictor_curve_reports_why_not():
