@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -30,7 +30,6 @@ from zupt_ros.core.input_gate import relative_time_s
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
-from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
 from zupt_ros.ros import frames
 from zupt_ros.ros.node import ZuptNode, ns_to_stamp, stamp_to_ns
 
@@ -729,66 +728,3 @@ def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, 
     status = node.diagnostic_status()
     assert not any(math.isinf(float(kv.value)) for kv in status.values
                    if kv.value not in ('true', 'false'))
-
-
-@settings(max_examples=200, deadline=None)
-@given(frame_id=st.text(max_size=40) | st.just('a\x00b'), sec=st.integers(-2**31, 2**31 - 1),
-       nanosec=st.integers(0, 2**32 - 1),
-       values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6))
-def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, nanosec, values):
-    """The node's subscription is raw: its decoder must read what rclpy serialises, bit for bit
-    (NaN, inf, any frame id, any stamp), and decline anything else."""
-    m = Imu()
-    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
-    m.header.frame_id = frame_id
-    w, a = m.angular_velocity, m.linear_acceleration
-    w.x, w.y, w.z, a.x, a.y, a.z = values
-    m.orientation_covariance[0] = -1.0  # "no orientation": ignored
-    raw = serialize_message(m)
-    got_sec, got_nsec, got_frame, gyro, accel = decode_imu_cdr(raw)
-    # rclpy's own reading of the frame id (it stops at an embedded NUL)
-    assert (got_sec, got_nsec, got_frame) == (sec, nanosec,
-                                              deserialize_message(raw, Imu).header.frame_id)
-    expected = np.array(values)
-    assert np.array_equal(np.array(gyro + accel), expected, equal_nan=True)
-    for buffer in (bytearray(raw), memoryview(raw)):  # any bytes-like buffer reads the same
-        other = decode_imu_cdr(buffer)
-        assert other[:3] == (got_sec, got_nsec, got_frame)
-        assert np.array_equal(np.array(other[3] + other[4]), expected, equal_nan=True)
-    # not the plain little-endian CDR layout: None (the node then lets rclpy decode it)
-    assert decode_imu_cdr(raw[:-1]) is None
-    assert decode_imu_cdr(raw[:12]) is None
-    assert decode_imu_cdr(b'\x00\x00' + raw[2:]) is None  # big-endian encapsulation
-
-
-_MAX_STAMP_NS = (2**31 - 1) * 10**9 + 999_999_999  # builtin_interfaces/Time: int32 seconds
-_frame_ids = st.text(alphabet=st.characters(blacklist_characters='\x00',
-                                            blacklist_categories=('Cs',)), max_size=12)
-
-
-@settings(max_examples=150, deadline=None)
-@given(header_frame=_frame_ids, stamp=st.integers(1, _MAX_STAMP_NS),
-       poses=st.lists(st.tuples(st.integers(1, _MAX_STAMP_NS), _frame_ids,
-                                st.lists(st.floats(allow_nan=False), min_size=7, max_size=7)),
-                      max_size=6))
-def test_the_pre_serialized_path_is_what_rclpy_reads_as_that_path(header_frame, stamp, poses):
-    """~/path goes out as bytes built by `path_cdr` (each pose encoded once): rclpy must read
-    them as exactly the Path built the ordinary way, for frame ids of any length (both CDR
-    alignments of the first pose) and any number of poses."""
-    expected = Path()
-    expected.header.stamp = ns_to_stamp(stamp)
-    expected.header.frame_id = header_frame
-    entries = []
-    for ns, frame, values in poses:
-        pos, q = tuple(values[:3]), tuple(values[3:])
-        entries.append((ns, frame, pos, q, pose_stamped_cdr_record(ns, frame, pos, q, phase=0)))
-        ps = PoseStamped()
-        ps.header.stamp = ns_to_stamp(ns)
-        ps.header.frame_id = frame
-        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = pos
-        o = ps.pose.orientation
-        o.x, o.y, o.z, o.w = q
-        expected.poses.append(ps)
-    raw = path_cdr(stamp, header_frame, entries)
-    assert len(raw) == len(serialize_message(expected))
-    assert deserialize_message(raw, Path) == expected

@@ -1,0 +1,182 @@
+"""Specification of zupt_ros.core.input_gate: the one set of input rules.
+
+- header rules: a stamp <= 0 ns or with nanosec >= 1e9 is ``invalid_stamp``; a frame id other
+  than the stream's (the first valid message's) is ``frame_id_changed``; the first valid stamp
+  is the epoch, times are (stamp - epoch) ns / 1e9;
+- sample rules: NaN/inf -> ``non_finite``; a time not after the last accepted one ->
+  ``time_not_increasing``; an axis beyond the hard limit -> ``beyond_hard_limit``; an axis at or
+  beyond the full scale is accepted and counted as clipped on that axis;
+- every rejected sample is counted once under its reason; accepted + rejected = offered;
+- the batch path (`check_headers`, `check_batch`) gives the decisions, counters and clip flags
+  of the sample-by-sample path (`check_header`, `check`), in any chunking;
+- `estimate_rate_hz`: 1 / median positive step, unmoved by gaps, outlier stamps, repeats;
+- `restart` forgets the stream (time order, frame id), not the counters.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from zupt_ros.core.config import ConfigError, NavConfig
+from zupt_ros.core.input_gate import (
+    CLIP_KEYS,
+    REJECTION_REASONS,
+    InputGate,
+    estimate_rate_hz,
+    plausible_rate_hz,
+    reason_of,
+)
+
+IMU = NavConfig().imu  # full scale 34.9 rad/s, 156.9 m/s^2; hard limits 69.8 rad/s, 490.3 m/s^2
+REST = ((0.0, 0.0, 0.0), (0.0, 0.0, -9.81))
+
+
+def test_defaults_put_the_hard_limits_beyond_the_full_scale():
+    assert IMU.gyro_hard_limit_rad_s == pytest.approx(2 * math.radians(2000.0), rel=1e-3)
+    assert IMU.accel_hard_limit_m_s2 == pytest.approx(50 * 9.80665, rel=1e-3)
+    with pytest.raises(ConfigError, match="gyro_hard_limit_rad_s"):
+        NavConfig().replace(**{"imu.gyro_hard_limit_rad_s": 30.0})
+    with pytest.raises(ConfigError, match="accel_hard_limit_m_s2"):
+        NavConfig().replace(**{"imu.accel_hard_limit_m_s2": 100.0})
+
+
+def test_header_rules_and_time_base():
+    gate = InputGate(IMU)
+    assert gate.check_header(0, 0, "imu") == "invalid_stamp"
+    assert gate.check_header(-1, 5, "imu") == "invalid_stamp"
+    assert gate.check_header(3, 1_000_000_000, "imu") == "invalid_stamp"
+    assert gate.check_header(1_700_000_000, 5, "imu") is None  # the epoch and the frame
+    assert gate.epoch_ns == 1_700_000_000 * 10**9 + 5
+    assert gate.check_header(1_700_000_000, 7, "other") == "frame_id_changed"
+    assert gate.check_header(1_700_000_001, 5, "imu") is None
+    assert gate.time_s(1_700_000_001 * 10**9 + 5) == 1.0
+    assert gate.time_s(gate.epoch_ns + 1) == 1e-9  # ns resolution on epoch stamps
+    assert gate.rejections["invalid_stamp"] == 3 and gate.rejections["frame_id_changed"] == 1
+
+
+def test_sample_rules_reject_count_and_keep_the_clock():
+    gate = InputGate(IMU)
+    assert gate.check(1.0, *REST) is None
+    assert gate.check(1.0, *REST) == "time_not_increasing"
+    assert gate.check(0.5, *REST) == "time_not_increasing"
+    assert gate.check(1.1, (math.nan, 0.0, 0.0), REST[1]) == "non_finite"
+    assert gate.check(math.inf, *REST) == "non_finite"
+    assert gate.check(1.2, (0.0, 0.0, -70.0), REST[1]) == "beyond_hard_limit"
+    assert gate.check(1.3, REST[0], (0.0, 500.0, 0.0)) == "beyond_hard_limit"
+    assert gate.t_last_s == 1.0  # rejected samples do not advance the clock
+    assert gate.check(1.2, *REST) is None
+    assert gate.accepted == 2 and gate.rejected == 6
+    assert gate.rejections == {"invalid_stamp": 0, "frame_id_changed": 0, "non_finite": 2,
+                               "time_not_increasing": 2, "beyond_hard_limit": 2,
+                               "rate_unknown": 0}
+
+
+def test_full_scale_is_accepted_and_flagged_per_axis():
+    gate = InputGate(IMU)
+    full_g, full_a = IMU.gyro_range_rad_s, IMU.accel_range_m_s2
+    assert gate.check(1.0, (full_g, 0.0, -full_g - 1.0), (0.0, 0.0, -9.81)) is None
+    assert gate.last_clip_gyro == (True, False, True)
+    assert gate.check(1.01, (0.0, full_g * 0.999, 0.0), (-full_a, 0.0, 0.0)) is None
+    assert gate.last_clip_gyro is None  # accel clipping is counted, not handed to the EKF
+    assert gate.clipped == {"clipped_gyro_x": 1, "clipped_gyro_y": 0, "clipped_gyro_z": 1,
+                            "clipped_accel_x": 1, "clipped_accel_y": 0, "clipped_accel_z": 0}
+    assert gate.rejected == 0
+
+
+def test_restart_forgets_the_stream_not_the_counters():
+    gate = InputGate(IMU)
+    assert gate.check_header(5, 0, "a") is None and gate.check(5.0, *REST) is None
+    assert gate.check(4.0, *REST) == "time_not_increasing"
+    gate.restart()
+    assert gate.check_header(1, 0, "b") is None  # a new sensor after ~/reset
+    assert gate.check(4.0, *REST) is None
+    assert gate.rejections["time_not_increasing"] == 1 and gate.epoch_ns == 5 * 10**9
+
+
+def test_discarded_samples_move_to_their_reason():
+    gate = InputGate(IMU)
+    for k in range(5):
+        assert gate.check(k * 1e-6, *REST) is None
+    gate.discard_accepted("rate_unknown", 5)
+    assert gate.accepted == 0 and gate.rejections["rate_unknown"] == 5
+    assert gate.check(0.0, *REST) is None  # the time order restarted
+
+
+def test_rate_estimate_is_robust_to_gaps_outliers_and_repeats():
+    t = np.arange(400) / 400.0
+    assert estimate_rate_hz(t) == pytest.approx(400.0, rel=1e-9)
+    bad = t.copy()
+    bad[0] = -3600.0  # a first stamp an hour early
+    bad[100] = 1000.0  # one future stamp
+    assert estimate_rate_hz(bad) == pytest.approx(400.0, rel=1e-9)
+    gappy = np.concatenate([t, t + 10.0])
+    assert estimate_rate_hz(gappy) == pytest.approx(400.0, rel=1e-9)
+    repeats = np.repeat(t, 2)  # every stamp twice: half the steps are zero
+    assert estimate_rate_hz(repeats) == pytest.approx(400.0, rel=1e-9)
+    assert math.isnan(estimate_rate_hz([1.0])) and math.isnan(estimate_rate_hz([2.0, 2.0]))
+    assert plausible_rate_hz(400.0) and not plausible_rate_hz(1e6)
+    assert not plausible_rate_hz(math.nan)
+    gate = InputGate(IMU)
+    for tk in repeats:
+        gate.check(float(tk), *REST)
+    assert gate.rate_hz == pytest.approx(400.0, rel=1e-9)
+
+
+_value = st.one_of(st.floats(-100.0, 100.0), st.sampled_from([math.nan, math.inf, 34.9, -34.9,
+                                                             69.8, 70.0, 156.9, 490.3, 491.0]))
+_row = st.tuples(
+    st.one_of(st.integers(-2, 40), st.just(0)),  # stamp step (ns x 1e6), 0 = repeat
+    st.sampled_from(["ok", "ok", "ok", "zero", "frame"]),
+    st.lists(_value, min_size=6, max_size=6))
+
+
+def _build(rows):
+    stamps, frames, values = [], [], []
+    ns = 10**9
+    for step, kind, vals in rows:
+        ns += step * 1_000_000
+        stamps.append(0 if kind == "zero" else max(ns, 1))
+        frames.append("other" if kind == "frame" else "imu")
+        values.append(vals)
+    v = np.array(values, dtype=float).reshape(-1, 6)
+    return np.array(stamps, dtype=np.int64), np.array(frames, dtype=object), v[:, :3], v[:, 3:]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(rows=st.lists(_row, min_size=1, max_size=60), cuts=st.lists(st.integers(0, 60),
+                                                                 max_size=4))
+def test_batch_decisions_equal_the_sample_by_sample_ones(rows, cuts):
+    """Random streams (repeats, steps back, zero stamps, foreign frames, NaN/inf, values at
+    and beyond full scale and hard limits), in random chunks: the same reason per message, the
+    same counters and clip flags; every message counted once."""
+    stamps, frames, gyro, accel = _build(rows)
+    one = InputGate(IMU)
+    reasons, clips = [], []
+    for k in range(len(stamps)):
+        s = int(stamps[k])
+        r = one.check_header(s // 10**9, s % 10**9, frames[k])
+        if r is None:
+            r = one.check(one.time_s(s), tuple(gyro[k]), tuple(accel[k]))
+            clips.append(one.last_clip_gyro if r is None else None)
+        else:
+            clips.append(None)
+        reasons.append(r)
+    batch = InputGate(IMU)
+    got, got_clips = [], []
+    edges = sorted({0, len(stamps), *[c for c in cuts if c < len(stamps)]})
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        codes, t = batch.check_headers(stamps[a:b], frames[a:b])
+        ok, codes, clip = batch.check_batch(t, gyro[a:b], accel[a:b], codes)
+        got += [reason_of(int(c)) for c in codes]
+        got_clips += [tuple(bool(x) for x in row) if row.any() else None for row in clip]
+        assert np.array_equal(ok, codes == 0)
+    assert got == reasons and got_clips == clips
+    assert batch.rejections == one.rejections and batch.clipped == one.clipped
+    assert batch.accepted == one.accepted
+    assert batch.accepted + sum(batch.rejections.values()) == len(stamps)
+    assert set(batch.rejections) == set(REJECTION_REASONS)
+    assert set(batch.clipped) == set(CLIP_KEYS)
+    assert batch.t_last_s == one.t_last_s and batch.epoch_ns == one.epoch_ns

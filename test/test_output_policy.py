@@ -1,0 +1,153 @@
+"""Specification of zupt_ros.ros.output_policy: what is published when, and what it holds.
+
+When (`PublicationSchedule`), over accepted samples only:
+- a tick is the first sample at or after each point of a round(1e9 / rate) ns grid that starts
+  at the first sample; stance goes out at ticks and at every change of the flag;
+- pose / odometry / analytic pose: while aligned, at ticks and at the first sample of each
+  aligned stretch, plus every stance onset with ``publish_on_stance``;
+- path: at each stance onset and each alignment start, while aligned;
+- `select` (chunks) makes the decisions of `step` (one by one), in any chunking.
+What (`navigation_records`): ENU via `frames`; the twist's angular rate is the gyro less the
+filter's bias at that sample; the analytic pose only where both analytic sigmas are known, with
+them as its horizontal principal sigmas; stacked rows equal one-row `state_records`.
+"""
+
+import numpy as np
+import pytest
+
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.sim import ImuNoise, simulate_walk
+from zupt_ros.core.so3 import quaternion_to_dcm
+from zupt_ros.ros import frames
+from zupt_ros.ros.output_policy import (
+    NAVIGATION,
+    PATH,
+    STANCE,
+    PublicationSchedule,
+    navigation_records,
+    state_records,
+)
+
+
+def _stream(n=3000, seed=5):
+    rng = np.random.default_rng(seed)
+    stamps = np.cumsum(rng.integers(1_000_000, 9_000_000, size=n)).astype(np.int64)
+    accepted = rng.random(n) > 0.05
+    stance = (np.arange(n) // 37) % 2 == 0
+    aligned = (np.arange(n) > 400) & ~((np.arange(n) > 1500) & (np.arange(n) < 1600))
+    return stamps, accepted, stance, aligned
+
+
+@pytest.mark.parametrize("on_stance", [False, True])
+def test_select_equals_step_in_any_chunking(on_stance):
+    stamps, accepted, stance, aligned = _stream()
+    one = PublicationSchedule(50.0, on_stance)
+    expected = ([], [], [])
+    for k in np.flatnonzero(accepted).tolist():
+        flags = one.step(int(stamps[k]), bool(stance[k]), bool(aligned[k]))
+        for i, bit in enumerate((STANCE, NAVIGATION, PATH)):
+            if flags & bit:
+                expected[i].append(k)
+    n = stamps.size
+    for cuts in ([], [1], [500, 501, 1599, 1600], list(range(7, n, 211))):
+        sched = PublicationSchedule(50.0, on_stance)
+        got = ([], [], [])
+        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
+            for i, idx in enumerate(sched.select(stamps[a:b], accepted[a:b], stance[a:b],
+                                                 aligned[a:b])):
+                got[i].extend((idx + a).tolist())
+        assert got == expected
+
+
+def test_the_rules():
+    stamps, accepted, stance, aligned = _stream()
+    stance_idx, nav_idx, path_idx = PublicationSchedule(50.0).select(stamps, accepted, stance,
+                                                                     aligned)
+    acc = np.flatnonzero(accepted)
+    grid = stamps[acc[0]] + 20_000_000 * np.arange(
+        (stamps[-1] - stamps[acc[0]]) // 20_000_000 + 1)
+    ticks = np.unique(acc[np.searchsorted(stamps[acc], grid)])
+    changes = acc[1:][stance[acc][1:] != stance[acc][:-1]]
+    np.testing.assert_array_equal(stance_idx, np.union1d(ticks, changes))
+    starts = [acc[acc > 400][0], acc[acc >= 1600][0]]
+    np.testing.assert_array_equal(nav_idx, np.union1d(ticks[aligned[ticks]], starts))
+    onsets = acc[1:][stance[acc][1:] & ~stance[acc][:-1]]
+    np.testing.assert_array_equal(path_idx, np.union1d(onsets[aligned[onsets]], starts))
+    assert accepted[np.concatenate([stance_idx, nav_idx, path_idx])].all()
+    # publish_on_stance adds the aligned onsets to the navigation outputs
+    _, nav_on, _ = PublicationSchedule(50.0, True).select(stamps, accepted, stance, aligned)
+    np.testing.assert_array_equal(nav_on, np.union1d(nav_idx, onsets[aligned[onsets]]))
+
+
+def test_a_new_setting_or_reset_restarts_the_grid():
+    sched = PublicationSchedule(10.0)
+    assert sched.step(1_000, False, True) == STANCE | NAVIGATION | PATH
+    assert sched.step(50_000_000, False, True) == 0
+    sched.configure(100.0, False)
+    assert sched.step(60_000_000, False, True) == STANCE | NAVIGATION  # a new grid
+    sched.reset()
+    assert sched.step(61_000_000, False, True) == STANCE | NAVIGATION | PATH
+
+
+@pytest.fixture(scope="module")
+def walk_result():
+    cfg = NavConfig()
+    walk = simulate_walk(16, rate_hz=100.0, seed=3,
+                         noise=ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s))
+    nav = Navigator(cfg, rate_hz=100.0)
+    states = [nav.push(walk.t_s[k], walk.gyro_rad_s[k], walk.accel_m_s2[k])
+              for k in range(len(walk.t_s))]
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                             keep_full_covariance=True)
+    return cfg, walk, states, res
+
+
+def test_records_are_the_navigator_state_in_enu(walk_result):
+    cfg, walk, states, res = walk_result
+    stamps = np.round(walk.t_s * 1e9).astype(np.int64) + 5
+    var = cfg.imu.arw_rad_per_sqrt_s**2 * 100.0
+    rec = navigation_records(stamps, res.position, res.attitude, res.velocity, res.covariance,
+                             walk.gyro_rad_s, res.gyro_bias, res.sigma_par_analytic,
+                             res.sigma_perp_analytic, res.walking_direction_ne, var)
+    assert len(rec) == len(walk.t_s)
+    np.testing.assert_array_equal(rec.stamp_ns, stamps)
+    p = res.position
+    np.testing.assert_array_equal(rec.position_m, np.column_stack([p[:, 1], p[:, 0], -p[:, 2]]))
+    k = len(p) - 1
+    c_bn = quaternion_to_dcm(res.attitude[k])
+    assert abs(np.dot(rec.orientation_xyzw[k], frames.c_bn_to_enu_quaternion_xyzw(c_bn))) == (
+        pytest.approx(1.0, abs=1e-12))
+    np.testing.assert_allclose(rec.linear_velocity_m_s[k], c_bn.T @ res.velocity[k], atol=1e-12)
+    np.testing.assert_array_equal(rec.angular_velocity_rad_s, walk.gyro_rad_s - res.gyro_bias)
+    assert np.abs(res.gyro_bias).max() > 0  # the 15-state filter estimates it per sample
+    np.testing.assert_array_equal(rec.pose_covariance, frames.pose_covariance_enu(res.covariance))
+    known = np.isfinite(res.sigma_par_analytic) & np.isfinite(res.sigma_perp_analytic)
+    np.testing.assert_array_equal(rec.has_analytic, known)
+    assert 0 < known.sum() < len(known)
+    assert np.isnan(rec.analytic_covariance[~known]).all()
+    j = np.flatnonzero(known)[-1]
+    eig = np.linalg.eigvalsh(rec.analytic_covariance[j][:2, :2])
+    np.testing.assert_allclose(eig, sorted([res.sigma_par_analytic[j] ** 2,
+                                            res.sigma_perp_analytic[j] ** 2]), rtol=1e-9)
+    assert np.all(np.linalg.eigvalsh(rec.twist_covariance[known]) > 0)
+
+
+def test_one_state_gives_the_row_of_the_stack(walk_result):
+    cfg, walk, states, res = walk_result
+    var = cfg.imu.arw_rad_per_sqrt_s**2 * 100.0
+    for k in (int(np.argmax(res.aligned)), len(states) // 2, len(states) - 1):
+        st = states[k]
+        one = state_records(st, 123 + k, walk.gyro_rad_s[k], var)
+        stack = navigation_records(
+            [123 + k], st.position_m[None], np.array(st.attitude_q)[None],
+            st.velocity_mps[None], st.covariance[None], walk.gyro_rad_s[k][None],
+            np.array(st.gyro_bias_rad_s)[None], [st.sigma_par_analytic_m],
+            [st.sigma_perp_analytic_m], np.array(st.walking_direction_ne)[None], var)
+        for name in ("position_m", "orientation_xyzw", "pose_covariance",
+                     "linear_velocity_m_s", "angular_velocity_rad_s", "twist_covariance",
+                     "has_analytic"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(stack, name))
+        # streaming and batch navigator outputs give the same records
+        np.testing.assert_allclose(one.position_m[0], frames.ned_to_enu_vector(res.position[k]),
+                                   atol=1e-9)
