@@ -19,6 +19,7 @@ from sensor_msgs.msg import Imu
 from zupt_ros.io import bagio, cdr
 from zupt_ros.ros.node import ns_to_stamp
 
+POSE, ODOM = 'geometry_msgs/msg/PoseWithCovarianceStamped', 'nav_msgs/msg/Odometry'
 
 def test_cdr_encoders_equal_the_rosbags_serializer():
     """The numpy CDR encoders give byte for byte what rosbags' serializer makes of the bagio
