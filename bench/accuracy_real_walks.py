@@ -150,7 +150,7 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
         "sigma_par_analytic_m": s["final_sigma_m"]["analytic"]["par"],
         "sigma_perp_analytic_m": s["final_sigma_m"]["analytic"]["perp"],
         "stride_period_s": s["gait"]["stride_period_s"], "stance_s": s["gait"]["stance_s"],
-        "samples_per_s": s["samples_per_s"], "saturated": s["rejections"]["saturated"],
+        "samples_per_s": s["samples_per_s"], "clipped": sum(s["clipped"].values()),
     })
     if entry.truth == "closed_loop":
         err = np.array([[end[1], end[0]]])  # ENU horizontal; the true end is the start
@@ -262,7 +262,7 @@ CSV_COLUMNS = (
     "end_mahalanobis", "median_d", "footsteps_with_stance", "stride_period_truth_s",
     "sigma_par_m", "sigma_perp_m", "sigma_par_analytic_m",
     "sigma_perp_analytic_m", "ratio_par", "ratio_perp", "stride_period_s", "stance_s",
-    "saturated", "samples_per_s", "error",
+    "clipped", "samples_per_s", "error",
 )
 
 
