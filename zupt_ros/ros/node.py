@@ -483,13 +483,13 @@ class ZuptNode(Node):
                 f'{nav.cfg.input.max_gap_s:g} s): navigation paused until the next rest; '
                 f'{self.gaps} gap(s) so far', throttle_duration_sec=5.0)
         stance, aligned = nav.stance, nav.aligned
+        if stance:
+            self._last_stance_t = t
         flags = self.schedule.step(ns, stance, aligned)
         if flags & STANCE:
             self._stance_pub.publish(Bool(data=bool(stance)))
         if not aligned:
             return
-        if stance:
-            self._last_stance_t = t
         if not self._ever_aligned:
             self._ever_aligned = True
             self._last_stance_t = t
