@@ -307,6 +307,30 @@ def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, 
     assert harness.out['stance'] and harness.out['stance'][-1].data is True
 
 
+def test_reading_diagnostics_changes_nothing_publishing_starts_a_new_window(context,
+                                                                             walk_north):
+    """diagnostic_values() and diagnostic_status() are pure reads (the latency window and the
+    'since last time' counts stay); publish_diagnostics() then starts a new window."""
+    h = Harness(context, **{'node.diagnostics_period_s': 60.0})
+    try:
+        _, msgs = walk_messages(walk_north)
+        h.publish(msgs[:300])
+        node = h.node
+        node.publish_diagnostics()
+        h.publish([imu_msg(BASE_NS + 400 * STEP_NS, (0, 0, 0), (0, 0, -9.8))] * 2)
+        first, second = node.diagnostic_values(), node.diagnostic_values()
+        assert first['processing_latency_p50_ms'] == second['processing_latency_p50_ms'] > 0
+        assert node.diagnostic_status().message == node.diagnostic_status().message
+        assert '1 IMU message(s) rejected' in node.diagnostic_status().message
+        node.publish_diagnostics()
+        after = node.diagnostic_values()
+        assert math.isnan(after['processing_latency_p50_ms'])  # a new, empty window
+        assert 'rejected' not in node.diagnostic_status().message
+        assert after['rejected_total'] == first['rejected_total'] == 1  # counts are kept
+    finally:
+        h.close()
+
+
 # ---------------------------------------------------------------------------------------------
 # Bad input
 
@@ -457,6 +481,9 @@ def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, 
     assert s['clipped'] == node.gate.clipped
     assert (s['clipped']['clipped_gyro_z'], s['clipped']['clipped_gyro_x']) == (1, 1)
     assert s['samples'] + s['dropped_nonfinite'] + s['dropped_duplicates'] == len(sequence)
+    v = node.diagnostic_values()
+    assert {k: v[k] for k in node.gate.clipped} == s['clipped']
+    assert v['rejected_beyond_hard_limit'] == 1 and v['rejected_total'] == 5
 
     got = _replay_messages(out / replay.OUTPUT_BAG_NAME)
     mine = {'/zupt_node/pose': harness.out['pose'], '/zupt_node/odom': harness.out['odom'],

@@ -26,6 +26,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from zupt_ros.core.input_gate import estimate_rate_hz
 from zupt_ros.core.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
 
 __all__ = [
@@ -99,7 +100,7 @@ class ImuRecording:
             first = int(np.argmax(dt_s <= 0)) + 1
             raise ValueError(f'ImuRecording.t_s must strictly increase (sample {first} does not)')
         if self.rate_hz is None:
-            self.rate_hz = float(1.0 / np.median(dt_s))
+            self.rate_hz = estimate_rate_hz(self.t_s)
         self.rate_hz = float(self.rate_hz)
         self.dropped_duplicates = int(self.dropped_duplicates)
 
