@@ -58,7 +58,8 @@ def test_batch_and_streaming_agree(kind):
 
 
 def res_rate(walk):
-    return float(1.0 / np.median(np.diff(walk.t_s)))
+    """The rate `run` infers: 1 / median step of the first 20 stamps."""
+    return float(1.0 / np.median(np.diff(walk.t_s[:20])))
 
 
 def test_run_in_chunks_equals_one_run():

@@ -256,8 +256,8 @@ def test_output_bag_messages_match_the_navigator(sample):
         np.testing.assert_allclose(msg.pose.covariance.reshape(6, 6),
                                    frames.pose_covariance_enu(ref.covariance[k]),
                                    rtol=1e-12, atol=1e-20)
-    # the navigator's rate: 1 / median step of the first chunk
-    first = nav_time_s(sample['rec'])[:replay.DEFAULT_CHUNK_SAMPLES]
+    # the navigator's rate: 1 / median step of the first 20 stamps
+    first = nav_time_s(sample['rec'])[:20]
     gyro_var = Navigator().cfg.imu.arw_rad_per_sqrt_s**2 / np.median(np.diff(first))
     odoms = msgs['/zupt_node/odom']
     for t_ns, msg in odoms[:: max(1, len(odoms) // 40)]:
@@ -289,7 +289,7 @@ def test_walking_direction_follows_the_navigator(sample, repo_root):
     `NavState.walking_direction_ne` of a sample-by-sample (`push`) run."""
     rec = sample['rec']
     t = nav_time_s(rec)
-    nav = Navigator(rate_hz=1.0 / np.median(np.diff(t)))  # as `run` infers it
+    nav = Navigator(rate_hz=1.0 / np.median(np.diff(t[:20])))  # as `run` infers it
     got = sample['result'].arrays['direction_ne']
     picks = set(np.linspace(0, len(rec) - 1, 400).astype(int).tolist())
     for k in range(len(rec)):

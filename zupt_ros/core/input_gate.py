@@ -41,6 +41,9 @@ CLIP_KEYS = ("clipped_gyro_x", "clipped_gyro_y", "clipped_gyro_z",
              "clipped_accel_x", "clipped_accel_y", "clipped_accel_z")
 #: Plausible IMU sample rates (Hz); an estimate outside them comes from garbage stamps.
 RATE_LIMITS_HZ = (1.0, 10000.0)
+#: Accepted samples whose stamps give the rate a navigator works at, when it is not configured
+#: (the node and `Navigator.run` alike, so both settle on the same rate for the same input).
+RATE_ESTIMATE_SAMPLES = 20
 #: Accepted times kept for `InputGate.rate_hz`.
 RATE_WINDOW_SAMPLES = 1000
 

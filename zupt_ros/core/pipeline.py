@@ -30,7 +30,12 @@ from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from zupt_ros.core.gait import GaitEstimator
-from zupt_ros.core.input_gate import REJECTION_REASONS, InputGate, estimate_rate_hz
+from zupt_ros.core.input_gate import (
+    RATE_ESTIMATE_SAMPLES,
+    REJECTION_REASONS,
+    InputGate,
+    estimate_rate_hz,
+)
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 
 __all__ = ["REJECTION_REASONS", "NavResult", "NavState", "Navigator"]
@@ -168,7 +173,8 @@ class Navigator:
     @property
     def sample_rate_hz(self) -> float:
         """The rate the navigator works at (detector windows, per-sample noise, eqs. 11/12):
-        the given ``rate_hz``, else inferred by `run` from its first samples; NaN before."""
+        the given ``rate_hz``, else inferred by `run` from the first `RATE_ESTIMATE_SAMPLES`
+        accepted stamps (`estimate_rate_hz`, as the ROS node does); NaN before."""
         return self._rate_hint or math.nan
 
     def detector_params(self, rate_hz: float):
@@ -277,7 +283,7 @@ class Navigator:
         idx = np.flatnonzero(ok)
         if idx.size:
             if self._detector is None:
-                rate = self._rate_hint or _inferred_rate(t[idx])
+                rate = self._rate_hint or _inferred_rate(t[idx[:RATE_ESTIMATE_SAMPLES]])
                 self._rate_hint = rate
                 self._detector_params = self.detector_params(rate)
                 self._detector = StreamingDetector(self._detector_params)

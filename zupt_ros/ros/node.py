@@ -99,6 +99,7 @@ from std_srvs.srv import Trigger
 
 from zupt_ros.core.config import SECTIONS, ConfigError, NavConfig, parameter_schema
 from zupt_ros.core.input_gate import (
+    RATE_ESTIMATE_SAMPLES,
     RATE_LIMITS_HZ,
     REJECTION_REASONS,
     InputGate,
@@ -112,8 +113,6 @@ from zupt_ros.ros.latency import LatencyStats
 from zupt_ros.ros.output_policy import NAVIGATION, PATH, STANCE, PublicationSchedule, state_records
 
 NODE_NAME = 'zupt_node'
-#: Messages held to estimate the sample rate when input.nominal_rate_hz is 0.
-RATE_ESTIMATE_SAMPLES = 20
 #: IMU subscription queue: best effort / volatile like qos_profile_sensor_data, but 200 deep
 #: (0.25 s at 800 Hz) so that a slow callback (a path publication) does not drop samples.
 IMU_QUEUE_DEPTH = 200
