@@ -318,6 +318,55 @@ def test_chunk_size_does_not_change_the_output(sample, tmp_path):
     assert not (out / 'report.png').exists()
 
 
+def _imu_cdr(ts, stamp_ns, frame_id, gyro, accel):
+    types = ts.types
+    vec = types['geometry_msgs/msg/Vector3']
+    msg = types['sensor_msgs/msg/Imu'](
+        header=bagio._header(ts, stamp_ns, frame_id),
+        orientation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.zeros(9), angular_velocity=vec(*map(float, gyro)),
+        angular_velocity_covariance=np.zeros(9), linear_acceleration=vec(*map(float, accel)),
+        linear_acceleration_covariance=np.zeros(9))
+    return bytes(ts.serialize_cdr(msg, 'sensor_msgs/msg/Imu'))
+
+
+def test_the_input_gate_of_the_node_applies(tmp_path):
+    """A bag with a zero stamp, a foreign frame_id, a value beyond the hard limit and a gyro
+    axis at full scale: the first three are rejected and counted under their reasons (as the
+    node does), the last is navigated and counted as clipped; the navigator's time starts at the
+    first valid stamp."""
+    from zupt_ros.core.sim import simulate_walk
+    walk = simulate_walk(6.0, rate_hz=100.0, seed=2)
+    ts = bagio.ros2_typestore()
+    base = 1_700_000_000 * 10**9
+    rows = [(base + int(round(t * 1e9)), 'imu_link', g, a)
+            for t, g, a in zip(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, strict=True)]
+    k = 300
+    rows[k] = (rows[k][0], 'imu_link', [40.0, 0.0, 0.0], rows[k][3])  # at 2000 deg/s full scale
+    rows.insert(200, (0, 'imu_link', rows[200][2], rows[200][3]))
+    rows.insert(400, (rows[400][0] + 1000, 'other', rows[400][2], rows[400][3]))
+    rows.insert(500, (rows[500][0] + 2000, 'imu_link', [0.0, 0.0, 100.0], rows[500][3]))
+    bag = tmp_path / 'bag'
+    with bagio.BagWriter(bag, storage='mcap') as w:
+        w.add_topic('/imu', 'sensor_msgs/msg/Imu')
+        for i, (stamp, frame, g, a) in enumerate(rows):
+            w.write_serialized('/imu', 'sensor_msgs/msg/Imu', _imu_cdr(ts, stamp, frame, g, a),
+                               base + i)
+    out = tmp_path / 'out'
+    out.mkdir()
+    res = replay.replay_bag(bag, out, write_report=False, exact_predictor=False,
+                            keep_arrays=True)
+    s = res.summary
+    assert s['rejections'] == {'invalid_stamp': 1, 'frame_id_changed': 1, 'non_finite': 0,
+                               'time_not_increasing': 0, 'beyond_hard_limit': 1,
+                               'rate_unknown': 0}
+    assert s['clipped']['clipped_gyro_x'] == 1 and sum(s['clipped'].values()) == 1
+    assert s['samples'] == len(rows) and s['frame_id'] == 'imu_link'
+    assert int(res.arrays['accepted'].sum()) == len(rows) - 3
+    _, csv_rows = _read_csv(out / 'trajectory.csv')
+    assert len(csv_rows) == len(rows)
+
+
 # -- building blocks --------------------------------------------------------------------------
 
 

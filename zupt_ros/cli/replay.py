@@ -296,7 +296,8 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     stride_length_m, mean_speed_mps), final_position_m (ENU), final_sigma_m (filter and
     analytic, and the exact predictor's when available), loop_closure_m (end - start:
     horizontal, 3-D, and in % of distance), samples_per_s (wall-clock throughput), timings_s
-    (decode / filter / write / report), rejections and more (`SUMMARY_KEYS`).
+    (decode / filter / write / report), rejections (per reason of the input gate, the node's
+    rules), clipped (accepted samples at full scale, per axis) and more (`SUMMARY_KEYS`).
     """
     wall0 = time.perf_counter()
     cfg = cfg or NavConfig()
