@@ -101,7 +101,6 @@ from zupt_ros.core.config import SECTIONS, ConfigError, NavConfig, parameter_sch
 from zupt_ros.core.input_gate import (
     RATE_ESTIMATE_SAMPLES,
     RATE_LIMITS_HZ,
-    REJECTION_REASONS,
     InputGate,
     estimate_rate_hz,
     plausible_rate_hz,
@@ -120,8 +119,6 @@ IMU_QUEUE_DEPTH = 200
 OUTPUT_DEPTH = 200
 #: At most this many queued IMU messages are taken in one callback (see `ZuptNode._on_imu`).
 IMU_DRAIN_MAX = 100
-#: Every rejection reason (`zupt_ros.core.input_gate`).
-ALL_REJECTION_REASONS = REJECTION_REASONS
 _NS_PER_S = 1_000_000_000
 _REJECTION_DETAIL = {
     'non_finite': 'NaN or inf in angular velocity or acceleration',
