@@ -103,7 +103,7 @@ def test_starts_zupt_node_of_zupt_ros_which_is_a_console_script(tree):
     assert kw['executable'] == 'zupt_node'
     assert kw['name'] == 'zupt_node'
     assert _console_scripts()['zupt_node'] == 'zupt_ros.ros.node:main'
-    assert (REPO_ROOT / 'zupt_ros' / 'node.py').is_file()
+    assert (REPO_ROOT / 'zupt_ros' / 'ros' / 'node.py').is_file()
 
 
 def test_remaps_imu_to_imu_data_raw_via_a_launch_argument(tree):
