@@ -30,7 +30,8 @@ Interface (names relative to the node; ENU world frame ``node.world_frame``, REP
   detector.*, zupt.*, alignment.*, input.*): it applies at the next reset, or at once while the
   navigator has not aligned yet. ``node.*`` parameters apply at once.
 - parameters: every key of `zupt_ros.core.config.parameter_schema` (config/zupt.yaml), with its
-  description, unit, range (FloatingPointRange / IntegerRange) and read-only flag. A bad value in
+  description, unit, range (FloatingPointRange / IntegerRange) and read-only flag
+  (`zupt_ros.ros.parameters`). A bad value in
   a params file makes ``zupt_node`` print one line and exit with code 2; at run time
   ``set_parameters`` answers ``successful=False`` with the reason.
 
@@ -80,15 +81,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry, Path
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -97,7 +91,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from zupt_ros.core.config import SECTIONS, ConfigError, NavConfig, parameter_schema
+from zupt_ros.core.config import ConfigError, NavConfig, parameter_schema
 from zupt_ros.core.input_gate import (
     RATE_ESTIMATE_SAMPLES,
     RATE_LIMITS_HZ,
@@ -110,6 +104,7 @@ from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
 from zupt_ros.ros import diagnostics, fast_spin
 from zupt_ros.ros.latency import LatencyStats
 from zupt_ros.ros.output_policy import NAVIGATION, PATH, STANCE, PublicationSchedule, state_records
+from zupt_ros.ros.parameters import declare_parameters
 
 NODE_NAME = 'zupt_node'
 #: IMU subscription queue: best effort / volatile like qos_profile_sensor_data, but 200 deep
@@ -126,10 +121,6 @@ _REJECTION_DETAIL = {
     'beyond_hard_limit': 'a value beyond imu.gyro_hard_limit_rad_s / imu.accel_hard_limit_m_s2',
 }
 
-_PARAM_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-                float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
-_TYPE_WORDS = {bool: 'true or false', int: 'an integer', float: 'a floating-point number '
-               '(write 1.0, not 1)', str: 'a string'}
 
 
 def node_command() -> list:
@@ -150,39 +141,6 @@ def stamp_to_ns(stamp) -> int:
 def ns_to_stamp(ns: int) -> Time:
     """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
     return Time(sec=int(ns // _NS_PER_S), nanosec=int(ns % _NS_PER_S))
-
-
-def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
-    """The ROS descriptor of one schema entry: type, description with unit, range, read-only."""
-    default = meta['default']
-    kind = type(default)
-    text = meta['description']
-    if meta.get('unit'):
-        text += f" [{meta['unit']}]"
-    constraints = ''
-    choices = meta.get('choices')
-    if choices is not None:
-        constraints = 'one of: ' + ', '.join(str(c) for c in choices)
-    section = key.partition('.')[0]
-    if not meta.get('read_only'):
-        text += ('; applies at once' if section == 'node'
-                 else '; applies at the next ~/reset (at once before the first alignment)')
-    d = ParameterDescriptor(name=key, type=_PARAM_TYPES[kind], description=text,
-                            read_only=bool(meta.get('read_only')),
-                            additional_constraints=constraints)
-    lo, hi = meta.get('min'), meta.get('max')
-    if kind is float and (lo is not None or hi is not None):
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(-sys.float_info.max if lo is None else lo),
-            to_value=float(sys.float_info.max if hi is None else hi), step=0.0)]
-    elif kind is int and (lo is not None or hi is not None):
-        lo_i = int(-(2**63) if lo is None else lo)
-        step = 1
-        if choices is not None and len(choices) > 1:
-            step = math.gcd(*(int(c) - lo_i for c in choices if int(c) != lo_i))
-        d.integer_range = [IntegerRange(from_value=lo_i,
-                                        to_value=int(2**63 - 1 if hi is None else hi), step=step)]
-    return d
 
 
 def _received_ns(info) -> int:
@@ -275,39 +233,8 @@ class ZuptNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> dict:
-        """Declare every schema key with its descriptor; returns {key: value}. The node is
-        built with ``automatically_declare_parameters_from_overrides``, so every override
-        (params file, ``-p``, ``parameter_overrides``) is a parameter already: an unknown key of
-        a known section is found against the schema (`NavConfig`'s), and each schema key is
-        re-declared with its descriptor, which checks the override's type and range."""
-        given = self.get_parameters_by_prefix('')
-        unknown = sorted(k for k in given
-                         if k.partition('.')[0] in SECTIONS and k not in self._schema)
-        if unknown:
-            raise ConfigError(f'unknown parameter {unknown[0]!r} (see config/zupt.yaml for the '
-                              'known keys)')
-        values = {}
-        for key, meta in self._schema.items():
-            value = None
-            if key in given:
-                value = given[key].value
-                self.undeclare_parameter(key)
-            try:
-                param = self.declare_parameter(key, meta['default'],
-                                               parameter_descriptor(key, meta))
-            except InvalidParameterValueException:
-                unit = f" {meta['unit']}" if meta.get('unit') else ''
-                if meta.get('choices') is not None and type(meta['default']) is int:
-                    allowed = 'one of ' + ', '.join(str(c) for c in meta['choices'])
-                else:
-                    allowed = f"within [{meta.get('min')}, {meta.get('max')}]{unit}"
-                raise ConfigError(f'parameter {key} = {value!r}{unit} is out of range: must be '
-                                  f'{allowed}') from None
-            except InvalidParameterTypeException:
-                raise ConfigError(f'parameter {key} = {value!r} has the wrong type: must be '
-                                  f"{_TYPE_WORDS[type(meta['default'])]}") from None
-            values[key] = param.value
-        return values
+        """Every schema key as a ROS parameter (`parameters.declare_parameters`)."""
+        return declare_parameters(self, self._schema)
 
     def _validate_parameters(self, params) -> SetParametersResult:
         """on-set callback: ROS has checked type, range and read-only; check the rest (choices,
