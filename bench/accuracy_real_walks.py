@@ -57,6 +57,10 @@ PUBLISHED_RMSE_M = {"koroglu_31": 0.31, "koroglu_32": 0.54, "koroglu_33": 1.17,
 #: x-io's own tracker, 3-D end error (xio-gait-tracking/PROVENANCE.md), m.
 PUBLISHED_CLOSURE_M = {"xio_short_walk": 0.082, "xio_long_walk": 0.421}
 TARGETS = {"xio_short_walk": 0.06, "xio_long_walk": 0.25}
+#: Issue 10's per-recording limits (m): RMSE, or horizontal loop closure for the x-io loops.
+TARGET_MAX_M = {"koroglu_31": 0.32, "koroglu_32": 0.35, "koroglu_33": 0.41, "koroglu_36": 0.66,
+                "umn_right": 1.31, "umn_left": 3.34, "xio_short_walk": 0.028,
+                "xio_long_walk": 0.079, "gaitmap_walk_left": 0.25, "gaitmap_walk_right": 0.25}
 KOROGLU_MEAN_TARGET_M = 0.5
 CONTAINMENT_TARGET = 0.90
 
@@ -121,7 +125,8 @@ def fit_errors(est, truth, cov, **fit_kw):
 
 
 def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig) -> dict:
-    row = {"key": entry.key, "truth": entry.truth, "description": entry.description}
+    row = {"key": entry.key, "truth": entry.truth, "description": entry.description,
+           "gait_class": gait_class(entry.key)}
     try:
         rec = entry.load(data_root)
     except (OSError, ValueError) as err:
@@ -157,23 +162,26 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
         p = arrays["position_covariance"][-1]
         cov = np.array([[[p[1, 1], p[1, 0]], [p[0, 1], p[0, 0]]]])
         d = mahalanobis(err, cov)
-        row.update({"truth_points": 1, "containment": float(d[0] <= D_MAX),
+        row.update({"truth_points": 1, "truth_inside": int(d[0] <= D_MAX),
+                    "containment": float(d[0] <= D_MAX),
                     "end_mahalanobis": float(d[0])})
-    elif entry.truth == "mocap":
+    elif entry.truth in ("mocap", "umn_mocap"):
         _mocap(entry, data_root, arrays, row, out)
-    elif entry.truth == "gcp":
+    elif entry.truth in ("gcp", "gcp_wcf"):
         _gcp(entry, data_root, arrays, row, out)
     return row
 
 
 def _mocap(entry, data_root, arrays, row, out):
-    truth = datasets.load_gaitmap_mocap(entry.truth_path(data_root), entry.kwargs["foot"])
+    load = datasets.load_umn_mocap if entry.truth == "umn_mocap" else datasets.load_gaitmap_mocap
+    truth = load(entry.truth_path(data_root), entry.kwargs["foot"])
     seen = np.isfinite(truth.position_m).all(axis=1)
     est, cov, aligned = _at_times(arrays, truth.t_s)
     ok = seen & aligned
     est, cov, ref, times = est[ok], cov[ok], truth.position_m[ok, :2], truth.t_s[ok]
     err, d, fit = fit_errors(est, ref, cov)
-    row.update({"truth_points": int(ok.sum()), "rmse_m": _rms(err),
+    row.update({"truth_points": int(ok.sum()), "truth_inside": int(np.sum(d <= D_MAX)),
+                "rmse_m": _rms(err),
                 "max_err_m": float(err.max()), "end_err_m": float(err[-1]),
                 "containment": float(np.mean(d <= D_MAX)), "median_d": float(np.median(d))})
     # Start fit: translation at the first point, rotation from the first seconds of walking.
@@ -185,13 +193,16 @@ def _mocap(entry, data_root, arrays, row, out):
     e2n = np.hypot(e2[:, 0], e2[:, 1])
     row.update({"rmse_start_fit_m": _rms(e2n), "max_err_start_fit_m": float(e2n.max()),
                 "containment_start_fit": float(np.mean(d2 <= D_MAX))})
-    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "mocap heel (FCC)",
+    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, f"reference ({truth.marker})",
               cov)
 
 
 def _gcp(entry, data_root, arrays, row, out):
-    gcp = datasets.load_koroglu_gcp(entry.truth_path(data_root))
-    if gcp.frame != "gcp_mat" or not np.isfinite(gcp.t_s).all():
+    if entry.truth == "gcp_wcf":
+        gcp = datasets.load_koroglu_running_gcp(entry.truth_path(data_root))
+    else:
+        gcp = datasets.load_koroglu_gcp(entry.truth_path(data_root))
+    if gcp.frame not in ("gcp_mat", "gcp_wcf") or not np.isfinite(gcp.t_s).all():
         row["error"] = f"GCP without stride times ({gcp.frame})"
         return
     est, cov, aligned = _at_times(arrays, gcp.t_s)
@@ -204,7 +215,8 @@ def _gcp(entry, data_root, arrays, row, out):
     seen = [bool(stance[a:b].any()) for a, b in zip(lo, hi, strict=True)]
     err_pin, d_pin, _ = fit_errors(est - est[0], ref - ref[0], cov, pin_origin=True)
     row.update({
-        "truth_points": int(aligned.sum()), "gcp_points": int(gcp.xy_m.shape[0]),
+        "truth_points": int(aligned.sum()), "truth_inside": int(np.sum(d <= D_MAX)),
+        "gcp_points": int(gcp.xy_m.shape[0]),
         "rmse_m": _rms(err), "max_err_m": float(err.max()), "end_err_m": float(err[-1]),
         "containment": float(np.mean(d <= D_MAX)), "rmse_reflected_fit_m": _rms(err_ref),
         "rmse_start_fit_m": _rms(err_pin), "max_err_start_fit_m": float(err_pin.max()),
@@ -262,7 +274,7 @@ CSV_COLUMNS = (
     "end_mahalanobis", "median_d", "footsteps_with_stance", "stride_period_truth_s",
     "sigma_par_m", "sigma_perp_m", "sigma_par_analytic_m",
     "sigma_perp_analytic_m", "ratio_par", "ratio_perp", "stride_period_s", "stance_s",
-    "saturated", "samples_per_s", "error",
+    "saturated", "samples_per_s", "truth_inside", "gait_class", "error",
 )
 
 
@@ -300,6 +312,7 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
         "readings coincide). Ratio = filter sigma / analytic sigma (eq. 11 along, eq. 12 across)"
         " at the end.", ""]
 
+    lines += gait_class_lines(rows)
     lines += ["## Closed loops (true end = start)", "",
               "| walk | distance | strides | end-start horiz. | 3-D | horiz. % | 3-D % | target |"
               " end d (3-sigma) | ratio along / across | published |",
@@ -341,7 +354,7 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
               "distance | RMSE (rigid fit) | max | published | RMSE (reflected fit) | RMSE (start "
               "pinned) | inside 3-sigma | inside (start pinned) | median d | ratio along / "
               "across |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    kor = [by[k] for k in sorted(by) if k.startswith("koroglu_")]
+    kor = [by[k] for k in sorted(by) if k.startswith("koroglu_") and "running" not in k]
     for r in kor:
         if "rmse_m" not in r:
             lines.append(f"| {r['key']} | {r.get('error', 'missing')} |")
@@ -389,6 +402,64 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
     text = "\n".join(lines) + "\n"
     (out_root / "results.md").write_text(text)
     return text
+
+
+def gait_class(key: str) -> str | None:
+    """'walk', 'fast walk' or 'run' of a recording with truth (None: no truth, stairs)."""
+    if key.startswith("koroglu_running_"):
+        return "run"
+    if key in ("koroglu_34", "koroglu_35"):
+        return "fast walk"
+    if "stair" in key:
+        return None
+    return "walk"
+
+
+def _rmse_target_text(by, key):
+    r = by.get(key, {})
+    value = r.get("rmse_m", r.get("closure_h_m")) if key in TARGET_MAX_M else None
+    if value is None:
+        return f"{key}: not run"
+    ok = value <= TARGET_MAX_M[key]
+    return (f"{key} {value:.3f} m (<= {TARGET_MAX_M[key]} m: {'met' if ok else 'NOT met'})")
+
+
+def gait_class_lines(rows) -> list[str]:
+    """The table by gait class (RMSE at truth points, worst, pooled 3-sigma containment) and
+    every numerical target of issue 10 next to its value."""
+    by = {r["key"]: r for r in rows}
+    out = ["## By gait class", "",
+           "RMSE: per recording at its truth points after the whole-track rigid 2-D fit (loops: "
+           "horizontal end - start). Containment: all truth points of the class pooled (loops: "
+           "the end point).", "",
+           "| class | recordings | mean RMSE | worst | containment | targets (issue 10) |",
+           "|---|---|---|---|---|---|"]
+    targets = {"walk": "containment >= 90 %", "fast walk": "Koroglu 31-36 mean <= 0.5 m",
+               "run": "mean <= 2.0 m, worst <= 5.0 m, containment >= 80 %"}
+    for cls in ("walk", "fast walk", "run"):
+        rs = [r for r in rows if r.get("gait_class") == cls and r.get("truth_points")]
+        pairs = [(r.get("rmse_m", r.get("closure_h_m")), r["key"]) for r in rs]
+        pairs = [(e, k) for e, k in pairs if e is not None and math.isfinite(e)]
+        errs = [e for e, _ in pairs]
+        n_pts = sum(r["truth_points"] for r in rs)
+        n_in = sum(r.get("truth_inside", 0) for r in rs)
+        worst = max(pairs, default=(math.nan, ""))
+        out.append(f"| {cls} | {len(rs)} | {_f(float(np.mean(errs)) if errs else math.nan)} m | "
+                   f"{_f(worst[0])} m ({worst[1]}) | "
+                   f"{_pct(n_in / n_pts if n_pts else None)} of {n_pts} | {targets[cls]} |")
+    kor = [by[f"koroglu_{n}"]["rmse_m"] for n in range(31, 37)
+           if "rmse_m" in by.get(f"koroglu_{n}", {})]
+    run = [r["rmse_m"] for r in rows if r.get("gait_class") == "run" and "rmse_m" in r]
+    out += ["", "Per target:", ""]
+    if run:
+        out.append(f"- koroglu-running: mean {np.mean(run):.3f} m (<= 2.0: "
+                   f"{'met' if np.mean(run) <= 2.0 else 'NOT met'}), worst {max(run):.3f} m "
+                   f"(<= 5.0: {'met' if max(run) <= 5.0 else 'NOT met'})")
+    if kor:
+        out.append(f"- Koroglu 31-36 mean {np.mean(kor):.3f} m over {len(kor)} walks (<= 0.5: "
+                   f"{'met' if np.mean(kor) <= 0.5 and len(kor) == 6 else 'NOT met'})")
+    out += [f"- {_rmse_target_text(by, k)}" for k in TARGET_MAX_M]
+    return [*out, ""]
 
 
 def _notes(by, kor) -> list[str]:

@@ -39,8 +39,10 @@ __all__ = [
     'load_csv',
     'load_gaitmap_mocap',
     'load_koroglu_gcp',
+    'load_koroglu_running_gcp',
     'load_mat',
     'load_preset',
+    'load_umn_mocap',
 ]
 
 GYRO_UNITS = {'deg/s': DEG_TO_RAD, 'rad/s': 1.0}
@@ -647,16 +649,50 @@ def _load_koroglu(path: Path, *, variant: str = 'auto', name=None, check=True) -
     )
 
 
+UMN_RATE_HZ = 60.0  # customized_all_*_imu.yaml update_rate; runZuptFgo.py dt = 1/60
+
+
+def _load_koroglu_running(path: Path, *, name=None, check=True) -> ImuRecording:
+    """Koroglu GDLBIO runs (``SensorConnectData_N_GDLBIO.mat``): ``imu_data`` accel m/s^2 then
+    gyro rad/s, ``timestamps`` s, 200 Hz (the layout of :func:`load_mat`)."""
+    rec = load_mat(path, name=name, check=check)
+    rec.notes['preset'] = 'koroglu_running'
+    return rec
+
+
+def _load_umn(path: Path, *, foot: str | None = None, name=None, check=True) -> ImuRecording:
+    """UMN dual-foot CSV (``imuMeasLeft.csv`` / ``imuMeasRight.csv``, one foot per file;
+    ``foot`` only labels it): time_index (samples at 60 Hz), acc_x..z m/s^2, gyro_x..z rad/s
+    (is_zero_vel, the authors' detector, is ignored)."""
+    return load_csv(
+        path,
+        time_column='time_index',
+        time_units='samples',
+        rate_hz=UMN_RATE_HZ,
+        gyro_columns=[f'gyro_{a}' for a in 'xyz'],
+        accel_columns=[f'acc_{a}' for a in 'xyz'],
+        gyro_units='rad/s',
+        accel_units='m/s2',
+        header_rows=1,
+        name=name,
+        check=check,
+        notes={'preset': 'umn', 'foot': foot, 'nominal_rate_hz': UMN_RATE_HZ},
+    )
+
+
 PRESETS = {
     'xio': _load_xio,
     'openshoe': _load_openshoe,
     'gaitmap': _load_gaitmap,
     'koroglu': _load_koroglu,
+    'koroglu_running': _load_koroglu_running,
+    'umn': _load_umn,
 }
 
 
 def load_preset(name: str, path: str | Path, **kw) -> ImuRecording:
-    """Load one of the known recording formats: 'xio', 'openshoe', 'gaitmap', 'koroglu'.
+    """Load one of the known recording formats: 'xio', 'openshoe', 'gaitmap', 'koroglu',
+    'koroglu_running' (GDLBIO .mat), 'umn' (dual-foot CSV, 60 Hz).
 
     Keyword arguments: all take ``name`` and ``check``; 'openshoe' takes ``rate_hz``
     (default 820); 'gaitmap' requires ``foot`` ('left'|'right') and takes ``rate_hz``
@@ -804,6 +840,47 @@ class MocapTruth:
 GAITMAP_MOCAP_RATE_HZ = 100.0
 
 
+def load_koroglu_running_gcp(path: str | Path) -> GcpTruth:
+    """Foot-print truth of a Koroglu GDLBIO run (``SensorConnectData_N_GDLBIO.mat``).
+
+    ``GCP_wcf`` (K x 2, m, the measured foot-prints, frame 'gcp_wcf') at the IMU samples
+    ``strideIndex`` (0-based rows of ``imu_data``; t from ``timestamps``).
+    """
+    from scipy.io import loadmat
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f'ground-truth file not found: {path}')
+    content = loadmat(path)
+    for key in ('GCP_wcf', 'strideIndex', 'timestamps'):
+        if key not in content:
+            raise ValueError(f'{path.name} has no {key!r} (not a Koroglu GDLBIO file?)')
+    xy_m = np.asarray(content['GCP_wcf'], dtype=np.float64)
+    index = np.asarray(content['strideIndex']).ravel().astype(np.int64)
+    t_all = np.asarray(content['timestamps'], dtype=np.float64).ravel()
+    if xy_m.shape != (index.size, 2) or index.min() < 0 or index.max() >= t_all.size:
+        raise ValueError(f'{path.name}: GCP_wcf {xy_m.shape} does not match strideIndex '
+                         f'({index.size} strides, {t_all.size} samples)')
+    return GcpTruth(stride_number=np.arange(index.size), imu_index=index, t_s=t_all[index],
+                    xy_m=xy_m, frame='gcp_wcf', exist_and_correct=True,
+                    tile_edge_length_m=math.nan, source=str(path))
+
+
+def load_umn_mocap(path: str | Path, foot: str) -> MocapTruth:
+    """UMN reference foot positions (``positionGt.csv``: time_index at 60 Hz, pos_left_x..z,
+    pos_right_x..z in m, one row per IMU sample of ``imuMeas<Foot>.csv``)."""
+    if foot not in ('left', 'right'):
+        raise ValueError(f"foot must be 'left' or 'right', got {foot!r}")
+    path = Path(path)
+    names, data = _read_table(path, 1, ',')
+    cols = [_resolve_column(f'pos_{foot}_{a}', names, data.shape[1], path) for a in 'xyz']
+    index = data[:, _resolve_column('time_index', names, data.shape[1], path)]
+    if not np.isfinite(index).all() or not (np.diff(index) > 0).all():
+        raise ValueError(f'{path.name}: the time_index column must be finite and increasing')
+    return MocapTruth(t_s=index / UMN_RATE_HZ, position_m=data[:, cols], foot=foot,
+                      marker='foot', rate_hz=UMN_RATE_HZ, source=str(path))
+
+
 def load_gaitmap_mocap(path: str | Path, foot: str, *, marker: str = 'FCC') -> MocapTruth:
     """Heel (``FCC``, or another marker) positions from gaitmap's ``mocap_sample.csv``.
 
@@ -839,7 +916,9 @@ class DatasetEntry:
     """One recording in ``shared/data``.
 
     ``truth`` is 'closed_loop' (start = end), 'mocap' (``truth_relpath`` -> load_gaitmap_mocap
-    with the entry's foot), 'gcp' (``truth_relpath`` -> load_koroglu_gcp) or 'none'.
+    with the entry's foot), 'umn_mocap' (-> load_umn_mocap with the entry's foot), 'gcp'
+    (``truth_relpath`` -> load_koroglu_gcp), 'gcp_wcf' (-> load_koroglu_running_gcp) or
+    'none'.
     """
 
     key: str
@@ -901,5 +980,18 @@ DATASETS: tuple[DatasetEntry, ...] = (
                f'koroglu-gcp/own/SensorConnectData_{n}.mat',
                f'MicroStrain 3DM-GX5-25 200 Hz hallway walk {n}, per-stride footprints')
         for n in range(31, 37)
+    ),
+    *(
+        _entry(f'koroglu_running_{n}', f'koroglu-running/SensorConnectData_{n}_GDLBIO.mat',
+               'koroglu_running', 'gcp_wcf', f'koroglu-running/SensorConnectData_{n}_GDLBIO.mat',
+               f'MicroStrain 3DM-GX5-25 200 Hz run/jog {n}, measured foot-prints')
+        for n in (30, 51, 53, 56, 60, 66)
+    ),
+    *(
+        _entry(f'umn_{foot}', f'umn-dual-foot-mocap/imuMeas{foot.capitalize()}.csv', 'umn',
+               'umn_mocap', 'umn-dual-foot-mocap/positionGt.csv',
+               f'UMN {foot} foot, 60 Hz, 120 s walk with turns, foot-position reference',
+               foot=foot)
+        for foot in ('left', 'right')
     ),
 )
