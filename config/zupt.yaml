@@ -18,11 +18,11 @@ zupt_node:
       # accelerometer saturation per axis (16 g) [m/s^2]
       accel_range_m_s2: 156.9
     detector:
-      # stance detector
-      type: "shoe"
+      # stance detector: footfall (threshold following each footfall's quietest level, any gait), shoe, are, mv, mag, adaptive
+      type: "footfall"
       # trailing detector window [s]
       window_s: 0.02
-      # threshold on the detector statistic; 0 = the type's default (shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)
+      # threshold on the detector statistic; 0 = the type's default (shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback; footfall: its absolute floor, 3e4)
       threshold: 0.0
       # detector accelerometer noise scale [m/s^2]
       accel_sigma_m_s2: 0.01
@@ -40,6 +40,10 @@ zupt_node:
       adaptive_update_s: 0.1
       # adaptive threshold position between the low and high quantiles of log statistic
       adaptive_fraction: 0.3
+      # footfall: stance within this factor of the lowest statistic of the last 1.5 strides (K)
+      footfall_floor_ratio: 3.0
+      # footfall: the threshold stays below this fraction of the swing's peak angular-rate term (rho)
+      footfall_swing_ratio: 0.1
     zupt:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
       sigma_mps: 0.05
@@ -59,8 +63,12 @@ zupt_node:
       initial_heading_sigma_deg: 0.0
       # initial rest used for alignment (at most) [s]
       rest_s: 1.0
-      # shortest rest accepted for alignment [s]
-      min_rest_s: 0.2
+      # shortest rest accepted for alignment (a recording that starts in motion aligns at its first stance this long) [s]
+      min_rest_s: 0.03
+      # a rest whose |mean specific force| is below this is refused for alignment (counted) [m/s^2]
+      gravity_min_m_s2: 9.0
+      # a rest whose |mean specific force| is above this is refused for alignment (counted) [m/s^2]
+      gravity_max_m_s2: 10.6
       # lower bound of the initial roll/pitch sigma [deg]
       tilt_sigma_floor_deg: 0.0
       # take the mean gyro at the initial rest as its bias

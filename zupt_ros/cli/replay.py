@@ -83,8 +83,8 @@ SUMMARY_KEYS = (
     "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
     "timings_s", "rejections", "dropped_duplicates", "dropped_nonfinite", "gaps",
-    "realignments", "publish_rate_hz", "output_messages", "exact_predictor", "walk_start_s",
-    "frame", "config",
+    "realignments", "alignment_refusals", "publish_rate_hz", "output_messages",
+    "exact_predictor", "walk_start_s", "frame", "config",
 )
 
 _NS_PER_S = 1_000_000_000
@@ -630,6 +630,7 @@ def _summary(bag, stream, chunks, cfg, nav, n_done, duration_s, aligned_at_s, wa
         "dropped_nonfinite": stream.dropped_nonfinite,
         "gaps": nav.gaps,
         "realignments": nav.realignments,
+        "alignment_refusals": dict(nav.aligner.refusals),
         "publish_rate_hz": rate_pub,
         "output_messages": dict(counts),
         "exact_predictor": exact_status,

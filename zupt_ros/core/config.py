@@ -80,13 +80,22 @@ class ImuConfig:
         return units.accel_bias_micro_g_to_m_s2(self.accel_bias_sigma_ug)
 
 
+# Stride periods of human gait (walking 0.9-1.4 s, running 0.6-0.9 s): the footfall detector's
+# period estimate starts at 1.2 s and is kept within 0.4-2.5 s.
+FOOTFALL_DEFAULT_PERIOD_S = 1.2
+FOOTFALL_MIN_PERIOD_S = 0.4
+FOOTFALL_MAX_PERIOD_S = 2.5
+
+
 @dataclass
 class DetectorConfig:
-    type: str = _p("shoe", "stance detector", "", choices=DETECTOR_TYPES)
+    type: str = _p("footfall", "stance detector: footfall (threshold following each footfall's "
+                   "quietest level, any gait), shoe, are, mv, mag, adaptive", "",
+                   choices=DETECTOR_TYPES)
     window_s: float = _p(0.02, "trailing detector window", "s", 0.001, 1.0)
     threshold: float = _p(0.0, "threshold on the detector statistic; 0 = the type's default "
-                          "(shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)", "",
-                          0.0, 1e12)
+                          "(shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback; "
+                          "footfall: its absolute floor, 3e4)", "", 0.0, 1e12)
     accel_sigma_m_s2: float = _p(0.01, "detector accelerometer noise scale", "m/s^2", 1e-6, 10.0)
     gyro_sigma_deg_s: float = _p(0.1, "detector gyro noise scale", "deg/s", 1e-6, 100.0)
     min_stance_s: float = _p(0.0, "minimum stance before ZUPTs start", "s", 0.0, 1.0)
@@ -97,6 +106,10 @@ class DetectorConfig:
     adaptive_update_s: float = _p(0.1, "adaptive threshold: update period", "s", 0.001, 10.0)
     adaptive_fraction: float = _p(0.3, "adaptive threshold position between the low and high "
                                   "quantiles of log statistic", "", 0.0, 1.0)
+    footfall_floor_ratio: float = _p(3.0, "footfall: stance within this factor of the lowest "
+                                     "statistic of the last 1.5 strides (K)", "", 1.0, 1000.0)
+    footfall_swing_ratio: float = _p(0.1, "footfall: the threshold stays below this fraction of "
+                                     "the swing's peak angular-rate term (rho)", "", 1e-6, 1.0)
 
     def to_params(self, rate_hz: float, gravity_m_s2: float) -> DetectorParams:
         """Detector settings in samples and SI at a sample rate."""
@@ -112,7 +125,12 @@ class DetectorConfig:
             max_flicker_samples=int(round(self.max_flicker_s * rate_hz)),
             adaptive_horizon_samples=max(10, samples(self.adaptive_horizon_s)),
             adaptive_every_samples=samples(self.adaptive_update_s),
-            adaptive_fraction=self.adaptive_fraction)
+            adaptive_fraction=self.adaptive_fraction,
+            footfall_floor_ratio=self.footfall_floor_ratio,
+            footfall_swing_ratio=self.footfall_swing_ratio,
+            footfall_default_period_samples=samples(FOOTFALL_DEFAULT_PERIOD_S),
+            footfall_min_period_samples=samples(FOOTFALL_MIN_PERIOD_S),
+            footfall_max_period_samples=samples(FOOTFALL_MAX_PERIOD_S))
 
 
 @dataclass
@@ -141,7 +159,13 @@ class AlignmentConfig:
     initial_heading_sigma_deg: float = _p(0.0, "initial heading uncertainty (paper: 0)", "deg",
                                           0.0, 180.0)
     rest_s: float = _p(1.0, "initial rest used for alignment (at most)", "s", 0.05, 60.0)
-    min_rest_s: float = _p(0.2, "shortest rest accepted for alignment", "s", 0.01, 60.0)
+    min_rest_s: float = _p(0.03, "shortest rest accepted for alignment (a recording that "
+                           "starts in motion aligns at its first stance this long)", "s",
+                           0.005, 60.0)
+    gravity_min_m_s2: float = _p(9.0, "a rest whose |mean specific force| is below this is "
+                                 "refused for alignment (counted)", "m/s^2", 0.0, 20.0)
+    gravity_max_m_s2: float = _p(10.6, "a rest whose |mean specific force| is above this is "
+                                 "refused for alignment (counted)", "m/s^2", 0.0, 20.0)
     tilt_sigma_floor_deg: float = _p(0.0, "lower bound of the initial roll/pitch sigma", "deg",
                                      0.0, 10.0)
     estimate_gyro_bias: bool = _p(False, "take the mean gyro at the initial rest as its bias", "")
@@ -272,6 +296,9 @@ class NavConfig:
             _check_range(key, value, meta)
         if self.alignment.min_rest_s > self.alignment.rest_s:
             raise ConfigError("alignment.min_rest_s must not exceed alignment.rest_s")
+        if self.alignment.gravity_min_m_s2 >= self.alignment.gravity_max_m_s2:
+            raise ConfigError("alignment.gravity_min_m_s2 must be below "
+                              "alignment.gravity_max_m_s2")
         if self.zupt.zaru and self.filter.states != 15:
             raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
                               "observes the gyro bias, which the 9-state filter does not have)")

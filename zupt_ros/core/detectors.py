@@ -14,6 +14,15 @@ Statistics (a = specific force, w = angular rate, g = gravity magnitude, bars: w
 - adaptive: the SHOE statistic with a threshold set from the recent distribution of the
   statistic (between its low and high quantiles in log space), so it needs no per-recording
   threshold.
+- footfall (the default): the SHOE statistic with a threshold that follows each footfall's own
+  quietest level, for any gait (`FootfallThreshold`):
+  threshold_k = max(T_floor, min(K * m_k, rho * P_k)), where m_k is the lowest statistic and
+  P_k the highest angular-rate term |w|^2 / sigma_w^2 over the last H_k samples, and H_k is
+  1.5 stride periods, the period estimated online from the spacing of the detected stance
+  onsets. A footfall is thus a dip to within K of the recent floor (the floor of a running
+  footfall is 1-2 orders of magnitude above a walking one), at least 1 / rho quieter in angular
+  rate than the swing before it (a hovering or slowly moving foot has no such swing), and
+  anything quieter than T_floor (a stand) is stance.
 
 Two paths give identical decisions: `detect_batch` (vectorised over a whole recording) and
 `StreamingDetector.update` (a ring buffer, one sample at a time). Both build every window sum
@@ -28,19 +37,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DETECTOR_TYPES = ("shoe", "are", "mv", "mag", "adaptive")
+DETECTOR_TYPES = ("footfall", "shoe", "are", "mv", "mag", "adaptive")
 
 # Default thresholds of each statistic with the default noise scales (sigma_a 0.01 m/s^2,
 # sigma_w 0.1 deg/s), chosen on simulated walks at 100-400 Hz and checked on the real recordings
-# in shared/data (see the README's accuracy section). "adaptive" falls back to the SHOE value.
-DEFAULT_THRESHOLDS = {"shoe": 3.0e4, "are": 3.0e4, "mv": 1.0e2, "mag": 3.0e3, "adaptive": 3.0e4}
+# in shared/data (see the README's accuracy section). "adaptive" falls back to the SHOE value;
+# for "footfall" it is the absolute floor T_floor (a stand is stance below it).
+DEFAULT_THRESHOLDS = {"footfall": 3.0e4, "shoe": 3.0e4, "are": 3.0e4, "mv": 1.0e2, "mag": 3.0e3,
+                      "adaptive": 3.0e4}
 
 
 @dataclass(frozen=True)
 class DetectorParams:
     """Detector settings in SI (built by `config.DetectorConfig.to_params`)."""
 
-    type: str = "shoe"
+    type: str = "footfall"
     window_samples: int = 5
     threshold: float = 3.0e4
     accel_sigma_m_s2: float = 0.01
@@ -57,6 +68,12 @@ class DetectorParams:
     adaptive_min_threshold: float = 1.0e3
     adaptive_max_threshold: float = 1.0e6
     adaptive_min_ratio: float = 100.0
+    footfall_floor_ratio: float = 3.0  # K
+    footfall_swing_ratio: float = 0.1  # rho
+    footfall_horizon_strides: float = 1.5
+    footfall_default_period_samples: int = 120
+    footfall_min_period_samples: int = 40
+    footfall_max_period_samples: int = 250
 
     def __post_init__(self):
         if self.type not in DETECTOR_TYPES:
@@ -184,6 +201,72 @@ class AdaptiveThreshold:
         return self.threshold
 
 
+class FootfallThreshold:
+    """The footfall threshold (module docstring), one sample at a time; causal.
+
+    ``update(statistic, gyro_term)`` returns the threshold of this sample; ``stance_onset(k)``
+    (called by the detector when a stance starts at sample k) feeds the stride-period estimate:
+    the median of the last three onset intervals within [min, max] period samples (default
+    period before that). The window minimum and maximum come from monotonic deques over the
+    longest horizon; the minimum over a shorter suffix is the first entry inside it.
+    """
+
+    def __init__(self, params: DetectorParams):
+        p = params
+        self.floor = p.threshold
+        self.k = p.footfall_floor_ratio
+        self.rho = p.footfall_swing_ratio
+        self.strides = p.footfall_horizon_strides
+        self.min_period = p.footfall_min_period_samples
+        self.max_period = p.footfall_max_period_samples
+        self.period = p.footfall_default_period_samples
+        self.horizon = max(1, int(round(self.strides * self.period)))
+        self.inv_sw2 = 1.0 / (p.gyro_sigma_rad_s * p.gyro_sigma_rad_s)
+        self.max_horizon = max(1, int(round(self.strides * self.max_period)))
+        self._low = deque()  # (index, statistic), statistics increasing
+        self._high = deque()  # (index, gyro term), terms decreasing
+        self._onsets = deque(maxlen=4)
+        self.count = 0
+
+    def update(self, statistic: float, w2: float) -> float:
+        k = self.count
+        self.count = k + 1
+        low, high = self._low, self._high
+        while low and low[-1][1] >= statistic:
+            low.pop()
+        low.append((k, statistic))
+        term = w2 * self.inv_sw2
+        while high and high[-1][1] <= term:
+            high.pop()
+        high.append((k, term))
+        oldest = k - self.max_horizon
+        if low[0][0] <= oldest:
+            low.popleft()
+        if high[0][0] <= oldest:
+            high.popleft()
+        start = k - self.horizon
+        for i, value in low:
+            if i > start:
+                floor_k = value
+                break
+        for i, value in high:
+            if i > start:
+                swing_k = value
+                break
+        adaptive = min(self.k * floor_k, self.rho * swing_k)
+        return adaptive if adaptive > self.floor else self.floor
+
+    def stance_onset(self) -> None:
+        """A stance started at the sample last given to `update`."""
+        onsets = self._onsets
+        onsets.append(self.count - 1)
+        gaps = [b - a for a, b in zip(list(onsets)[:-1], list(onsets)[1:], strict=True)]
+        gaps = sorted(g for g in gaps[-3:] if self.min_period <= g <= self.max_period)
+        if gaps:
+            self.period = gaps[len(gaps) // 2]
+            self.horizon = max(1, int(round(self.strides * self.period)))
+
+
 class DurationFilter:
     """Minimum swing/stance durations (causal state machine, same code for both paths).
 
@@ -229,6 +312,7 @@ class StreamingDetector:
         self.p = params
         self.buffer = deque(maxlen=params.window_samples)
         self.adaptive = AdaptiveThreshold(params) if params.type == "adaptive" else None
+        self.footfall = FootfallThreshold(params) if params.type == "footfall" else None
         self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples,
                                         params.max_flicker_samples)
         self.last_statistic = float("nan")
@@ -247,8 +331,18 @@ class StreamingDetector:
             s5 += t5
         stat = float(_statistic_from_sums((s0, s1, s2, s3, s4, s5), len(self.buffer), self.p))
         self.last_statistic = stat
+        if self.footfall is not None:
+            return self._footfall_step(stat, self.buffer[-1][0])
         threshold = self.adaptive.update(stat) if self.adaptive else self.p.threshold
         return self.durations.update(stat < threshold)
+
+    def _footfall_step(self, stat: float, w2: float) -> bool:
+        durations = self.durations
+        was = durations.in_stance
+        now = durations.update(stat < self.footfall.update(stat, w2))
+        if now and not was:
+            self.footfall.stance_onset()
+        return now
 
     def update_batch(self, gyro_rad_s, accel_m_s2):
         """Add a block of samples (vectorised); decisions identical to calling `update` on each.
@@ -267,6 +361,14 @@ class StreamingDetector:
         # whose first rows then get the same warm-up windows as in `update`.
         terms = np.vstack([history, new_terms]) if history.size else new_terms
         stat = _window_statistics(terms, n, p)
+        if self.footfall is not None:
+            step = self._footfall_step
+            stance = np.fromiter((step(x, w2) for x, w2 in zip(
+                stat.tolist(), new_terms[:, 0].tolist(), strict=True)), dtype=bool, count=n)
+            for row in new_terms[-p.window_samples:].tolist():
+                self.buffer.append(tuple(row))
+            self.last_statistic = float(stat[-1])
+            return stance, stat
         if self.adaptive is not None:
             thresholds = [self.adaptive.update(x) for x in stat.tolist()]
             raw = (stat < np.array(thresholds)).tolist()

@@ -24,11 +24,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zupt_ros.core import analytic, analytic_bridge
+from zupt_ros.core.alignment import Aligner
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from zupt_ros.core.gait import GaitEstimator
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
+from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
 REJECTION_REASONS = ("non_finite", "time_not_increasing", "saturated")
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -122,7 +124,8 @@ class Navigator:
         self._accepted = 0
         self._aligned = False
         self._nav_start_t = None
-        self._align_reset()
+        self.aligner = Aligner(c.alignment.rest_s, c.alignment.min_rest_s,
+                               (c.alignment.gravity_min_m_s2, c.alignment.gravity_max_m_s2))
         self._position_keep = np.zeros(3)
         self._yaw_keep = math.radians(c.alignment.initial_yaw_deg)
         self._last_state = None
@@ -382,12 +385,6 @@ class Navigator:
             self.rejections[name] += int((reasons == i + 1).sum())
         return ok, reasons
 
-    def _align_reset(self):
-        self._align_n = 0
-        self._align_sum_a = [0.0, 0.0, 0.0]
-        self._align_sum_w = [0.0, 0.0, 0.0]
-        self._align_t0 = None
-
     def _step(self, t, gyro, accel, stance, stance_velocity) -> None:
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
@@ -400,11 +397,13 @@ class Navigator:
             self._yaw_keep = self.ekf.yaw_rad
             self._aligned = False
             self.realignments += 1
-            self._align_reset()
+            self.aligner.reset()
         if not self._aligned:
             if dt is not None and dt > self._max_gap_s:
-                self._align_reset()  # a rest does not span a gap
-            self._align(t, gyro, accel, stance, None if dt is None else t - dt)
+                self.aligner.reset()  # a rest does not span a gap
+            rest = self.aligner.update(t, gyro, accel, stance)
+            if rest is not None:
+                self._initialize(gyro, accel, t, rest)
             return
         ekf = self.ekf
         ekf.propagate(dt, gyro, accel)
@@ -414,46 +413,26 @@ class Navigator:
                 ekf.zero_angular_rate_update(gyro)
         self.gait.update(t, stance, ekf.pos[0], ekf.pos[1])
 
-    def _align(self, t, gyro, accel, stance, t_previous) -> None:
-        cfg = self.cfg.alignment
-        if stance:
-            if self._align_t0 is None:
-                self._align_t0 = t
-            self._align_n += 1
-            for i in range(3):
-                self._align_sum_a[i] += float(accel[i])
-                self._align_sum_w[i] += float(gyro[i])
-            if t - self._align_t0 >= cfg.rest_s:
-                self._initialize(gyro, accel, t)
-            return
-        # The rest ended at the previous sample: accept it if it lasted long enough.
-        if self._align_t0 is not None and self._align_n > 1 and (
-                t_previous - self._align_t0 >= cfg.min_rest_s):
-            self._initialize(gyro, accel, t)
-        else:
-            self._align_reset()
-
-    def _initialize(self, gyro, accel, t) -> None:
-        """Level from the mean specific force at rest. The first time, yaw comes from the config;
-        after a gap the attitude is re-levelled by the smallest rotation, keeping the heading
-        (well defined for any mounting, unlike an Euler yaw near pitch +-90 deg)."""
+    def _initialize(self, gyro, accel, t, rest) -> None:
+        """Level from the mean specific force of the `alignment.Rest`. The first time, yaw comes
+        from the config; after a gap the attitude is re-levelled by the smallest rotation,
+        keeping the heading (well defined for any mounting, unlike an Euler yaw near pitch
+        +-90 deg). Gravity: the configured value, else |mean f| of a full rest, else (a short
+        stance, whose mean holds the foot's residual acceleration) standard gravity."""
         cfg = self.cfg
-        n = self._align_n
-        f = np.array(self._align_sum_a) / n
-        g_est = float(np.linalg.norm(f))
-        gravity = cfg.filter.gravity_m_s2 or g_est
+        f = np.array(rest.mean_specific_force_m_s2)
+        gravity = cfg.filter.gravity_m_s2 or (rest.gravity_m_s2 if rest.full
+                                               else STANDARD_GRAVITY_M_S2)
         self.gravity_m_s2 = gravity
         first = self._nav_start_t is None
         if first:
-            roll = math.atan2(-f[1], -f[2])
-            pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
+            roll, pitch = rest.roll_pitch_rad()
             q_bn = dcm_to_quaternion(euler_to_dcm(roll, pitch, self._yaw_keep))
         else:
             q_bn = relevel_quaternion(self.ekf.q, f)
         rate = self._rate_hint or self.rate_hz
-        vrw_sample = cfg.imu.vrw_m_s_per_sqrt_s * math.sqrt(rate)
-        tilt_sigma = max(vrw_sample / (gravity * math.sqrt(n)),
-                         math.radians(cfg.alignment.tilt_sigma_floor_deg))
+        tilt_sigma = rest.tilt_sigma_rad(cfg.imu.vrw_m_s_per_sqrt_s, rate,
+                                         math.radians(cfg.alignment.tilt_sigma_floor_deg))
         ns = cfg.filter.states
         cov0 = np.zeros((ns, ns)) if first else self.ekf.cov.copy()
         cov0[0:2, :] = 0.0
@@ -469,13 +448,12 @@ class Navigator:
             cov0[9:12, 9:12] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2
             cov0[12:15, 12:15] = np.eye(3) * cfg.imu.accel_bias_sigma_m_s2**2
         if cfg.alignment.estimate_gyro_bias and first:
-            bias = np.array(self._align_sum_w) / n
+            bias = np.array(rest.mean_angular_rate_rad_s)
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
                             gyro_bias_rad_s=bias)
         self._aligned = True
         if first:
             self._nav_start_t = t
-        self._align_reset()
 
     def _note_gait(self, accepted: int, t: float) -> None:
         """Record the sample rate (as `rate_hz` gives it at this sample) with a new gait."""

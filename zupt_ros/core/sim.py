@@ -4,6 +4,8 @@ Frames and units: navigation frame NED (x north, y east, z down), metres, second
 is x forward, y right, z down (level foot = identity attitude, heading = yaw).
 Default gait: 1.1 s stride period, half of it stance, 1.4 m strides (1.27 m/s). The sensor frame is
 the foot frame rotated by a fixed mounting rotation, so any mounting can be simulated.
+`GAITS` holds walk, fast walk, jog and run presets (stride period 0.72-1.1 s, stance 22-50 %,
+1.27-4.0 m/s) with heel-strike impacts and a foot that is never perfectly still at stance.
 
 A walk is a sequence of gait cycles. Each cycle: the foot rests (stance) for ``stance_s``, then
 swings to the next footfall in ``stride_period_s - stance_s``. During the swing the horizontal
@@ -12,6 +14,15 @@ derivatives vanish at both ends, so velocity, acceleration and jerk are continuo
 zero during stance. The heading turns smoothly between footfalls. Angular rate and specific
 force are computed analytically (no numerical differentiation), so a noise-free simulation is exact
 up to the sample rate.
+
+Optional realism, each with exact truth (all profiles are bumps flat to third order, so motion
+stays smooth): a heel-strike impact (a vertical rebound of ``impact_s`` at the start of each
+stance after a swing, peak specific force change ``impact_peak_m_s2``; the foot moves then, so
+the truth ``stance`` starts after it), and residual stance motion (the foot rocks in pitch with
+peak rate ``stance_rate_rad_s`` and slides forward and back with peak speed ``stance_speed_mps``;
+truth velocity is then not zero during stance). Measurements can be clipped at a sensor range
+(``gyro_range_rad_s``, ``accel_range_m_s2``, per axis), and a recording can start in motion,
+mid-swing of the first stride (``start_in_motion``, no initial rest).
 
 Noise model (continuous-time densities, as on a datasheet after `units`): white gyro noise of
 density ``arw_rad_per_sqrt_s`` and white accelerometer noise ``vrw_m_s_per_sqrt_s`` give per-sample
@@ -38,6 +49,10 @@ class GaitSpec:
     stride_length_m: horizontal distance between consecutive footfalls of the same foot (m).
     foot_lift_m: peak vertical lift during swing (m).
     swing_pitch_rad: peak pitch amplitude during swing (rad, toe-off up then heel-strike).
+    impact_peak_m_s2: peak specific-force change of the heel-strike rebound (0: none).
+    impact_s: duration of that rebound (s), part of the stance phase (at most 40 % of it).
+    stance_rate_rad_s: peak pitch rate of the foot's residual rocking during stance.
+    stance_speed_mps: peak forward speed of the foot's residual slide during stance.
     """
 
     stride_period_s: float = 1.1
@@ -45,6 +60,10 @@ class GaitSpec:
     stride_length_m: float = 1.4
     foot_lift_m: float = 0.12
     swing_pitch_rad: float = math.radians(30.0)
+    impact_peak_m_s2: float = 0.0
+    impact_s: float = 0.03
+    stance_rate_rad_s: float = 0.0
+    stance_speed_mps: float = 0.0
 
     @property
     def swing_s(self) -> float:
@@ -53,6 +72,22 @@ class GaitSpec:
     @property
     def mean_speed_mps(self) -> float:
         return self.stride_length_m / self.stride_period_s
+
+
+#: Gait presets: stride period, stance, stride length (speed = length / period), lift, swing pitch,
+#: heel-strike impact and residual stance motion growing with speed (foot IMU literature: stance
+#: floor about 5 deg/s walking, 20 deg/s running; impacts 3-10 g).
+GAITS = {
+    "walk": GaitSpec(1.1, 0.55, 1.4, 0.12, math.radians(30.0), impact_peak_m_s2=30.0,
+                     stance_rate_rad_s=math.radians(5.0), stance_speed_mps=0.01),
+    "fast_walk": GaitSpec(0.9, 0.36, 1.6, 0.14, math.radians(40.0), impact_peak_m_s2=50.0,
+                          stance_rate_rad_s=math.radians(10.0), stance_speed_mps=0.02),
+    "jog": GaitSpec(0.8, 0.24, 2.0, 0.16, math.radians(50.0), impact_peak_m_s2=70.0,
+                    stance_rate_rad_s=math.radians(20.0), stance_speed_mps=0.03),
+    "run": GaitSpec(0.72, 0.16, 2.88, 0.2, math.radians(60.0), impact_peak_m_s2=100.0,
+                    impact_s=0.025, stance_rate_rad_s=math.radians(30.0),
+                    stance_speed_mps=0.04),
+}
 
 
 @dataclass
@@ -120,6 +155,14 @@ def _bump(tau):
     return b, db, ddb
 
 
+def _bump_extremes():
+    tau = np.linspace(0.0, 1.0, 20001)
+    _, db, ddb = _bump(tau)
+    return float(np.abs(db).max()), float(np.abs(ddb).max())
+
+
+_BUMP_DB_MAX, _BUMP_DDB_MAX = _bump_extremes()  # max |b'|, max |b''| over tau in [0, 1]
+
 _PITCH_PEAK = 3.0 * math.sqrt(3.0) / 16.0  # max of sin^3(pi tau) cos(pi tau), at tau = 1/3
 
 
@@ -175,12 +218,22 @@ def simulate_walk(
     mounting_rpy_rad: tuple = (0.0, 0.0, 0.0),
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2,
     seed: int | None = 0,
+    gyro_range_rad_s: float | None = None,
+    accel_range_m_s2: float | None = None,
+    start_in_motion: bool = False,
 ) -> SimulatedWalk:
     """Simulate a walk (``path`` 'straight' along ``heading_rad``, or 'loop' closing at the start).
 
     Give either ``duration_s`` (walking time after the initial rest; whole strides are used)
-    or ``n_strides``. Returns samples at t = k / rate_hz with exact truth.
+    or ``n_strides``. ``gait`` is a `GaitSpec` or a `GAITS` name. Returns samples at
+    t = k / rate_hz with exact truth; with ``start_in_motion`` the samples before mid-swing of
+    the first stride are left out (no initial rest; t starts there). The ranges clip each
+    measured axis (after noise) as a saturating sensor does.
     """
+    if isinstance(gait, str):
+        if gait not in GAITS:
+            raise ValueError(f"unknown gait {gait!r}; one of {sorted(GAITS)}")
+        gait = GAITS[gait]
     gait = gait or GaitSpec()
     noise = noise or ImuNoise()
     if gait.stance_s <= 0 or gait.swing_s <= 0:
@@ -247,7 +300,52 @@ def simulate_walk(
     after = cycle >= n_strides
     pos[after, :2] = xy[-1]
     yaw[after] = headings[-1]
-
+    # Heel-strike impact at the end of every swing, residual motion in every stance after one.
+    t_imp = min(gait.impact_s, 0.4 * gait.swing_s) if gait.impact_peak_m_s2 > 0 else 0.0
+    for k in range(n_strides):
+        if t_imp <= 0:
+            break
+        hit = np.flatnonzero((cycle == k) & (phase >= gait.stride_period_s - t_imp))
+        b, db, ddb = _bump((phase[hit] - (gait.stride_period_s - t_imp)) / t_imp)
+        height = gait.impact_peak_m_s2 * t_imp**2 / _BUMP_DDB_MAX  # a rebound up (NED -z)
+        pos[hit, 2] -= height * b
+        vel[hit, 2] -= height * db / t_imp
+        acc[hit, 2] -= height * ddb / t_imp**2
+    if gait.stance_rate_rad_s > 0:
+        # The foot rolls heel to toe at a constant pitch rate through every stance (from +R to
+        # -R), and back during the swing (quintic Hermite: value and rate match at both ends,
+        # angular acceleration zero there), so it never stops turning while it stands.
+        roll = 0.5 * gait.stance_rate_rad_s * gait.stance_s
+        slope = -gait.stance_rate_rad_s * gait.swing_s  # d(pitch)/d(tau) at both swing ends
+        walking = (rel >= 0) & (cycle <= n_strides)
+        st_all = walking & (phase < gait.stance_s)
+        pitch[rel < 0] += roll
+        pitch[st_all] += roll - gait.stance_rate_rad_s * phase[st_all]
+        pitch_rate[st_all] -= gait.stance_rate_rad_s
+        pitch[(cycle > n_strides) | ((cycle == n_strides) & ~st_all)] -= roll
+        sw_all = walking & (cycle < n_strides) & ~st_all
+        tau = (phase[sw_all] - gait.stance_s) / gait.swing_s
+        t2, t3 = tau * tau, tau**3
+        h0 = 1 - 10 * t3 + 15 * t2 * t2 - 6 * t3 * t2
+        h1 = tau - 6 * t3 + 8 * t2 * t2 - 3 * t3 * t2
+        h4 = -4 * t3 + 7 * t2 * t2 - 3 * t3 * t2
+        h5 = 10 * t3 - 15 * t2 * t2 + 6 * t3 * t2
+        d0 = -30 * t2 + 60 * t3 - 30 * t2 * t2
+        d1 = 1 - 18 * t2 + 32 * t3 - 15 * t2 * t2
+        d4 = -12 * t2 + 28 * t3 - 15 * t2 * t2
+        pitch[sw_all] += -roll * h0 + slope * (h1 + h4) + roll * h5
+        pitch_rate[sw_all] += (-roll * d0 + slope * (d1 + d4) - roll * d0) / gait.swing_s
+    for k in range(1, n_strides + 1):
+        if gait.stance_speed_mps <= 0:
+            break
+        idx = np.flatnonzero((cycle == k) & (phase < gait.stance_s))
+        b, db, ddb = _bump(phase[idx] / gait.stance_s)
+        # a small forward slide and back: the sensor is not quite still either
+        slide = gait.stance_speed_mps * gait.stance_s / _BUMP_DB_MAX
+        u = np.array([math.cos(headings[k]), math.sin(headings[k])])
+        pos[idx, :2] += (slide * b)[:, None] * u
+        vel[idx, :2] += (slide * db / gait.stance_s)[:, None] * u
+        acc[idx, :2] += (slide * ddb / gait.stance_s**2)[:, None] * u
     # Foot attitude (roll 0): C_bn = Rz(yaw) Ry(pitch). Body rate for Z-Y-X with roll = 0.
     cp, sp = np.cos(pitch), np.sin(pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
@@ -286,6 +384,18 @@ def simulate_walk(
     if noise.accel_bias_rw_m_s2_per_sqrt_s > 0:
         steps = rng.standard_normal(accel.shape) * noise.accel_bias_rw_m_s2_per_sqrt_s / root_rate
         accel += np.cumsum(steps, axis=0)
+    if gyro_range_rad_s is not None:
+        gyro = np.clip(gyro, -gyro_range_rad_s, gyro_range_rad_s)
+    if accel_range_m_s2 is not None:
+        accel = np.clip(accel, -accel_range_m_s2, accel_range_m_s2)
+    first = 0
+    if start_in_motion:
+        first = int(np.searchsorted(t, walk_start + gait.stance_s + 0.5 * gait.swing_s))
+    if first:
+        keep = slice(first, None)
+        t, gyro, accel, pos, vel = t[keep], gyro[keep], accel[keep], pos[keep], vel[keep]
+        stance, c_sensor, f_nav = stance[keep], c_sensor[keep], f_nav[keep]
+        omega_sensor = omega_sensor[keep]
 
     walk = SimulatedWalk(
         t_s=t, gyro_rad_s=gyro, accel_m_s2=accel, position_m=pos, velocity_mps=vel,
