@@ -1,5 +1,14 @@
-"""sim: simulated foot-IMU walks with exact truth, reproducible seeds and honest noise."""
+"""sim: simulated foot-IMU walks with exact truth, reproducible seeds and honest noise.
 
+Specification: truth is exact (velocity, specific force and angular rate are the derivatives of
+position and attitude) for the default gait and for the walk / fast walk / jog / run presets
+(stride period 0.7-1.2 s, stance 20-60 %, 1.2-4 m/s), which add a heel-strike impact at the end
+of each swing and a foot that keeps rolling and sliding at stance; measurements can be clipped
+at a sensor range and a recording can start in motion; seeds reproduce, noise has the
+datasheet density.
+"""
+
+import dataclasses
 import math
 
 import numpy as np
@@ -113,3 +122,89 @@ def test_walk_is_written_as_a_real_ros2_bag_with_truth(tmp_path):
     table = np.loadtxt(truth, delimiter=",", skiprows=1)
     assert table.shape == (len(w.t_s), 12)
     assert np.allclose(table[:, 1:4], w.position_m, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Gaits: walk, fast walk, jog and run, with impacts, a foot never quite still, clipping and a
+# start in motion
+
+
+@pytest.mark.parametrize("name", sorted(sim.GAITS))
+def test_gait_presets_span_walking_to_running(name):
+    g = sim.GAITS[name]
+    assert 0.7 <= g.stride_period_s <= 1.2
+    assert 0.2 <= g.stance_s / g.stride_period_s <= 0.6
+    assert 1.2 <= g.mean_speed_mps <= 4.0
+
+
+@pytest.mark.parametrize("name", sorted(sim.GAITS))
+def test_every_gait_keeps_exact_truth(name):
+    """Velocity is the derivative of position, specific force that of velocity (plus gravity),
+    and the gyro integrates to the attitude, with impacts and stance motion included. The two
+    instants where the heel-to-toe roll starts and stops (walk start, last stance end) carry a
+    rate step and are left out of the attitude check."""
+    w = sim.simulate_walk(n_strides=6, rate_hz=2000.0, gait=name, seed=None)
+    dt = 1.0 / w.rate_hz
+    trapezoid = 0.5 * (w.velocity_mps[1:] + w.velocity_mps[:-1]) * dt
+    assert np.abs(np.diff(w.position_m, axis=0) - trapezoid).max() < 1e-6
+    c = w.attitude_dcm
+    acc_nav = np.gradient(w.velocity_mps, dt, axis=0)
+    f_nav = np.einsum("nij,nj->ni", c, w.accel_m_s2)
+    assert np.abs((acc_nav - [0, 0, 9.80665] - f_nav)[2:-2]).max() < 0.02 * sim.GAITS[
+        name].impact_peak_m_s2
+    rel = np.einsum("nji,njk->nik", c[:-1], c[1:])
+    omega_mean = 0.5 * (w.gyro_rad_s[1:] + w.gyro_rad_s[:-1]) * dt
+    skew = 0.5 * (rel - np.transpose(rel, (0, 2, 1)))
+    err = np.abs(np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=1) - omega_mean)
+    steps = np.flatnonzero(err.max(axis=1) > 1e-6)
+    assert len(steps) <= 2, steps
+
+
+@pytest.mark.parametrize("name", sorted(sim.GAITS))
+def test_the_foot_is_never_perfectly_still_in_a_stance_after_a_swing(name):
+    g = sim.GAITS[name]
+    w = sim.simulate_walk(n_strides=8, rate_hz=400.0, gait=name, seed=None)
+    walking = (w.t_s > 2.0 + g.stance_s) & (w.t_s < 2.0 + 8 * g.stride_period_s)
+    inner = walking & w.stance
+    rate = np.linalg.norm(w.true_gyro_rad_s[inner], axis=1)
+    assert rate.min() == pytest.approx(g.stance_rate_rad_s, rel=1e-6)  # the heel-to-toe roll
+    speed = np.linalg.norm(w.velocity_mps[inner], axis=1)
+    assert 0.9 * g.stance_speed_mps < speed.max() <= g.stance_speed_mps * (1 + 1e-6)
+    # the impact: a specific-force change of the stated size at the end of each swing
+    soft = sim.simulate_walk(n_strides=8, rate_hz=400.0, seed=None,
+                             gait=dataclasses.replace(g, impact_peak_m_s2=0.0))
+    change = np.linalg.norm(w.specific_force_nav_m_s2 - soft.specific_force_nav_m_s2, axis=1)
+    assert change.max() == pytest.approx(g.impact_peak_m_s2, rel=1e-3)
+    hits = np.flatnonzero(change > 1e-9)
+    phase = (w.t_s[hits] - 2.0) % g.stride_period_s
+    assert (phase >= g.stride_period_s - g.impact_s - 1e-9).all()
+
+
+def test_clipping_flat_tops_each_axis_at_the_range():
+    w = sim.simulate_walk(n_strides=6, rate_hz=200.0, gait="run", seed=None)
+    clipped = sim.simulate_walk(n_strides=6, rate_hz=200.0, gait="run", seed=None,
+                                gyro_range_rad_s=math.radians(500.0), accel_range_m_s2=50.0)
+    assert np.abs(clipped.gyro_rad_s).max() == math.radians(500.0)
+    assert np.abs(clipped.accel_m_s2).max() == 50.0
+    flat = np.abs(w.gyro_rad_s) > math.radians(500.0)
+    assert 0.02 < flat.any(axis=1).mean() < 0.3  # as on real runs: 2-21 % of the samples
+    same = ~flat.any(axis=1) & (np.abs(w.accel_m_s2) <= 50.0).all(axis=1)
+    assert np.array_equal(clipped.gyro_rad_s[same], w.gyro_rad_s[same])
+    assert np.array_equal(clipped.position_m, w.position_m)  # the truth is not clipped
+
+
+def test_a_start_in_motion_has_no_initial_rest():
+    full = sim.simulate_walk(n_strides=5, rate_hz=100.0, gait="jog", seed=None)
+    w = sim.simulate_walk(n_strides=5, rate_hz=100.0, gait="jog", seed=None,
+                          start_in_motion=True)
+    g = sim.GAITS["jog"]
+    assert w.t_s[0] == pytest.approx(2.0 + g.stance_s + 0.5 * g.swing_s, abs=0.01)
+    assert not w.stance[0] and np.linalg.norm(w.velocity_mps[0]) > 1.0
+    k = len(full.t_s) - len(w.t_s)
+    assert np.array_equal(w.gyro_rad_s, full.gyro_rad_s[k:])
+    assert np.array_equal(w.position_m, full.position_m[k:])
+
+
+def test_unknown_gait_name_is_refused():
+    with pytest.raises(ValueError, match="unknown gait"):
+        sim.simulate_walk(10, gait="moonwalk")

@@ -367,6 +367,19 @@ class AnalyticBounds:
     high_arw_flag: bool
     cep50_m: float | None = None
     paper_semi_axes_m: tuple | None = None
+    valid: bool = True  # False: the gait cannot be evaluated (sigmas NaN, see invalid_reason)
+    invalid_reason: str | None = None
+
+
+def _invalid_bounds(time_s, reason: str) -> AnalyticBounds:
+    """NaN bounds for a gait estimate the equations cannot take (a data problem, not a bug)."""
+    if isinstance(time_s, (int, float)) and not isinstance(time_s, bool):
+        t, nan = float(time_s), math.nan
+    else:
+        t = _time_array(time_s)
+        nan = np.full(t.shape, np.nan)
+    return AnalyticBounds(t, nan, nan, nan, nan, nan, math.nan, False, math.nan, False,
+                          valid=False, invalid_reason=reason)
 
 
 def analytic_bounds(time_s, *, stride_period_s, stance_s, rate_hz, zupt_sigma_mps,
@@ -377,8 +390,16 @@ def analytic_bounds(time_s, *, stride_period_s, stance_s, rate_hz, zupt_sigma_mp
 
     A float ``time_s`` takes a scalar path (math only, a few microseconds); an array gives arrays
     in the sigma and variance fields. ``with_cep`` adds the exact CEP50 and the paper's semi-axes.
+
+    A gait the equations cannot take (stance not shorter than the stride, less than one ZUPT
+    sample per stance, a non-positive or non-finite gait value: what an online gait estimate can
+    produce) gives NaN sigmas with ``valid=False`` and the reason, never an exception.
     """
-    t_stride, t_stance, f, w = _check_gait(stride_period_s, stance_s, rate_hz, zupt_sigma_mps)
+    try:
+        t_stride, t_stance, f, w = _check_gait(stride_period_s, stance_s, rate_hz,
+                                               zupt_sigma_mps)
+    except ValueError as err:
+        return _invalid_bounds(time_s, str(err))
     arw = _non_negative("arw_rad_per_sqrt_s", arw_rad_per_sqrt_s)
     v = _non_negative("mean_speed_mps", mean_speed_mps)
     vrw = _non_negative("vrw_m_s_per_sqrt_s", vrw_m_s_per_sqrt_s)

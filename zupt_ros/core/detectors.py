@@ -70,6 +70,7 @@ class DetectorParams:
     adaptive_min_ratio: float = 100.0
     footfall_floor_ratio: float = 3.0  # K
     footfall_swing_ratio: float = 0.1  # rho
+    footfall_contrast: float = 0.0  # c
     footfall_horizon_strides: float = 1.5
     footfall_default_period_samples: int = 120
     footfall_min_period_samples: int = 40
@@ -216,6 +217,7 @@ class FootfallThreshold:
         self.floor = p.threshold
         self.k = p.footfall_floor_ratio
         self.rho = p.footfall_swing_ratio
+        self.contrast = p.footfall_contrast
         self.strides = p.footfall_horizon_strides
         self.min_period = p.footfall_min_period_samples
         self.max_period = p.footfall_max_period_samples
@@ -253,7 +255,9 @@ class FootfallThreshold:
             if i > start:
                 swing_k = value
                 break
-        adaptive = min(self.k * floor_k, self.rho * swing_k)
+        floor_k *= self.k
+        contrast_k = self.contrast * swing_k
+        adaptive = min(floor_k if floor_k > contrast_k else contrast_k, self.rho * swing_k)
         return adaptive if adaptive > self.floor else self.floor
 
     def stance_onset(self) -> None:

@@ -543,9 +543,15 @@ def _vector3(v, name: str) -> tuple:
     return out
 
 
-def _median_rate(t: np.ndarray) -> float:
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
+def _median_rate(t: np.ndarray, span_samples: int = 10) -> float:
+    """Sample rate (Hz) from stamps: the median over the recording of the mean step across
+    ``span_samples`` samples. Jitter (steps of nearly zero, then of two periods) averages out
+    within a span, which a median of single steps does not do; a gap spoils only the spans
+    containing it."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 2 or not t[-1] > t[0]:
         raise ValueError("cannot infer the sample rate from fewer than two time stamps")
-    return float(1.0 / np.median(dt))
+    k = min(span_samples, t.size - 1)
+    steps = (t[k:] - t[:-k]) / k
+    steps = steps[steps > 0]
+    return float(1.0 / np.median(steps))
