@@ -203,17 +203,20 @@ class AdaptiveThreshold:
 
 
 class FootfallThreshold:
-    """The footfall threshold (module docstring), one sample at a time; causal.
+    """The footfall threshold (module docstring) and its stance decisions, sample by sample.
 
-    ``update(statistic, gyro_term)`` returns the threshold of this sample; ``stance_onset(k)``
-    (called by the detector when a stance starts at sample k) feeds the stride-period estimate:
-    the median of the last three onset intervals within [min, max] period samples (default
-    period before that). The window minimum and maximum come from monotonic deques over the
-    longest horizon; the minimum over a shorter suffix is the first entry inside it.
+    `decide` takes statistics and |w|^2 values and returns the stance decisions after the
+    duration rules of ``durations`` (a `DurationFilter`, whose state it advances). Each stance
+    onset feeds the stride-period estimate: the median of the last three onset intervals
+    within [min, max] period samples (the default period before that). The window minimum and
+    maximum come from monotonic deques over the longest horizon; the minimum over the current
+    (shorter) horizon is the first entry inside it. One loop serves the streaming and the batch
+    path (a list of one sample, or of many), so both decide identically.
     """
 
-    def __init__(self, params: DetectorParams):
+    def __init__(self, params: DetectorParams, durations: DurationFilter):
         p = params
+        self.durations = durations
         self.floor = p.threshold
         self.k = p.footfall_floor_ratio
         self.rho = p.footfall_swing_ratio
@@ -225,50 +228,88 @@ class FootfallThreshold:
         self.horizon = max(1, int(round(self.strides * self.period)))
         self.inv_sw2 = 1.0 / (p.gyro_sigma_rad_s * p.gyro_sigma_rad_s)
         self.max_horizon = max(1, int(round(self.strides * self.max_period)))
-        self._low = deque()  # (index, statistic), statistics increasing
-        self._high = deque()  # (index, gyro term), terms decreasing
+        self._low_i, self._low_v = deque(), deque()  # statistics increasing
+        self._high_i, self._high_v = deque(), deque()  # angular-rate terms decreasing
         self._onsets = deque(maxlen=4)
         self.count = 0
+        self.last_threshold = math.nan
 
-    def update(self, statistic: float, w2: float) -> float:
-        k = self.count
-        self.count = k + 1
-        low, high = self._low, self._high
-        while low and low[-1][1] >= statistic:
-            low.pop()
-        low.append((k, statistic))
-        term = w2 * self.inv_sw2
-        while high and high[-1][1] <= term:
-            high.pop()
-        high.append((k, term))
-        oldest = k - self.max_horizon
-        if low[0][0] <= oldest:
-            low.popleft()
-        if high[0][0] <= oldest:
-            high.popleft()
-        start = k - self.horizon
-        for i, value in low:
-            if i > start:
-                floor_k = value
-                break
-        for i, value in high:
-            if i > start:
-                swing_k = value
-                break
-        floor_k *= self.k
-        contrast_k = self.contrast * swing_k
-        adaptive = min(floor_k if floor_k > contrast_k else contrast_k, self.rho * swing_k)
-        return adaptive if adaptive > self.floor else self.floor
-
-    def stance_onset(self) -> None:
-        """A stance started at the sample last given to `update`."""
+    def _onset(self, k: int) -> None:
         onsets = self._onsets
-        onsets.append(self.count - 1)
-        gaps = [b - a for a, b in zip(list(onsets)[:-1], list(onsets)[1:], strict=True)]
-        gaps = sorted(g for g in gaps[-3:] if self.min_period <= g <= self.max_period)
+        onsets.append(k)
+        if len(onsets) < 2:
+            return
+        seq = list(onsets)
+        gaps = sorted(b - a for a, b in zip(seq[:-1], seq[1:], strict=True)
+                      if self.min_period <= b - a <= self.max_period)
         if gaps:
             self.period = gaps[len(gaps) // 2]
             self.horizon = max(1, int(round(self.strides * self.period)))
+
+    def decide(self, stats, w2s) -> list:
+        """Stance decisions for consecutive samples (statistic, |w|^2 rad^2/s^2)."""
+        low_i, low_v, high_i, high_v = self._low_i, self._low_v, self._high_i, self._high_v
+        floor, kk, rho, contrast = self.floor, self.k, self.rho, self.contrast
+        inv_sw2, max_h = self.inv_sw2, self.max_horizon
+        d = self.durations
+        in_stance, run, since, min_st, min_sw, max_fl = (
+            d.in_stance, d.run, d.since_swing_start, d.min_stance, d.min_swing, d.max_flicker)
+        k = self.count
+        threshold = self.last_threshold
+        out = []
+        for stat, w2 in zip(stats, w2s, strict=True):
+            while low_v and low_v[-1] >= stat:
+                low_v.pop()
+                low_i.pop()
+            low_v.append(stat)
+            low_i.append(k)
+            term = w2 * inv_sw2
+            while high_v and high_v[-1] <= term:
+                high_v.pop()
+                high_i.pop()
+            high_v.append(term)
+            high_i.append(k)
+            if low_i[0] <= k - max_h:
+                low_i.popleft()
+                low_v.popleft()
+            if high_i[0] <= k - max_h:
+                high_i.popleft()
+                high_v.popleft()
+            start = k - self.horizon
+            j = 0
+            while low_i[j] <= start:
+                j += 1
+            m = kk * low_v[j]
+            j = 0
+            while high_i[j] <= start:
+                j += 1
+            swing = high_v[j]
+            c = contrast * swing
+            if c > m:
+                m = c
+            cap = rho * swing
+            threshold = m if m < cap else cap
+            if threshold < floor:
+                threshold = floor
+            raw = stat < threshold
+            # DurationFilter.update, inlined (same rules)
+            if in_stance:
+                if not raw:
+                    in_stance = False
+                    run = 0
+                    since = 1
+            else:
+                since += 1
+                run = run + 1 if raw else 0
+                if run >= min_st and (since - 1 <= max_fl or since > min_sw):
+                    in_stance = True
+                    self._onset(k)
+            out.append(in_stance)
+            k += 1
+        d.in_stance, d.run, d.since_swing_start = in_stance, run, since
+        self.count = k
+        self.last_threshold = threshold
+        return out
 
 
 class DurationFilter:
@@ -316,9 +357,10 @@ class StreamingDetector:
         self.p = params
         self.buffer = deque(maxlen=params.window_samples)
         self.adaptive = AdaptiveThreshold(params) if params.type == "adaptive" else None
-        self.footfall = FootfallThreshold(params) if params.type == "footfall" else None
         self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples,
                                         params.max_flicker_samples)
+        self.footfall = (FootfallThreshold(params, self.durations)
+                         if params.type == "footfall" else None)
         self.last_statistic = float("nan")
 
     def update(self, gyro_rad_s, accel_m_s2) -> bool:
@@ -336,17 +378,9 @@ class StreamingDetector:
         stat = float(_statistic_from_sums((s0, s1, s2, s3, s4, s5), len(self.buffer), self.p))
         self.last_statistic = stat
         if self.footfall is not None:
-            return self._footfall_step(stat, self.buffer[-1][0])
+            return self.footfall.decide((stat,), (self.buffer[-1][0],))[0]
         threshold = self.adaptive.update(stat) if self.adaptive else self.p.threshold
         return self.durations.update(stat < threshold)
-
-    def _footfall_step(self, stat: float, w2: float) -> bool:
-        durations = self.durations
-        was = durations.in_stance
-        now = durations.update(stat < self.footfall.update(stat, w2))
-        if now and not was:
-            self.footfall.stance_onset()
-        return now
 
     def update_batch(self, gyro_rad_s, accel_m_s2):
         """Add a block of samples (vectorised); decisions identical to calling `update` on each.
@@ -366,9 +400,8 @@ class StreamingDetector:
         terms = np.vstack([history, new_terms]) if history.size else new_terms
         stat = _window_statistics(terms, n, p)
         if self.footfall is not None:
-            step = self._footfall_step
-            stance = np.fromiter((step(x, w2) for x, w2 in zip(
-                stat.tolist(), new_terms[:, 0].tolist(), strict=True)), dtype=bool, count=n)
+            stance = np.array(self.footfall.decide(stat.tolist(), new_terms[:, 0].tolist()),
+                              dtype=bool)
             for row in new_terms[-p.window_samples:].tolist():
                 self.buffer.append(tuple(row))
             self.last_statistic = float(stat[-1])
