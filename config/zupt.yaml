@@ -41,7 +41,7 @@ zupt_node:
       # adaptive threshold position between the low and high quantiles of log statistic
       adaptive_fraction: 0.3
       # footfall: stance within this factor of the lowest statistic of the last 1.5 strides (K)
-      footfall_floor_ratio: 3.0
+      footfall_floor_ratio: 4.0
       # footfall: the threshold stays below this fraction of the swing's peak angular-rate term (rho)
       footfall_swing_ratio: 0.1
     zupt:

@@ -1,10 +1,16 @@
 """detectors: causal sliding-window stance detection, identical in batch and streaming.
 
 Specification:
-- every statistic (SHOE/GLRT, ARE, MV, MAG, adaptive) gives the same decisions sample by sample
-  through the ring buffer as vectorised over a recording (bit-identical statistics);
+- every statistic (footfall, SHOE/GLRT, ARE, MV, MAG, adaptive) gives the same decisions sample
+  by sample through the ring buffer as vectorised over a recording (bit-identical statistics);
 - with ONE default configuration each detector agrees with the true stance on >= 95 % of samples
   of simulated walks at 100, 200 and 400 Hz (straight and loop, noisy, tilted mounting);
+- the footfall detector (the default) finds >= 95 % of the footfalls of simulated walks, fast
+  walks, jogs and runs (impacts, a foot still rolling at stance; with and without an initial
+  rest; 100-400 Hz; several seeds) once it has seen 1.5 default stride periods (1.8 s) of the
+  gait, where SHOE with its fixed threshold finds under half of a jog's or run's; it never
+  declares stance while the foot moves faster than 0.1 m/s, nor for a hovering foot or slow
+  motion with hard impacts;
 - minimum swing/stance durations hold.
 """
 
@@ -23,7 +29,7 @@ from zupt_ros.core.detectors import (
     detect_batch,
     statistic_batch,
 )
-from zupt_ros.core.sim import ImuNoise, simulate_walk
+from zupt_ros.core.sim import GAITS, ImuNoise, simulate_walk
 
 
 def _noisy_walk(rate_hz, path="straight", seed=0, seconds=30):
@@ -124,3 +130,141 @@ def test_a_flicker_inside_stance_does_not_lock_out_the_zupt():
     assert out[6:10] == [True] * 4  # a 2-sample flicker: stance resumes at once
     # a 3-sample swing (from sample 10) is real: no stance until 10 samples after it began
     assert out[13:20] == [False] * 7 and out[20:] == [True] * 5
+
+
+# ---------------------------------------------------------------------------------------------
+# The footfall detector on every gait
+
+LEARNING_S = 1.5 * 1.2  # 1.5 default stride periods: the floor memory is not full before
+
+
+def _footfalls(walk, after_s):
+    """(start, end) sample ranges of the true stances that follow a swing and begin after
+    ``after_s`` (s from the first sample)."""
+    s = walk.stance.astype(int)
+    d = np.diff(np.r_[0, s, 0])
+    on, off = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    keep = (walk.t_s[on] - walk.t_s[0] >= after_s) & (on > 0)
+    if walk.stance[0]:
+        keep[0] = False  # the initial rest is not a footfall
+    return list(zip(on[keep], off[keep], strict=True))
+
+
+def _gait_walk(gait, rate_hz, seed, start_in_motion):
+    return simulate_walk(30, rate_hz=rate_hz, gait=gait, seed=seed,
+                         start_in_motion=start_in_motion, mounting_rpy_rad=(0.05, -0.08, 0.3),
+                         noise=ImuNoise(units.arw_deg_per_sqrt_h_to_rad_per_sqrt_s(0.5),
+                                        units.vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s(0.2)))
+
+
+@pytest.mark.parametrize("gait", sorted(GAITS))
+def test_footfall_detector_finds_the_footfalls_of_every_gait(gait):
+    for rate_hz, seed, in_motion in ((100.0, 1, False), (200.0, 2, True), (400.0, 3, False),
+                                     (200.0, 4, False), (100.0, 5, True)):
+        w = _gait_walk(gait, rate_hz, seed, in_motion)
+        stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("footfall", rate_hz))
+        start = 0.0 if in_motion else 2.0
+        falls = _footfalls(w, start + LEARNING_S)
+        assert len(falls) >= 25
+        recall = np.mean([stance[a:b].any() for a, b in falls])
+        assert recall >= 0.95, f"{gait} {rate_hz} Hz seed {seed}: recall {recall:.3f}"
+        # enough ZUPT samples per footfall, not just one
+        assert np.mean([stance[a:b].mean() for a, b in falls]) > 0.5
+
+
+@pytest.mark.parametrize("gait", ["jog", "run"])
+def test_a_fixed_shoe_threshold_misses_jogs_and_runs(gait):
+    """What the footfall detector is for: the floor of a running footfall is far above SHOE's
+    fixed threshold."""
+    w = _gait_walk(gait, 200.0, 1, False)
+    stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("shoe", 200.0))
+    falls = _footfalls(w, 2.0 + LEARNING_S)
+    assert np.mean([stance[a:b].any() for a, b in falls]) < 0.5
+
+
+def test_walking_footfalls_are_found_from_the_first_one():
+    """Walking floors are under the absolute floor: nothing to learn."""
+    w = _gait_walk("walk", 100.0, 6, True)
+    stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("footfall", 100.0))
+    assert all(stance[a:b].any() for a, b in _footfalls(w, 0.0))
+
+
+@pytest.mark.parametrize("gait", sorted(GAITS))
+def test_footfall_detector_never_zupts_a_moving_foot(gait):
+    for rate_hz, seed, in_motion in ((100.0, 1, True), (200.0, 2, False), (400.0, 3, True)):
+        w = _gait_walk(gait, rate_hz, seed, in_motion)
+        stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("footfall", rate_hz))
+        speed = np.linalg.norm(w.velocity_mps, axis=1)
+        assert not (stance & (speed > 0.1)).any(), f"{gait} {rate_hz} Hz"
+
+
+def _hovering_foot(rate_hz, seconds, impacts_m_s2=0.0, seed=0):
+    """Statistic inputs of a foot held in the air and moved slowly: it turns at 25 deg/s about
+    a slowly wandering horizontal axis (never slower), accelerates by up to 1 m/s^2, with
+    optional 20 ms ground taps of ``impacts_m_s2`` every 0.9 s (slow motion with hard impacts).
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    phase = 2 * np.pi * 0.2 * t
+    rate = np.radians(25.0)
+    gyro = np.stack([rate * np.cos(phase), rate * np.sin(phase), 0.2 * rate * np.sin(3 * phase)],
+                    axis=1)
+    accel = np.zeros((t.size, 3))
+    accel[:, 2] = -9.80665
+    accel[:, 0] += np.sin(2 * np.pi * 0.7 * t)
+    accel[:, 1] += 0.5 * np.cos(2 * np.pi * 0.4 * t)
+    if impacts_m_s2:
+        tap = (t % 0.9) < 0.02
+        accel[tap, 2] -= impacts_m_s2 * np.sin(np.pi * (t[tap] % 0.9) / 0.02)
+    gyro += rng.standard_normal(gyro.shape) * 0.002
+    accel += rng.standard_normal(accel.shape) * 0.01
+    return gyro, accel
+
+
+@pytest.mark.parametrize("impacts_m_s2", [0.0, 80.0])
+def test_a_hovering_foot_or_slow_motion_with_hard_impacts_is_never_stance(impacts_m_s2):
+    for rate_hz in (100.0, 200.0):
+        gyro, accel = _hovering_foot(rate_hz, 20.0, impacts_m_s2)
+        stance, _ = detect_batch(gyro, accel, _params("footfall", rate_hz))
+        assert not stance.any()
+        # ... also right after a walk, while the walk's floors are still remembered
+        w = _gait_walk("walk", rate_hz, 7, False)
+        moving = w.t_s < w.t_s[-1] - 1.2  # up to the last stride's swing
+        g = np.vstack([w.gyro_rad_s[moving], gyro])
+        a = np.vstack([w.accel_m_s2[moving], accel])
+        stance, _ = detect_batch(g, a, _params("footfall", rate_hz))
+        assert not stance[moving.sum() + 2:].any()
+
+
+def test_a_quiet_stand_is_stance_at_once_and_after_running():
+    rate_hz = 200.0
+    w = _gait_walk("run", rate_hz, 8, False)
+    stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("footfall", rate_hz))
+    initial = w.t_s < 1.95
+    final = w.t_s > w.t_s[-1] - 0.9
+    assert stance[initial][2:].all() and stance[final].all()
+
+
+def test_footfall_blocks_of_any_size_continue_the_stream_exactly():
+    w = _gait_walk("jog", 200.0, 9, True)
+    p = _params("footfall", 200.0)
+    whole, stat = detect_batch(w.gyro_rad_s, w.accel_m_s2, p)
+    det = StreamingDetector(p)
+    parts = [np.array([det.update(w.gyro_rad_s[0], w.accel_m_s2[0])])]
+    cuts = [1, 2, 7, 350, 351, 1300, 2100, len(w.t_s)]
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        parts.append(det.update_batch(w.gyro_rad_s[a:b], w.accel_m_s2[a:b])[0])
+    assert np.array_equal(np.concatenate(parts), whole)
+    stream = StreamingDetector(p)
+    assert np.array_equal([stream.update(g, a) for g, a in zip(
+        w.gyro_rad_s, w.accel_m_s2, strict=True)], whole)
+
+
+def test_the_stride_period_is_estimated_online():
+    """The floor horizon is 1.5 stride periods of the gait, measured from the stance onsets."""
+    for gait in ("walk", "run"):
+        w = _gait_walk(gait, 200.0, 10, False)
+        det = StreamingDetector(_params("footfall", 200.0))
+        det.update_batch(w.gyro_rad_s, w.accel_m_s2)
+        assert det.footfall.period == pytest.approx(GAITS[gait].stride_period_s * 200, abs=2)
+        assert det.footfall.horizon == round(1.5 * det.footfall.period)

@@ -106,13 +106,10 @@ class DetectorConfig:
     adaptive_update_s: float = _p(0.1, "adaptive threshold: update period", "s", 0.001, 10.0)
     adaptive_fraction: float = _p(0.3, "adaptive threshold position between the low and high "
                                   "quantiles of log statistic", "", 0.0, 1.0)
-    footfall_floor_ratio: float = _p(3.0, "footfall: stance within this factor of the lowest "
+    footfall_floor_ratio: float = _p(4.0, "footfall: stance within this factor of the lowest "
                                      "statistic of the last 1.5 strides (K)", "", 1.0, 1000.0)
     footfall_swing_ratio: float = _p(0.1, "footfall: the threshold stays below this fraction of "
                                      "the swing's peak angular-rate term (rho)", "", 1e-6, 1.0)
-    footfall_contrast: float = _p(0.0, "footfall: below this fraction of the swing's peak "
-                                  "angular-rate term is stance even before a floor is known (c)",
-                                  "", 0.0, 1.0)
 
     def to_params(self, rate_hz: float, gravity_m_s2: float) -> DetectorParams:
         """Detector settings in samples and SI at a sample rate."""
@@ -131,7 +128,6 @@ class DetectorConfig:
             adaptive_fraction=self.adaptive_fraction,
             footfall_floor_ratio=self.footfall_floor_ratio,
             footfall_swing_ratio=self.footfall_swing_ratio,
-            footfall_contrast=self.footfall_contrast,
             footfall_default_period_samples=samples(FOOTFALL_DEFAULT_PERIOD_S),
             footfall_min_period_samples=samples(FOOTFALL_MIN_PERIOD_S),
             footfall_max_period_samples=samples(FOOTFALL_MAX_PERIOD_S))

@@ -68,9 +68,8 @@ class DetectorParams:
     adaptive_min_threshold: float = 1.0e3
     adaptive_max_threshold: float = 1.0e6
     adaptive_min_ratio: float = 100.0
-    footfall_floor_ratio: float = 3.0  # K
+    footfall_floor_ratio: float = 4.0  # K
     footfall_swing_ratio: float = 0.1  # rho
-    footfall_contrast: float = 0.0  # c
     footfall_horizon_strides: float = 1.5
     footfall_default_period_samples: int = 120
     footfall_min_period_samples: int = 40
@@ -210,8 +209,9 @@ class FootfallThreshold:
     onset feeds the stride-period estimate: the median of the last three onset intervals
     within [min, max] period samples (the default period before that). The window minimum and
     maximum come from monotonic deques over the longest horizon; the minimum over the current
-    (shorter) horizon is the first entry inside it. One loop serves the streaming and the batch
-    path (a list of one sample, or of many), so both decide identically.
+    (shorter) horizon is the first entry inside it. During the first horizon of a stream (no
+    floor known yet) only the absolute floor applies. One loop serves the streaming and the
+    batch path (a list of one sample, or of many), so both decide identically.
     """
 
     def __init__(self, params: DetectorParams, durations: DurationFilter):
@@ -220,7 +220,6 @@ class FootfallThreshold:
         self.floor = p.threshold
         self.k = p.footfall_floor_ratio
         self.rho = p.footfall_swing_ratio
-        self.contrast = p.footfall_contrast
         self.strides = p.footfall_horizon_strides
         self.min_period = p.footfall_min_period_samples
         self.max_period = p.footfall_max_period_samples
@@ -249,7 +248,7 @@ class FootfallThreshold:
     def decide(self, stats, w2s) -> list:
         """Stance decisions for consecutive samples (statistic, |w|^2 rad^2/s^2)."""
         low_i, low_v, high_i, high_v = self._low_i, self._low_v, self._high_i, self._high_v
-        floor, kk, rho, contrast = self.floor, self.k, self.rho, self.contrast
+        floor, kk, rho = self.floor, self.k, self.rho
         inv_sw2, max_h = self.inv_sw2, self.max_horizon
         d = self.durations
         in_stance, run, since, min_st, min_sw, max_fl = (
@@ -276,21 +275,20 @@ class FootfallThreshold:
                 high_i.popleft()
                 high_v.popleft()
             start = k - self.horizon
-            j = 0
-            while low_i[j] <= start:
-                j += 1
-            m = kk * low_v[j]
-            j = 0
-            while high_i[j] <= start:
-                j += 1
-            swing = high_v[j]
-            c = contrast * swing
-            if c > m:
-                m = c
-            cap = rho * swing
-            threshold = m if m < cap else cap
-            if threshold < floor:
-                threshold = floor
+            if start < 0:
+                threshold = floor  # learning: no whole horizon of floors yet
+            else:
+                j = 0
+                while low_i[j] <= start:
+                    j += 1
+                m = kk * low_v[j]
+                j = 0
+                while high_i[j] <= start:
+                    j += 1
+                cap = rho * high_v[j]
+                threshold = m if m < cap else cap
+                if threshold < floor:
+                    threshold = floor
             raw = stat < threshold
             # DurationFilter.update, inlined (same rules)
             if in_stance:
