@@ -126,7 +126,6 @@ def test_a_recording_that_starts_in_motion_aligns_at_its_first_stance_and_naviga
     detected = int(np.argmax(res.stance))
     assert first > detected  # at the end of the first detected stance that is long enough
     assert w.t_s[first] - w.t_s[0] < 2.5  # within the first strides
-    # tilt right at alignment within 3 sigma of its own covariance
     est = res.position[first:, :2]
     truth = w.position_m[first:, :2] - w.position_m[first, :2]
     err = np.hypot(*(est - truth).T)

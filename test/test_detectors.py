@@ -15,6 +15,7 @@ Specification:
 """
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -268,3 +269,17 @@ def test_the_stride_period_is_estimated_online():
         det.update_batch(w.gyro_rad_s, w.accel_m_s2)
         assert det.footfall.period == pytest.approx(GAITS[gait].stride_period_s * 200, abs=2)
         assert det.footfall.horizon == round(1.5 * det.footfall.period)
+
+
+@pytest.mark.parametrize("clip_deg_s", [500.0, 800.0])
+def test_footfalls_are_found_on_a_run_whose_gyro_clips(clip_deg_s):
+    """Clipping flattens the swing peak (the ceiling's reference), not the footfall."""
+    w = simulate_walk(30, rate_hz=200.0, gait="run", seed=11, mounting_rpy_rad=(0.05, -0.1, 0.0),
+                      gyro_range_rad_s=math.radians(clip_deg_s),
+                      noise=ImuNoise(units.arw_deg_per_sqrt_h_to_rad_per_sqrt_s(0.5),
+                                     units.vrw_mg_per_sqrt_hz_to_m_s_per_sqrt_s(0.2)))
+    stance, _ = detect_batch(w.gyro_rad_s, w.accel_m_s2, _params("footfall", 200.0))
+    falls = _footfalls(w, 2.0 + LEARNING_S)
+    assert np.mean([stance[a:b].any() for a, b in falls]) >= 0.95
+    speed = np.linalg.norm(w.velocity_mps, axis=1)
+    assert not (stance & (speed > 0.1)).any()

@@ -8,7 +8,15 @@ Specification:
   (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
 - bad samples (NaN/inf, time going backwards or repeating, saturation) are rejected and counted
-  and never change the state; a gap pauses navigation and re-aligns at the next rest.
+  and never change the state; a gap pauses navigation and re-aligns at the next rest;
+- with the default configuration (footfall detector) simulated walks, fast walks, jogs and runs
+  navigate (end error < 0.5 % of distance), through the API and through the real replay path
+  (a bag written by bagio, replayed by `replay_bag`, same stance decisions); with the gyro
+  clipping at 800-1000 deg/s on 4-6 % of the samples stance is still found and the error stays
+  under 5 % of distance; the running targets on a clipped run (RMSE <= 2 m, end <= 5 m) are
+  not met yet (xfail: clipped samples are integrated as measured);
+- the analytic sigmas are NaN, never an exception, when the online gait estimate is one the
+  equations cannot take; the sample rate inferred from jittery stamps is the true one.
 """
 
 import math
@@ -314,3 +322,93 @@ def test_realignment_after_a_gap_keeps_the_heading_for_any_mounting(pitch_deg):
     assert nav.gaps == 1
     # the gap costs no more than a few centimetres against the same walk without it
     assert np.linalg.norm(res.position[-1, :2] - no_gap.position[-1, :2]) < 0.05
+
+
+# ---------------------------------------------------------------------------------------------
+# Every gait, clipped gyros, the replay path
+
+GAIT_NOISE = ImuNoise(math.radians(0.5) / 60.0, 0.2e-3 * 9.80665)  # 0.5 deg/sqrt(h), 0.2 mg/rtHz
+
+
+def _horizontal_errors(walk, position, aligned):
+    first = int(np.argmax(aligned))
+    truth = walk.position_m[first:, :2] - walk.position_m[first, :2]
+    return np.hypot(*(position[first:, :2] - truth).T)
+
+
+def _navigate(gait, seed, clip_deg_s=None, seconds=40):
+    clip = None if clip_deg_s is None else math.radians(clip_deg_s)
+    w = simulate_walk(seconds, rate_hz=200.0, gait=gait, noise=GAIT_NOISE, seed=seed,
+                      gyro_range_rad_s=clip, mounting_rpy_rad=(0.05, -0.1, 0.0))
+    res = Navigator(NavConfig()).run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    return w, res, _horizontal_errors(w, res.position, res.aligned)
+
+
+@pytest.mark.parametrize("gait", ["walk", "fast_walk", "jog", "run"])
+def test_every_gait_navigates_with_the_default_configuration(gait):
+    for seed in (1, 2):
+        w, _, err = _navigate(gait, seed)
+        rmse = float(np.sqrt(np.mean(err**2)))
+        assert rmse <= 0.002 * w.distance_m() and err[-1] <= 0.005 * w.distance_m(), (
+            f"{gait} seed {seed}: {rmse:.3f} / {err[-1]:.3f} m over {w.distance_m():.0f} m")
+
+
+@pytest.mark.xfail(strict=True, reason="clipped gyro samples are integrated as measured: the "
+                   "lost part of the swing rotation (tens of degrees per stride) needs the "
+                   "clipped-sample noise inflation / peak reconstruction of issue 10 item 2")
+@pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
+def test_a_clipped_run_navigates_within_the_running_targets(gait, clip_deg_s):
+    w, _, err = _navigate(gait, 1, clip_deg_s)
+    clipped = (np.abs(w.gyro_rad_s) >= math.radians(clip_deg_s)).any(axis=1).mean()
+    assert 0.03 < clipped < 0.08
+    assert float(np.sqrt(np.mean(err**2))) <= 2.0 and err[-1] <= 5.0
+
+
+@pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
+def test_with_clipped_gyros_the_footfalls_still_bound_the_error(gait, clip_deg_s):
+    """Stance is still found on the clipped run, so the INS never runs free: the error stays
+    at metres after 100-160 m (a free INS: hundreds of metres, as SHOE on real runs)."""
+    w, res, err = _navigate(gait, 1, clip_deg_s)
+    assert res.stance[w.stance].mean() > 0.5
+    assert float(np.sqrt(np.mean(err**2))) <= 0.05 * w.distance_m()
+
+
+def test_a_jog_navigates_through_the_real_replay_path(tmp_path):
+    from zupt_ros.cli.replay import replay_bag
+    from zupt_ros.io import bagio
+
+    w = simulate_walk(20, rate_hz=200.0, gait="jog", noise=GAIT_NOISE, seed=3,
+                      mounting_rpy_rad=(0.05, -0.1, 0.0))
+    bag = tmp_path / "jog"
+    bagio.write_walk_bag(w, bag, tmp_path / "truth.csv")
+    out = tmp_path / "out"
+    out.mkdir()
+    res = replay_bag(bag, out, NavConfig(), keep_arrays=True, write_report=False)
+    a = res.arrays
+    api = Navigator(NavConfig()).run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    assert np.array_equal(a["stance"], api.stance)  # the same detector decisions
+    err = _horizontal_errors(w, a["position"], a["aligned"])
+    assert err[-1] <= 0.005 * w.distance_m()
+    assert res.summary["strides"] >= 20
+
+
+def test_the_analytic_sigmas_are_nan_not_an_error_for_a_one_sample_stance():
+    nav = Navigator(NavConfig(), rate_hz=100.0)
+    # median stance 0.00999 s at 100 Hz: stance * rate < 1 (what eq. 11 cannot take)
+    assert nav._analytic(10.0, (1.0, 0.00999, 1.3, 1.0, 0.0, 100.0)) == (
+        pytest.approx(math.nan, nan_ok=True), pytest.approx(math.nan, nan_ok=True))
+    w = simulate_walk(20, rate_hz=100.0, gait="run", noise=GAIT_NOISE, seed=4)
+    nav = Navigator(NavConfig())
+    res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)  # never raises from the data
+    assert np.isfinite(res.sigma_par_analytic[-1])
+
+
+def test_the_rate_of_jittery_stamps_is_the_true_rate():
+    """Stamps bunched in pairs (steps of 1 us, then 2 periods less 1 us): the median single step
+    is wrong, the median of 10-sample spans is right."""
+    w = simulate_walk(10, rate_hz=200.0, seed=5)
+    t = w.t_s.copy()
+    t[1::2] = t[0:-1:2] + 1e-6
+    nav = Navigator(NavConfig())
+    nav.run(t, w.gyro_rad_s, w.accel_m_s2)
+    assert nav._rate_hint == pytest.approx(200.0, rel=0.01)
