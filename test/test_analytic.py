@@ -1,6 +1,6 @@
 """Specification of `zupt_ros.core.analytic`: the paper's eqs. (11)-(12), CEP50, validity checks
-and
-the exact covariance predictor.
+and the exact covariance predictor. `analytic_bounds` never raises for a gait estimate the
+equations cannot take (NaN sigmas with valid=False and the reason).
 
 Setups are the paper's: Fig. 2 (107 s straight walk north, 100 Hz, VRW 0.14 mg/sqrt(Hz),
 w = 0.01 m/s, ARW 0.01..10 deg/sqrt(h)), Fig. 3 (VN-200: ARW 0.21 deg/sqrt(h), 800 Hz, 200 m in
@@ -463,3 +463,18 @@ def test_predictor_rejects_bad_inputs():
         pred.predict(10.0, p0=np.eye(3))
     with pytest.raises(ValueError, match="duration_s"):
         pred.predict(-1.0)
+
+
+def test_analytic_bounds_never_raise_for_a_gait_the_equations_cannot_take():
+    """An online gait estimate can give a one-sample stance (stance * rate < 1) or a stance no
+    shorter than the stride: NaN sigmas, valid=False and the reason, for scalars and arrays."""
+    kw = dict(stride_period_s=T_STRIDE, rate_hz=100.0, zupt_sigma_mps=W,
+              arw_rad_per_sqrt_s=arw(1.0), mean_speed_mps=SPEED)
+    for stance_s, reason in ((0.00999, "no ZUPT sample per stance"),
+                             (T_STRIDE, "must be shorter"), (float("nan"), "stance_s")):
+        b = an.analytic_bounds(10.0, stance_s=stance_s, **kw)
+        assert not b.valid and reason in b.invalid_reason
+        assert math.isnan(b.sigma_parallel_m) and math.isnan(b.sigma_perpendicular_m)
+        ba = an.analytic_bounds(np.array([1.0, 2.0]), stance_s=stance_s, **kw)
+        assert ba.sigma_perpendicular_m.shape == (2,) and np.isnan(ba.sigma_perpendicular_m).all()
+    assert an.analytic_bounds(10.0, stance_s=T_STANCE, **kw).valid
