@@ -44,6 +44,8 @@ zupt_node:
       footfall_floor_ratio: 4.0
       # footfall: the threshold stays below this fraction of the swing's peak angular-rate term (rho)
       footfall_swing_ratio: 0.1
+      # footfall: while no footfall floor is known (stream start, after a stand) stance is below this fraction of the swing's peak angular-rate term (c)
+      footfall_learning_contrast: 0.0
     zupt:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
       sigma_mps: 0.05

@@ -283,3 +283,17 @@ def test_footfalls_are_found_on_a_run_whose_gyro_clips(clip_deg_s):
     assert np.mean([stance[a:b].any() for a, b in falls]) >= 0.95
     speed = np.linalg.norm(w.velocity_mps, axis=1)
     assert not (stance & (speed > 0.1)).any()
+
+
+def test_after_a_stand_the_gait_is_learned_anew():
+    """Run, stand 2 s, run again: the stand's floor (and its onset) is forgotten when it ends,
+    so the second run's footfalls are found once it has been seen for 1.8 s."""
+    a = _gait_walk("run", 200.0, 12, False)
+    b = _gait_walk("run", 200.0, 13, False)
+    gyro = np.vstack([a.gyro_rad_s, b.gyro_rad_s])
+    accel = np.vstack([a.accel_m_s2, b.accel_m_s2])
+    stance, _ = detect_batch(gyro, accel, _params("footfall", 200.0))
+    second = stance[len(a.t_s):]
+    falls = _footfalls(b, 2.0 + LEARNING_S)
+    assert np.mean([second[a_:b_].any() for a_, b_ in falls]) >= 0.95
+    assert second[: int(1.9 * 200)].all()  # the stand itself (after a's final rest) is stance

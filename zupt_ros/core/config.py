@@ -81,10 +81,11 @@ class ImuConfig:
 
 
 # Stride periods of human gait (walking 0.9-1.4 s, running 0.6-0.9 s): the footfall detector's
-# period estimate starts at 1.2 s and is kept within 0.4-2.5 s.
+# period estimate starts at 1.2 s and is kept within 0.4-2.0 s.
 FOOTFALL_DEFAULT_PERIOD_S = 1.2
 FOOTFALL_MIN_PERIOD_S = 0.4
-FOOTFALL_MAX_PERIOD_S = 2.5
+FOOTFALL_MAX_PERIOD_S = 2.0
+FOOTFALL_STAND_S = 1.0  # a stance this long is a stand, not a footfall of a gait
 
 
 @dataclass
@@ -110,6 +111,10 @@ class DetectorConfig:
                                      "statistic of the last 1.5 strides (K)", "", 1.0, 1000.0)
     footfall_swing_ratio: float = _p(0.1, "footfall: the threshold stays below this fraction of "
                                      "the swing's peak angular-rate term (rho)", "", 1e-6, 1.0)
+    footfall_learning_contrast: float = _p(0.0, "footfall: while no footfall floor is known "
+                                           "(stream start, after a stand) stance is below this "
+                                           "fraction of the swing's peak angular-rate term (c)",
+                                           "", 0.0, 0.1)
 
     def to_params(self, rate_hz: float, gravity_m_s2: float) -> DetectorParams:
         """Detector settings in samples and SI at a sample rate."""
@@ -130,7 +135,9 @@ class DetectorConfig:
             footfall_swing_ratio=self.footfall_swing_ratio,
             footfall_default_period_samples=samples(FOOTFALL_DEFAULT_PERIOD_S),
             footfall_min_period_samples=samples(FOOTFALL_MIN_PERIOD_S),
-            footfall_max_period_samples=samples(FOOTFALL_MAX_PERIOD_S))
+            footfall_max_period_samples=samples(FOOTFALL_MAX_PERIOD_S),
+            footfall_learning_contrast=self.footfall_learning_contrast,
+            footfall_stand_samples=samples(FOOTFALL_STAND_S))
 
 
 @dataclass

@@ -74,6 +74,8 @@ class DetectorParams:
     footfall_default_period_samples: int = 120
     footfall_min_period_samples: int = 40
     footfall_max_period_samples: int = 250
+    footfall_learning_contrast: float = 0.0  # c
+    footfall_stand_samples: int = 100
 
     def __post_init__(self):
         if self.type not in DETECTOR_TYPES:
@@ -232,6 +234,10 @@ class FootfallThreshold:
         self._onsets = deque(maxlen=4)
         self.count = 0
         self.last_threshold = math.nan
+        self.contrast = p.footfall_learning_contrast
+        self.stand = p.footfall_stand_samples
+        self.learn_until = self.horizon  # learning: no whole horizon of footfall floors yet
+        self.stance_samples = 0
 
     def _onset(self, k: int) -> None:
         onsets = self._onsets
@@ -242,7 +248,7 @@ class FootfallThreshold:
         gaps = sorted(b - a for a, b in zip(seq[:-1], seq[1:], strict=True)
                       if self.min_period <= b - a <= self.max_period)
         if gaps:
-            self.period = gaps[len(gaps) // 2]
+            self.period = gaps[0]
             self.horizon = max(1, int(round(self.strides * self.period)))
 
     def decide(self, stats, w2s) -> list:
@@ -275,20 +281,21 @@ class FootfallThreshold:
                 high_i.popleft()
                 high_v.popleft()
             start = k - self.horizon
-            if start < 0:
-                threshold = floor  # learning: no whole horizon of floors yet
+            j = 0
+            while high_i[j] <= start:
+                j += 1
+            swing = high_v[j]
+            if k < self.learn_until:
+                threshold = self.contrast * swing
             else:
                 j = 0
                 while low_i[j] <= start:
                     j += 1
-                m = kk * low_v[j]
-                j = 0
-                while high_i[j] <= start:
-                    j += 1
-                cap = rho * high_v[j]
-                threshold = m if m < cap else cap
-                if threshold < floor:
-                    threshold = floor
+                threshold = kk * low_v[j]
+                if threshold > rho * swing:
+                    threshold = rho * swing
+            if threshold < floor:
+                threshold = floor
             raw = stat < threshold
             # DurationFilter.update, inlined (same rules)
             if in_stance:
@@ -296,11 +303,20 @@ class FootfallThreshold:
                     in_stance = False
                     run = 0
                     since = 1
+                    if self.stance_samples >= self.stand:
+                        # a stand ended: its floor is not a footfall's; learn the gait anew
+                        self.learn_until = k + self.horizon
+                        low_i.clear()
+                        low_v.clear()
+                        self._onsets.clear()
+                else:
+                    self.stance_samples += 1
             else:
                 since += 1
                 run = run + 1 if raw else 0
                 if run >= min_st and (since - 1 <= max_fl or since > min_sw):
                     in_stance = True
+                    self.stance_samples = 1
                     self._onset(k)
             out.append(in_stance)
             k += 1
