@@ -22,7 +22,8 @@ Statistics (a = specific force, w = angular rate, g = gravity magnitude, bars: w
   onsets. A footfall is thus a dip to within K of the recent floor (the floor of a running
   footfall is 1-2 orders of magnitude above a walking one), at least 1 / rho quieter in angular
   rate than the swing before it (a hovering or slowly moving foot has no such swing), and
-  anything quieter than T_floor (a stand) is stance.
+  anything quieter than T_floor (a stand) is stance. Until a footfall floor is known (stream
+  start, after a stand) only T_floor applies.
 
 Two paths give identical decisions: `detect_batch` (vectorised over a whole recording) and
 `StreamingDetector.update` (a ring buffer, one sample at a time). Both build every window sum
@@ -208,11 +209,14 @@ class FootfallThreshold:
 
     `decide` takes statistics and |w|^2 values and returns the stance decisions after the
     duration rules of ``durations`` (a `DurationFilter`, whose state it advances). Each stance
-    onset feeds the stride-period estimate: the median of the last three onset intervals
-    within [min, max] period samples (the default period before that). The window minimum and
+    onset feeds the stride-period estimate: the shortest of the last three onset intervals
+    within [min, max] period samples (the default period before that; a missed footfall only
+    lengthens an interval). The window minimum and
     maximum come from monotonic deques over the longest horizon; the minimum over the current
-    (shorter) horizon is the first entry inside it. During the first horizon of a stream (no
-    floor known yet) only the absolute floor applies. One loop serves the streaming and the
+    (shorter) horizon is the first entry inside it. While learning (the first horizon of a
+    stream, and one horizon after a stand of ``footfall_stand_samples``, whose floors and onset
+    are then forgotten) no footfall floor is known: the threshold is
+    max(T_floor, c * P_k), c = ``footfall_learning_contrast`` (0: T_floor alone). One loop serves the streaming and the
     batch path (a list of one sample, or of many), so both decide identically.
     """
 
