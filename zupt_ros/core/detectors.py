@@ -216,8 +216,9 @@ class FootfallThreshold:
     (shorter) horizon is the first entry inside it. While learning (the first horizon of a
     stream, and one horizon after a stand of ``footfall_stand_samples``, whose floors and onset
     are then forgotten) no footfall floor is known: the threshold is
-    max(T_floor, c * P_k), c = ``footfall_learning_contrast`` (0: T_floor alone). One loop serves the streaming and the
-    batch path (a list of one sample, or of many), so both decide identically.
+    max(T_floor, c * P_k), c = ``footfall_learning_contrast`` (0: T_floor alone). One loop
+    serves the streaming and the batch path (a list of one sample, or of many), so both decide
+    identically.
     """
 
     def __init__(self, params: DetectorParams, durations: DurationFilter):
