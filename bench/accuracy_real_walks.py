@@ -17,12 +17,17 @@ Metrics (horizontal = 2-D; all positions ENU, m):
   rigid 2-D fit of the whole track (primary; as the author's figures), and with the start pinned
   (rotation only about the start). The `.mat` frame and ENU are related by a proper rotation: the
   reflected fit is computed too and is far worse (the stride CSV copy is the mirrored one);
+- koroglu-running 30-66 (measured foot-prints `GCP_wcf` at the IMU samples `strideIndex`) as
+  the Koroglu walks; UMN left / right foot (60 Hz, reference foot position at every sample) as
+  the gaitmap walk;
 - stair recordings (no truth): distance and net displacement (horizontal, vertical);
 - containment: fraction of truth points whose error lies inside the filter's 3-sigma ellipse,
   i.e. Mahalanobis distance d <= 3 with the horizontal position covariance rotated by the fit
   (for 2 dof, P(d <= 3) = 1 - exp(-4.5) = 0.9889: the same test as chi-square 2-dof at
   p = 0.9889). For loops the only truth point is the end (true end = start);
-- the ratio of filter sigma to analytic sigma (eqs. 11, 12) at the end, along and across.
+- the ratio of filter sigma to analytic sigma (eqs. 11, 12) at the end, along and across;
+- by gait class (walk / fast walk / run, `gait_class`): mean and worst RMSE (loops: closure) and
+  the containment of all the class's truth points pooled, next to issue 10's targets.
 
     python bench/accuracy_real_walks.py [--data-root DIR] [--out DIR]
 """
