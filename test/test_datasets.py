@@ -20,8 +20,10 @@ from zupt_ros.io.datasets import (
     load_csv,
     load_gaitmap_mocap,
     load_koroglu_gcp,
+    load_koroglu_running_gcp,
     load_mat,
     load_preset,
+    load_umn_mocap,
 )
 
 G = STANDARD_GRAVITY_M_S2
@@ -38,6 +40,10 @@ DOCUMENTED_REST_NORM_M_S2 = {
     'gaitmap_stair_down_left': 9.78,
     'gaitmap_stair_down_right': 9.49,
     **{f'koroglu_{n}': 1.0020 * G for n in range(31, 37)},
+    # koroglu-running PROVENANCE: 9.81-9.85 at rest (0.2 % either side of 9.83)
+    **{f'koroglu_running_{n}': 9.83 for n in (30, 51, 53, 56, 60, 66)},
+    'umn_left': 9.904,
+    'umn_right': 9.796,
 }
 # The NilsPod right-foot accelerometer of the stair samples reads ~3 % low (documented quirk).
 LOW_SCALE_KEYS = {'gaitmap_stair_up_right', 'gaitmap_stair_down_right'}
@@ -387,13 +393,48 @@ def test_registry_lists_existing_files_with_known_truth_kinds(shared_data):
     a truth file where the kind needs one."""
     assert len({e.key for e in DATASETS}) == len(DATASETS)
     kinds = {e.truth for e in DATASETS}
-    assert kinds <= {'closed_loop', 'mocap', 'gcp', 'none'}
-    assert {'closed_loop', 'mocap', 'gcp'} <= kinds
+    assert kinds <= {'closed_loop', 'mocap', 'umn_mocap', 'gcp', 'gcp_wcf', 'none'}
+    assert {'closed_loop', 'mocap', 'umn_mocap', 'gcp', 'gcp_wcf'} <= kinds
     for entry in DATASETS:
         assert entry.path(shared_data).is_file(), entry.relpath
         assert entry.preset in datasets.PRESETS
-        if entry.truth in ('mocap', 'gcp'):
+        if entry.truth != 'closed_loop' and entry.truth != 'none':
             assert entry.truth_path(shared_data).is_file()
         else:
             assert entry.truth_path(shared_data) is None
     assert datasets.default_data_root().resolve() == shared_data.resolve()
+
+
+def test_koroglu_running_foot_prints_are_at_their_imu_samples(shared_data, recordings):
+    """Run 53: 29 measured foot-prints (GCP_wcf, m) from (0, 0), at the 0-based IMU rows
+    strideIndex (270, 442, ...), whose times equal the stride CSV's timestamps."""
+    path = shared_data / 'koroglu-running/SensorConnectData_53_GDLBIO.mat'
+    gcp = load_koroglu_running_gcp(path)
+    assert gcp.frame == 'gcp_wcf' and gcp.xy_m.shape == (29, 2)
+    np.testing.assert_array_equal(gcp.xy_m[0], [0.0, 0.0])
+    np.testing.assert_allclose(gcp.xy_m[1], [0.98, 0.041])
+    assert gcp.imu_index[:2].tolist() == [270, 442]
+    rec = recordings['koroglu_running_53']
+    np.testing.assert_allclose(rec.t_s[gcp.imu_index], gcp.t_s, atol=1e-12)
+    table = np.loadtxt(path.with_name('SensorConnectData_53_strideIndex_timestamp_gcpX_gcpY.csv'),
+                       delimiter=',', skiprows=1)
+    np.testing.assert_allclose(gcp.t_s, table[:, 1], atol=1e-9)
+    assert rec.rate_hz == pytest.approx(200.0, rel=1e-3)
+    with pytest.raises(ValueError, match='GCP_wcf'):
+        load_koroglu_running_gcp(shared_data / 'koroglu-gcp/own/SensorConnectData_31.mat')
+
+
+def test_umn_feet_at_60_hz_with_a_reference_position_per_sample(shared_data, recordings):
+    """imuMeas{Left,Right}.csv: 7201 samples at 60 Hz (120 s); positionGt.csv one reference
+    position per sample, m, feet 0.22-0.52 m apart as documented."""
+    left, right = recordings['umn_left'], recordings['umn_right']
+    assert len(left) == len(right) == 7201 and left.duration_s == pytest.approx(120.0)
+    assert left.rate_hz == pytest.approx(60.0)
+    assert not np.array_equal(left.gyro_rad_s, right.gyro_rad_s)
+    gt = shared_data / 'umn-dual-foot-mocap/positionGt.csv'
+    pl, pr = load_umn_mocap(gt, 'left'), load_umn_mocap(gt, 'right')
+    np.testing.assert_allclose(pl.t_s, left.t_s, atol=1e-12)
+    gap = np.linalg.norm(pl.position_m[:, :2] - pr.position_m[:, :2], axis=1)
+    assert 0.15 < gap.min() and gap.max() < 0.6
+    with pytest.raises(ValueError, match="'left' or 'right'"):
+        load_umn_mocap(gt, 'both')
