@@ -65,7 +65,10 @@ def test_batch_and_streaming_agree(kind):
 
 
 def res_rate(walk):
-    return float(1.0 / np.median(np.diff(walk.t_s)))
+    """The rate `run` infers from the stamps (what `push` must be given to match it)."""
+    from zupt_ros.core.pipeline import _median_rate
+
+    return _median_rate(walk.t_s)
 
 
 def test_run_in_chunks_equals_one_run():
