@@ -259,8 +259,9 @@ class FootfallThreshold:
     def decide(self, stats, w2s) -> list:
         """Stance decisions for consecutive samples (statistic, |w|^2 rad^2/s^2)."""
         low_i, low_v, high_i, high_v = self._low_i, self._low_v, self._high_i, self._high_v
-        floor, kk, rho = self.floor, self.k, self.rho
-        inv_sw2, max_h = self.inv_sw2, self.max_horizon
+        floor, kk, rho, contrast = self.floor, self.k, self.rho, self.contrast
+        inv_sw2, max_h, stand = self.inv_sw2, self.max_horizon, self.stand
+        horizon, learn_until, stance_n = self.horizon, self.learn_until, self.stance_samples
         d = self.durations
         in_stance, run, since, min_st, min_sw, max_fl = (
             d.in_stance, d.run, d.since_swing_start, d.min_stance, d.min_swing, d.max_flicker)
@@ -285,13 +286,13 @@ class FootfallThreshold:
             if high_i[0] <= k - max_h:
                 high_i.popleft()
                 high_v.popleft()
-            start = k - self.horizon
+            start = k - horizon
             j = 0
             while high_i[j] <= start:
                 j += 1
             swing = high_v[j]
-            if k < self.learn_until:
-                threshold = self.contrast * swing
+            if k < learn_until:
+                threshold = contrast * swing
             else:
                 j = 0
                 while low_i[j] <= start:
@@ -301,32 +302,32 @@ class FootfallThreshold:
                     threshold = rho * swing
             if threshold < floor:
                 threshold = floor
-            raw = stat < threshold
             # DurationFilter.update, inlined (same rules)
             if in_stance:
-                if not raw:
+                if stat < threshold:
+                    stance_n += 1
+                else:
                     in_stance = False
                     run = 0
                     since = 1
-                    if self.stance_samples >= self.stand:
+                    if stance_n >= stand:
                         # a stand ended: its floor is not a footfall's; learn the gait anew
-                        self.learn_until = k + self.horizon
+                        learn_until = k + horizon
                         low_i.clear()
                         low_v.clear()
                         self._onsets.clear()
-                else:
-                    self.stance_samples += 1
             else:
                 since += 1
-                run = run + 1 if raw else 0
+                run = run + 1 if stat < threshold else 0
                 if run >= min_st and (since - 1 <= max_fl or since > min_sw):
                     in_stance = True
-                    self.stance_samples = 1
+                    stance_n = 1
                     self._onset(k)
+                    horizon = self.horizon
             out.append(in_stance)
             k += 1
         d.in_stance, d.run, d.since_swing_start = in_stance, run, since
-        self.count = k
+        self.count, self.learn_until, self.stance_samples = k, learn_until, stance_n
         self.last_threshold = threshold
         return out
 
