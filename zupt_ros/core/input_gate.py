@@ -51,17 +51,26 @@ _NS_PER_S = 1_000_000_000
 _CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
 
 
-def estimate_rate_hz(t_s) -> float:
-    """Sample rate (Hz) from time stamps (s): 1 / median of the positive steps; NaN when there
-    is no positive step. Gaps, single outlier stamps and repeated stamps do not move it."""
+def estimate_rate_hz(t_s, span_samples: int = 10) -> float:
+    """Sample rate (Hz) from time stamps (s): 1 / the median over the stamps of the mean step
+    across ``span_samples`` samples; NaN when no span has a positive length.
+
+    Jitter (steps of nearly zero, then of two periods, as from a driver that delivers in
+    bursts) averages out within a span, which a median of single steps does not do; a gap
+    or a single outlier stamp spoils only the spans containing it. Exact repeats of a stamp
+    (one sample delivered twice) are one sample."""
     t = np.asarray(t_s, dtype=float).reshape(-1)
     if t.size < 2:
         return math.nan
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
+    t = t[np.concatenate(([True], np.diff(t) != 0.0))]
+    if t.size < 2:
         return math.nan
-    return float(1.0 / np.median(dt))
+    k = min(span_samples, t.size - 1)
+    steps = (t[k:] - t[:-k]) / k
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        return math.nan
+    return float(1.0 / np.median(steps))
 
 
 def relative_time_s(stamp_ns: int, epoch_ns: int) -> float:
