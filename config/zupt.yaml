@@ -13,16 +13,20 @@ zupt_node:
       gyro_bias_sigma_deg_h: 100.0
       # initial accelerometer bias uncertainty (15-state filter only) [micro-g]
       accel_bias_sigma_ug: 5000.0
-      # gyro saturation magnitude per axis (2000 deg/s) [rad/s]
+      # gyro full scale per axis (2000 deg/s): a sample at or beyond it is used, flagged clipped on that axis [rad/s]
       gyro_range_rad_s: 34.9
-      # accelerometer saturation per axis (16 g) [m/s^2]
+      # accelerometer full scale per axis (16 g): a sample at or beyond it is used, flagged clipped [m/s^2]
       accel_range_m_s2: 156.9
+      # gyro magnitude per axis beyond which a sample is physically impossible and rejected (beyond_hard_limit) [rad/s]
+      gyro_hard_limit_rad_s: 69.8
+      # accelerometer magnitude per axis beyond which a sample is physically impossible and rejected [m/s^2]
+      accel_hard_limit_m_s2: 490.3
     detector:
-      # stance detector
-      type: "shoe"
+      # stance detector: footfall (threshold following each footfall's quietest level, any gait), shoe, are, mv, mag, adaptive
+      type: "footfall"
       # trailing detector window [s]
       window_s: 0.02
-      # threshold on the detector statistic; 0 = the type's default (shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)
+      # threshold on the detector statistic; 0 = the type's default (shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback; footfall: its absolute floor, 3e4)
       threshold: 0.0
       # detector accelerometer noise scale [m/s^2]
       accel_sigma_m_s2: 0.01
@@ -40,6 +44,12 @@ zupt_node:
       adaptive_update_s: 0.1
       # adaptive threshold position between the low and high quantiles of log statistic
       adaptive_fraction: 0.3
+      # footfall: stance within this factor of the lowest statistic of the last 1.5 strides (K)
+      footfall_floor_ratio: 4.0
+      # footfall: the threshold stays below this fraction of the swing's peak angular-rate term (rho)
+      footfall_swing_ratio: 0.1
+      # footfall: while no footfall floor is known (stream start, after a stand) stance is below this fraction of the swing's peak angular-rate term (c)
+      footfall_learning_contrast: 0.0
     zupt:
       # ZUPT velocity measurement noise w (paper: 0.001-0.1) [m/s]
       sigma_mps: 0.05
@@ -67,8 +77,12 @@ zupt_node:
       initial_heading_sigma_deg: 0.0
       # initial rest used for alignment (at most) [s]
       rest_s: 1.0
-      # shortest rest accepted for alignment [s]
-      min_rest_s: 0.2
+      # shortest rest accepted for alignment (a recording that starts in motion aligns at its first stance this long) [s]
+      min_rest_s: 0.03
+      # a rest whose |mean specific force| is below this is refused for alignment (counted) [m/s^2]
+      gravity_min_m_s2: 9.0
+      # a rest whose |mean specific force| is above this is refused for alignment (counted) [m/s^2]
+      gravity_max_m_s2: 10.6
       # lower bound of the initial roll/pitch sigma [deg]
       tilt_sigma_floor_deg: 0.0
       # take the mean gyro at the initial rest as its bias

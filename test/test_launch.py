@@ -1,6 +1,6 @@
 """Specification of launch/zupt.launch.py, checked statically.
 
-``launch`` and ``launch_ros`` are not installable here (GUIDE.md section 1), so the file is
+``launch`` and ``launch_ros`` are not on PyPI (they need a ROS install), so the file is
 parsed with ``ast`` instead of executed: it must start the ``zupt_node`` executable of package
 ``zupt_ros`` (a console script of setup.py) with the installed config/zupt.yaml as default
 parameters file (a launch argument), and remap the node's ``imu`` input to ``imu/data_raw``.
@@ -103,7 +103,7 @@ def test_starts_zupt_node_of_zupt_ros_which_is_a_console_script(tree):
     assert kw['executable'] == 'zupt_node'
     assert kw['name'] == 'zupt_node'
     assert _console_scripts()['zupt_node'] == 'zupt_ros.ros.node:main'
-    assert (REPO_ROOT / 'zupt_ros' / 'node.py').is_file()
+    assert (REPO_ROOT / 'zupt_ros' / 'ros' / 'node.py').is_file()
 
 
 def test_remaps_imu_to_imu_data_raw_via_a_launch_argument(tree):

@@ -14,31 +14,24 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from zupt_ros.core.config import ConfigError, parameter_schema
+from zupt_ros.core.input_gate import relative_time_s
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
-from zupt_ros.io.bagio import decode_imu_cdr
 from zupt_ros.ros import frames
-from zupt_ros.ros.node import (
-    ZuptNode,
-    ns_to_stamp,
-    path_cdr,
-    pose_stamped_cdr_record,
-    relative_time_s,
-    stamp_to_ns,
-)
+from zupt_ros.ros.node import ZuptNode, ns_to_stamp, stamp_to_ns
 
 BASE_NS = 1_700_000_000 * 10**9  # an epoch-like first stamp
 RATE_HZ = 100.0
@@ -314,16 +307,41 @@ def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, 
     assert harness.out['stance'] and harness.out['stance'][-1].data is True
 
 
+def test_reading_diagnostics_changes_nothing_publishing_starts_a_new_window(context,
+                                                                             walk_north):
+    """diagnostic_values() and diagnostic_status() are pure reads (the latency window and the
+    'since last time' counts stay); publish_diagnostics() then starts a new window."""
+    h = Harness(context, **{'node.diagnostics_period_s': 60.0})
+    try:
+        _, msgs = walk_messages(walk_north)
+        h.publish(msgs[:300])
+        node = h.node
+        node.publish_diagnostics()
+        h.publish([imu_msg(BASE_NS + 400 * STEP_NS, (0, 0, 0), (0, 0, -9.8))] * 2)
+        first, second = node.diagnostic_values(), node.diagnostic_values()
+        assert first['processing_latency_p50_ms'] == second['processing_latency_p50_ms'] > 0
+        assert node.diagnostic_status().message == node.diagnostic_status().message
+        assert '1 IMU message(s) rejected' in node.diagnostic_status().message
+        node.publish_diagnostics()
+        after = node.diagnostic_values()
+        assert math.isnan(after['processing_latency_p50_ms'])  # a new, empty window
+        assert 'rejected' not in node.diagnostic_status().message
+        assert after['rejected_total'] == first['rejected_total'] == 1  # counts are kept
+    finally:
+        h.close()
+
+
 # ---------------------------------------------------------------------------------------------
 # Bad input
 
 
 def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, walk_north):
-    """NaN and inf values, a backwards and a repeated stamp, a saturated sample, a frame_id
-    change and a zero stamp, injected during a stance: each is rejected and counted under its
-    reason; the filter state is bit-identical afterwards and the rest of the walk gives the
-    same track as the reference without the bad messages. A 0.5 s gap mid-swing then pauses
-    navigation until the next rest (gaps = 1) and the track still equals the reference."""
+    """NaN and inf values, a backwards and a repeated stamp, an acceleration beyond the hard
+    limit (100 g), a frame_id change and a zero stamp, injected during a stance: each is
+    rejected and counted under its reason; the filter state is bit-identical afterwards and
+    the rest of the walk gives the same track as the reference without the bad messages. A
+    0.5 s gap mid-swing then pauses navigation until the next rest (gaps = 1) and the track
+    still equals the reference."""
     node = harness.node
     stamps, msgs = walk_messages(walk_north)
     st_ = walk_north.stance
@@ -338,7 +356,7 @@ def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, 
         imu_msg(s + 2_000_000, g, [0, math.inf, 0]),
         imu_msg(s - 5_000_000, g, a),  # backwards
         imu_msg(s, g, a),  # repeated
-        imu_msg(s + 3_000_000, g, [0.0, 0.0, -1000.0]),  # beyond 16 g
+        imu_msg(s + 3_000_000, g, [0.0, 0.0, -1000.0]),  # beyond 50 g
         imu_msg(s + 4_000_000, g, a, frame_id='other_imu'),
         imu_msg(0, g, a, sec=0, nanosec=0),
     ]
@@ -349,7 +367,7 @@ def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, 
         before[0], before[1], before[2], before[4])
     np.testing.assert_array_equal(ekf.cov, before[3])
     assert node.rejection_counts() == {'non_finite': 2, 'time_not_increasing': 2,
-                                       'saturated': 1, 'invalid_stamp': 1,
+                                       'beyond_hard_limit': 1, 'invalid_stamp': 1,
                                        'frame_id_changed': 1, 'rate_unknown': 0}
     status, v = harness.latest_diagnostics(
         lambda v: v['messages_received'] == node.messages_received)
@@ -387,6 +405,120 @@ def test_gap_warns_and_diagnostics_wait_for_rest_after_it(harness, walk_north):
     assert 'not aligned: waiting for rest' in status.message
     harness.publish(msgs[k_gap + 25:k_gap + 30])
     assert len(harness.out['pose']) == n_poses
+
+
+# ---------------------------------------------------------------------------------------------
+# The node and zupt_replay: one input gate, one output policy
+
+
+def _replay_messages(bag_dir):
+    """{topic: [(bag time ns, message)]} of an output bag (rosbags)."""
+    from rosbags.highlevel import AnyReader
+
+    from zupt_ros.io import bagio
+    out = {}
+    with AnyReader([bag_dir], default_typestore=bagio.ros2_typestore()) as reader:
+        for conn, t_ns, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t_ns, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, walk_north,
+                                                                       tmp_path):
+    """The same Imu messages (a 20 s walk with a NaN, a repeated stamp, a zero stamp, a
+    foreign frame_id, a value beyond the hard limit and two gyro samples at full scale) go
+    to the node over DDS and, as a bag of the same serialized messages, through zupt_replay's
+    engine: both reject the same messages for the same reasons and count the same clipped
+    axes, and every ~/pose, ~/odom, ~/analytic_pose and ~/stance message of the node equals
+    the replay bag's, in order: stamps exactly, frame ids, poses, twists and covariances to
+    1e-9."""
+    from zupt_ros.cli import replay
+    from zupt_ros.io import bagio
+
+    node = harness.node
+    stamps, msgs = walk_messages(walk_north)
+    st_ = walk_north.stance
+    swing = [k for k in range(700, len(st_)) if not st_[k]]
+    g, a = walk_north.gyro_rad_s, walk_north.accel_m_s2
+    full = node.cfg.imu.gyro_range_rad_s
+    clipped = {swing[0]: [g[swing[0], 0], g[swing[0], 1], full],
+               swing[40]: [-full, g[swing[40], 1], g[swing[40], 2]]}
+    for k, gyro in clipped.items():
+        msgs[k] = imu_msg(stamps[k], gyro, a[k])
+    k0 = swing[80]
+    extra = [
+        (k0, imu_msg(stamps[k0] + 1_000_000, [math.nan, 0, 0], a[k0])),
+        (k0 + 5, imu_msg(stamps[k0 + 5], g[k0 + 5], a[k0 + 5])),  # repeated stamp
+        (k0 + 9, imu_msg(0, g[k0], a[k0], sec=0, nanosec=0)),
+        (k0 + 14, imu_msg(stamps[k0 + 14] + 2_000_000, g[k0], a[k0], frame_id='other')),
+        (k0 + 20, imu_msg(stamps[k0 + 20] + 3_000_000, [0.0, 80.0, 0.0], a[k0])),
+    ]
+    sequence = []
+    for k, m in enumerate(msgs):
+        sequence.append(m)
+        sequence += [x for j, x in extra if j == k]
+    harness.publish(sequence)
+    assert node.messages_received == len(sequence)
+
+    bag = tmp_path / 'input_bag'
+    with bagio.BagWriter(bag, storage='mcap') as writer:
+        writer.add_topic('/imu', 'sensor_msgs/msg/Imu')
+        for i, m in enumerate(sequence):
+            writer.write_serialized('/imu', 'sensor_msgs/msg/Imu', serialize_message(m),
+                                    BASE_NS + i)
+    out = tmp_path / 'replay'
+    out.mkdir()
+    res = replay.replay_bag(bag, out, node.cfg, write_report=False, exact_predictor=False)
+    s = res.summary
+    expected = {'non_finite': 1, 'time_not_increasing': 1, 'invalid_stamp': 1,
+                'frame_id_changed': 1, 'beyond_hard_limit': 1, 'rate_unknown': 0}
+    assert node.rejection_counts() == expected
+    # bagio drops repeated and non-finite messages before the gate, and says so
+    replay_rejected = dict(s['rejections'])
+    replay_rejected['non_finite'] += s['dropped_nonfinite']
+    replay_rejected['time_not_increasing'] += s['dropped_duplicates']
+    assert replay_rejected == expected
+    assert s['clipped'] == node.gate.clipped
+    assert (s['clipped']['clipped_gyro_z'], s['clipped']['clipped_gyro_x']) == (1, 1)
+    assert s['samples'] + s['dropped_nonfinite'] + s['dropped_duplicates'] == len(sequence)
+    v = node.diagnostic_values()
+    assert {k: v[k] for k in node.gate.clipped} == s['clipped']
+    assert v['rejected_beyond_hard_limit'] == 1 and v['rejected_total'] == 5
+
+    got = _replay_messages(out / replay.OUTPUT_BAG_NAME)
+    mine = {'/zupt_node/pose': harness.out['pose'], '/zupt_node/odom': harness.out['odom'],
+            '/zupt_node/analytic_pose': harness.out['analytic'],
+            '/zupt_node/stance': harness.out['stance']}
+    assert len(mine['/zupt_node/pose']) > 500 and len(mine['/zupt_node/analytic_pose']) > 100
+    for topic, live in mine.items():
+        offline = got[topic]
+        assert len(live) == len(offline), topic
+        if topic == '/zupt_node/stance':
+            assert [m.data for m in live] == [m.data for _, m in offline]
+            continue
+        for m, (t_ns, r) in zip(live, offline, strict=True):
+            assert stamp_to_ns(m.header.stamp) == t_ns == (
+                r.header.stamp.sec * 10**9 + r.header.stamp.nanosec)
+            assert m.header.frame_id == r.header.frame_id
+            pose_a, pose_b = m.pose, r.pose
+            for attr in ('x', 'y', 'z'):
+                assert getattr(pose_a.pose.position, attr) == pytest.approx(
+                    getattr(pose_b.pose.position, attr), abs=1e-9)
+            oa, ob = pose_a.pose.orientation, pose_b.pose.orientation
+            np.testing.assert_allclose([oa.x, oa.y, oa.z, oa.w], [ob.x, ob.y, ob.z, ob.w],
+                                       rtol=0, atol=1e-9)
+            np.testing.assert_allclose(np.array(pose_a.covariance), pose_b.covariance,
+                                       rtol=1e-9, atol=1e-15)
+            if topic == '/zupt_node/odom':
+                assert m.child_frame_id == r.child_frame_id
+                ta, tb = m.twist.twist, r.twist.twist
+                np.testing.assert_allclose(
+                    [ta.linear.x, ta.linear.y, ta.linear.z, ta.angular.x, ta.angular.y,
+                     ta.angular.z],
+                    [tb.linear.x, tb.linear.y, tb.linear.z, tb.angular.x, tb.angular.y,
+                     tb.angular.z], rtol=0, atol=1e-9)
+                np.testing.assert_allclose(np.array(m.twist.covariance), r.twist.covariance,
+                                           rtol=1e-9, atol=1e-15)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -623,66 +755,3 @@ def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, 
     status = node.diagnostic_status()
     assert not any(math.isinf(float(kv.value)) for kv in status.values
                    if kv.value not in ('true', 'false'))
-
-
-@settings(max_examples=200, deadline=None)
-@given(frame_id=st.text(max_size=40) | st.just('a\x00b'), sec=st.integers(-2**31, 2**31 - 1),
-       nanosec=st.integers(0, 2**32 - 1),
-       values=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6))
-def test_the_node_decodes_serialized_imu_exactly_as_rclpy_does(frame_id, sec, nanosec, values):
-    """The node's subscription is raw: its decoder must read what rclpy serialises, bit for bit
-    (NaN, inf, any frame id, any stamp), and decline anything else."""
-    m = Imu()
-    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
-    m.header.frame_id = frame_id
-    w, a = m.angular_velocity, m.linear_acceleration
-    w.x, w.y, w.z, a.x, a.y, a.z = values
-    m.orientation_covariance[0] = -1.0  # "no orientation": ignored
-    raw = serialize_message(m)
-    got_sec, got_nsec, got_frame, gyro, accel = decode_imu_cdr(raw)
-    # rclpy's own reading of the frame id (it stops at an embedded NUL)
-    assert (got_sec, got_nsec, got_frame) == (sec, nanosec,
-                                              deserialize_message(raw, Imu).header.frame_id)
-    expected = np.array(values)
-    assert np.array_equal(np.array(gyro + accel), expected, equal_nan=True)
-    for buffer in (bytearray(raw), memoryview(raw)):  # any bytes-like buffer reads the same
-        other = decode_imu_cdr(buffer)
-        assert other[:3] == (got_sec, got_nsec, got_frame)
-        assert np.array_equal(np.array(other[3] + other[4]), expected, equal_nan=True)
-    # not the plain little-endian CDR layout: None (the node then lets rclpy decode it)
-    assert decode_imu_cdr(raw[:-1]) is None
-    assert decode_imu_cdr(raw[:12]) is None
-    assert decode_imu_cdr(b'\x00\x00' + raw[2:]) is None  # big-endian encapsulation
-
-
-_MAX_STAMP_NS = (2**31 - 1) * 10**9 + 999_999_999  # builtin_interfaces/Time: int32 seconds
-_frame_ids = st.text(alphabet=st.characters(blacklist_characters='\x00',
-                                            blacklist_categories=('Cs',)), max_size=12)
-
-
-@settings(max_examples=150, deadline=None)
-@given(header_frame=_frame_ids, stamp=st.integers(1, _MAX_STAMP_NS),
-       poses=st.lists(st.tuples(st.integers(1, _MAX_STAMP_NS), _frame_ids,
-                                st.lists(st.floats(allow_nan=False), min_size=7, max_size=7)),
-                      max_size=6))
-def test_the_pre_serialized_path_is_what_rclpy_reads_as_that_path(header_frame, stamp, poses):
-    """~/path goes out as bytes built by `path_cdr` (each pose encoded once): rclpy must read
-    them as exactly the Path built the ordinary way, for frame ids of any length (both CDR
-    alignments of the first pose) and any number of poses."""
-    expected = Path()
-    expected.header.stamp = ns_to_stamp(stamp)
-    expected.header.frame_id = header_frame
-    entries = []
-    for ns, frame, values in poses:
-        pos, q = tuple(values[:3]), tuple(values[3:])
-        entries.append((ns, frame, pos, q, pose_stamped_cdr_record(ns, frame, pos, q, phase=0)))
-        ps = PoseStamped()
-        ps.header.stamp = ns_to_stamp(ns)
-        ps.header.frame_id = frame
-        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = pos
-        o = ps.pose.orientation
-        o.x, o.y, o.z, o.w = q
-        expected.poses.append(ps)
-    raw = path_cdr(stamp, header_frame, entries)
-    assert len(raw) == len(serialize_message(expected))
-    assert deserialize_message(raw, Path) == expected

@@ -7,8 +7,17 @@ Specification:
 - Monte-Carlo consistency: over 50 seeded noisy walks the normalised estimation error squared
   (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
-- bad samples (NaN/inf, time going backwards or repeating, saturation) are rejected and counted
-  and never change the state; a gap pauses navigation and re-aligns at the next rest.
+- bad samples (NaN/inf, time going backwards or repeating, values beyond the hard limits) are
+  rejected by the input gate, counted, and never change the state; a sample at full scale is
+  navigated, flagged clipped on its axes; a gap pauses navigation and re-aligns at the next rest;
+- with the default configuration (footfall detector) simulated walks, fast walks, jogs and runs
+  navigate (end error < 0.5 % of distance), through the API and through the real replay path
+  (a bag written by bagio, replayed by `replay_bag`, same stance decisions); with the gyro
+  clipping at 800-1000 deg/s on 4-6 % of the samples stance is still found and the error stays
+  under 5 % of distance; the running targets on a clipped run (RMSE <= 2 m, end <= 5 m) are
+  not met yet (xfail: clipped samples are integrated as measured);
+- the analytic sigmas are NaN, never an exception, when the online gait estimate is one the
+  equations cannot take; the sample rate inferred from jittery stamps is the true one.
 """
 
 import math
@@ -59,7 +68,10 @@ def test_batch_and_streaming_agree(kind):
 
 
 def res_rate(walk):
-    return float(1.0 / np.median(np.diff(walk.t_s)))
+    """The rate `run` infers: `estimate_rate_hz` of the first 20 stamps."""
+    from zupt_ros.core.input_gate import estimate_rate_hz
+
+    return estimate_rate_hz(walk.t_s[:20])
 
 
 def test_run_in_chunks_equals_one_run():
@@ -106,14 +118,14 @@ def test_feed_is_push_without_the_state_and_state_builds_it_on_demand():
         "time_not_increasing")
     assert fed.feed(walk.t_s[-1] + 0.01, [math.nan, 0, 0], walk.accel_m_s2[-1]) == "non_finite"
     rejected = fed.push(walk.t_s[-1] + 0.02, [0, 0, 0], [1e9, 0, 0])
-    assert not rejected.accepted and rejected.rejection == "saturated"
+    assert not rejected.accepted and rejected.rejection == "beyond_hard_limit"
     assert np.array_equal(rejected.position_m, fed.state().position_m)
     with pytest.raises(ValueError, match="3 components"):
         fed.feed(walk.t_s[-1] + 0.03, [0.0, 0.0], walk.accel_m_s2[-1])
     # a state built for a rejected first sample is not mistaken for a later accepted one's
     nav = Navigator(NOISY, rate_hz=100.0)
     assert nav.feed(1.0, [math.nan, 0, 0], [0, 0, -9.8]) == "non_finite"
-    assert not nav.push(1.5, [100.0, 0, 0], [0, 0, -9.8]).accepted  # saturated
+    assert not nav.push(1.5, [100.0, 0, 0], [0, 0, -9.8]).accepted  # beyond the hard limit
     assert nav.feed(1.5, [0.0, 0.0, 0.0], [0.0, 0.0, -9.8]) is None
     assert nav.state().stance == nav.stance and nav.state().accepted
     with pytest.raises(ValueError, match="stance_velocity_mps"):
@@ -232,18 +244,20 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
     clean = Navigator(NOISY).run(t, g, a)
     bad_t, bad_g, bad_a = list(t), list(g), list(a)
     # insert bad rows after row 600: NaN, inf, a repeated stamp, a stamp from the past,
-    # a saturated gyro
+    # gyros beyond the hard limit (physically impossible)
     inserts = [(t[600], [np.nan, 0, 0], a[600]), (t[600] + 0.001, g[600], [np.inf, 0, 0]),
                (t[600], g[600], a[600]), (t[300], g[600], a[600]),
                (t[600] + 0.002, [100.0, 0, 0], a[600]),
-               (t[600] + 0.003, [1e308, 1e308, 1e308], a[600])]  # huge but finite: saturated
+               (t[600] + 0.003, [1e308, 1e308, 1e308], a[600])]  # huge but finite
     for i, (tt, gg, aa) in enumerate(inserts):
         bad_t.insert(601 + i, tt)
         bad_g.insert(601 + i, np.asarray(gg, float))
         bad_a.insert(601 + i, np.asarray(aa, float))
     nav = Navigator(NOISY)
     res = nav.run(np.array(bad_t), np.array(bad_g), np.array(bad_a))
-    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2, "saturated": 2}
+    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2,
+                              "beyond_hard_limit": 2, "invalid_stamp": 0,
+                              "frame_id_changed": 0, "rate_unknown": 0}
     assert res.accepted.sum() == len(t)
     assert np.abs(res.position[res.accepted] - clean.position).max() < 1e-9
     # a rejected row repeats the last good state
@@ -256,6 +270,27 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
         if 601 <= k < 607:
             assert not s.accepted and s.rejection is not None
     assert nav2.rejections == nav.rejections
+
+
+def test_a_sample_at_full_scale_is_navigated_and_flagged_clipped_on_its_axes():
+    """A gyro z at the 2000 deg/s full scale and an accel x at 16 g mid-swing: accepted (not
+    rejected), counted per axis, flagged in NavResult.clipped_gyro; push and run agree."""
+    walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=8)
+    g, a = walk.gyro_rad_s.copy(), walk.accel_m_s2.copy()
+    k = next(i for i in range(500, len(g)) if not walk.stance[i])
+    g[k, 2] = NOISY.imu.gyro_range_rad_s
+    a[k + 1, 0] = -NOISY.imu.accel_range_m_s2 - 1.0
+    nav = Navigator(NOISY)
+    res = nav.run(walk.t_s, g, a)
+    assert res.accepted.all() and sum(nav.rejections.values()) == 0
+    assert res.clipped_gyro[k].tolist() == [False, False, True]
+    assert res.clipped_gyro.sum() == 1
+    assert nav.clipped == {"clipped_gyro_x": 0, "clipped_gyro_y": 0, "clipped_gyro_z": 1,
+                           "clipped_accel_x": 1, "clipped_accel_y": 0, "clipped_accel_z": 0}
+    pushed = Navigator(NOISY, rate_hz=nav.sample_rate_hz)
+    states = [pushed.push(walk.t_s[i], g[i], a[i]) for i in range(len(g))]
+    assert pushed.clipped == nav.clipped
+    assert np.abs(states[-1].position_m - res.position[-1]).max() < 1e-9
 
 
 def test_a_gap_pauses_navigation_and_realigns_keeping_position():
@@ -353,3 +388,96 @@ def test_the_default_filter_is_invariant_and_nine_states_are_the_papers_standard
         == "standard"
     assert Navigator(PAPER).ekf.formulation == "standard"
     assert Navigator(NavConfig().replace(**{"filter.states": 9})).ekf.n == 9
+
+
+# ---------------------------------------------------------------------------------------------
+# Every gait, clipped gyros, the replay path
+
+GAIT_NOISE = ImuNoise(math.radians(0.5) / 60.0, 0.2e-3 * 9.80665)  # 0.5 deg/sqrt(h), 0.2 mg/rtHz
+
+
+def _horizontal_errors(walk, position, aligned):
+    first = int(np.argmax(aligned))
+    truth = walk.position_m[first:, :2] - walk.position_m[first, :2]
+    return np.hypot(*(position[first:, :2] - truth).T)
+
+
+def _navigate(gait, seed, clip_deg_s=None, seconds=40):
+    clip = None if clip_deg_s is None else math.radians(clip_deg_s)
+    w = simulate_walk(seconds, rate_hz=200.0, gait=gait, noise=GAIT_NOISE, seed=seed,
+                      gyro_range_rad_s=clip, mounting_rpy_rad=(0.05, -0.1, 0.0))
+    res = Navigator(NavConfig()).run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    return w, res, _horizontal_errors(w, res.position, res.aligned)
+
+
+@pytest.mark.parametrize("gait", ["walk", "fast_walk", "jog", "run"])
+def test_every_gait_navigates_with_the_default_configuration(gait):
+    for seed in (1, 2):
+        w, _, err = _navigate(gait, seed)
+        rmse = float(np.sqrt(np.mean(err**2)))
+        assert rmse <= 0.002 * w.distance_m() and err[-1] <= 0.005 * w.distance_m(), (
+            f"{gait} seed {seed}: {rmse:.3f} / {err[-1]:.3f} m over {w.distance_m():.0f} m")
+
+
+@pytest.mark.xfail(strict=True, reason="clipped gyro samples are integrated as measured: the "
+                   "lost part of the swing rotation (tens of degrees per stride) needs the "
+                   "clipped-sample noise inflation / peak reconstruction of issue 10 item 2")
+@pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
+def test_a_clipped_run_navigates_within_the_running_targets(gait, clip_deg_s):
+    w, _, err = _navigate(gait, 1, clip_deg_s)
+    clipped = (np.abs(w.gyro_rad_s) >= math.radians(clip_deg_s)).any(axis=1).mean()
+    assert 0.03 < clipped < 0.08
+    assert float(np.sqrt(np.mean(err**2))) <= 2.0 and err[-1] <= 5.0
+
+
+@pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
+def test_with_clipped_gyros_the_footfalls_still_bound_the_error(gait, clip_deg_s):
+    """Stance is still found on the clipped run, so the INS never runs free: the error stays
+    at metres after 100-160 m (a free INS: hundreds of metres, as SHOE on real runs)."""
+    w, res, err = _navigate(gait, 1, clip_deg_s)
+    assert res.stance[w.stance].mean() > 0.5
+    assert float(np.sqrt(np.mean(err**2))) <= 0.05 * w.distance_m()
+
+
+def test_a_jog_navigates_through_the_real_replay_path(tmp_path):
+    from zupt_ros.cli.replay import replay_bag
+    from zupt_ros.io import bagio
+
+    w = simulate_walk(20, rate_hz=200.0, gait="jog", noise=GAIT_NOISE, seed=3,
+                      mounting_rpy_rad=(0.05, -0.1, 0.0))
+    bag = tmp_path / "jog"
+    # Stamps as a driver gives them (a stamp of 0 is rejected by the input gate); the replay's
+    # time base is seconds since the first stamp, which is the simulator's own clock.
+    bagio.write_walk_bag(w, bag, tmp_path / "truth.csv", stamp_offset_s=1000.0)
+    out = tmp_path / "out"
+    out.mkdir()
+    res = replay_bag(bag, out, NavConfig(), keep_arrays=True, write_report=False)
+    a = res.arrays
+    api = Navigator(NavConfig()).run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    assert sum(res.summary["rejections"].values()) == 0
+    assert np.array_equal(a["stance"], api.stance)  # the same detector decisions
+    err = _horizontal_errors(w, a["position"], a["aligned"])
+    assert err[-1] <= 0.005 * w.distance_m()
+    assert res.summary["strides"] >= 20
+
+
+def test_the_analytic_sigmas_are_nan_not_an_error_for_a_one_sample_stance():
+    nav = Navigator(NavConfig(), rate_hz=100.0)
+    # median stance 0.00999 s at 100 Hz: stance * rate < 1 (what eq. 11 cannot take)
+    assert nav._analytic(10.0, (1.0, 0.00999, 1.3, 1.0, 0.0, 100.0)) == (
+        pytest.approx(math.nan, nan_ok=True), pytest.approx(math.nan, nan_ok=True))
+    w = simulate_walk(20, rate_hz=100.0, gait="run", noise=GAIT_NOISE, seed=4)
+    nav = Navigator(NavConfig())
+    res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)  # never raises from the data
+    assert np.isfinite(res.sigma_par_analytic[-1])
+
+
+def test_the_rate_of_jittery_stamps_is_the_true_rate():
+    """Stamps bunched in pairs (steps of 1 us, then 2 periods less 1 us): the median single step
+    is wrong, the median of 10-sample spans is right."""
+    w = simulate_walk(10, rate_hz=200.0, seed=5)
+    t = w.t_s.copy()
+    t[1::2] = t[0:-1:2] + 1e-6
+    nav = Navigator(NavConfig())
+    nav.run(t, w.gyro_rad_s, w.accel_m_s2)
+    assert nav._rate_hint == pytest.approx(200.0, rel=0.01)

@@ -33,8 +33,9 @@ class ImuConfig:
 
     The defaults are deliberately conservative for a consumer MEMS IMU on a shoe: the effective
     noise of a foot-mounted IMU includes foot micro-motion, vibration and scale errors that no
-    datasheet lists. They were chosen once, jointly on all recordings in shared/data (never per
-    file); set your own IMU's datasheet values for the analytic bounds of eqs. (11)/(12).
+    datasheet lists. They are one setting for all the real recordings of the accuracy bench
+    (never per file; README, accuracy section); set your own IMU's datasheet values for the
+    analytic bounds of eqs. (11)/(12).
     """
 
     gyro_arw_deg_rt_h: float = _p(2.0, "gyro angle random walk", "deg/sqrt(h)", 0.0, 1000.0)
@@ -50,10 +51,21 @@ class ImuConfig:
     accel_bias_sigma_ug: float = _p(
         5000.0, "initial accelerometer bias uncertainty (15-state filter only)", "micro-g",
         0.0, 1.0e6)
-    gyro_range_rad_s: float = _p(34.9, "gyro saturation magnitude per axis (2000 deg/s)",
-                                 "rad/s", 0.1, 1000.0)
-    accel_range_m_s2: float = _p(156.9, "accelerometer saturation per axis (16 g)", "m/s^2",
-                                 1.0, 10000.0)
+    gyro_range_rad_s: float = _p(34.9, "gyro full scale per axis (2000 deg/s): a sample at or "
+                                 "beyond it is used, flagged clipped on that axis", "rad/s",
+                                 0.1, 1000.0)
+    accel_range_m_s2: float = _p(156.9, "accelerometer full scale per axis (16 g): a sample at "
+                                 "or beyond it is used, flagged clipped", "m/s^2", 1.0, 10000.0)
+    # Hard limits: no MEMS gyro or accelerometer on a foot outputs values this far beyond its
+    # full scale (the analog path saturates at the range); such a value is a bus, decoding or
+    # driver error. Twice the largest common gyro range (2 x 2000 deg/s) and 50 g (3 x a 16 g
+    # range, above any heel-strike peak a 16 g part can report).
+    gyro_hard_limit_rad_s: float = _p(69.8, "gyro magnitude per axis beyond which a sample is "
+                                      "physically impossible and rejected (beyond_hard_limit)",
+                                      "rad/s", 0.1, 10000.0)
+    accel_hard_limit_m_s2: float = _p(490.3, "accelerometer magnitude per axis beyond which a "
+                                      "sample is physically impossible and rejected", "m/s^2",
+                                      1.0, 100000.0)
 
     @property
     def arw_rad_per_sqrt_s(self) -> float:
@@ -80,13 +92,23 @@ class ImuConfig:
         return units.accel_bias_micro_g_to_m_s2(self.accel_bias_sigma_ug)
 
 
+# Stride periods of human gait (walking 0.9-1.4 s, running 0.6-0.9 s): the footfall detector's
+# period estimate starts at 1.2 s and is kept within 0.4-2.0 s.
+FOOTFALL_DEFAULT_PERIOD_S = 1.2
+FOOTFALL_MIN_PERIOD_S = 0.4
+FOOTFALL_MAX_PERIOD_S = 2.0
+FOOTFALL_STAND_S = 1.0  # a stance this long is a stand, not a footfall of a gait
+
+
 @dataclass
 class DetectorConfig:
-    type: str = _p("shoe", "stance detector", "", choices=DETECTOR_TYPES)
+    type: str = _p("footfall", "stance detector: footfall (threshold following each footfall's "
+                   "quietest level, any gait), shoe, are, mv, mag, adaptive", "",
+                   choices=DETECTOR_TYPES)
     window_s: float = _p(0.02, "trailing detector window", "s", 0.001, 1.0)
     threshold: float = _p(0.0, "threshold on the detector statistic; 0 = the type's default "
-                          "(shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback)", "",
-                          0.0, 1e12)
+                          "(shoe 3e4, are 3e4, mv 1e2, mag 3e3; adaptive: its fallback; "
+                          "footfall: its absolute floor, 3e4)", "", 0.0, 1e12)
     accel_sigma_m_s2: float = _p(0.01, "detector accelerometer noise scale", "m/s^2", 1e-6, 10.0)
     gyro_sigma_deg_s: float = _p(0.1, "detector gyro noise scale", "deg/s", 1e-6, 100.0)
     min_stance_s: float = _p(0.0, "minimum stance before ZUPTs start", "s", 0.0, 1.0)
@@ -97,6 +119,14 @@ class DetectorConfig:
     adaptive_update_s: float = _p(0.1, "adaptive threshold: update period", "s", 0.001, 10.0)
     adaptive_fraction: float = _p(0.3, "adaptive threshold position between the low and high "
                                   "quantiles of log statistic", "", 0.0, 1.0)
+    footfall_floor_ratio: float = _p(4.0, "footfall: stance within this factor of the lowest "
+                                     "statistic of the last 1.5 strides (K)", "", 1.0, 1000.0)
+    footfall_swing_ratio: float = _p(0.1, "footfall: the threshold stays below this fraction of "
+                                     "the swing's peak angular-rate term (rho)", "", 1e-6, 1.0)
+    footfall_learning_contrast: float = _p(0.0, "footfall: while no footfall floor is known "
+                                           "(stream start, after a stand) stance is below this "
+                                           "fraction of the swing's peak angular-rate term (c)",
+                                           "", 0.0, 0.1)
 
     def to_params(self, rate_hz: float, gravity_m_s2: float) -> DetectorParams:
         """Detector settings in samples and SI at a sample rate."""
@@ -112,7 +142,14 @@ class DetectorConfig:
             max_flicker_samples=int(round(self.max_flicker_s * rate_hz)),
             adaptive_horizon_samples=max(10, samples(self.adaptive_horizon_s)),
             adaptive_every_samples=samples(self.adaptive_update_s),
-            adaptive_fraction=self.adaptive_fraction)
+            adaptive_fraction=self.adaptive_fraction,
+            footfall_floor_ratio=self.footfall_floor_ratio,
+            footfall_swing_ratio=self.footfall_swing_ratio,
+            footfall_default_period_samples=samples(FOOTFALL_DEFAULT_PERIOD_S),
+            footfall_min_period_samples=samples(FOOTFALL_MIN_PERIOD_S),
+            footfall_max_period_samples=samples(FOOTFALL_MAX_PERIOD_S),
+            footfall_learning_contrast=self.footfall_learning_contrast,
+            footfall_stand_samples=samples(FOOTFALL_STAND_S))
 
 
 @dataclass
@@ -165,7 +202,13 @@ class AlignmentConfig:
     initial_heading_sigma_deg: float = _p(0.0, "initial heading uncertainty (paper: 0)", "deg",
                                           0.0, 180.0)
     rest_s: float = _p(1.0, "initial rest used for alignment (at most)", "s", 0.05, 60.0)
-    min_rest_s: float = _p(0.2, "shortest rest accepted for alignment", "s", 0.01, 60.0)
+    min_rest_s: float = _p(0.03, "shortest rest accepted for alignment (a recording that "
+                           "starts in motion aligns at its first stance this long)", "s",
+                           0.005, 60.0)
+    gravity_min_m_s2: float = _p(9.0, "a rest whose |mean specific force| is below this is "
+                                 "refused for alignment (counted)", "m/s^2", 0.0, 20.0)
+    gravity_max_m_s2: float = _p(10.6, "a rest whose |mean specific force| is above this is "
+                                 "refused for alignment (counted)", "m/s^2", 0.0, 20.0)
     tilt_sigma_floor_deg: float = _p(0.0, "lower bound of the initial roll/pitch sigma", "deg",
                                      0.0, 10.0)
     estimate_gyro_bias: bool = _p(False, "take the mean gyro at the initial rest as its bias", "")
@@ -294,16 +337,20 @@ class NavConfig:
         for key, value in self.to_flat().items():
             meta = schema_entry(key)
             _check_range(key, value, meta)
+        if self.imu.gyro_hard_limit_rad_s < self.imu.gyro_range_rad_s:
+            raise ConfigError("imu.gyro_hard_limit_rad_s must not be below imu.gyro_range_rad_s "
+                              "(samples at full scale are used, flagged clipped)")
+        if self.imu.accel_hard_limit_m_s2 < self.imu.accel_range_m_s2:
+            raise ConfigError("imu.accel_hard_limit_m_s2 must not be below "
+                              "imu.accel_range_m_s2 (samples at full scale are used)")
         if self.alignment.min_rest_s > self.alignment.rest_s:
             raise ConfigError("alignment.min_rest_s must not exceed alignment.rest_s")
+        if self.alignment.gravity_min_m_s2 >= self.alignment.gravity_max_m_s2:
+            raise ConfigError("alignment.gravity_min_m_s2 must be below "
+                              "alignment.gravity_max_m_s2")
         if self.zupt.zaru and self.filter.states != 15:
             raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
                               "observes the gyro bias, which the 9-state filter does not have)")
-
-    # -- SI views -----------------------------------------------------------------------------
-    @property
-    def zupt_variance_m2_s2(self) -> float:
-        return self.zupt.sigma_mps**2
 
 
 def parameter_schema() -> dict:

@@ -14,6 +14,16 @@ Statistics (a = specific force, w = angular rate, g = gravity magnitude, bars: w
 - adaptive: the SHOE statistic with a threshold set from the recent distribution of the
   statistic (between its low and high quantiles in log space), so it needs no per-recording
   threshold.
+- footfall (the default): the SHOE statistic with a threshold that follows each footfall's own
+  quietest level, for any gait (`FootfallThreshold`):
+  threshold_k = max(T_floor, min(K * m_k, rho * P_k)), where m_k is the lowest statistic and
+  P_k the highest angular-rate term |w|^2 / sigma_w^2 over the last H_k samples, and H_k is
+  1.5 stride periods, the period estimated online from the spacing of the detected stance
+  onsets. A footfall is thus a dip to within K of the recent floor (the floor of a running
+  footfall is 1-2 orders of magnitude above a walking one), at least 1 / rho quieter in angular
+  rate than the swing before it (a hovering or slowly moving foot has no such swing), and
+  anything quieter than T_floor (a stand) is stance. Until a footfall floor is known (stream
+  start, after a stand) only T_floor applies.
 
 Two paths give identical decisions: `detect_batch` (vectorised over a whole recording) and
 `StreamingDetector.update` (a ring buffer, one sample at a time). Both build every window sum
@@ -28,19 +38,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DETECTOR_TYPES = ("shoe", "are", "mv", "mag", "adaptive")
+DETECTOR_TYPES = ("footfall", "shoe", "are", "mv", "mag", "adaptive")
 
 # Default thresholds of each statistic with the default noise scales (sigma_a 0.01 m/s^2,
 # sigma_w 0.1 deg/s), chosen on simulated walks at 100-400 Hz and checked on the real recordings
-# in shared/data (see the README's accuracy section). "adaptive" falls back to the SHOE value.
-DEFAULT_THRESHOLDS = {"shoe": 3.0e4, "are": 3.0e4, "mv": 1.0e2, "mag": 3.0e3, "adaptive": 3.0e4}
+# of the accuracy bench (README, accuracy section). "adaptive" falls back to the SHOE value;
+# for "footfall" it is the absolute floor T_floor (a stand is stance below it).
+DEFAULT_THRESHOLDS = {"footfall": 3.0e4, "shoe": 3.0e4, "are": 3.0e4, "mv": 1.0e2, "mag": 3.0e3,
+                      "adaptive": 3.0e4}
 
 
 @dataclass(frozen=True)
 class DetectorParams:
     """Detector settings in SI (built by `config.DetectorConfig.to_params`)."""
 
-    type: str = "shoe"
+    type: str = "footfall"
     window_samples: int = 5
     threshold: float = 3.0e4
     accel_sigma_m_s2: float = 0.01
@@ -57,6 +69,14 @@ class DetectorParams:
     adaptive_min_threshold: float = 1.0e3
     adaptive_max_threshold: float = 1.0e6
     adaptive_min_ratio: float = 100.0
+    footfall_floor_ratio: float = 4.0  # K
+    footfall_swing_ratio: float = 0.1  # rho
+    footfall_horizon_strides: float = 1.5
+    footfall_default_period_samples: int = 120
+    footfall_min_period_samples: int = 40
+    footfall_max_period_samples: int = 250
+    footfall_learning_contrast: float = 0.0  # c
+    footfall_stand_samples: int = 100
 
     def __post_init__(self):
         if self.type not in DETECTOR_TYPES:
@@ -184,6 +204,134 @@ class AdaptiveThreshold:
         return self.threshold
 
 
+class FootfallThreshold:
+    """The footfall threshold (module docstring) and its stance decisions, sample by sample.
+
+    `decide` takes statistics and |w|^2 values and returns the stance decisions after the
+    duration rules of ``durations`` (a `DurationFilter`, whose state it advances). Each stance
+    onset feeds the stride-period estimate: the shortest of the last three onset intervals
+    within [min, max] period samples (the default period before that; a missed footfall only
+    lengthens an interval). The window minimum and
+    maximum come from monotonic deques over the longest horizon; the minimum over the current
+    (shorter) horizon is the first entry inside it. While learning (the first horizon of a
+    stream, and one horizon after a stand of ``footfall_stand_samples``, whose floors and onset
+    are then forgotten) no footfall floor is known: the threshold is
+    max(T_floor, c * P_k), c = ``footfall_learning_contrast`` (0: T_floor alone). One loop
+    serves the streaming and the batch path (a list of one sample, or of many), so both decide
+    identically.
+    """
+
+    def __init__(self, params: DetectorParams, durations: DurationFilter):
+        p = params
+        self.durations = durations
+        self.floor = p.threshold
+        self.k = p.footfall_floor_ratio
+        self.rho = p.footfall_swing_ratio
+        self.strides = p.footfall_horizon_strides
+        self.min_period = p.footfall_min_period_samples
+        self.max_period = p.footfall_max_period_samples
+        self.period = p.footfall_default_period_samples
+        self.horizon = max(1, int(round(self.strides * self.period)))
+        self.inv_sw2 = 1.0 / (p.gyro_sigma_rad_s * p.gyro_sigma_rad_s)
+        self.max_horizon = max(1, int(round(self.strides * self.max_period)))
+        self._low_i, self._low_v = deque(), deque()  # statistics increasing
+        self._high_i, self._high_v = deque(), deque()  # angular-rate terms decreasing
+        self._onsets = deque(maxlen=4)
+        self.count = 0
+        self.last_threshold = math.nan
+        self.contrast = p.footfall_learning_contrast
+        self.stand = p.footfall_stand_samples
+        self.learn_until = self.horizon  # learning: no whole horizon of footfall floors yet
+        self.stance_samples = 0
+
+    def _onset(self, k: int) -> None:
+        onsets = self._onsets
+        onsets.append(k)
+        if len(onsets) < 2:
+            return
+        seq = list(onsets)
+        gaps = sorted(b - a for a, b in zip(seq[:-1], seq[1:], strict=True)
+                      if self.min_period <= b - a <= self.max_period)
+        if gaps:
+            self.period = gaps[0]
+            self.horizon = max(1, int(round(self.strides * self.period)))
+
+    def decide(self, stats, w2s) -> list:
+        """Stance decisions for consecutive samples (statistic, |w|^2 rad^2/s^2)."""
+        low_i, low_v, high_i, high_v = self._low_i, self._low_v, self._high_i, self._high_v
+        floor, kk, rho, contrast = self.floor, self.k, self.rho, self.contrast
+        inv_sw2, max_h, stand = self.inv_sw2, self.max_horizon, self.stand
+        horizon, learn_until, stance_n = self.horizon, self.learn_until, self.stance_samples
+        d = self.durations
+        in_stance, run, since, min_st, min_sw, max_fl = (
+            d.in_stance, d.run, d.since_swing_start, d.min_stance, d.min_swing, d.max_flicker)
+        k = self.count
+        threshold = self.last_threshold
+        out = []
+        for stat, w2 in zip(stats, w2s, strict=True):
+            while low_v and low_v[-1] >= stat:
+                low_v.pop()
+                low_i.pop()
+            low_v.append(stat)
+            low_i.append(k)
+            term = w2 * inv_sw2
+            while high_v and high_v[-1] <= term:
+                high_v.pop()
+                high_i.pop()
+            high_v.append(term)
+            high_i.append(k)
+            if low_i[0] <= k - max_h:
+                low_i.popleft()
+                low_v.popleft()
+            if high_i[0] <= k - max_h:
+                high_i.popleft()
+                high_v.popleft()
+            start = k - horizon
+            j = 0
+            while high_i[j] <= start:
+                j += 1
+            swing = high_v[j]
+            if k < learn_until:
+                threshold = contrast * swing
+            else:
+                j = 0
+                while low_i[j] <= start:
+                    j += 1
+                threshold = kk * low_v[j]
+                if threshold > rho * swing:
+                    threshold = rho * swing
+            if threshold < floor:
+                threshold = floor
+            # DurationFilter.update, inlined (same rules)
+            if in_stance:
+                if stat < threshold:
+                    stance_n += 1
+                else:
+                    in_stance = False
+                    run = 0
+                    since = 1
+                    if stance_n >= stand:
+                        # a stand ended: its floor is not a footfall's; learn the gait anew
+                        learn_until = k + horizon
+                        low_i.clear()
+                        low_v.clear()
+                        self._onsets.clear()
+            else:
+                since += 1
+                run = run + 1 if stat < threshold else 0
+                if run >= min_st and (since - 1 <= max_fl or since > min_sw):
+                    in_stance = True
+                    stance_n = 1
+                    self._onset(k)
+                    horizon = self.horizon
+            out.append(in_stance)
+            k += 1
+        d.in_stance, d.run, d.since_swing_start = in_stance, run, since
+        self.count, self.learn_until, self.stance_samples = k, learn_until, stance_n
+        self.last_threshold = threshold
+        return out
+
+
 class DurationFilter:
     """Minimum swing/stance durations (causal state machine, same code for both paths).
 
@@ -231,6 +379,8 @@ class StreamingDetector:
         self.adaptive = AdaptiveThreshold(params) if params.type == "adaptive" else None
         self.durations = DurationFilter(params.min_stance_samples, params.min_swing_samples,
                                         params.max_flicker_samples)
+        self.footfall = (FootfallThreshold(params, self.durations)
+                         if params.type == "footfall" else None)
         self.last_statistic = float("nan")
 
     def update(self, gyro_rad_s, accel_m_s2) -> bool:
@@ -247,6 +397,8 @@ class StreamingDetector:
             s5 += t5
         stat = float(_statistic_from_sums((s0, s1, s2, s3, s4, s5), len(self.buffer), self.p))
         self.last_statistic = stat
+        if self.footfall is not None:
+            return self.footfall.decide((stat,), (self.buffer[-1][0],))[0]
         threshold = self.adaptive.update(stat) if self.adaptive else self.p.threshold
         return self.durations.update(stat < threshold)
 
@@ -267,6 +419,13 @@ class StreamingDetector:
         # whose first rows then get the same warm-up windows as in `update`.
         terms = np.vstack([history, new_terms]) if history.size else new_terms
         stat = _window_statistics(terms, n, p)
+        if self.footfall is not None:
+            stance = np.array(self.footfall.decide(stat.tolist(), new_terms[:, 0].tolist()),
+                              dtype=bool)
+            for row in new_terms[-p.window_samples:].tolist():
+                self.buffer.append(tuple(row))
+            self.last_statistic = float(stat[-1])
+            return stance, stat
         if self.adaptive is not None:
             thresholds = [self.adaptive.update(x) for x in stat.tolist()]
             raw = (stat < np.array(thresholds)).tolist()

@@ -6,7 +6,7 @@ time in s, angular rate in rad/s, specific force (accelerometer output, +g on an
 rest) in m/s^2. File units (deg/s, g, ms, sample indices) convert once, here, with the
 constants of :mod:`zupt_ros.core.units`.
 
-Quirks handled (each seen in the recordings under ``shared/data``): rows with a non-increasing
+Quirks handled (each seen in the recordings of :data:`DATASETS`): rows with a non-increasing
 time stamp (x-io duplicates) and non-finite or unparsable rows are dropped and counted; files
 without a time column get ``t = i / rate``; multi-row headers are joined with ``/``; a wrong
 unit declaration is caught from the data (|accel| at rest, gyro peak) with a ``ValueError``.
@@ -26,6 +26,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from zupt_ros.core.input_gate import estimate_rate_hz
 from zupt_ros.core.units import DEG_TO_RAD, STANDARD_GRAVITY_M_S2
 
 __all__ = [
@@ -35,12 +36,13 @@ __all__ = [
     'ImuRecording',
     'MocapTruth',
     'check_units',
-    'default_data_root',
     'load_csv',
     'load_gaitmap_mocap',
     'load_koroglu_gcp',
+    'load_koroglu_running_gcp',
     'load_mat',
     'load_preset',
+    'load_umn_mocap',
 ]
 
 GYRO_UNITS = {'deg/s': DEG_TO_RAD, 'rad/s': 1.0}
@@ -99,7 +101,7 @@ class ImuRecording:
             first = int(np.argmax(dt_s <= 0)) + 1
             raise ValueError(f'ImuRecording.t_s must strictly increase (sample {first} does not)')
         if self.rate_hz is None:
-            self.rate_hz = float(1.0 / np.median(dt_s))
+            self.rate_hz = estimate_rate_hz(self.t_s)
         self.rate_hz = float(self.rate_hz)
         self.dropped_duplicates = int(self.dropped_duplicates)
 
@@ -502,7 +504,7 @@ def load_mat(
 
 
 # ---------------------------------------------------------------------------------------------
-# Presets for the recordings in shared/data
+# Presets for the known recordings
 # ---------------------------------------------------------------------------------------------
 
 XIO_RATE_HZ = 400.0  # nominal (gait_tracking.py); the device time stamps give ~398.3 Hz
@@ -647,16 +649,50 @@ def _load_koroglu(path: Path, *, variant: str = 'auto', name=None, check=True) -
     )
 
 
+UMN_RATE_HZ = 60.0  # customized_all_*_imu.yaml update_rate; runZuptFgo.py dt = 1/60
+
+
+def _load_koroglu_running(path: Path, *, name=None, check=True) -> ImuRecording:
+    """Koroglu GDLBIO runs (``SensorConnectData_N_GDLBIO.mat``): ``imu_data`` accel m/s^2 then
+    gyro rad/s, ``timestamps`` s, 200 Hz (the layout of :func:`load_mat`)."""
+    rec = load_mat(path, name=name, check=check)
+    rec.notes['preset'] = 'koroglu_running'
+    return rec
+
+
+def _load_umn(path: Path, *, foot: str | None = None, name=None, check=True) -> ImuRecording:
+    """UMN dual-foot CSV (``imuMeasLeft.csv`` / ``imuMeasRight.csv``, one foot per file;
+    ``foot`` only labels it): time_index (samples at 60 Hz), acc_x..z m/s^2, gyro_x..z rad/s
+    (is_zero_vel, the authors' detector, is ignored)."""
+    return load_csv(
+        path,
+        time_column='time_index',
+        time_units='samples',
+        rate_hz=UMN_RATE_HZ,
+        gyro_columns=[f'gyro_{a}' for a in 'xyz'],
+        accel_columns=[f'acc_{a}' for a in 'xyz'],
+        gyro_units='rad/s',
+        accel_units='m/s2',
+        header_rows=1,
+        name=name,
+        check=check,
+        notes={'preset': 'umn', 'foot': foot, 'nominal_rate_hz': UMN_RATE_HZ},
+    )
+
+
 PRESETS = {
     'xio': _load_xio,
     'openshoe': _load_openshoe,
     'gaitmap': _load_gaitmap,
     'koroglu': _load_koroglu,
+    'koroglu_running': _load_koroglu_running,
+    'umn': _load_umn,
 }
 
 
 def load_preset(name: str, path: str | Path, **kw) -> ImuRecording:
-    """Load one of the known recording formats: 'xio', 'openshoe', 'gaitmap', 'koroglu'.
+    """Load one of the known recording formats: 'xio', 'openshoe', 'gaitmap', 'koroglu',
+    'koroglu_running' (GDLBIO .mat), 'umn' (dual-foot CSV, 60 Hz).
 
     Keyword arguments: all take ``name`` and ``check``; 'openshoe' takes ``rate_hz``
     (default 820); 'gaitmap' requires ``foot`` ('left'|'right') and takes ``rate_hz``
@@ -804,6 +840,47 @@ class MocapTruth:
 GAITMAP_MOCAP_RATE_HZ = 100.0
 
 
+def load_koroglu_running_gcp(path: str | Path) -> GcpTruth:
+    """Foot-print truth of a Koroglu GDLBIO run (``SensorConnectData_N_GDLBIO.mat``).
+
+    ``GCP_wcf`` (K x 2, m, the measured foot-prints, frame 'gcp_wcf') at the IMU samples
+    ``strideIndex`` (0-based rows of ``imu_data``; t from ``timestamps``).
+    """
+    from scipy.io import loadmat
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f'ground-truth file not found: {path}')
+    content = loadmat(path)
+    for key in ('GCP_wcf', 'strideIndex', 'timestamps'):
+        if key not in content:
+            raise ValueError(f'{path.name} has no {key!r} (not a Koroglu GDLBIO file?)')
+    xy_m = np.asarray(content['GCP_wcf'], dtype=np.float64)
+    index = np.asarray(content['strideIndex']).ravel().astype(np.int64)
+    t_all = np.asarray(content['timestamps'], dtype=np.float64).ravel()
+    if xy_m.shape != (index.size, 2) or index.min() < 0 or index.max() >= t_all.size:
+        raise ValueError(f'{path.name}: GCP_wcf {xy_m.shape} does not match strideIndex '
+                         f'({index.size} strides, {t_all.size} samples)')
+    return GcpTruth(stride_number=np.arange(index.size), imu_index=index, t_s=t_all[index],
+                    xy_m=xy_m, frame='gcp_wcf', exist_and_correct=True,
+                    tile_edge_length_m=math.nan, source=str(path))
+
+
+def load_umn_mocap(path: str | Path, foot: str) -> MocapTruth:
+    """UMN reference foot positions (``positionGt.csv``: time_index at 60 Hz, pos_left_x..z,
+    pos_right_x..z in m, one row per IMU sample of ``imuMeas<Foot>.csv``)."""
+    if foot not in ('left', 'right'):
+        raise ValueError(f"foot must be 'left' or 'right', got {foot!r}")
+    path = Path(path)
+    names, data = _read_table(path, 1, ',')
+    cols = [_resolve_column(f'pos_{foot}_{a}', names, data.shape[1], path) for a in 'xyz']
+    index = data[:, _resolve_column('time_index', names, data.shape[1], path)]
+    if not np.isfinite(index).all() or not (np.diff(index) > 0).all():
+        raise ValueError(f'{path.name}: the time_index column must be finite and increasing')
+    return MocapTruth(t_s=index / UMN_RATE_HZ, position_m=data[:, cols], foot=foot,
+                      marker='foot', rate_hz=UMN_RATE_HZ, source=str(path))
+
+
 def load_gaitmap_mocap(path: str | Path, foot: str, *, marker: str = 'FCC') -> MocapTruth:
     """Heel (``FCC``, or another marker) positions from gaitmap's ``mocap_sample.csv``.
 
@@ -830,16 +907,19 @@ def load_gaitmap_mocap(path: str | Path, foot: str, *, marker: str = 'FCC') -> M
 
 
 # ---------------------------------------------------------------------------------------------
-# Registry of the shared recordings
+# Registry of the known recordings (paths relative to a data root the caller gives)
 # ---------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class DatasetEntry:
-    """One recording in ``shared/data``.
+    """One known recording, at ``relpath`` under a data root given by the caller.
 
-    ``truth`` is 'closed_loop' (start = end), 'mocap' (``truth_relpath`` -> load_gaitmap_mocap
-    with the entry's foot), 'gcp' (``truth_relpath`` -> load_koroglu_gcp) or 'none'.
+    The root is the full collection (the bench's ``--data DIR``) or the repository's excerpts
+    in ``test/data`` (same relative paths). ``truth`` is 'closed_loop' (start = end), 'mocap'
+    (``truth_relpath`` -> load_gaitmap_mocap with the entry's foot), 'umn_mocap' (->
+    load_umn_mocap with the entry's foot), 'gcp' (``truth_relpath`` -> load_koroglu_gcp),
+    'gcp_wcf' (-> load_koroglu_running_gcp) or 'none'.
     """
 
     key: str
@@ -850,25 +930,21 @@ class DatasetEntry:
     truth_relpath: str | None = None
     description: str = ''
 
-    def path(self, root: str | Path | None = None) -> Path:
-        """Absolute path of the recording under ``root`` (default: :func:`default_data_root`)."""
-        return Path(root if root is not None else default_data_root()) / self.relpath
+    def path(self, root: str | Path) -> Path:
+        """Path of the recording under the data root ``root``."""
+        return Path(root) / self.relpath
 
-    def truth_path(self, root: str | Path | None = None) -> Path | None:
+    def truth_path(self, root: str | Path) -> Path | None:
+        """Path of the ground-truth file under ``root``; None when the kind needs no file."""
         if self.truth_relpath is None:
             return None
-        return Path(root if root is not None else default_data_root()) / self.truth_relpath
+        return Path(root) / self.truth_relpath
 
-    def load(self, root: str | Path | None = None) -> ImuRecording:
-        """Load the recording with its preset."""
+    def load(self, root: str | Path) -> ImuRecording:
+        """Load the recording under ``root`` with its preset."""
         rec = load_preset(self.preset, self.path(root), **dict(self.kwargs))
         rec.notes['dataset_key'] = self.key
         return rec
-
-
-def default_data_root() -> Path:
-    """``<repo>/../shared/data`` (the repository is cloned next to ``shared/``)."""
-    return Path(__file__).resolve().parents[2].parent / 'shared' / 'data'
 
 
 def _entry(key, relpath, preset, truth, truth_relpath=None, description='', **kwargs):
@@ -901,5 +977,18 @@ DATASETS: tuple[DatasetEntry, ...] = (
                f'koroglu-gcp/own/SensorConnectData_{n}.mat',
                f'MicroStrain 3DM-GX5-25 200 Hz hallway walk {n}, per-stride footprints')
         for n in range(31, 37)
+    ),
+    *(
+        _entry(f'koroglu_running_{n}', f'koroglu-running/SensorConnectData_{n}_GDLBIO.mat',
+               'koroglu_running', 'gcp_wcf', f'koroglu-running/SensorConnectData_{n}_GDLBIO.mat',
+               f'MicroStrain 3DM-GX5-25 200 Hz run/jog {n}, measured foot-prints')
+        for n in (30, 51, 53, 56, 60, 66)
+    ),
+    *(
+        _entry(f'umn_{foot}', f'umn-dual-foot-mocap/imuMeas{foot.capitalize()}.csv', 'umn',
+               'umn_mocap', 'umn-dual-foot-mocap/positionGt.csv',
+               f'UMN {foot} foot, 60 Hz, 120 s walk with turns, foot-position reference',
+               foot=foot)
+        for foot in ('left', 'right')
     ),
 )
