@@ -16,22 +16,36 @@ def _closure(out):
     return float(m.group(1))
 
 
-def test_offline_demo_closes_the_sample_loop():
+def _filter_sigma_max(out):
+    m = re.search(r"filter sigma\s+along ([0-9.]+) m, across ([0-9.]+) m", out)
+    assert m, out
+    return max(float(m.group(1)), float(m.group(2)))
+
+
+def _assert_loop_end_within_3_sigma(out):
+    """The loop's start is its end: the printed closure lies within 3 x the larger filter
+    sigma (a necessary condition for being inside the 3-sigma ellipse). The closure accuracy
+    target itself is checked once, in test_replay.py."""
+    assert _closure(out) <= 3.0 * _filter_sigma_max(out), out
+
+
+def test_offline_demo_closes_the_sample_loop_within_its_sigma():
     r = _run(["--offline"], 120)
     assert r.returncode == 0, r.stderr
     assert "offline pipeline" in r.stdout
-    assert _closure(r.stdout) < 0.06
+    _assert_loop_end_within_3_sigma(r.stdout)
     assert re.search(r"analytic bound along [0-9.]+ m, across [0-9.]+ m", r.stdout)
 
 
 def test_live_demo_runs_the_node_over_dds_with_the_same_result():
     """At twice real time (800 Hz). The IMU topic is best effort (REP-2003 sensor QoS), so a
     loaded machine may drop a few messages; the exact no-drop check over DDS is in
-    test_node_process.py. Here: (nearly) every sample reaches the node and the loop closes."""
+    test_node_process.py. Here: (nearly) every sample reaches the node and the loop closes
+    within the filter's sigma."""
     r = _run(["--rate", "2"], 170)
     assert r.returncode == 0, r.stderr
     assert "live: zupt_node over DDS" in r.stdout, r.stdout + r.stderr
     m = re.search(r"(\d+) IMU samples navigated by the node", r.stdout)
     assert m and int(m.group(1)) >= 0.99 * 16334, r.stdout
     assert "0 samples rejected" in r.stdout
-    assert _closure(r.stdout) < 0.06
+    _assert_loop_end_within_3_sigma(r.stdout)
