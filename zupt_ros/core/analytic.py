@@ -582,11 +582,6 @@ class ExactPredictor:
         return cls(f_nav, stance, rate_hz, arw_rad_per_sqrt_s, vrw_m_s_per_sqrt_s,
                    zupt_sigma_mps)
 
-    @property
-    def period_s(self) -> float:
-        """Duration of one profile period (s)."""
-        return self.stance.size * self.dt_s
-
     def _segment(self, f_nav, stance):
         """Prefix products Pi_k = S_k ... S_0 (M, 18, 18) of the step maps of a profile."""
         m = f_nav.shape[0]
@@ -730,11 +725,6 @@ class ExactPredictor:
             t_s=np.concatenate(t_rec), position_covariance_m2=np.concatenate(pos_rec),
             heading_sigma_rad=np.sqrt(np.maximum(np.concatenate(head_rec), 0.0)),
             stance=np.concatenate(st_rec), final_covariance=p)
-
-    def final_sigmas_m(self, duration_s, **kwargs) -> tuple[float, float]:
-        """(sigma_north, sigma_east) in m after ``duration_s`` s (kwargs as in `predict`)."""
-        out = self.predict(duration_s, **kwargs)
-        return out.final_sigma_parallel_m, out.final_sigma_perpendicular_m
 
 
 def _check_covariance(p0) -> np.ndarray:
