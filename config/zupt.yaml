@@ -92,6 +92,8 @@ zupt_node:
       max_gap_s: 0.1
       # expected IMU rate (0 = not checked) [Hz]
       nominal_rate_hz: 0.0
+      # re-initialise when the stamps jump back and stay back (10 samples; else keep rejecting them); a jump forward is a gap
+      reset_on_time_jump: true
     node:
       # world frame of the published pose (ENU, REP-105) (read-only)
       world_frame: "odom"

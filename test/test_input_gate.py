@@ -10,7 +10,13 @@
 - the batch path (`check_headers`, `check_batch`) gives the decisions, counters and clip flags
   of the sample-by-sample path (`check_header`, `check`), in any chunking;
 - `estimate_rate_hz`: 1 / median positive step, unmoved by gaps, outlier stamps, repeats;
-- `restart` forgets the stream (time order, frame id), not the counters.
+- `restart` forgets the stream (time order, frame id), not the counters;
+- time line: a stamp more than max(1 s, 100 periods) from the last accepted one is a
+  ``time_outlier``, rejected alone; `JUMP_CONFIRM_SAMPLES` consecutive ones that follow each
+  other are a time jump: the last is accepted, ``time_jumps`` counts it, `jump` says which way
+  (a backward jump is refused, still counted, with ``reset_on_time_jump`` false);
+- interleaving: a block of accepted samples with many out-of-order stamps, or at 1.5 x the
+  reference rate, sets `interleaving` (a reason) and counts an entry.
 """
 
 import math
@@ -23,6 +29,8 @@ from hypothesis import strategies as st
 from zupt_ros.core.config import ConfigError, NavConfig
 from zupt_ros.core.input_gate import (
     CLIP_KEYS,
+    INTERLEAVE_BLOCK,
+    JUMP_CONFIRM_SAMPLES,
     REJECTION_REASONS,
     InputGate,
     estimate_rate_hz,
@@ -70,8 +78,8 @@ def test_sample_rules_reject_count_and_keep_the_clock():
     assert gate.check(1.2, *REST) is None
     assert gate.accepted == 2 and gate.rejected == 6
     assert gate.rejections == {"invalid_stamp": 0, "frame_id_changed": 0, "non_finite": 2,
-                               "time_not_increasing": 2, "beyond_hard_limit": 2,
-                               "rate_unknown": 0}
+                               "time_not_increasing": 2, "time_outlier": 0,
+                               "beyond_hard_limit": 2, "rate_unknown": 0}
 
 
 def test_full_scale_is_accepted_and_flagged_per_axis():
@@ -125,10 +133,107 @@ def test_rate_estimate_is_robust_to_gaps_outliers_and_repeats():
     assert gate.rate_hz == pytest.approx(400.0, rel=1e-9)
 
 
+def _feed(gate, times):
+    return [gate.check(float(tk), *REST) for tk in times]
+
+
+def test_an_outlier_stamp_either_way_is_rejected_alone():
+    gate = InputGate(IMU)
+    t = np.arange(2000) / 400.0
+    future, past = t.copy(), t.copy()
+    future[800] += 1000.0
+    past[1200] -= 3600.0
+    for times in (future, past):
+        gate = InputGate(IMU)
+        reasons = _feed(gate, times)
+        bad = [k for k, r in enumerate(reasons) if r is not None]
+        assert bad == [800] or bad == [1200]
+        assert gate.rejections["time_outlier"] == 1 and gate.time_jumps == 0
+        assert gate.accepted == len(t) - 1 and gate.jump is None
+
+
+def test_a_time_jump_is_confirmed_by_consecutive_samples_and_starts_a_new_time_line():
+    t = np.arange(1000) / 400.0
+    for shift, direction in ((-3600.0, "back"), (+50.0, "forward"), (-1.5, "back")):
+        times = np.concatenate([t, t[-1] + shift + t[1:]])
+        gate = InputGate(IMU)
+        k = 1000 + JUMP_CONFIRM_SAMPLES - 1  # the sample that confirms the jump
+        reasons = _feed(gate, times[:k])
+        assert reasons[1000:] == ["time_outlier"] * (JUMP_CONFIRM_SAMPLES - 1)
+        assert gate.check(float(times[k]), *REST) is None
+        assert gate.jump == direction and gate.time_jumps == 1
+        assert gate.t_last_s == times[k]
+        assert all(r is None for r in _feed(gate, times[k + 1:]))
+        assert gate.jump is None and gate.time_jumps == 1
+        assert gate.rejections["time_outlier"] == JUMP_CONFIRM_SAMPLES - 1
+        assert gate.rate_hz == pytest.approx(400.0)
+
+
+def test_a_small_step_back_is_not_a_jump_and_a_broken_run_is_not_either():
+    t = np.arange(1000) / 400.0
+    gate = InputGate(IMU)
+    _feed(gate, t)
+    assert set(_feed(gate, t[-1] - 0.5 + t[1:200])) == {"time_not_increasing"}
+    assert gate.time_jumps == 0
+    # Future stamps that alternate with the real stream: never 10 in a row, never a jump.
+    gate = InputGate(IMU)
+    times = np.arange(4000) / 400.0
+    times[1001:1100:2] += 1000.0
+    reasons = _feed(gate, times)
+    assert gate.time_jumps == 0 and reasons.count("time_outlier") == 50
+
+
+def test_a_backward_jump_is_refused_but_counted_without_reset_on_time_jump():
+    t = np.arange(1000) / 400.0
+    gate = InputGate(IMU, reset_on_time_jump=False)
+    _feed(gate, t)
+    reasons = _feed(gate, t[:500])
+    assert set(reasons) == {"time_outlier"} and gate.time_jumps == 1
+    assert gate.t_last_s == t[-1]
+    forward = _feed(gate, t[-1] + 20.0 + t[:20])  # forward: a gap, taken whatever the flag
+    assert forward[JUMP_CONFIRM_SAMPLES - 1] is None and gate.jump is None
+    assert gate.time_jumps == 2
+
+
+def test_the_jump_threshold_is_one_second_or_a_hundred_periods():
+    gate = InputGate(IMU)
+    assert gate.jump_threshold_s() == 1.0
+    _feed(gate, np.arange(50) / 20.0)  # 20 Hz: 5 s
+    assert gate.jump_threshold_s() == pytest.approx(5.0)
+    assert gate.check(2.45 + 4.0, *REST) is None  # 4 s late: a gap, not an outlier
+    assert gate.check(6.45 + 5.5, *REST) == "time_outlier"
+
+
+def test_interleaved_publishers_are_detected():
+    rng = np.random.default_rng(3)
+    t = np.arange(4000) / 400.0
+    # Two sensors on one topic, the second's clock 10 ms ahead: arrival order alternates.
+    times = np.empty(8000)
+    times[0::2], times[1::2] = t, t + 1e-2 + rng.normal(0, 1e-4, t.size)
+    gate = InputGate(IMU)
+    _feed(gate, times)
+    assert gate.interleaving is not None and "interleave" in gate.interleaving
+    assert gate.interleaving_detections == 1
+    # Same clock, accepted at twice the rate the navigator works at.
+    gate = InputGate(IMU)
+    gate.reference_rate_hz = 400.0
+    _feed(gate, np.sort(np.concatenate([t, t + 1.2e-3])))
+    assert gate.interleaving is not None and "Hz" in gate.interleaving
+    # One sensor with jitter and the odd repeated stamp: never.
+    gate = InputGate(IMU)
+    gate.reference_rate_hz = 400.0
+    jittered = t + rng.normal(0, 2e-4, t.size)
+    jittered[::97] = jittered[::97 ] - 5e-3
+    _feed(gate, np.repeat(jittered, 1))
+    assert gate.interleaving is None and gate.interleaving_detections == 0
+    assert gate.accepted > 3 * INTERLEAVE_BLOCK
+
+
 _value = st.one_of(st.floats(-100.0, 100.0), st.sampled_from([math.nan, math.inf, 34.9, -34.9,
                                                              69.8, 70.0, 156.9, 490.3, 491.0]))
 _row = st.tuples(
-    st.one_of(st.integers(-2, 40), st.just(0)),  # stamp step (ns x 1e6), 0 = repeat
+    # stamp step (ns x 1e6), 0 = repeat; beyond +-1000 a time outlier or a jump
+    st.one_of(st.integers(-2, 40), st.just(0), st.sampled_from([-5000, 3000, 1_000_000])),
     st.sampled_from(["ok", "ok", "ok", "zero", "frame"]),
     st.lists(_value, min_size=6, max_size=6))
 
@@ -180,3 +285,4 @@ def test_batch_decisions_equal_the_sample_by_sample_ones(rows, cuts):
     assert set(batch.rejections) == set(REJECTION_REASONS)
     assert set(batch.clipped) == set(CLIP_KEYS)
     assert batch.t_last_s == one.t_last_s and batch.epoch_ns == one.epoch_ns
+    assert batch.time_jumps == one.time_jumps and batch.saturated == one.saturated

@@ -16,6 +16,13 @@ Specification:
   clipping at 800-1000 deg/s on 4-6 % of the samples stance is still found and the error stays
   under 5 % of distance; the running targets on a clipped run (RMSE <= 2 m, end <= 5 m) are
   not met yet (xfail: clipped samples are integrated as measured);
+- time line: a stamp far in the future or past mid-walk is rejected alone; the stamps
+  jumping back and staying back (a restarted driver, a looped bag) re-initialise the
+  navigation at the confirming sample (then it equals a fresh navigator from there), or,
+  with ``input.reset_on_time_jump`` false, stay rejected and counted; a first stamp an hour
+  early is a forward jump (a gap), and the walk navigates;
+- `run` without a rate refuses a first chunk whose stamps give none (RateUnknownError)
+  before consuming anything;
 - the analytic sigmas are NaN, never an exception, when the online gait estimate is one the
   equations cannot take; the sample rate inferred from jittery stamps is the true one.
 """
@@ -27,6 +34,8 @@ import pytest
 from scipy import stats
 
 from zupt_ros import NavConfig, Navigator
+from zupt_ros.core.input_gate import JUMP_CONFIRM_SAMPLES
+from zupt_ros.core.pipeline import RateUnknownError
 from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 # The paper's setting: 9 error states, independent ZUPTs of noise w = 0.01 m/s, no heading
@@ -243,8 +252,8 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
     t, g, a = walk.t_s.copy(), walk.gyro_rad_s.copy(), walk.accel_m_s2.copy()
     clean = Navigator(NOISY).run(t, g, a)
     bad_t, bad_g, bad_a = list(t), list(g), list(a)
-    # insert bad rows after row 600: NaN, inf, a repeated stamp, a stamp from the past,
-    # gyros beyond the hard limit (physically impossible)
+    # insert bad rows after row 600: NaN, inf, a repeated stamp, a stamp 3 s in the past (a
+    # time outlier), gyros beyond the hard limit (physically impossible)
     inserts = [(t[600], [np.nan, 0, 0], a[600]), (t[600] + 0.001, g[600], [np.inf, 0, 0]),
                (t[600], g[600], a[600]), (t[300], g[600], a[600]),
                (t[600] + 0.002, [100.0, 0, 0], a[600]),
@@ -255,7 +264,7 @@ def test_bad_samples_are_rejected_counted_and_do_not_touch_the_state():
         bad_a.insert(601 + i, np.asarray(aa, float))
     nav = Navigator(NOISY)
     res = nav.run(np.array(bad_t), np.array(bad_g), np.array(bad_a))
-    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 2,
+    assert nav.rejections == {"non_finite": 2, "time_not_increasing": 1, "time_outlier": 1,
                               "beyond_hard_limit": 2, "invalid_stamp": 0,
                               "frame_id_changed": 0, "rate_unknown": 0}
     assert res.accepted.sum() == len(t)
@@ -481,3 +490,82 @@ def test_the_rate_of_jittery_stamps_is_the_true_rate():
     nav = Navigator(NavConfig())
     nav.run(t, w.gyro_rad_s, w.accel_m_s2)
     assert nav._rate_hint == pytest.approx(200.0, rel=0.01)
+
+
+def test_a_future_or_past_stamp_mid_walk_is_rejected_alone():
+    walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=31)
+    clean = Navigator(NOISY, rate_hz=100.0).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    for k, shift in ((600, 1000.0), (700, -3600.0)):
+        t = walk.t_s.copy()
+        t[k] += shift
+        nav = Navigator(NOISY, rate_hz=100.0)
+        res = nav.run(t, walk.gyro_rad_s, walk.accel_m_s2)
+        assert np.flatnonzero(~res.accepted).tolist() == [k]
+        assert nav.rejections["time_outlier"] == 1 and nav.time_jumps == 0
+        assert np.abs(res.position[-1] - clean.position[-1]).max() < 0.05
+
+
+@pytest.mark.parametrize("streaming", [False, True])
+def test_time_jumping_back_and_staying_back_reinitialises_the_navigation(streaming):
+    first = simulate_walk(8, rate_hz=100.0, noise=_noise(NOISY), seed=32)
+    second = simulate_walk(8, rate_hz=100.0, noise=_noise(NOISY), seed=33)
+    # A looped recording: the second walk's stamps start again from 0.
+    t = np.concatenate([first.t_s, second.t_s])
+    g = np.concatenate([first.gyro_rad_s, second.gyro_rad_s])
+    a = np.concatenate([first.accel_m_s2, second.accel_m_s2])
+    n1, k = first.t_s.size, first.t_s.size + JUMP_CONFIRM_SAMPLES - 1
+    nav = Navigator(NOISY, rate_hz=100.0)
+    if streaming:
+        states = [nav.push(t[i], g[i], a[i]) for i in range(t.size)]
+        accepted = np.array([s_.accepted for s_ in states])
+        position = np.array([s_.position_m for s_ in states])
+    else:
+        res = nav.run(t, g, a)
+        accepted, position = res.accepted, res.position
+    assert nav.time_jumps == 1 and nav.jump_resets == 1
+    assert nav.rejections["time_outlier"] == JUMP_CONFIRM_SAMPLES - 1
+    assert accepted[:n1].all() and not accepted[n1:k].any() and accepted[k:].all()
+    fresh = Navigator(NOISY, rate_hz=100.0).run(second.t_s[k - n1:], second.gyro_rad_s[k - n1:],
+                                                second.accel_m_s2[k - n1:])
+    np.testing.assert_allclose(position[k:], fresh.position, atol=1e-9)
+    assert np.abs(fresh.position[-1]).max() > 1.0  # it walked, from the origin again
+
+    refused = Navigator(NOISY.replace(**{"input.reset_on_time_jump": False}), rate_hz=100.0)
+    res = refused.run(t, g, a)
+    assert refused.time_jumps == 1 and refused.jump_resets == 0
+    assert res.accepted[:n1].all() and not res.accepted[n1:].any()
+    assert refused.rejections["time_outlier"] + refused.rejections["time_not_increasing"] == (
+        second.t_s.size)
+    np.testing.assert_array_equal(res.position[n1:], res.position[n1 - 1:n1].repeat(
+        second.t_s.size, axis=0))
+
+
+def test_a_first_stamp_an_hour_early_is_a_gap_and_the_walk_navigates():
+    walk = simulate_walk(10, rate_hz=100.0, noise=_noise(NOISY), seed=34)
+    t = walk.t_s.copy()
+    t[0] -= 3600.0
+    nav = Navigator(NOISY)  # the rate is inferred from these stamps
+    res = nav.run(t, walk.gyro_rad_s, walk.accel_m_s2)
+    assert nav.sample_rate_hz == pytest.approx(100.0)
+    assert nav.time_jumps == 1 and nav.jump_resets == 0
+    assert nav.rejections["time_outlier"] == JUMP_CONFIRM_SAMPLES - 1
+    late = Navigator(NOISY, rate_hz=100.0).run(t[JUMP_CONFIRM_SAMPLES:],
+                                               walk.gyro_rad_s[JUMP_CONFIRM_SAMPLES:],
+                                               walk.accel_m_s2[JUMP_CONFIRM_SAMPLES:])
+    assert res.aligned[-1] and np.isfinite(res.sigma_par_analytic[-1])
+    assert np.abs(res.position[-1] - late.position[-1]).max() < 0.05
+
+
+def test_run_without_a_rate_refuses_a_first_chunk_without_one_before_consuming_it():
+    walk = simulate_walk(4, rate_hz=100.0, seed=35)
+    nav = Navigator(NOISY)
+    for rows in (slice(0, 1), [0, 0, 0]):  # one sample; one stamp three times
+        with pytest.raises(RateUnknownError, match="cannot infer the sample rate"):
+            nav.run(walk.t_s[rows], walk.gyro_rad_s[rows], walk.accel_m_s2[rows])
+        assert nav.gate.accepted == 0 and nav.gate.rejected == 0
+    res = nav.run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    assert res.accepted.all() and nav.sample_rate_hz == pytest.approx(100.0)
+    # A chunk with nothing acceptable needs no rate: all rejected and counted.
+    nav = Navigator(NOISY)
+    res = nav.run(np.full(3, np.nan), np.zeros((3, 3)), np.zeros((3, 3)))
+    assert not res.accepted.any() and nav.rejections["non_finite"] == 3

@@ -220,6 +220,9 @@ class InputConfig:
                           "navigation until the next rest (re-alignment, position kept)", "s",
                           0.001, 60.0)
     nominal_rate_hz: float = _p(0.0, "expected IMU rate (0 = not checked)", "Hz", 0.0, 10000.0)
+    reset_on_time_jump: bool = _p(True, "re-initialise when the stamps jump back and stay back "
+                                  "(10 samples; else keep rejecting them); a jump forward is "
+                                  "a gap", "")
 
 
 @dataclass

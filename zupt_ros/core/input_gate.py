@@ -8,7 +8,11 @@ counted under the same reasons (`REJECTION_REASONS`):
   node and replay, which see ROS header stamps);
 - ``frame_id_changed``: a frame id other than the stream's (the first valid message's);
 - ``non_finite``: NaN or inf in the time, the angular rate or the specific force;
-- ``time_not_increasing``: a time not after the last accepted sample's (repeat or backwards);
+- ``time_not_increasing``: a time not after the last accepted sample's (a repeat, or a step
+  back by at most the jump threshold: a reordered message, a second publisher);
+- ``time_outlier``: a time more than the jump threshold (`jump_threshold_s`) before or after the
+  last accepted sample's: an outlier stamp, rejected alone, or one of the first
+  `JUMP_CONFIRM_SAMPLES` - 1 samples of a time jump (see below);
 - ``beyond_hard_limit``: an axis beyond ``imu.gyro_hard_limit_rad_s`` /
   ``imu.accel_hard_limit_m_s2`` (physically impossible for the sensor: a bus or decoding error);
 - ``rate_unknown``: samples a caller discarded because their stamps gave no plausible rate
@@ -21,6 +25,22 @@ flags go to `ZuptEkf.propagate` (``clipped_gyro_axes``), which accounts for it.
 
 Time base (header rules): stamps in integer ns become seconds since the epoch, the first valid
 stamp: ``(stamp_ns - epoch_ns) / 1e9``, exact to the ns for epoch-based stamps.
+
+Time jumps: `JUMP_CONFIRM_SAMPLES` consecutive out-of-timeline samples whose times follow each
+other (steps in (0, threshold / 10]) are a jump, not outliers: the last of them is accepted as
+the start of the new time line and counted in ``time_jumps``; `jump` says which way for the
+caller. Forward, a jump is a gap (the navigator's gap rules apply). Backward (a restarted
+driver, a looped bag) the navigator re-initialises, if ``reset_on_time_jump`` (the
+``input.reset_on_time_jump`` parameter); if not, the samples keep being rejected. Threshold:
+max(`JUMP_MIN_S`, `JUMP_PERIODS` periods of the learned rate): no real IMU is late by a whole
+second or 100 samples, and 10 samples (25 ms at 400 Hz) confirm a jump long before a stance
+(about 0.2 s) passes, while one or a few corrupt stamps never make 10 mutually consistent ones.
+
+Interleaving (two publishers on one topic): `interleaving` is a reason (str) or None, judged
+over blocks of `INTERLEAVE_BLOCK` accepted samples: more than `INTERLEAVE_BACK_FRACTION` of the
+block's timed samples step back (``time_not_increasing``), or the block's accepted rate exceeds
+`INTERLEAVE_RATE_RATIO` x ``reference_rate_hz`` (the rate the navigator works at, when set).
+Entries into that state are counted in ``interleaving_detections``.
 
 Sample rate: `estimate_rate_hz`, the reciprocal of the median positive time step, everywhere a
 rate is inferred from stamps (robust to gaps, outlier stamps and dropped repeats).
@@ -35,7 +55,7 @@ import numpy as np
 
 #: Every rejection reason, in the order the rules are applied.
 REJECTION_REASONS = ("invalid_stamp", "frame_id_changed", "non_finite", "time_not_increasing",
-                     "beyond_hard_limit", "rate_unknown")
+                     "time_outlier", "beyond_hard_limit", "rate_unknown")
 #: Per-axis counters of accepted samples at or beyond the sensor's full scale.
 CLIP_KEYS = ("clipped_gyro_x", "clipped_gyro_y", "clipped_gyro_z",
              "clipped_accel_x", "clipped_accel_y", "clipped_accel_z")
@@ -46,6 +66,16 @@ RATE_LIMITS_HZ = (1.0, 10000.0)
 RATE_ESTIMATE_SAMPLES = 20
 #: Accepted times kept for `InputGate.rate_hz`.
 RATE_WINDOW_SAMPLES = 1000
+
+#: Smallest time jump (s), and in sample periods of the learned rate (the larger applies).
+JUMP_MIN_S = 1.0
+JUMP_PERIODS = 100
+#: Consecutive, mutually consistent out-of-timeline samples that confirm a time jump.
+JUMP_CONFIRM_SAMPLES = 10
+#: Interleaving test: block length (accepted samples), fraction of backward steps, rate ratio.
+INTERLEAVE_BLOCK = 400
+INTERLEAVE_BACK_FRACTION = 0.1
+INTERLEAVE_RATE_RATIO = 1.5
 
 _NS_PER_S = 1_000_000_000
 _CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
@@ -93,14 +123,23 @@ def reason_of(code: int) -> str | None:
 class InputGate:
     """Input rules, per-reason counters, clip counters, time base and rate of one IMU stream.
 
-    ``imu``: the `ImuConfig` (full scales and hard limits, rad/s and m/s^2). `restart` forgets
-    the stream (time order, frame id) and keeps the counters and the epoch.
+    ``imu``: the `ImuConfig` (full scales and hard limits, rad/s and m/s^2);
+    ``reset_on_time_jump``: take a confirmed backward time jump (else keep rejecting it).
+    `restart` forgets the stream (time order, frame id) and keeps the counters and the epoch.
+    Counters: ``accepted``, ``rejections`` (per reason), ``clipped`` (per axis),
+    ``saturated`` (accepted samples with any axis at full scale), ``time_jumps``,
+    ``interleaving_detections``.
     """
 
-    def __init__(self, imu):
+    def __init__(self, imu, reset_on_time_jump: bool = True):
         self.rejections = dict.fromkeys(REJECTION_REASONS, 0)
         self.clipped = dict.fromkeys(CLIP_KEYS, 0)
         self.accepted = 0
+        self.saturated = 0
+        self.time_jumps = 0
+        self.interleaving_detections = 0
+        self.reset_on_time_jump = bool(reset_on_time_jump)
+        self.reference_rate_hz = math.nan
         self.epoch_ns = None
         self.configure(imu)
         self.restart()
@@ -119,6 +158,12 @@ class InputGate:
         self.t_last_s = None
         self.last_clip_gyro = None
         self._recent = deque(maxlen=RATE_WINDOW_SAMPLES)
+        self.jump = None  # 'back' / 'forward' after the sample that confirmed a jump, else None
+        self.jump_rows = []  # (row, direction) of the confirmed jumps of the last check_batch
+        self._candidate = None  # [last time, count, refused] of an out-of-timeline run
+        self._threshold = (-1, JUMP_MIN_S)  # (accepted count it was computed at, threshold s)
+        self.interleaving = None
+        self._block_mark = None  # (accepted, received, back steps, time) at the block start
 
     # -- counters -----------------------------------------------------------------------------
     def discard(self, reason: str, n: int = 1) -> None:
@@ -132,10 +177,84 @@ class InputGate:
         self.rejections[reason] += int(n)
         self.t_first_s = self.t_last_s = None
         self._recent.clear()
+        self._candidate = None
+        self._block_mark = None
 
     @property
     def rejected(self) -> int:
         return sum(self.rejections.values())
+
+    @property
+    def received(self) -> int:
+        """Samples offered to the gate: accepted + rejected."""
+        return self.accepted + self.rejected
+
+    def jump_threshold_s(self) -> float:
+        """max(`JUMP_MIN_S`, `JUMP_PERIODS` periods at `rate_hz`) (s): a step beyond it, either
+        way, is out of the stream's time line. Cached until the next accepted sample."""
+        at, thr = self._threshold
+        if at != self.accepted:
+            rate = self.rate_hz
+            thr = max(JUMP_MIN_S, JUMP_PERIODS / rate) if rate > 0 else JUMP_MIN_S
+            self._threshold = (self.accepted, thr)
+        return thr
+
+    def _off_timeline(self, t) -> str:
+        """Verdict on a finite time more than `JUMP_MIN_S` from the last accepted one:
+        'late' (time_not_increasing), 'in' (accept), 'outlier', or 'confirm' (a jump
+        confirmed by this sample, `JUMP_CONFIRM_SAMPLES` in a run; `jump` is set once the
+        sample is accepted)."""
+        thr = self.jump_threshold_s()
+        d = t - self.t_last_s
+        if 0.0 < d <= thr:
+            return "in"
+        if -thr <= d <= 0.0:
+            return "late"
+        c = self._candidate
+        if c is not None and 0.0 < t - c[0] <= 0.1 * thr:
+            c[0] = t
+            c[1] += 1
+        else:
+            c = self._candidate = [t, 1, False]
+        if c[1] >= JUMP_CONFIRM_SAMPLES and not c[2]:
+            if d < 0.0 and not self.reset_on_time_jump:
+                c[2] = True  # counted once, then kept rejected
+                self.time_jumps += 1
+                return "outlier"
+            return "confirm"
+        return "outlier"
+
+    def _take_jump(self, t) -> None:
+        """The sample at ``t`` confirmed a jump and is accepted: a new time line starts."""
+        self.jump = "back" if t < self.t_last_s else "forward"
+        self.time_jumps += 1
+        self._candidate = None
+        self._recent.clear()
+        self._block_mark = None
+
+    def _back_count(self) -> int:
+        return self.rejections["time_not_increasing"] + self.rejections["time_outlier"]
+
+    def _end_block(self, accepted: int, back: int, t: float) -> None:
+        """At every `INTERLEAVE_BLOCK` accepted samples (``accepted``, ``back`` out-of-order
+        rejections so far, ``t`` the time of the last accepted one): judge interleaving."""
+        mark = self._block_mark
+        self._block_mark = (accepted, back, t)
+        if mark is None:
+            return
+        n_acc, n_back, span = accepted - mark[0], back - mark[1], t - mark[2]
+        timed = n_acc + n_back
+        reason = None
+        if timed and n_back > INTERLEAVE_BACK_FRACTION * timed:
+            reason = (f"{n_back} of {timed} stamps out of order in the last block: messages "
+                      "from several publishers interleave on the IMU topic")
+        ref = self.reference_rate_hz
+        if reason is None and span > 0 and ref > 0 and n_acc / span > INTERLEAVE_RATE_RATIO * ref:
+            reason = (f"accepted rate {n_acc / span:.0f} Hz against {ref:.0f} Hz navigated: "
+                      "messages from several publishers interleave on the IMU topic")
+        if reason is not None and self.interleaving is None:
+            self.interleaving_detections += 1
+        self.interleaving = reason
 
     @property
     def rate_hz(self) -> float:
@@ -191,38 +310,61 @@ class InputGate:
     # -- sample rules (everyone) --------------------------------------------------------------
     def check(self, t, gyro, accel) -> str | None:
         """The sample rules for one sample (s, rad/s, m/s^2; sequences of 3 floats). None if
-        accepted (the clock advances; `last_clip_gyro` holds the per-axis clip flags, or None),
-        else the reason, counted."""
+        accepted (the clock advances; `last_clip_gyro` holds the per-axis clip flags, or None;
+        `jump` says whether it confirmed a time jump), else the reason, counted."""
         isfinite = math.isfinite
         g0, g1, g2 = gyro
         a0, a1, a2 = accel
+        self.jump = None
+        confirm = False
+        last = self.t_last_s
         if not (isfinite(t) and isfinite(g0) and isfinite(g1) and isfinite(g2)
                 and isfinite(a0) and isfinite(a1) and isfinite(a2)):
             reason = "non_finite"
-        elif self.t_last_s is not None and t <= self.t_last_s:
+        elif last is not None and not -JUMP_MIN_S < t - last <= JUMP_MIN_S and (
+                verdict := self._off_timeline(t)) != "in":
+            reason = "time_not_increasing" if verdict == "late" else "time_outlier"
+            confirm = verdict == "confirm"
+            if confirm:
+                reason = self._admit(t, g0, g1, g2, a0, a1, a2, confirm)
+        elif last is not None and t <= last:
             reason = "time_not_increasing"
         else:
-            g0, g1, g2, a0, a1, a2 = abs(g0), abs(g1), abs(g2), abs(a0), abs(a1), abs(a2)
-            gh, ah = self.gyro_hard_limit_rad_s, self.accel_hard_limit_m_s2
-            if g0 > gh or g1 > gh or g2 > gh or a0 > ah or a1 > ah or a2 > ah:
-                reason = "beyond_hard_limit"
-            else:
-                gr, ar = self.gyro_range_rad_s, self.accel_range_m_s2
-                clip = None
-                if g0 >= gr or g1 >= gr or g2 >= gr:
-                    clip = (g0 >= gr, g1 >= gr, g2 >= gr)
-                    self._count_clip(clip, 0)
-                if a0 >= ar or a1 >= ar or a2 >= ar:
-                    self._count_clip((a0 >= ar, a1 >= ar, a2 >= ar), 3)
-                self.last_clip_gyro = clip
-                if self.t_first_s is None:
-                    self.t_first_s = t
-                self.t_last_s = t
-                self.accepted += 1
-                self._recent.append(t)
-                return None
+            reason = self._admit(t, g0, g1, g2, a0, a1, a2, False)
+        if reason is None:
+            return None
         self.rejections[reason] += 1
         return reason
+
+    def _admit(self, t, g0, g1, g2, a0, a1, a2, jump) -> str | None:
+        """The value rules of a sample in the time line (or confirming a jump): None and the
+        clock advances, or ``beyond_hard_limit`` (not counted here)."""
+        g0, g1, g2, a0, a1, a2 = abs(g0), abs(g1), abs(g2), abs(a0), abs(a1), abs(a2)
+        gh, ah = self.gyro_hard_limit_rad_s, self.accel_hard_limit_m_s2
+        if g0 > gh or g1 > gh or g2 > gh or a0 > ah or a1 > ah or a2 > ah:
+            return "beyond_hard_limit"
+        gr, ar = self.gyro_range_rad_s, self.accel_range_m_s2
+        clip = None
+        if g0 >= gr or g1 >= gr or g2 >= gr:
+            clip = (g0 >= gr, g1 >= gr, g2 >= gr)
+            self._count_clip(clip, 0)
+        if a0 >= ar or a1 >= ar or a2 >= ar:
+            self._count_clip((a0 >= ar, a1 >= ar, a2 >= ar), 3)
+            self.saturated += 1
+        elif clip is not None:
+            self.saturated += 1
+        self.last_clip_gyro = clip
+        if jump:
+            self._take_jump(t)
+        if self.t_first_s is None:
+            self.t_first_s = t
+        self.t_last_s = t
+        self._candidate = None
+        self.accepted += 1
+        self._recent.append(t)
+        if self._block_mark is None or self.accepted - self._block_mark[0] >= INTERLEAVE_BLOCK:
+            self._end_block(self.accepted, self._back_count(), t)
+        return None
 
     def _count_clip(self, flags, offset) -> None:
         for i in range(3):
@@ -246,34 +388,92 @@ class InputGate:
             clip_a = abs_a >= self.accel_range_m_s2
         codes[~pre & ~finite] = _CODE["non_finite"]
         candidates = np.flatnonzero(~pre & finite)
+        back_before = self._back_count()
+        accepted_before = self.accepted
+        self.jump = None
+        self.jump_rows = []
         last = self.t_last_s
-        late, beyond_code = _CODE["time_not_increasing"], _CODE["beyond_hard_limit"]
+        late, outlier = _CODE["time_not_increasing"], _CODE["time_outlier"]
+        beyond_code = _CODE["beyond_hard_limit"]
+        acc = []  # accepted rows not yet handed to the counters and the rate window
+        start = 0  # the first row of the current time line in this batch
+        lo, hi = -JUMP_MIN_S, JUMP_MIN_S
         for k, tk, bk in zip(candidates.tolist(), t[candidates].tolist(),
                              beyond[candidates].tolist(), strict=True):
-            if last is not None and tk <= last:
-                codes[k] = late
-            elif bk:
+            if last is not None:
+                d = tk - last
+                if lo < d <= hi:
+                    if d <= 0.0:
+                        codes[k] = late
+                        continue
+                else:  # rare: far from the time line (the threshold needs the rate so far)
+                    self._flush_accepted(t, acc)
+                    self.t_last_s = last
+                    verdict = self._off_timeline(tk)
+                    if verdict == "late":
+                        codes[k] = late
+                        continue
+                    if verdict == "outlier" or (verdict == "confirm" and bk):
+                        codes[k] = outlier if verdict == "outlier" else beyond_code
+                        continue
+                    if verdict == "confirm":
+                        self._take_jump(tk)
+                        self.jump_rows.append((k, self.jump))
+                        start = k
+            if bk:
                 codes[k] = beyond_code
-            else:
-                last = tk
-        ok = codes == 0
+                continue
+            last = tk
+            acc.append(k)
+            self._candidate = None
+        self._flush_accepted(t, acc)
         self.t_last_s = last
+        self.jump = self.jump_rows[-1][1] if self.jump_rows else None
+        ok = codes == 0
         idx = np.flatnonzero(ok)
+        for name in ("non_finite", "time_not_increasing", "time_outlier", "beyond_hard_limit"):
+            self.rejections[name] += int((codes[~pre] == _CODE[name]).sum())
         if idx.size:
-            if self.t_first_s is None:
-                self.t_first_s = float(t[idx[0]])
-            self.accepted += int(idx.size)
-            self._recent.extend(t[idx[-RATE_WINDOW_SAMPLES:]].tolist())
             clip_g = clip_g & ok[:, None]
-            sums = np.concatenate([clip_g.sum(axis=0), (clip_a & ok[:, None]).sum(axis=0)])
+            clip_a = clip_a & ok[:, None]
+            sums = np.concatenate([clip_g.sum(axis=0), clip_a.sum(axis=0)])
             for key, count in zip(CLIP_KEYS, sums.tolist(), strict=True):
                 self.clipped[key] += int(count)
+            self.saturated += int((clip_g.any(axis=1) | clip_a.any(axis=1)).sum())
             self.last_clip_gyro = _clip_tuple(clip_g[idx[-1]])
+            self._blocks_of_batch(t, codes, ok, start, accepted_before, back_before)
         else:
             clip_g = np.zeros((n, 3), dtype=bool)
-        for name in ("non_finite", "time_not_increasing", "beyond_hard_limit"):
-            self.rejections[name] += int((codes[~pre] == _CODE[name]).sum())
         return ok, codes, clip_g
+
+    def _flush_accepted(self, t, acc) -> None:
+        """Count the rows ``acc`` (accepted in `check_batch`) and add their times to the rate
+        window; empties ``acc``."""
+        if acc:
+            if self.t_first_s is None:
+                self.t_first_s = float(t[acc[0]])
+            self.accepted += len(acc)
+            self._recent.extend(t[acc[-RATE_WINDOW_SAMPLES:]].tolist())
+            acc.clear()
+
+    def _blocks_of_batch(self, t, codes, ok, start, accepted_before, back_before) -> None:
+        """The interleaving blocks (`_end_block`) ending within a `check_batch` call, from the
+        first row of its last time line on."""
+        acc_cum = accepted_before + np.cumsum(ok)
+        back = (codes == _CODE["time_not_increasing"]) | (codes == _CODE["time_outlier"])
+        back_cum = back_before + np.cumsum(back)
+        rows = np.flatnonzero(ok[start:]) + start
+        while rows.size:
+            mark = self._block_mark
+            if mark is None:
+                k = int(rows[0])
+            else:
+                due = np.flatnonzero(acc_cum[rows] - mark[0] >= INTERLEAVE_BLOCK)
+                if not due.size:
+                    break
+                k = int(rows[due[0]])
+            self._end_block(int(acc_cum[k]), int(back_cum[k]), float(t[k]))
+            rows = rows[rows > k]
 
 
 def _clip_tuple(row) -> tuple | None:

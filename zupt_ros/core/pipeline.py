@@ -15,6 +15,10 @@ Conversion to ENU (REP-103) happens only in the ROS adapters (`frames`).
 `push` (one sample) and `run` (arrays) share the per-sample step; `run` only vectorises the
 detector, whose decisions are identical to the streaming one's. So both give the same numbers.
 `run` continues from the current state, so a long recording can be fed in chunks.
+
+Time jumps (`zupt_ros.core.input_gate`): a confirmed backward jump re-initialises the
+navigation at that sample (as `reset`, counted in ``jump_resets``; the gate, its counters and
+the sample rate are kept); a forward one is a gap.
 """
 
 from __future__ import annotations
@@ -33,17 +37,24 @@ from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaterni
 from zupt_ros.core.gait import GaitEstimator
 from zupt_ros.core.input_gate import (
     RATE_ESTIMATE_SAMPLES,
+    RATE_LIMITS_HZ,
     REJECTION_REASONS,
     InputGate,
     estimate_rate_hz,
+    plausible_rate_hz,
 )
 from zupt_ros.core.kalman import ATT, BA, BG, NAV, POS, VEL
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
-__all__ = ["REJECTION_REASONS", "NavResult", "NavState", "Navigator"]
+__all__ = ["REJECTION_REASONS", "NavResult", "NavState", "Navigator", "RateUnknownError"]
 _ZERO3 = (0.0, 0.0, 0.0)
 _COV_FLUSH_ROWS = 2048  # covariance arrays held before they are copied into `run`'s output
+
+
+class RateUnknownError(ValueError):
+    """`Navigator.run` without a rate was given a first chunk whose stamps give no plausible
+    sample rate (raised before any sample is consumed)."""
 
 
 @dataclass
@@ -122,8 +133,12 @@ class Navigator:
         self._rate_hint = rate_hz
         self._gate_given = gate
         self.gate = gate if gate is not None else InputGate(self.cfg.imu)
+        self.gate.reset_on_time_jump = self.cfg.input.reset_on_time_jump
+        if rate_hz:
+            self.gate.reference_rate_hz = float(rate_hz)
         self.gaps = 0
         self.realignments = 0
+        self.jump_resets = 0  # re-initialisations at confirmed backward time jumps
         c = self.cfg
         self.ekf = ZuptEkf(
             n_states=c.filter.states, arw_rad_per_sqrt_s=c.imu.arw_rad_per_sqrt_s,
@@ -163,6 +178,11 @@ class Navigator:
     def rejections(self) -> dict:
         """Rejected samples per reason (`REJECTION_REASONS`), the gate's counters."""
         return self.gate.rejections
+
+    @property
+    def time_jumps(self) -> int:
+        """Confirmed time jumps of the input (the gate's counter, either direction)."""
+        return self.gate.time_jumps
 
     @property
     def clipped(self) -> dict:
@@ -210,6 +230,8 @@ class Navigator:
         reason = gate.check(t, gyro, accel)
         if reason is not None:
             return reason
+        if gate.jump == "back":
+            self._restart_navigation()
         self._navigate(t, gyro, accel, stance_velocity_mps, stance, gate.last_clip_gyro)
         return None
 
@@ -230,6 +252,7 @@ class Navigator:
                                  "Navigator(cfg, rate_hz=...)")
             self._detector_params = self.detector_params(rate)
             self._detector = StreamingDetector(self._detector_params)
+            self.gate.reference_rate_hz = float(rate)
         decision = self._detector.update(gyro, accel)
         if stance is not None:
             decision = bool(stance)
@@ -284,17 +307,66 @@ class Navigator:
                 sigma_perp_analytic=empty, walking_direction_ne=np.zeros((0, 2)),
                 gyro_bias=np.zeros((0, 3)), clipped_gyro=np.zeros((0, 3), bool),
                 rejections=dict(self.rejections), clipped=dict(self.clipped))
+        if self._detector is None and self._rate_hint is None:
+            self._check_rate_inferable(t, gyro, accel, header_codes)
         # 1. The input gate (time order depends on the last accepted sample: sequential).
         ok, _, clip_gyro = self.gate.check_batch(t, gyro, accel, header_codes)
+        resets = [k for k, way in self.gate.jump_rows if way == "back"]
+        if not resets:
+            return self._run_admitted(t, gyro, accel, ok, clip_gyro, stance, svel,
+                                      keep_full_covariance)
+        # A confirmed backward time jump: the navigation restarts at that row.
+        edges = [0, *resets, n]
+        parts = []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            if a > 0:
+                self._restart_navigation()
+            parts.append(self._run_admitted(
+                t[a:b], gyro[a:b], accel[a:b], ok[a:b], clip_gyro[a:b],
+                None if stance is None else np.asarray(stance, dtype=bool).reshape(n)[a:b],
+                None if svel is None else svel[a:b], keep_full_covariance))
+        return _concatenate(parts)
+
+    def _check_rate_inferable(self, t, gyro, accel, header_codes) -> None:
+        """Before the first samples are consumed without a given rate: RateUnknownError if the
+        rows the gate could accept give no plausible rate (`estimate_rate_hz`)."""
+        usable = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        if header_codes is not None:
+            usable &= np.asarray(header_codes).reshape(-1) == 0
+        times = t[usable]
+        if times.size == 0:
+            return  # nothing can be accepted: no rate needed yet
+        rate = estimate_rate_hz(times[:RATE_ESTIMATE_SAMPLES])
+        if not plausible_rate_hz(rate):
+            lo, hi = RATE_LIMITS_HZ
+            raise RateUnknownError(
+                f"cannot infer the sample rate: {times.size} usable sample(s) in the first "
+                f"chunk give {rate:.3g} Hz (plausible: {lo:g} to {hi:g} Hz); pass rate_hz or a "
+                "longer first chunk")
+
+    def _run_admitted(self, t, gyro, accel, ok, clip_gyro, stance, svel,
+                      keep_full_covariance) -> NavResult:
+        """`run` after the gate: detection and the filter on the rows ``ok``."""
+        n = t.shape[0]
         # 2. Stance detection on the accepted samples, vectorised, continuing the stream.
         decisions = np.zeros(n, dtype=bool)
         idx = np.flatnonzero(ok)
         if idx.size:
             if self._detector is None:
-                rate = self._rate_hint or _inferred_rate(t[idx[:RATE_ESTIMATE_SAMPLES]])
-                self._rate_hint = rate
-                self._detector_params = self.detector_params(rate)
-                self._detector = StreamingDetector(self._detector_params)
+                rate = self._rate_hint or estimate_rate_hz(t[idx[:RATE_ESTIMATE_SAMPLES]])
+                if not plausible_rate_hz(rate):
+                    # The gate accepted fewer or other rows than the pre-check saw: those
+                    # rows are unusable without a rate (as the node's held samples).
+                    self.gate.discard_accepted("rate_unknown", idx.size)
+                    ok = np.zeros(n, dtype=bool)
+                    clip_gyro = np.zeros((n, 3), dtype=bool)
+                    idx = idx[:0]
+                else:
+                    self._rate_hint = rate
+                    self._detector_params = self.detector_params(rate)
+                    self._detector = StreamingDetector(self._detector_params)
+                    self.gate.reference_rate_hz = float(rate)
+        if idx.size:
             decisions[idx], _ = self._detector.update_batch(gyro[idx], accel[idx])
         if stance is not None:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
@@ -389,6 +461,17 @@ class Navigator:
             done += len(cov_refs)
             cov_refs.clear()
         return done
+
+    def _restart_navigation(self) -> None:
+        """Re-initialise after a confirmed backward time jump: as `reset`, but the gate keeps
+        its new time line, and the counters and the sample rate in use are kept."""
+        gate, given, rate = self.gate, self._gate_given, self._rate_hint
+        counts = (self.gaps, self.realignments, self.jump_resets + 1)
+        self.__init__(self.cfg, self._rate_hint_user, gate)
+        self._gate_given, self._rate_hint = given, rate
+        self.gaps, self.realignments, self.jump_resets = counts
+        if rate:
+            gate.reference_rate_hz = float(rate)
 
     def reset(self) -> None:
         """Re-initialise: navigation restarts at the next rest from the origin. A gate given at
@@ -490,8 +573,9 @@ class Navigator:
     def _analytic(self, time_s, gait_tuple):
         """Eqs. (11)/(12) (`analytic.analytic_bounds`) for a gait snapshot; NaN if not known."""
         stride, stance, speed, _, _, rate = gait_tuple
-        if not (stride > stance > 0 and speed >= 0 and rate > 0):
-            return math.nan, math.nan
+        if not (math.isfinite(stride) and stride > stance > 0 and speed >= 0
+                and math.isfinite(speed) and rate > 0 and stance * rate >= 1.0):
+            return math.nan, math.nan  # eqs. (11)/(12) need >= 1 ZUPT sample per stance
         c = self.cfg
         b = analytic.analytic_bounds(
             time_s, stride_period_s=stride, stance_s=stance, rate_hz=rate,
@@ -568,8 +652,16 @@ def _vector3(v, name: str) -> tuple:
     return out
 
 
-def _inferred_rate(t: np.ndarray) -> float:
-    rate = estimate_rate_hz(t)
-    if math.isnan(rate):
-        raise ValueError("cannot infer the sample rate from fewer than two time stamps")
-    return rate
+def _concatenate(parts) -> NavResult:
+    """One `NavResult` of consecutive ones (counters: the last's)."""
+    last = parts[-1]
+    out = {}
+    for name, value in last.__dict__.items():
+        if isinstance(value, np.ndarray):
+            out[name] = np.concatenate([p.__dict__[name] for p in parts])
+        else:
+            out[name] = value
+    res = NavResult(**{k: v for k, v in out.items() if k != "covariance"})
+    if "covariance" in out:
+        res.covariance = out["covariance"]
+    return res
