@@ -5,12 +5,19 @@ report.png out, with the numbers of `Navigator.run` on the same samples.
 The main fixture replays the shipped sample bag (data/xio_short_walk/bag: the x-io short walk, a
 closed loop of about 23 m) once. Reference values come from the navigator run directly on
 `bagio.read_imu_bag` of the same bag, and the ENU conversions from `zupt_ros.ros.frames`.
+
+Input: messages in recorded order, every one through the node's input gate (nothing dropped or
+sorted before it): a restarted driver's stamps going back re-initialise the navigation and are
+counted (``time_jumps``), a single future stamp is rejected alone; ``duration_s`` comes from
+the accepted samples; a bag of one message, of zero stamps, wholly rejected or wholly at full
+scale is refused with one line (`bagio.BagError`).
 """
 
 import csv
 import io
 import json
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -371,13 +378,84 @@ def test_the_input_gate_of_the_node_applies(tmp_path):
                             keep_arrays=True)
     s = res.summary
     assert s['rejections'] == {'invalid_stamp': 1, 'frame_id_changed': 1, 'non_finite': 0,
-                               'time_not_increasing': 0, 'beyond_hard_limit': 1,
-                               'rate_unknown': 0}
+                               'time_not_increasing': 0, 'time_outlier': 0,
+                               'beyond_hard_limit': 1, 'rate_unknown': 0}
     assert s['clipped']['clipped_gyro_x'] == 1 and sum(s['clipped'].values()) == 1
     assert s['samples'] == len(rows) and s['frame_id'] == 'imu_link'
     assert int(res.arrays['accepted'].sum()) == len(rows) - 3
     _, csv_rows = _read_csv(out / 'trajectory.csv')
     assert len(csv_rows) == len(rows)
+
+
+def _walk_bag(tmp_path, name, stamps_ns, walk_gyro, walk_accel, **kw):
+    bag = tmp_path / name
+    bagio.write_imu_messages(bag, stamps_ns, walk_gyro, walk_accel, **kw)
+    out = tmp_path / f'{name}_out'
+    out.mkdir()
+    return bag, out
+
+
+def test_bags_are_read_in_recorded_order_through_the_gate(tmp_path):
+    """A restarted driver (stamps start again while the recorder's times go on): the jump is
+    confirmed, navigation restarts, counted; not sorted into one interleaved stream."""
+    from zupt_ros.core.input_gate import JUMP_CONFIRM_SAMPLES
+    from zupt_ros.core.sim import simulate_walk
+    walk = simulate_walk(8, rate_hz=100.0, seed=41)
+    base = 1_700_000_000 * 10**9
+    one = base + np.rint(walk.t_s * 1e9).astype(np.int64)
+    stamps = np.concatenate([one, one])  # the second run's stamps restart at base
+    g = np.concatenate([walk.gyro_rad_s] * 2)
+    a = np.concatenate([walk.accel_m_s2] * 2)
+    log = base + np.arange(stamps.size, dtype=np.int64) * 10_000_000
+    bag, out = _walk_bag(tmp_path, 'restart', stamps, g, a, log_times_ns=log)
+    s = replay.replay_bag(bag, out, write_report=False, exact_predictor=False).summary
+    assert s['time_jumps'] == 1 and s['time_jump_resets'] == 1
+    assert s['rejections']['time_outlier'] == JUMP_CONFIRM_SAMPLES - 1
+    assert sum(s['rejections'].values()) == JUMP_CONFIRM_SAMPLES - 1
+    span = (one[-1] - one[0]) / 1e9
+    step = 0.01
+    assert s['duration_s'] == pytest.approx(span + span - (JUMP_CONFIRM_SAMPLES - 1) * step)
+    # The same walk twice from the origin: it ends where it ended the first time.
+    single_bag, single_out = _walk_bag(tmp_path, 'single', one, walk.gyro_rad_s,
+                                       walk.accel_m_s2)
+    single = replay.replay_bag(single_bag, single_out, write_report=False,
+                               exact_predictor=False).summary
+    assert np.allclose(s['final_position_m'], single['final_position_m'], atol=0.05)
+
+
+def test_a_single_future_stamp_is_rejected_alone_and_duration_is_from_accepted_samples(
+        tmp_path):
+    from zupt_ros.core.sim import simulate_walk
+    walk = simulate_walk(8, rate_hz=100.0, seed=42)
+    base = 1_700_000_000 * 10**9
+    stamps = base + np.rint(walk.t_s * 1e9).astype(np.int64)
+    stamps[500] += 1000 * 10**9
+    stamps[-1] += 1000 * 10**9  # the last one too: it must not set the duration
+    bag, out = _walk_bag(tmp_path, 'future', stamps, walk.gyro_rad_s, walk.accel_m_s2)
+    s = replay.replay_bag(bag, out, write_report=False, exact_predictor=False).summary
+    assert s['rejections']['time_outlier'] == 2 and s['time_jumps'] == 0
+    assert s['duration_s'] == pytest.approx(walk.t_s[-2] - walk.t_s[0])
+    assert s['samples'] == walk.t_s.size
+
+
+def test_bags_nothing_can_be_navigated_from_are_refused_with_one_line(tmp_path):
+    from zupt_ros.core.sim import simulate_walk
+    walk = simulate_walk(4, rate_hz=100.0, seed=43)
+    base = 1_700_000_000 * 10**9
+    stamps = base + np.rint(walk.t_s * 1e9).astype(np.int64)
+    n = stamps.size
+    cases = {
+        'one': (stamps[:1], walk.gyro_rad_s[:1], walk.accel_m_s2[:1], 'cannot infer'),
+        'zeros': (np.zeros(n, np.int64), walk.gyro_rad_s, walk.accel_m_s2,
+                  f'all {n} rejected by the input rules (invalid_stamp {n})'),
+        'nan': (stamps, np.full((n, 3), np.nan), walk.accel_m_s2, 'non_finite'),
+        'saturated': (stamps, np.full((n, 3), 40.0), walk.accel_m_s2, 'full scale'),
+    }
+    for name, (st_, g, a, message) in cases.items():
+        bag, out = _walk_bag(tmp_path, name, st_, g, a)
+        with pytest.raises(bagio.BagError, match=re.escape(message)) as err:
+            replay.replay_bag(bag, out, write_report=False, exact_predictor=False)
+        assert '\n' not in str(err.value)
 
 
 # -- building blocks --------------------------------------------------------------------------

@@ -465,3 +465,15 @@ def test_summary_csv_row_matches_summary_json(bags, tmp_path, capsys):
 
 
 SUMMARY_CSV_NAME = 'summary.csv'
+
+
+def test_a_bag_nothing_can_be_navigated_from_exits_2(tmp_path, capsys):
+    """Every sample at full scale, or one message only: one line, exit 2, nothing written."""
+    stamps = 10**9 + np.arange(400, dtype=np.int64) * 2_500_000
+    sat = bagio.write_imu_messages(tmp_path / 'sat', stamps, np.full((400, 3), 40.0),
+                                   np.tile([0.0, 0.0, 9.81], (400, 1)))
+    _fails(capsys, [sat, '--out', tmp_path / 'o'], 'full scale', tmp_path / 'o')
+    one = bagio.write_imu_messages(tmp_path / 'one', stamps[:1], np.zeros((1, 3)),
+                                   [[0.0, 0.0, 9.81]])
+    _fails(capsys, [one, '--out', tmp_path / 'o'], 'cannot infer the sample rate',
+           tmp_path / 'o')

@@ -2,7 +2,11 @@
 
 `replay_bag` streams one ``sensor_msgs/msg/Imu`` topic of a bag (ROS 2 mcap / sqlite3, ROS 1
 ``.bag``; read through `bagio`) in chunks through `Navigator.run` (which continues from its state,
-so chunked == batch and memory stays bounded), and writes into an existing directory:
+so chunked == batch and memory stays bounded), and writes into an existing directory. Messages
+are taken in recorded order (bag time, what a live node would have received), none dropped or
+reordered before the input gate, which decides as in the node (stamps, frame id, values, time
+jumps). A bag with no usable sample, with no plausible rate, or whose every accepted sample is
+at the sensor's full scale is refused (`bagio.BagError`). Output:
 
 - ``trajectory.csv``: one row per IMU sample (`TRAJECTORY_COLUMNS`). ``t`` is the header stamp in
   s, printed exactly from the integer nanoseconds. Position (m), velocity (m/s), orientation
@@ -38,7 +42,7 @@ import numpy as np
 
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.input_gate import CLIP_KEYS
-from zupt_ros.core.pipeline import Navigator
+from zupt_ros.core.pipeline import Navigator, RateUnknownError
 from zupt_ros.io import bagio, cdr
 from zupt_ros.ros import frames
 from zupt_ros.ros.output_policy import PublicationSchedule, navigation_records
@@ -80,9 +84,9 @@ SUMMARY_KEYS = (
     "bag", "topic", "frame_id", "samples", "duration_s", "rate_hz", "aligned", "aligned_at_s",
     "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
-    "timings_s", "rejections", "clipped", "dropped_duplicates", "dropped_nonfinite", "gaps",
-    "realignments", "alignment_refusals", "publish_rate_hz", "output_messages",
-    "exact_predictor", "walk_start_s", "frame", "config",
+    "timings_s", "rejections", "clipped", "saturated_samples", "time_jumps", "time_jump_resets",
+    "interleaving_detections", "gaps", "realignments", "alignment_refusals", "publish_rate_hz",
+    "output_messages", "exact_predictor", "walk_start_s", "frame", "config",
 )
 
 _NS_PER_S = 1_000_000_000
@@ -307,7 +311,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     rate_pub = float(publish_rate_hz or cfg.node.publish_rate_hz)
     if not (rate_pub > 0 and math.isfinite(rate_pub)):
         raise ValueError(f"publish rate must be positive, got {publish_rate_hz!r}")
-    stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True)
+    stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True, recorded_order=True)
     chunks = _Chunks(stream, chunk_samples)
     nav = Navigator(cfg)
     schedule = PublicationSchedule(rate_pub, cfg.node.publish_on_stance)
@@ -317,7 +321,9 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     kept = []  # decimated samples for the report
     full = [] if keep_arrays else None
     n_done = 0
-    first_stamp = last_stamp = None
+    duration_s = 0.0  # over accepted samples: the sum of their steps, less the time jumps
+    prev_accepted_ns = None
+    last_stamp = None
     aligned_at_s = walk_start_s = None
     last = {}
 
@@ -334,8 +340,21 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 t1 = time.perf_counter()
                 timings["decode"] += t1 - tick
                 codes, t_nav = nav.gate.check_headers(stamps, frame_ids)
-                res = nav.run(t_nav, gyro, accel, keep_full_covariance=True,
-                              header_codes=codes)
+                try:
+                    res = nav.run(t_nav, gyro, accel, keep_full_covariance=True,
+                                  header_codes=codes)
+                except RateUnknownError as err:
+                    raise bagio.BagError(f"{bag}: {stream.topic}: {err}") from None
+                jumps = list(nav.gate.jump_rows)
+                acc_idx = np.flatnonzero(res.accepted)
+                if acc_idx.size:
+                    acc_ns = stamps[acc_idx]
+                    steps = np.diff(acc_ns, prepend=acc_ns[0] if prev_accepted_ns is None
+                                    else prev_accepted_ns)
+                    steps[np.isin(acc_idx, [k for k, _ in jumps])] = 0
+                    duration_s += float(steps.sum()) / 1e9
+                    prev_accepted_ns = int(acc_ns[-1])
+                    last_stamp = prev_accepted_ns
                 t2 = time.perf_counter()
                 timings["filter"] += t2 - t1
                 direction = res.walking_direction_ne
@@ -347,8 +366,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                           res.sigma_perp_analytic)
                 csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
                                                 sigmas, cov_enu))
-                stance_idx, nav_idx, _ = schedule.select(stamps, res.accepted, res.stance,
-                                                         res.aligned)
+                stance_idx, nav_idx = _select(schedule, stamps, res, jumps)
                 gyro_var = cfg.imu.arw_rad_per_sqrt_s**2 * nav.sample_rate_hz  # per sample
                 _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var,
                          world, child)
@@ -363,9 +381,6 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                     moving = res.aligned & res.accepted & ~res.stance
                     if moving.any():
                         walk_start_s = float(t[int(np.argmax(moving))])
-                if first_stamp is None:
-                    first_stamp = int(stamps[0])
-                last_stamp = int(stamps[-1])
                 last = {"position_enu": pos_enu[-1], "sigmas": [float(s[-1]) for s in sigmas],
                         "aligned": bool(res.aligned[-1])}
                 if full is not None:
@@ -387,15 +402,14 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
             writer.close()
     if n_done == 0:  # pragma: no cover - bagio refuses a topic without messages
         raise bagio.BagError(f"no Imu messages in {bag}")
-    n_read = n_done + stream.dropped_duplicates + stream.dropped_nonfinite
-    if expected_messages is not None and n_read != expected_messages:
+    if expected_messages is not None and n_done != expected_messages:
         raise bagio.BagError(f"bag {bag} is corrupt: its index lists {expected_messages} "
-                             f"messages on {stream.topic}, {n_read} could be read")
+                             f"messages on {stream.topic}, {n_done} could be read")
+    _refuse_unusable(bag, stream.topic, nav.gate, n_done)
 
     gait = nav.gait
     gait_values = {"stride_period_s": gait.stride_period_s, "stance_s": gait.stance_s,
                    "stride_length_m": gait.stride_length_m, "mean_speed_mps": gait.mean_speed_mps}
-    duration_s = (last_stamp - first_stamp) / 1e9
     report_data = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]} if kept else {}
     exact, exact_status = None, "disabled"
     t_rep = time.perf_counter()
@@ -423,6 +437,34 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     if full is not None:
         arrays = {k: np.concatenate([c[k] for c in full]) for k in full[0]}
     return ReplayResult(summary=summary, out_dir=out_dir, arrays=arrays, report_data=report_data)
+
+
+def _refuse_unusable(bag, topic, gate, n_messages) -> None:
+    """BagError (one line) for a bag nothing can be navigated from: every message rejected by
+    the input gate, or every accepted sample at the sensor's full scale."""
+    if gate.accepted == 0:
+        reasons = ", ".join(f"{k} {v}" for k, v in gate.rejections.items() if v)
+        raise bagio.BagError(f"{bag}: no usable IMU message on {topic}: all {n_messages} "
+                             f"rejected by the input rules ({reasons})")
+    if gate.saturated == gate.accepted:
+        raise bagio.BagError(f"{bag}: every accepted IMU message on {topic} ({gate.accepted}) "
+                             "is at the sensor's full scale (imu.gyro_range_rad_s / "
+                             "imu.accel_range_m_s2): wrong units or range?")
+
+
+def _select(schedule, stamps, res, jumps):
+    """`PublicationSchedule.select` over one chunk, the schedule restarting (as the node's does)
+    at a backward time jump, where the navigation restarts."""
+    edges = [0, *[k for k, way in jumps if way == "back"], len(stamps)]
+    stance_parts, nav_parts = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if a > 0:
+            schedule.reset()
+        st, nv, _ = schedule.select(stamps[a:b], res.accepted[a:b], res.stance[a:b],
+                                    res.aligned[a:b])
+        stance_parts.append(st + a)
+        nav_parts.append(nv + a)
+    return np.concatenate(stance_parts), np.concatenate(nav_parts)
 
 
 def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, world,
@@ -509,8 +551,10 @@ def _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s, walk_start
         },
         "rejections": dict(nav.rejections),
         "clipped": {k: nav.clipped[k] for k in CLIP_KEYS},
-        "dropped_duplicates": stream.dropped_duplicates,
-        "dropped_nonfinite": stream.dropped_nonfinite,
+        "saturated_samples": nav.gate.saturated,
+        "time_jumps": nav.time_jumps,
+        "time_jump_resets": nav.jump_resets,
+        "interleaving_detections": nav.gate.interleaving_detections,
         "gaps": nav.gaps,
         "realignments": nav.realignments,
         "alignment_refusals": dict(nav.aligner.refusals),

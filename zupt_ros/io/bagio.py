@@ -539,6 +539,44 @@ def write_imu_bag(
     return path
 
 
+def write_imu_messages(
+    path: str | Path,
+    stamps_ns,
+    gyro_rad_s,
+    accel_m_s2,
+    *,
+    frame_ids=None,
+    log_times_ns=None,
+    topic: str = '/imu/data_raw',
+    storage: str | None = None,
+) -> Path:
+    """Write ``sensor_msgs/msg/Imu`` messages exactly as given, in the given order (ROS 2 bag):
+    header stamps ``stamps_ns`` (int ns, any value whose seconds fit the int32 sec field: zero,
+    negative, repeated, out of order), values as given (NaN / inf too), ``frame_ids`` one per
+    message (default 'imu_link'), bag (receive) times ``log_times_ns`` (default 1 ms apart from
+    1 s, in message order). For recordings of misbehaving drivers and tests of the input rules.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    n = stamps.size
+    gyro = np.asarray(gyro_rad_s, dtype=np.float64).reshape(n, 3)
+    accel = np.asarray(accel_m_s2, dtype=np.float64).reshape(n, 3)
+    frames = ['imu_link'] * n if frame_ids is None else [str(f) for f in frame_ids]
+    if len(frames) != n:
+        raise ValueError(f'frame_ids must have {n} entries, got {len(frames)}')
+    log = (_NS_PER_S + np.arange(n, dtype=np.int64) * 1_000_000 if log_times_ns is None
+           else np.asarray(log_times_ns, dtype=np.int64).reshape(n))
+    if n and (log.min() < 0 or not -(2**31) <= stamps.min() // _NS_PER_S
+              or stamps.max() // _NS_PER_S >= 2**31):
+        raise ValueError('log times must be >= 0 and stamps within the int32 seconds range')
+    doubles = _imu_doubles(gyro, accel, np.zeros(9), np.zeros(9))
+    with BagWriter(path, storage=storage) as bag:
+        bag.add_topic(topic, IMU_MSGTYPE)
+        for k in range(n):
+            row = _encode_imu_cdr(stamps[k:k + 1], doubles[k:k + 1], frames[k])[0]
+            bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), int(log[k]))
+    return Path(path)
+
+
 def write_ros1_imu_bag(path: str | Path, t_s, gyro_rad_s, accel_m_s2, **kw) -> Path:
     """As :func:`write_imu_bag` for a ROS 1 bag file (``path`` must end in ``.bag``)."""
     path = Path(path)
@@ -773,6 +811,10 @@ class ImuMessageStream:
     the last one yielded is skipped and counted in ``dropped_duplicates``, a non-finite one in
     ``dropped_nonfinite``. With ``with_stamp_ns=True`` items are (t_s, gyro, accel, frame_id,
     stamp_ns) with the exact integer stamp. The bag and topic are checked on construction.
+
+    ``recorded_order=True``: every message as recorded (bag time order, as the recorder received
+    them: what a live node would have seen), nothing reordered or dropped: the input gate
+    decides (the replay's mode).
     """
 
     def __init__(
@@ -782,6 +824,7 @@ class ImuMessageStream:
         *,
         reorder_window: int = 256,
         with_stamp_ns: bool = False,
+        recorded_order: bool = False,
     ) -> None:
         if reorder_window < 0:
             raise ValueError(f'reorder_window must be >= 0, got {reorder_window}')
@@ -793,6 +836,7 @@ class ImuMessageStream:
             reader.close()
         self.reorder_window = int(reorder_window)
         self.with_stamp_ns = bool(with_stamp_ns)
+        self.recorded_order = bool(recorded_order)
         self.dropped_duplicates = 0
         self.dropped_nonfinite = 0
         self.n_yielded = 0
@@ -851,6 +895,11 @@ class ImuMessageStream:
         reader = _open_reader(self.bag)
         try:
             _, conns = _select_topic(reader, self.bag, self.topic)
+            if self.recorded_order:
+                for batch in _decoded_batches(reader, self.bag, self.topic, conns):
+                    self.n_yielded += int(batch.stamps_ns.size)
+                    yield batch.stamps_ns, batch.doubles, batch.frame_ids
+                return
             pending = _Decoded(np.empty(0, np.int64), np.empty((0, _N_IMU_DOUBLES)),
                                np.empty(0, object))
             last_ns = [-(2**63)]
