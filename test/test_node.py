@@ -317,7 +317,7 @@ def test_reading_diagnostics_changes_nothing_publishing_starts_a_new_window(cont
         h.publish(msgs[:300])
         node = h.node
         node.publish_diagnostics()
-        h.publish([imu_msg(BASE_NS + 400 * STEP_NS, (0, 0, 0), (0, 0, -9.8))] * 2)
+        h.publish([imu_msg(BASE_NS + 320 * STEP_NS, (0, 0, 0), (0, 0, -9.8))] * 2)
         first, second = node.diagnostic_values(), node.diagnostic_values()
         assert first['processing_latency_p50_ms'] == second['processing_latency_p50_ms'] > 0
         assert node.diagnostic_status().message == node.diagnostic_status().message
@@ -367,8 +367,9 @@ def test_bad_input_is_rejected_counted_and_leaves_the_filter_unchanged(harness, 
         before[0], before[1], before[2], before[4])
     np.testing.assert_array_equal(ekf.cov, before[3])
     assert node.rejection_counts() == {'non_finite': 2, 'time_not_increasing': 2,
-                                       'beyond_hard_limit': 1, 'invalid_stamp': 1,
-                                       'frame_id_changed': 1, 'rate_unknown': 0}
+                                       'time_outlier': 0, 'beyond_hard_limit': 1,
+                                       'invalid_stamp': 1, 'frame_id_changed': 1,
+                                       'rate_unknown': 0}
     status, v = harness.latest_diagnostics(
         lambda v: v['messages_received'] == node.messages_received)
     assert v['rejected_total'] == 7 and v['rejected_frame_id_changed'] == 1
@@ -405,6 +406,66 @@ def test_gap_warns_and_diagnostics_wait_for_rest_after_it(harness, walk_north):
     assert 'not aligned: waiting for rest' in status.message
     harness.publish(msgs[k_gap + 25:k_gap + 30])
     assert len(harness.out['pose']) == n_poses
+
+
+# ---------------------------------------------------------------------------------------------
+# Stamps: bogus first stamp, time jumps, two publishers
+
+
+@pytest.mark.parametrize('first_ns', [1, BASE_NS - 3600 * 10**9])
+def test_a_bogus_first_stamp_does_not_stop_the_node(harness, walk_north, first_ns):
+    """One message stamped 1 ns (or an hour early), then the walk: the node keeps going
+    (diagnostics publish, no internal error), counts a forward time jump, and navigates."""
+    node = harness.node
+    _, msgs = walk_messages(walk_north)
+    g, a = walk_north.gyro_rad_s[0], walk_north.accel_m_s2[0]
+    harness.publish([imu_msg(first_ns, g, a)] + msgs)
+    n = len(msgs) + 1
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == n)
+    assert node.internal_errors == 0 and v['internal_errors'] == 0
+    assert v['time_jumps'] == 1 and v['time_jump_resets'] == 0
+    assert node.rate_hz == pytest.approx(RATE_HZ)
+    assert v['aligned'] is True and math.isfinite(v['sigma_parallel_analytic_m'])
+    assert len(harness.out['pose']) > 100
+    assert n == node.samples_accepted + sum(node.rejection_counts().values())
+
+
+def test_stamps_jumping_back_reinitialise_the_navigation_and_say_so(harness, walk_north):
+    """A restarted driver: the same walk again with its stamps starting over. The node counts
+    the jump, re-initialises (poses restart at the origin), and diagnostics report it."""
+    node = harness.node
+    _, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    poses_before = [xyz(p.pose.pose.position) for p in harness.out['pose']]
+    harness.publish(msgs)
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == 2 * len(msgs))
+    assert v['time_jumps'] == 1 and v['time_jump_resets'] == 1
+    assert v['rejected_time_outlier'] == 9 and v['rejected_total'] == 9
+    after = [xyz(p.pose.pose.position) for p in harness.out['pose'][len(poses_before):]]
+    np.testing.assert_allclose(after[0], [0.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(after[-1], poses_before[-1], atol=0.05)  # the same walk again
+    assert node.internal_errors == 0
+
+
+def test_two_publishers_interleaving_on_the_topic_is_an_error(harness, walk_north):
+    """Two sensors with the same frame on one topic (the second's clock 10 ms ahead), their
+    messages alternating: diagnostics go to ERROR naming the interleaving, counted once."""
+    node = harness.node
+    second = harness.feeder.create_publisher(Imu, 'imu', 10)
+    harness.spin_until(lambda: second.get_subscription_count() >= 1, 'the second publisher')
+    stamps, msgs = walk_messages(walk_north)
+    _, ahead = walk_messages(walk_north, first_ns=BASE_NS + 10_000_000)
+    for k in range(0, len(msgs), 25):
+        for m_a, m_b in zip(msgs[k:k + 25], ahead[k:k + 25], strict=True):
+            harness.pub.publish(m_a)
+            second.publish(m_b)
+            harness.sent += 2
+        harness.spin_until(lambda: node.messages_received >= harness.sent, 'both publishers')
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == harness.sent)
+    assert status.level == DiagnosticStatus.ERROR
+    assert 'publishers interleave' in status.message
+    assert v['interleaving_detections'] == 1
+    harness.feeder.destroy_publisher(second)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -470,17 +531,14 @@ def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, 
     out.mkdir()
     res = replay.replay_bag(bag, out, node.cfg, write_report=False, exact_predictor=False)
     s = res.summary
-    expected = {'non_finite': 1, 'time_not_increasing': 1, 'invalid_stamp': 1,
-                'frame_id_changed': 1, 'beyond_hard_limit': 1, 'rate_unknown': 0}
+    expected = {'non_finite': 1, 'time_not_increasing': 1, 'time_outlier': 0,
+                'invalid_stamp': 1, 'frame_id_changed': 1, 'beyond_hard_limit': 1,
+                'rate_unknown': 0}
     assert node.rejection_counts() == expected
-    # bagio drops repeated and non-finite messages before the gate, and says so
-    replay_rejected = dict(s['rejections'])
-    replay_rejected['non_finite'] += s['dropped_nonfinite']
-    replay_rejected['time_not_increasing'] += s['dropped_duplicates']
-    assert replay_rejected == expected
+    assert s['rejections'] == expected  # every message through the same gate, in order
     assert s['clipped'] == node.gate.clipped
     assert (s['clipped']['clipped_gyro_z'], s['clipped']['clipped_gyro_x']) == (1, 1)
-    assert s['samples'] + s['dropped_nonfinite'] + s['dropped_duplicates'] == len(sequence)
+    assert s['samples'] == len(sequence)
     v = node.diagnostic_values()
     assert {k: v[k] for k in node.gate.clipped} == s['clipped']
     assert v['rejected_beyond_hard_limit'] == 1 and v['rejected_total'] == 5

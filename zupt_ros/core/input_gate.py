@@ -170,11 +170,14 @@ class InputGate:
         """Count ``n`` samples a caller rejects itself (e.g. ``rate_unknown``)."""
         self.rejections[reason] += int(n)
 
-    def discard_accepted(self, reason: str, n: int) -> None:
-        """Turn the last ``n`` accepted samples into rejections for ``reason`` (a caller held
-        them and then found them unusable); the time order restarts."""
+    def discard_accepted(self, reason: str, n: int, keep_clock: bool = False) -> None:
+        """Turn ``n`` accepted samples into rejections for ``reason`` (a caller held them and
+        then found them unusable); the time order restarts, unless ``keep_clock`` (the last
+        accepted sample stays the time line's, e.g. held samples from before a jump)."""
         self.accepted -= int(n)
         self.rejections[reason] += int(n)
+        if keep_clock:
+            return
         self.t_first_s = self.t_last_s = None
         self._recent.clear()
         self._candidate = None

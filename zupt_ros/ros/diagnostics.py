@@ -54,6 +54,10 @@ class DiagnosticSnapshot:
     rate_known: bool
     last_stance_t_s: float | None  # navigator time of the last stance while aligned
     imu_topic: str = ''
+    time_jumps: int = 0  # confirmed jumps of the IMU stamps (`InputGate`)
+    time_jump_resets: int = 0  # re-initialisations at backward jumps
+    interleaving: str = ''  # the gate's reason while publishers interleave, else ''
+    interleaving_detections: int = 0
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,7 @@ class DiagnosticMark:
     internal_errors: int = 0
     rejected_total: int = 0
     gaps: int = 0
+    time_jumps: int = 0
 
 
 @dataclass(frozen=True)
@@ -117,6 +122,9 @@ def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
         **snap.clipped,
         'gaps': snap.gaps,
         'realignments': snap.realignments,
+        'time_jumps': snap.time_jumps,
+        'time_jump_resets': snap.time_jump_resets,
+        'interleaving_detections': snap.interleaving_detections,
         'internal_errors': snap.internal_errors,
         **snap.latency,
     }
@@ -136,6 +144,12 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
     receive_rate = received / max(snap.wall_s - mark.wall_s, 1e-9)
     if new_errors:
         errors.append(f'{new_errors} internal error(s) on IMU messages')
+    if snap.interleaving:
+        errors.append(snap.interleaving)
+    new_jumps = snap.time_jumps - mark.time_jumps
+    if new_jumps:
+        warnings.append(f'{new_jumps} time jump(s) in IMU stamps'
+                        + (' (navigation re-initialised)' if snap.time_jump_resets else ''))
     if snap.last_arrival_s is None:
         warnings.append(f'no IMU messages received yet on {snap.imu_topic} '
                         f"({values['imu_publishers']} publisher(s))")
@@ -170,7 +184,8 @@ def mark_of(snap: DiagnosticSnapshot, values: dict) -> DiagnosticMark:
     """The mark to compare the next publication against."""
     return DiagnosticMark(wall_s=snap.wall_s, messages_received=snap.messages_received,
                           internal_errors=snap.internal_errors,
-                          rejected_total=values['rejected_total'], gaps=values['gaps'])
+                          rejected_total=values['rejected_total'], gaps=values['gaps'],
+                          time_jumps=snap.time_jumps)
 
 
 def format_value(value) -> str:

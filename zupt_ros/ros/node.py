@@ -43,8 +43,15 @@ lost).
 Input: the node's `InputGate` (`zupt_ros.core.input_gate`, the rules zupt_replay and the
 Navigator apply too) rejects and counts per reason (diagnostics ``rejected_<reason>``):
 ``invalid_stamp``, ``frame_id_changed`` (call ``~/reset`` to switch sensors), ``non_finite``,
-``time_not_increasing``, ``beyond_hard_limit`` and ``rate_unknown`` (held samples dropped
-because their stamps gave a rate outside `RATE_LIMITS_HZ`), with a throttled warning. Samples
+``time_not_increasing``, ``time_outlier``, ``beyond_hard_limit`` and ``rate_unknown`` (held
+samples dropped because their stamps gave a rate outside `RATE_LIMITS_HZ`, or because the stamps
+jumped back while they were held), with a throttled warning. Time jumps (the gate's rule: 10
+consecutive samples beyond max(1 s, 100 periods) that follow each other) are counted
+(``time_jumps``); backward, with ``input.reset_on_time_jump`` (default true), navigation
+re-initialises as at ``~/reset`` and says so (``time_jump_resets``); forward, they are a gap.
+Several publishers interleaving on the topic (many out-of-order stamps, or an accepted rate
+1.5 x the navigator's) raise the diagnostics to ERROR with the reason, counted
+(``interleaving_detections``). Samples
 at the sensor's full scale are navigated and counted per axis (``clipped_gyro_x`` ...). Gaps
 longer than ``input.max_gap_s`` pause navigation until the next rest. Every received message is
 counted exactly once: accepted, rejected (per reason) or still held for the rate estimate. No
@@ -159,14 +166,15 @@ class ZuptNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         # Input state.
-        self.gate = InputGate(self.cfg.imu)  # the input rules and their counters
+        # the input rules and their counters
+        self.gate = InputGate(self.cfg.imu, self.cfg.input.reset_on_time_jump)
         self.rate_hz = None  # sample rate handed to the navigator
         self.navigator = None
         self._pending = []  # (t_s, stamp_ns, gyro, accel, clip) held for the rate estimate
         self.messages_received = 0
         self.samples_accepted = 0
         self.internal_errors = 0
-        self._retired = dict.fromkeys(('gaps', 'realignments'), 0)
+        self._retired = dict.fromkeys(('gaps', 'realignments', 'time_jump_resets'), 0)
         self.latency = LatencyStats()
         self._last_arrival = None
         self._diag_mark = diagnostics.DiagnosticMark(wall_s=time.monotonic())
@@ -345,7 +353,25 @@ class ZuptNode(Node):
         if rejection is not None:
             self._warn_rejected(rejection, t)
             return
+        if gate.jump is not None:
+            self._time_jumped(gate.jump, t)
         self._accepted(t, ns, gyro)
+
+    def _time_jumped(self, direction: str, t) -> None:
+        """The sample at ``t`` confirmed a time jump (`InputGate`): backward, the navigator
+        has re-initialised; the outputs restart too (as at ~/reset)."""
+        if direction == 'back':
+            self._reset_navigation_outputs()
+            self._gaps_seen = self.navigator.gaps if self.navigator is not None else 0
+            self.last_state = None
+            self.get_logger().warn(
+                f'IMU stamps jumped back (to t = {t:.3f} s) and stayed back: navigation '
+                're-initialised (input.reset_on_time_jump); restarts from the origin at the '
+                f'next rest; {self.gate.time_jumps} time jump(s) so far')
+        else:
+            self.get_logger().warn(
+                f'IMU stamps jumped forward (to t = {t:.3f} s) and stayed there: handled as a '
+                f'gap; {self.gate.time_jumps} time jump(s) so far')
 
     def _hold(self, t, ns, gyro, accel) -> None:
         """Before the rate is known: the gate's sample rules, then hold the sample; once
@@ -355,6 +381,13 @@ class ZuptNode(Node):
         if reason is not None:
             self._warn_rejected(reason, t)
             return
+        if gate.jump == 'back' and self._pending:
+            # The held samples belong to the time line left behind: dropped, counted.
+            gate.discard_accepted('rate_unknown', len(self._pending), keep_clock=True)
+            self._pending = []
+            self._time_jumped('back', t)
+        elif gate.jump == 'forward':
+            self._time_jumped('forward', t)
         self._pending.append((t, ns, gyro, accel, gate.last_clip_gyro))
         nominal = self.cfg.input.nominal_rate_hz
         if nominal > 0:
@@ -499,6 +532,12 @@ class ZuptNode(Node):
         return self._retired['gaps'] + (self.navigator.gaps if self.navigator else 0)
 
     @property
+    def time_jump_resets(self) -> int:
+        """Re-initialisations at backward time jumps (every navigator's since start)."""
+        return self._retired['time_jump_resets'] + (
+            self.navigator.jump_resets if self.navigator else 0)
+
+    @property
     def realignments(self) -> int:
         return self._retired['realignments'] + (
             self.navigator.realignments if self.navigator else 0)
@@ -517,6 +556,7 @@ class ZuptNode(Node):
         if nav is not None:
             self._retired['gaps'] += nav.gaps
             self._retired['realignments'] += nav.realignments
+            self._retired['time_jump_resets'] += nav.jump_resets
             self.navigator = Navigator(self.cfg, rate_hz=self.rate_hz, gate=self.gate)
         self._reset_navigation_outputs()
 
@@ -558,7 +598,9 @@ class ZuptNode(Node):
             internal_errors=self.internal_errors, latency=self.latency.snapshot(),
             wall_s=time.monotonic(), last_arrival_s=self._last_arrival,
             rate_known=bool(self.rate_hz), last_stance_t_s=self._last_stance_t,
-            imu_topic=self._imu_sub.topic_name)
+            imu_topic=self._imu_sub.topic_name, time_jumps=self.gate.time_jumps,
+            time_jump_resets=self.time_jump_resets, interleaving=self.gate.interleaving or '',
+            interleaving_detections=self.gate.interleaving_detections)
 
     def diagnostic_values(self) -> dict:
         """The numeric diagnostics (NaN where unknown); reading them changes nothing."""
