@@ -311,7 +311,17 @@ class Navigator:
             self._check_rate_inferable(t, gyro, accel, header_codes)
         # 1. The input gate (time order depends on the last accepted sample: sequential).
         ok, _, clip_gyro = self.gate.check_batch(t, gyro, accel, header_codes)
-        resets = [k for k, way in self.gate.jump_rows if way == "back"]
+        if self._detector is None and self._rate_hint is None and ok.any():
+            rate = estimate_rate_hz(t[ok][:RATE_ESTIMATE_SAMPLES])
+            if plausible_rate_hz(rate):
+                self._rate_hint = rate
+            else:
+                # The gate accepted fewer or other rows than the pre-check saw: unusable
+                # without a rate (as the node's held samples).
+                self.gate.discard_accepted("rate_unknown", int(ok.sum()))
+                ok = np.zeros(n, dtype=bool)
+                clip_gyro = np.zeros((n, 3), dtype=bool)
+        resets = [k for k, way in self.gate.jump_rows if way == "back"] if ok.any() else []
         if not resets:
             return self._run_admitted(t, gyro, accel, ok, clip_gyro, stance, svel,
                                       keep_full_covariance)
@@ -352,21 +362,11 @@ class Navigator:
         decisions = np.zeros(n, dtype=bool)
         idx = np.flatnonzero(ok)
         if idx.size:
-            if self._detector is None:
-                rate = self._rate_hint or estimate_rate_hz(t[idx[:RATE_ESTIMATE_SAMPLES]])
-                if not plausible_rate_hz(rate):
-                    # The gate accepted fewer or other rows than the pre-check saw: those
-                    # rows are unusable without a rate (as the node's held samples).
-                    self.gate.discard_accepted("rate_unknown", idx.size)
-                    ok = np.zeros(n, dtype=bool)
-                    clip_gyro = np.zeros((n, 3), dtype=bool)
-                    idx = idx[:0]
-                else:
-                    self._rate_hint = rate
-                    self._detector_params = self.detector_params(rate)
-                    self._detector = StreamingDetector(self._detector_params)
-                    self.gate.reference_rate_hz = float(rate)
-        if idx.size:
+            if self._detector is None:  # the rate is known here (given, or inferred by run)
+                rate = self._rate_hint
+                self._detector_params = self.detector_params(rate)
+                self._detector = StreamingDetector(self._detector_params)
+                self.gate.reference_rate_hz = float(rate)
             decisions[idx], _ = self._detector.update_batch(gyro[idx], accel[idx])
         if stance is not None:
             decisions = np.asarray(stance, dtype=bool).reshape(n) & ok
