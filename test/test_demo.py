@@ -49,3 +49,25 @@ def test_live_demo_runs_the_node_over_dds_with_the_same_result():
     assert m and int(m.group(1)) >= 0.99 * 16334, r.stdout
     assert "0 samples rejected" in r.stdout
     _assert_loop_end_within_3_sigma(r.stdout)
+
+
+def test_bad_config_is_one_line_and_exit_2(tmp_path):
+    """zupt_demo --config goes through the one loader: an alias or a null ros__parameters is
+    one line naming the file, exit 2, before anything runs."""
+    for text in ("a: &a 1\nb: *a\n", "zupt_node:\n  ros__parameters:\n"):
+        path = tmp_path / "c.yaml"
+        path.write_text(text)
+        proc = _run(["--offline", "--config", str(path)], timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"zupt_demo: bad config {path}: ")
+
+
+def test_offline_demo_uses_the_given_config(tmp_path):
+    """A config with a 10x larger ZUPT sigma gives larger filter sigmas than the defaults."""
+    path = tmp_path / "c.yaml"
+    path.write_text("zupt_node:\n  ros__parameters:\n    zupt:\n      sigma_mps: 0.5\n")
+    base = _run(["--offline"], timeout=300)
+    wide = _run(["--offline", "--config", str(path)], timeout=300)
+    assert base.returncode == 0 and wide.returncode == 0, wide.stderr
+    assert _filter_sigma_max(wide.stdout) > _filter_sigma_max(base.stdout)

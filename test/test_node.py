@@ -613,9 +613,47 @@ def test_out_of_range_override_at_construction_is_a_clear_config_error(context):
     with pytest.raises(ConfigError, match='min_rest_s'):
         ZuptNode(context=context,
                  parameter_overrides=[Parameter('alignment.min_rest_s', value=3.0)])
-    with pytest.raises(ConfigError, match='wrong type'):
+    with pytest.raises(ConfigError, match='node.publish_rate_hz must be a number'):
         ZuptNode(context=context,
-                 parameter_overrides=[Parameter('node.publish_rate_hz', value=100)])
+                 parameter_overrides=[Parameter('node.publish_rate_hz', value='fast')])
+    with pytest.raises(ConfigError, match='node.path_length must be an integer, got 2.5'):
+        ZuptNode(context=context, parameter_overrides=[Parameter('node.path_length', value=2.5)])
+    with pytest.raises(ConfigError, match="unknown parameter 'bogus.x'"):
+        ZuptNode(context=context, parameter_overrides=[Parameter('bogus.x', value=1)])
+
+
+def test_overrides_follow_the_core_number_rule(context):
+    """As in NavConfig.from_yaml: an integer for a float parameter is that float, a whole
+    float for an integer parameter is that integer; the declared parameter has the schema's
+    type."""
+    node = ZuptNode(context=context, parameter_overrides=[
+        Parameter('node.publish_rate_hz', value=100), Parameter('node.path_length', value=1e2)])
+    try:
+        assert node.cfg.node.publish_rate_hz == 100.0 and node.cfg.node.path_length == 100
+        assert node.get_parameter('node.publish_rate_hz').type_ == Parameter.Type.DOUBLE
+        assert node.get_parameter('node.path_length').type_ == Parameter.Type.INTEGER
+    finally:
+        node.destroy_node()
+
+
+def test_params_file_read_by_rcl_gives_the_same_values_as_from_yaml(tmp_path):
+    """A params file with ``1`` for a float key and ``1e2`` for an integer key, parsed by rcl
+    (rclpy.init --params-file), configures the node exactly as NavConfig.from_yaml reads it."""
+    from zupt_ros.core.config import NavConfig
+    path = tmp_path / 'p.yaml'
+    path.write_text('zupt_node:\n  ros__parameters:\n    zupt:\n      sigma_mps: 1\n'
+                    '    node:\n      path_length: 1e2\n      publish_rate_hz: 1e2\n')
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=['--ros-args', '--params-file', str(path)])
+    try:
+        node = ZuptNode(context=ctx)
+        try:
+            assert node.cfg == NavConfig.from_yaml(path)
+            assert node.cfg.node.path_length == 100 and node.cfg.zupt.sigma_mps == 1.0
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_publish_on_stance_and_bounded_path(context, walk_north):

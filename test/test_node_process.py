@@ -237,11 +237,13 @@ def _one_error_line(err):
 
 @pytest.mark.parametrize('change, expected', [
     ({'imu__gyro_arw_deg_rt_h': -1.0},
-     'imu.gyro_arw_deg_rt_h = -1.0 deg/sqrt(h) is out of range: must be within [0.0, 1000.0]'),
-    ({'filter__states': 12}, 'filter.states = 12 is out of range: must be one of 9, 15'),
+     'imu.gyro_arw_deg_rt_h = -1.0 deg/sqrt(h) is outside [0.0, 1000.0]'),
+    ({'filter__states': 12}, 'filter.states = 12 is not one of [9, 15]'),
     ({'alignment__min_rest_s': 5.0}, 'alignment.min_rest_s must not exceed alignment.rest_s'),
-    ({'node__publish_rate_hz': 100}, 'node.publish_rate_hz = 100 has the wrong type'),
-    ({'imu__gyro_arw': 0.2}, "unknown parameter 'imu.gyro_arw'"),
+    ({'node__path_length': 2.5}, 'node.path_length must be an integer, got 2.5'),
+    ({'imu__gyro_arw': 0.2}, "unknown configuration key 'imu.gyro_arw'"),
+    ({'bogus__x': 1}, "unknown configuration key 'bogus.x'"),
+    ({'node__world_frame': ''}, "node.world_frame = '' must be a non-empty frame id"),
     ({'detector__type': 'magic'}, "detector.type = 'magic' is not one of"),
 ])
 def test_bad_params_file_exits_2_with_one_clear_line(tmp_path, change, expected):
@@ -253,6 +255,29 @@ def test_bad_params_file_exits_2_with_one_clear_line(tmp_path, change, expected)
     line = _one_error_line(err)
     assert line.startswith('zupt_node: ')
     assert expected in line
+
+
+@pytest.mark.parametrize('text, expected', [
+    (b'zupt_node:\n  ros__parameters:\n    imu:\n      gyro_arw_deg_rt_h: 0.2\xff\n',
+     'not UTF-8 text'),
+    (b'zupt_node:\n  ros__parameters:\n', 'ros__parameters must be a mapping'),
+    (b'zupt_node:\n  ros__parameters: 5\n', 'ros__parameters must be a mapping'),
+    (b'42\n', 'must be a mapping'),
+    (b'zupt_node:\n  ros__parameters:\n    node:\n      path_length: ' + b'9' * 400 + b'\n',
+     'does not fit a 64-bit integer'),
+    (b'a: &a [1, 1]\nb: &b [*a, *a]\nzupt_node:\n  ros__parameters:\n    x: *b\n',
+     'anchors and aliases'),
+])
+def test_malformed_params_file_exits_2_with_the_core_loaders_line(tmp_path, text, expected):
+    """The file rules of NavConfig.from_yaml (one loader) apply to --params-file before rcl
+    reads the file: exit code 2, one line naming the file and the problem."""
+    path = tmp_path / 'params.yaml'
+    path.write_bytes(text)
+    proc = start_node(params_file=path)
+    rc, _, err = finish(proc)
+    assert rc == 2, err
+    line = _one_error_line(err)
+    assert line.startswith(f'zupt_node: {path}: ') and expected in line
 
 
 def test_missing_params_file_exits_2(tmp_path):

@@ -465,3 +465,21 @@ def test_summary_csv_row_matches_summary_json(bags, tmp_path, capsys):
 
 
 SUMMARY_CSV_NAME = 'summary.csv'
+
+
+@pytest.mark.parametrize('text, message', [
+    (b'zupt_node:\n  ros__parameters:\n    x: \xff\n', 'not UTF-8 text'),
+    (b'zupt_node:\n  ros__parameters:\n', 'ros__parameters must be a mapping'),
+    (b'zupt_node:\n  ros__parameters: 7\n', 'ros__parameters must be a mapping'),
+    (b'filter:\n  states: ' + b'9' * 400 + b'\n', 'does not fit a 64-bit integer'),
+    (b'a: &a [1]\nb: [*a, *a]\n', 'anchors and aliases'),
+    (b'node:\n  world_frame: ""\n', "node.world_frame = '' must be a non-empty"),
+    (b'3\n', 'must be a mapping'),
+])
+def test_bad_config_file_is_one_line_naming_it(bags, tmp_path, capsys, text, message):
+    """--config uses NavConfig.from_yaml's rules (the node's too): one line, exit 2."""
+    cfg = tmp_path / 'c.yaml'
+    cfg.write_bytes(text)
+    line = _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--config', cfg], message,
+                  out=tmp_path / 'o')
+    assert f'bad config {cfg}: ' in line

@@ -26,14 +26,14 @@ def sample_bag_path() -> Path:
     raise FileNotFoundError("sample bag not found; looked in " + ", ".join(map(str, candidates)))
 
 
-def run_offline(bag: Path) -> dict:
+def run_offline(bag: Path, cfg=None) -> dict:
     from zupt_ros.core.config import NavConfig
     from zupt_ros.core.pipeline import Navigator
     from zupt_ros.io import bagio
     from zupt_ros.ros.frames import ned_to_enu_vector
 
     rec = bagio.read_imu_bag(bag)
-    nav = Navigator(NavConfig())
+    nav = Navigator(cfg if cfg is not None else NavConfig())
     res = nav.run(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
     p = res.position[res.aligned]
     return {
@@ -74,7 +74,18 @@ def main(argv=None) -> int:
                     help="run the pipeline in this process without ROS (no DDS)")
     ap.add_argument("--rate", type=float, default=2.0,
                     help="live replay speed as a multiple of real time (default 2)")
+    ap.add_argument("--config", type=Path, metavar="FILE.yaml",
+                    help="parameter file (config/zupt.yaml layout) for the pipeline and the "
+                    "node (default: the shipped config/zupt.yaml)")
     args = ap.parse_args(argv)
+    cfg = None
+    if args.config is not None:
+        from zupt_ros.core.config import ConfigError, NavConfig
+        try:
+            cfg = NavConfig.from_yaml(args.config)  # the one loader: same rules as the node
+        except ConfigError as exc:
+            print(f"zupt_demo: bad config {exc}", file=sys.stderr)
+            return 2
     try:
         bag = sample_bag_path()
     except FileNotFoundError as exc:
@@ -87,13 +98,13 @@ def main(argv=None) -> int:
             print(f"zupt_demo: live mode unavailable ({exc}); running offline", file=sys.stderr)
         else:
             try:
-                summary = run_live(bag, args.rate)
+                summary = run_live(bag, args.rate, config_path=args.config)
             except RuntimeError as exc:
                 print(f"zupt_demo: live run failed ({exc}); running offline", file=sys.stderr)
             else:
                 _print(summary, "live: zupt_node over DDS")
                 return 0
-    _print(run_offline(bag), "offline pipeline")
+    _print(run_offline(bag, cfg), "offline pipeline")
     return 0
 
 

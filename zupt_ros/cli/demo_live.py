@@ -26,8 +26,9 @@ def _config_path() -> Path:
     raise FileNotFoundError("config/zupt.yaml not found")
 
 
-def run_live(bag: Path, rate: float, timeout_s: float = 120.0) -> dict:
-    """Run the node and the live replay; return the summary printed by `zupt_demo`."""
+def run_live(bag: Path, rate: float, timeout_s: float = 120.0, config_path=None) -> dict:
+    """Run the node (parameters from ``config_path``, default the shipped config/zupt.yaml)
+    and the live replay; return the summary printed by `zupt_demo`."""
     # A private DDS domain unless the user chose one, so the demo hears only itself.
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(101, 200)))
     import rclpy
@@ -35,7 +36,7 @@ def run_live(bag: Path, rate: float, timeout_s: float = 120.0) -> dict:
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
     node_cmd = [sys.executable, "-m", "zupt_ros.ros.node", "--ros-args", "--params-file",
-                str(_config_path()), "-r", "imu:=/imu/data_raw"]
+                str(config_path or _config_path()), "-r", "imu:=/imu/data_raw"]
     node_proc = subprocess.Popen(node_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     rclpy.init()
     listener = rclpy.create_node("zupt_demo_listener")

@@ -178,9 +178,9 @@ def _load_config(path: Path | None) -> NavConfig:
     if not path.is_file():
         raise UsageError(f"config file not found: {path}")
     try:
-        return NavConfig.from_yaml(path)
-    except ConfigError as err:
-        raise UsageError(f"bad config {path}: {err}") from None
+        return NavConfig.from_yaml(path)  # the core's one set of file rules
+    except ConfigError as err:  # starts with the file name
+        raise UsageError(f"bad config {err}") from None
 
 
 def _check_bag(bag: Path, topic: str | None) -> tuple[str, int]:

@@ -10,9 +10,13 @@ the only place the numerical core reads them.
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import yaml
 
 from zupt_ros.core import kalman, units
 from zupt_ros.core.detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, DetectorParams
@@ -20,6 +24,17 @@ from zupt_ros.core.detectors import DEFAULT_THRESHOLDS, DETECTOR_TYPES, Detector
 
 class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+
+NODE_NAME = "zupt_node"
+#: A parameter file larger than this is refused unread (a config file is a few kB).
+MAX_PARAMETER_FILE_BYTES = 1 << 20
+#: Deepest mapping / list nesting accepted in a parameter file.
+MAX_PARAMETER_FILE_DEPTH = 16
+#: Parameters every rclpy node has; accepted in a parameter file, not part of NavConfig.
+ROS_NODE_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+ROS_NODE_PARAMETER_PREFIXES = ("qos_overrides.",)
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
 
 
 def _p(default, description, unit="", lo=None, hi=None, read_only=False, choices=None):
@@ -279,43 +294,20 @@ class NavConfig:
         return cls(**built)
 
     @classmethod
-    def from_dict(cls, tree: dict) -> NavConfig:
-        """From a nested dict; accepts the ROS form ``{node_name: {ros__parameters: {...}}}``."""
-        if not isinstance(tree, dict):
-            raise ConfigError("configuration must be a mapping")
-        if len(tree) == 1:
-            (only,) = tree.values()
-            if isinstance(only, dict) and "ros__parameters" in only:
-                tree = only["ros__parameters"]
-        if "ros__parameters" in tree:
-            tree = tree["ros__parameters"]
-        flat = {}
-
-        def walk(prefix, node):
-            for k, v in node.items():
-                key = f"{prefix}.{k}" if prefix else str(k)
-                if isinstance(v, dict):
-                    walk(key, v)
-                else:
-                    flat[key] = v
-        walk("", tree)
-        return cls.from_flat(flat)
+    def from_dict(cls, tree, node_name: str = NODE_NAME, namespace: str = "/") -> NavConfig:
+        """From a nested dict: the ROS form ``{node_name: {ros__parameters: {...}}}`` or bare
+        sections ``{imu: {...}, ...}``, with the rules of `node_parameters`."""
+        return cls.from_flat(node_parameters(tree, node_name, namespace))
 
     @classmethod
-    def from_yaml(cls, path) -> NavConfig:
-        """Read the node's own parameter file (``config/zupt.yaml``)."""
-        import yaml
-
-        p = Path(path)
+    def from_yaml(cls, path, node_name: str = NODE_NAME, namespace: str = "/") -> NavConfig:
+        """Read a parameter file (``config/zupt.yaml``) with `load_parameter_file`'s rules;
+        every error is one ConfigError line starting with the file name."""
+        flat = load_parameter_file(path, node_name, namespace)
         try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ConfigError(f"cannot read configuration {p}: {exc.strerror}") from None
-        try:
-            tree = yaml.safe_load(text) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from None
-        return cls.from_dict(tree)
+            return cls.from_flat(flat)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
 
     # -- export -------------------------------------------------------------------------------
     def to_flat(self) -> dict:
@@ -348,6 +340,14 @@ class NavConfig:
         if self.alignment.gravity_min_m_s2 >= self.alignment.gravity_max_m_s2:
             raise ConfigError("alignment.gravity_min_m_s2 must be below "
                               "alignment.gravity_max_m_s2")
+        for key in ("world_frame", "base_frame"):
+            frame = getattr(self.node, key)
+            if not frame or frame != frame.strip() or any(c.isspace() for c in frame):
+                raise ConfigError(f"node.{key} = {frame!r} must be a non-empty frame id "
+                                  "without blanks")
+        if self.node.world_frame == self.node.base_frame:
+            raise ConfigError(f"node.world_frame and node.base_frame must differ (both "
+                              f"{self.node.world_frame!r})")
         if self.zupt.zaru and self.filter.states != 15:
             raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
                               "observes the gyro bias, which the 9-state filter does not have)")
@@ -364,6 +364,8 @@ def parameter_schema() -> dict:
 
 def schema_entry(key: str) -> dict:
     section, _, name = key.partition(".")
+    if section not in SECTIONS:
+        raise ConfigError(f"unknown configuration key {key!r}")
     for f in dataclasses.fields(SECTIONS[section]):
         if f.name == name:
             return dict(default=f.default, **f.metadata)
@@ -371,24 +373,48 @@ def schema_entry(key: str) -> dict:
 
 
 def _coerce(key, value, default):
+    """``value`` as the type of ``default``. An int is accepted for a float key; a float with
+    no fraction (``1e2``) for an int key; nothing else changes type."""
     if isinstance(default, bool):
         if isinstance(value, bool):
             return value
-        raise ConfigError(f"{key} must be true or false, got {value!r}")
+        raise ConfigError(f"{key} must be true or false, got {_short(value)}")
     if isinstance(default, int):
-        if (isinstance(value, bool) or not isinstance(value, (int, float))
-                or not math.isfinite(value) or value != int(value)):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
-        return int(value)
+        if isinstance(value, int) and not isinstance(value, bool):
+            if not _INT64_MIN <= value <= _INT64_MAX:
+                raise ConfigError(f"{key} = {_short(value)} does not fit a 64-bit integer")
+            return value
+        if isinstance(value, float) and math.isfinite(value) and value == int(value):
+            return int(value)
+        raise ConfigError(f"{key} must be an integer, got {_short(value)}")
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
-        return float(value)
+            raise ConfigError(f"{key} must be a number, got {_short(value)}")
+        try:
+            return float(value)
+        except OverflowError:
+            raise ConfigError(f"{key} = {_short(value)} is too large for a number") from None
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
+            raise ConfigError(f"{key} must be a string, got {_short(value)}")
         return value
     return value
+
+
+def _short(value) -> str:
+    """repr of a value for an error line, at most 40 characters (a 400-digit int is cut)."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
+
+
+def coerce_value(key: str, value):
+    """One value checked against the schema entry of ``key``: its type (with the int / float
+    rule of `_coerce`), choices, finiteness and range. Returns the typed value; ConfigError (one
+    line naming the key) otherwise. Cross-field rules are `NavConfig.validate`'s."""
+    meta = schema_entry(key)
+    typed = _coerce(key, value, meta["default"])
+    _check_range(key, typed, meta)
+    return typed
 
 
 def _check_range(key, value, meta):
@@ -402,6 +428,171 @@ def _check_range(key, value, meta):
     lo, hi, unit = meta.get("min"), meta.get("max"), meta.get("unit") or ""
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ConfigError(f"{key} = {value!r} {unit} is outside [{lo}, {hi}]".replace("  ", " "))
+
+
+# -- parameter files --------------------------------------------------------------------------
+class _StrictLoader(yaml.SafeLoader):
+    """YAML for parameter files: no anchors or aliases (refused while composing, before any
+    expansion), no duplicate keys, bounded nesting, and ``1e2`` read as a number as rcl reads
+    it (YAML 1.1 needs a dot for a float)."""
+
+    yaml_implicit_resolvers = {k: list(v) for k, v in
+                               yaml.SafeLoader.yaml_implicit_resolvers.items()}
+
+    def compose_node(self, parent, index):
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+            mark = event.start_mark
+            raise ConfigError(f"line {mark.line + 1}: YAML anchors and aliases (&, *) are "
+                              "not accepted in a parameter file")
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > MAX_PARAMETER_FILE_DEPTH:
+                raise ConfigError(f"line {event.start_mark.line + 1}: nested deeper than "
+                                  f"{MAX_PARAMETER_FILE_DEPTH} levels")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, str):
+                raise ConfigError(f"line {key_node.start_mark.line + 1}: key {_short(key)} "
+                                  "is not a name")
+            if key in seen:
+                raise ConfigError(f"line {key_node.start_mark.line + 1}: key {key!r} appears "
+                                  "twice")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def read_parameter_file(path):
+    """The YAML tree of a parameter file, or one ConfigError line starting with the path:
+    unreadable, larger than `MAX_PARAMETER_FILE_BYTES`, not UTF-8, not YAML, anchors/aliases,
+    duplicate keys, empty, or not a mapping."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(MAX_PARAMETER_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"cannot read configuration {p}: {exc.strerror or exc}") from None
+    if len(data) > MAX_PARAMETER_FILE_BYTES:
+        raise ConfigError(f"{p}: larger than {MAX_PARAMETER_FILE_BYTES} bytes; not a "
+                          "parameter file")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+                          f"{exc.start})") from None
+    try:
+        tree = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML ({' '.join(str(exc).split())})") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: nested too deeply") from None
+    if tree is None:
+        raise ConfigError(f"{p}: empty parameter file")
+    if not isinstance(tree, dict):
+        raise ConfigError(f"{p}: must be a mapping (node name: ros__parameters: ...), got "
+                          f"{type(tree).__name__} {_short(tree)}")
+    return tree
+
+
+def load_parameter_file(path, node_name: str = NODE_NAME, namespace: str = "/") -> dict:
+    """{flat key: typed value} of the node's parameters in a file (`read_parameter_file`,
+    then `node_parameters`); every key is checked alone (type, choices, range), cross-field
+    rules are left to `NavConfig.validate` (a later file or ``-p`` may complete them)."""
+    tree = read_parameter_file(path)
+    try:
+        return node_parameters(tree, node_name, namespace)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def _ros_entries(tree, prefix, out):
+    """(node path, ros__parameters value) of every entry of a ROS parameter tree."""
+    for key, value in tree.items():
+        name = f"{prefix}/{str(key).strip('/')}"
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name.lstrip('/')} must hold ros__parameters, got "
+                              f"{_short(value)}")
+        for sub, sub_value in value.items():
+            if sub == "ros__parameters":
+                out.append((name, sub_value))
+            elif isinstance(sub_value, dict):
+                _ros_entries({sub: sub_value}, name, out)
+            else:
+                raise ConfigError(f"{name.lstrip('/')}: unexpected key {sub!r} (expected "
+                                  "ros__parameters)")
+    return out
+
+
+def _has_ros_parameters(tree) -> bool:
+    return isinstance(tree, dict) and any(
+        k == "ros__parameters" or _has_ros_parameters(v) for k, v in tree.items())
+
+
+def node_parameters(tree, node_name: str = NODE_NAME, namespace: str = "/") -> dict:
+    """{flat key: typed value} from a parameter tree, the one set of rules of every loader.
+
+    ROS form (``zupt_node: ros__parameters: {...}``, also ``/ns: zupt_node:``, ``/**``): the
+    entries naming this node (fnmatch, ``**`` as ``*``) are merged in order, other nodes'
+    entries are left to them; none for this node, or a null or scalar ``ros__parameters``, is
+    an error. Bare form: the sections themselves. Keys nest or use dots; `ROS_NODE_PARAMETERS`
+    are skipped; an unknown section or key is an error naming it; each value goes through
+    `coerce_value`."""
+    if not isinstance(tree, dict):
+        raise ConfigError(f"configuration must be a mapping, got {_short(tree)}")
+    if _has_ros_parameters(tree):
+        fqn = f"{namespace.rstrip('/')}/{node_name}"
+        entries = _ros_entries(tree, "", [])
+        mine = [(n, v) for n, v in entries if fnmatch.fnmatchcase(fqn, n.replace("**", "*"))]
+        if not mine:
+            names = ", ".join(sorted({n.lstrip("/") for n, _ in entries}))
+            raise ConfigError(f"no parameters for {fqn} (the file is for {names})")
+        trees = []
+        for name, params in mine:
+            if not isinstance(params, dict):
+                raise ConfigError(f"{name.lstrip('/')}: ros__parameters must be a mapping of "
+                                  f"parameters, got {_short(params)}")
+            trees.append(params)
+    else:
+        trees = [tree]
+    flat = {}
+
+    def walk(prefix, node):
+        for k, v in node.items():
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, dict):
+                walk(key, v)
+            else:
+                flat[key] = v
+    for t in trees:
+        walk("", t)
+    out = {}
+    for key, value in flat.items():
+        if key in ROS_NODE_PARAMETERS or key.startswith(ROS_NODE_PARAMETER_PREFIXES):
+            continue
+        section, _, name = key.partition(".")
+        if section not in SECTIONS:
+            raise ConfigError(f"unknown configuration key {key!r} (sections: "
+                              f"{', '.join(SECTIONS)})")
+        known = [f.name for f in dataclasses.fields(SECTIONS[section])]
+        if name not in known:
+            raise ConfigError(f"unknown configuration key {key!r}; {section} has "
+                              f"{', '.join(known)}")
+        out[key] = coerce_value(key, value)
+    return out
+
 
 
 def default_yaml(node_name: str = "zupt_node") -> str:

@@ -90,7 +90,12 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from zupt_ros.core.config import ConfigError, NavConfig, parameter_schema
+from zupt_ros.core.config import (
+    ConfigError,
+    NavConfig,
+    load_parameter_file,
+    parameter_schema,
+)
 from zupt_ros.core.input_gate import (
     RATE_ESTIMATE_SAMPLES,
     RATE_LIMITS_HZ,
@@ -616,6 +621,19 @@ def _params_files(args) -> list:
     return out
 
 
+def _node_identity(args) -> tuple[str, str]:
+    """(node name, namespace) after ``-r __node:=`` / ``-r __ns:=`` remaps in ``args``."""
+    name, namespace = NODE_NAME, '/'
+    for i, a in enumerate(args[:-1]):
+        if a in ('-r', '--remap'):
+            target, _, value = args[i + 1].partition(':=')
+            if target in ('__node', '__name') and value:
+                name = value
+            elif target == '__ns' and value:
+                namespace = value if value.startswith('/') else '/' + value
+    return name, namespace
+
+
 def main(argv=None) -> int:
     """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code."""
     args = list(sys.argv if argv is None else argv)
@@ -627,9 +645,15 @@ def main(argv=None) -> int:
         print(f'zupt_node: unexpected argument {user_args[0]!r} (ROS arguments go after '
               '--ros-args; see --help)', file=sys.stderr)
         return 2
+    name, namespace = _node_identity(args)
     for path in _params_files(args):
         if not os.path.isfile(path):
             print(f'zupt_node: parameters file {path!r} not found', file=sys.stderr)
+            return 2
+        try:  # the core's file rules (NavConfig.from_yaml's) before rcl reads the file
+            load_parameter_file(path, name, namespace)
+        except ConfigError as exc:
+            print(f'zupt_node: {exc}', file=sys.stderr)
             return 2
     try:
         rclpy.init(args=args)

@@ -2,7 +2,10 @@
 
 Every key is declared with its type, description (with unit and when it applies), range
 (FloatingPointRange / IntegerRange) and read-only flag; a bad value at start-up is one
-`ConfigError` line naming the key, the value and what is allowed.
+`ConfigError` line naming the key, the value and what is allowed. Start-up values are checked by
+the core's rules (`zupt_ros.core.config.coerce_value`, the same as for `NavConfig.from_yaml`): an
+integer is accepted for a float parameter, a whole float (``1e2``) for an integer one, an unknown
+key is refused.
 """
 
 from __future__ import annotations
@@ -13,12 +16,16 @@ import sys
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from zupt_ros.core.config import SECTIONS, ConfigError
+from zupt_ros.core.config import (
+    ROS_NODE_PARAMETER_PREFIXES,
+    ROS_NODE_PARAMETERS,
+    ConfigError,
+    coerce_value,
+)
 
 _PARAM_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
                 float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
-_TYPE_WORDS = {bool: 'true or false', int: 'an integer', float: 'a floating-point number '
-               '(write 1.0, not 1)', str: 'a string'}
+_TYPE_WORDS = {bool: 'true or false', int: 'an integer', float: 'a number', str: 'a string'}
 
 
 def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
@@ -56,28 +63,29 @@ def parameter_descriptor(key: str, meta: dict) -> ParameterDescriptor:
 
 def declare_parameters(node, schema: dict) -> dict:
     """Declare every key of ``schema`` (`parameter_schema`) on ``node`` with its descriptor;
-    returns {key: value}. ConfigError (one line) for an unknown key of a known section, a value
-    out of range or of the wrong type.
+    returns {key: value}. ConfigError (one line) for an unknown key, a value out of range or of
+    the wrong type.
 
     The node must be built with ``automatically_declare_parameters_from_overrides``: every
     override (params file, ``-p``, ``parameter_overrides``) is then a parameter already, found
-    through the public API and checked against the schema; each schema key is re-declared with
-    its descriptor, which checks the override's type and range."""
+    through the public API and checked against the schema by `coerce_value`; each schema key is
+    re-declared with its descriptor and the typed value (``ignore_override``), which ROS checks
+    again against the descriptor's type and range."""
     given = node.get_parameters_by_prefix('')
-    unknown = sorted(k for k in given
-                     if k.partition('.')[0] in SECTIONS and k not in schema)
+    unknown = sorted(k for k in given if k not in schema and k not in ROS_NODE_PARAMETERS
+                     and not k.startswith(ROS_NODE_PARAMETER_PREFIXES))
     if unknown:
         raise ConfigError(f'unknown parameter {unknown[0]!r} (see config/zupt.yaml for the '
                           'known keys)')
     values = {}
     for key, meta in schema.items():
-        value = None
+        value = meta['default']
         if key in given:
-            value = given[key].value
+            value = coerce_value(key, given[key].value)
             node.undeclare_parameter(key)
         try:
-            param = node.declare_parameter(key, meta['default'],
-                                           parameter_descriptor(key, meta))
+            param = node.declare_parameter(key, value, parameter_descriptor(key, meta),
+                                           ignore_override=True)
         except InvalidParameterValueException:
             unit = f" {meta['unit']}" if meta.get('unit') else ''
             if meta.get('choices') is not None and type(meta['default']) is int:
