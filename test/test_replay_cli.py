@@ -483,3 +483,133 @@ def test_bad_config_file_is_one_line_naming_it(bags, tmp_path, capsys, text, mes
     line = _fails(capsys, [bags['mcap'], '--out', tmp_path / 'o', '--config', cfg], message,
                   out=tmp_path / 'o')
     assert f'bad config {cfg}: ' in line
+
+
+# -- output safety: claim, per-bag status, stale partials -------------------------------------
+
+
+def _replay_proc(repo_root, *args):
+    return subprocess.Popen([sys.executable, '-m', 'zupt_ros.cli.replay_cli', *map(str, args)],
+                            cwd=repo_root, env=_env(repo_root), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_staging(proc, parent, name='out'):
+    """The staging directories of a running replay into parent/name (holding INCOMPLETE)."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        staging = [p for p in parent.iterdir() if p.name.startswith(f'.{name}.partial-')
+                   and (p / INCOMPLETE_MARKER).is_file()]
+        if staging:
+            return staging
+        time.sleep(0.005)
+    raise AssertionError('the staging directory never appeared')
+
+
+def test_concurrent_replays_into_one_out_second_exits_2(repo_root, tmp_path):
+    """Two real processes into the same --out: while the first holds the claim, the second
+    exits 2 with one line naming the first's pid and touches nothing; the first completes
+    (exit 0) with all its bags."""
+    out = tmp_path / 'out'
+    sample = repo_root / SAMPLE_BAG
+    first = _replay_proc(repo_root, *[sample] * 6, '--out', out, '--no-report')
+    try:
+        _wait_for_staging(first, tmp_path)
+        second = _replay_proc(repo_root, sample, '--out', out, '--no-report', '--force')
+        out2, err2 = second.communicate(timeout=120)
+        assert first.poll() is None, 'the first run ended before the second was refused'
+        stdout, stderr = first.communicate(timeout=300)
+    finally:
+        for p in (first,):
+            if p.poll() is None:
+                p.kill()
+    assert second.returncode == 2, err2
+    lines = err2.splitlines()
+    assert len(lines) == 1 and out2 == ''
+    assert lines[0].startswith(f'zupt_replay: error: output {out} is being written by another '
+                               f'zupt_replay run (pid {first.pid})')
+    assert first.returncode == 0, stderr
+    rows = (out / 'summary.csv').read_text().splitlines()
+    assert len(rows) == 7 and all(',ok,' in r for r in rows[1:])
+    assert [p.name for p in tmp_path.iterdir()] == ['out']  # no lock, no staging left
+
+
+@pytest.mark.parametrize('jobs', ['1', '2'])
+def test_one_bad_bag_among_good_ones_keeps_the_good_outputs(bags, tmp_path, capsys, jobs):
+    """A truncated bag (refused by the pre-check) and a garbled one (fails while replaying)
+    among good ones: each good bag's output is kept and equals a run of it alone, each bad bag
+    is one stderr line and a summary.csv row with status failed and its error, exit 1."""
+    import csv
+
+    cut = _damaged(bags['mcap'], tmp_path / 'cut', 'truncate')
+    garbled = _damaged(bags['mcap'], tmp_path / 'garbled', 'corrupt')
+    out, alone = tmp_path / 'out', tmp_path / 'alone'
+    assert main([str(bags['mcap']), '--out', str(alone), '--no-report']) == 0
+    capsys.readouterr()
+    argv = [bags['mcap'], cut, bags['later'], garbled]
+    assert main([*map(str, argv), '--out', str(out), '--no-report', '--jobs', jobs]) == 1
+    captured = capsys.readouterr()
+    assert 'Traceback' not in captured.err
+    err_lines = captured.err.splitlines()
+    assert len(err_lines) == 3, captured.err
+    assert err_lines[0].startswith(f'zupt_replay: error: {cut}: ') and 'corrupt' in err_lines[0]
+    assert err_lines[1].startswith(f'zupt_replay: error: {garbled}: ') \
+        and 'corrupt' in err_lines[1]
+    assert err_lines[2].startswith('zupt_replay: 2 of 4 bags failed')
+    assert len(captured.out.splitlines()) == 2
+    with open(out / 'summary.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r['name'], r['status']) for r in rows] == [
+        ('walk_mcap', 'ok'), ('cut', 'failed'), ('walk_later', 'ok'), ('garbled', 'failed')]
+    assert rows[1]['error'] and rows[3]['error'] and not rows[0]['error']
+    assert rows[1]['bag'] == str(cut) and rows[1]['output_dir'] == ''
+    assert sorted(p.name for p in out.iterdir()) == ['summary.csv', 'walk_later', 'walk_mcap']
+    assert ((out / 'walk_mcap' / 'trajectory.csv').read_bytes()
+            == (alone / 'trajectory.csv').read_bytes())
+
+
+def test_only_bad_bags_is_exit_2_and_nothing_written(bags, tmp_path, capsys):
+    cut = _damaged(bags['mcap'], tmp_path / 'cut', 'truncate')
+    out = tmp_path / 'out'
+    assert main([str(cut), str(bags['empty']), '--out', str(out), '--jobs', '2']) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1] == 'zupt_replay: error: no bag could be replayed (2 failed); nothing written'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['cut']
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGKILL])
+def test_next_run_removes_stale_partials_of_interrupted_runs(repo_root, bags, tmp_path, sig):
+    """A replay stopped by SIGTERM (exit 130, says where its partial is) or SIGKILL (no
+    chance to say anything) leaves a staging directory recording its pid; the next run into
+    the same --out removes it, says so on one line, and writes the output. Another output's
+    partial is left alone."""
+    out = tmp_path / 'out'
+    other = tmp_path / '.other.partial-x'
+    other.mkdir()
+    (other / INCOMPLETE_MARKER).write_text('pid 1\n')
+    proc = _replay_proc(repo_root, repo_root / SAMPLE_BAG, '--out', out)
+    try:
+        (staging,) = _wait_for_staging(proc, tmp_path)
+        assert f'pid {proc.pid}' in (staging / INCOMPLETE_MARKER).read_text()
+        proc.send_signal(sig)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130
+        assert f'partial output left in {staging}' in stderr
+        assert 'the next run into the same --out removes it' in stderr
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    assert staging.is_dir() and not out.exists()
+    rerun = _replay_proc(repo_root, bags['mcap'], '--out', out, '--no-report')
+    stdout, stderr = rerun.communicate(timeout=120)
+    assert rerun.returncode == 0, stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith(f'zupt_replay: removed 1 stale partial output(s) of interrupted '
+                               f'runs into {out} (') and staging.name in lines[0]
+    assert not staging.exists() and (out / 'summary.csv').is_file()
+    assert (other / INCOMPLETE_MARKER).is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['.other.partial-x', 'out']

@@ -15,11 +15,18 @@ time, paced by the bag's receive times like ``ros2 bag play``, for a running ``z
 Inputs: ROS 2 bag directories (mcap or sqlite3) and ROS 1 ``.bag`` files. ``--topic`` may be
 omitted when the bag has exactly one sensor_msgs/msg/Imu topic. Bad input (missing or ambiguous
 topic, wrong type, corrupt / truncated / empty bag, unwritable or existing ``--out`` without
-``--force``, bad config): one line on stderr, exit status 2, nothing written. Output is staged in
-a hidden directory next to ``--out`` (holding an ``INCOMPLETE`` marker) and renamed at the end;
-an interrupted run (Ctrl-C, SIGTERM: exit 130) leaves that staging directory and its marker, and
-never touches an existing ``--out``. ``--force`` replaces an existing ``--out`` only after the new
-output is complete, and only if it is a previous zupt_replay output (holds summary.csv).
+``--force``, bad config, ``--out`` being written by another zupt_replay run): one line on stderr,
+exit status 2, nothing written. With several bags, a bag that cannot be replayed is reported on
+one line and listed in summary.csv with ``status`` failed and its ``error``; the other bags'
+outputs are kept and the exit status is 1 (2 when no bag could be replayed: nothing written).
+A run claims ``--out`` with a lock file next to it (``.NAME.lock``, flock: released by the kernel
+if the process dies), so two runs never write the same ``--out``. Output is staged in a hidden
+directory next to ``--out`` (holding an ``INCOMPLETE`` marker with the writer's pid) and renamed
+at the end; an interrupted run (Ctrl-C, SIGTERM: exit 130) leaves that staging directory, says
+where, and never touches an existing ``--out``; the next run into the same ``--out`` removes such
+stale staging directories (it holds the lock, so their writers are gone) and says so. ``--force``
+replaces an existing ``--out`` only after the new output is complete, and only if it is a
+previous zupt_replay output (holds summary.csv).
 
 Also runnable as ``python -m zupt_ros.cli.replay_cli``. rclpy is imported only with ``--live``.
 """
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import csv
+import fcntl
 import math
 import os
 import shutil
@@ -42,19 +50,21 @@ from zupt_ros.core.config import ConfigError, NavConfig
 from zupt_ros.io import bagio
 
 PROG = "zupt_replay"
+EXIT_SOME_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 INCOMPLETE_MARKER = "INCOMPLETE"
 SUMMARY_CSV = "summary.csv"
 #: Columns of summary.csv (one row per bag; dotted names index into summary.json).
 SUMMARY_CSV_COLUMNS = (
-    "name", "bag", "topic", "samples", "duration_s", "rate_hz", "strides", "distance_m",
+    "name", "status", "bag", "topic", "samples", "duration_s", "rate_hz", "strides", "distance_m",
     "stance_fraction", "loop_closure_m.horizontal", "loop_closure_m.3d",
     "loop_closure_m.horizontal_percent_of_distance", "final_sigma_m.filter.par",
     "final_sigma_m.filter.perp", "final_sigma_m.analytic.par", "final_sigma_m.analytic.perp",
     "gait.stride_period_s", "gait.stance_s", "gait.stride_length_m", "gait.mean_speed_mps",
-    "samples_per_s", "output_dir",
+    "samples_per_s", "error", "output_dir",
 )
+STATUS_OK, STATUS_FAILED = "ok", "failed"
 
 
 class UsageError(Exception):
@@ -227,37 +237,104 @@ def _bag_names(bags: list[Path]) -> list[str]:
 # ---------------------------------------------------------------------------------------------
 
 
-class _Staging:
-    """A hidden staging directory next to ``out``, renamed onto ``out`` by `commit`."""
+def _claim(out: Path) -> tuple[Path, int]:
+    """Claim ``out`` for this process: an exclusive flock on ``.NAME.lock`` next to it (the
+    kernel releases it if the process dies). Returns (lock path, fd); UsageError naming the
+    holder's pid when another run holds it."""
+    lock = out.parent / f".{out.name}.lock"
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise UsageError(f"output {out} is being written by another {PROG} run (pid "
+                             f"{owner}); wait for it to finish or choose another --out") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:  # the previous holder removed it after we opened it
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            return lock, fd
+        os.close(fd)
 
-    def __init__(self, out: Path, force: bool):
+
+def _partials(out: Path) -> list[Path]:
+    """This tool's staging directories for ``out`` (hidden, holding the INCOMPLETE marker)."""
+    return sorted(p for p in out.parent.glob(f".{out.name}.partial-*")
+                  if p.is_dir() and not p.is_symlink() and (p / INCOMPLETE_MARKER).is_file())
+
+
+def _tree_bytes(path: Path) -> int:
+    total = 0
+    for root, _, files in os.walk(path):
+        for f in files:
+            try:
+                total += os.lstat(os.path.join(root, f)).st_size
+            except OSError:
+                pass
+    return total
+
+
+class _Staging:
+    """A hidden staging directory next to ``out``, renamed onto ``out`` by `commit`; ``out`` is
+    claimed (`_claim`) for the whole run and released by `release`."""
+
+    def __init__(self, out: Path, force: bool, quiet: bool = False):
         self.out = out
         self.force = force
+        self.path = None
+        self._lock = self._fd = None
+        parent = out.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self._lock, self._fd = _claim(out)
+        except OSError as err:
+            raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
+        try:
+            self._check_out()
+            self._remove_stale(quiet)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.path, 0o777 & ~umask)  # mkdtemp makes it private (0700)
+            (self.path / INCOMPLETE_MARKER).write_text(
+                f"{PROG} was writing here and did not finish; the output is incomplete.\n"
+                f"pid {os.getpid()}\n")
+        except BaseException as err:  # nothing written yet: leave no trace
+            self.discard()
+            self.release()
+            if isinstance(err, OSError):
+                raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
+            raise
+
+    def _check_out(self) -> None:
+        out = self.out
         if out.exists() or out.is_symlink():
-            if not force:
+            if not self.force:
                 raise UsageError(f"output exists: {out} (use --force to replace it)")
             if not out.is_dir() or out.is_symlink():
                 raise UsageError(f"output {out} exists and is not a directory; not replacing it")
             if any(out.iterdir()) and not (out / SUMMARY_CSV).is_file():
                 raise UsageError(f"output {out} is not a zupt_replay output (no {SUMMARY_CSV}); "
                                  "not replacing it")
-        parent = out.parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            self.path = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
-        except OSError as err:
-            raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
-        try:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self.path, 0o777 & ~umask)  # mkdtemp makes it private (0700)
-            (self.path / INCOMPLETE_MARKER).write_text(
-                f"{PROG} was writing here and did not finish; the output is incomplete.\n")
-        except BaseException as err:  # nothing written yet: leave no trace
-            self.discard()
-            if isinstance(err, OSError):
-                raise UsageError(f"cannot write output {out}: {err.strerror or err}") from None
-            raise
+
+    def _remove_stale(self, quiet: bool) -> None:
+        """Remove staging directories of interrupted runs into the same ``out``: we hold the
+        claim, so no live run is writing them."""
+        stale = _partials(self.out)
+        if not stale:
+            return
+        size = sum(_tree_bytes(p) for p in stale)
+        for p in stale:
+            shutil.rmtree(p, ignore_errors=True)
+        if not quiet:
+            print(f"{PROG}: removed {len(stale)} stale partial output(s) of interrupted runs "
+                  f"into {self.out} ({size / 1e6:.1f} MB): "
+                  f"{', '.join(p.name for p in stale)}", file=sys.stderr)
 
     def commit(self) -> None:
         (self.path / INCOMPLETE_MARKER).unlink()
@@ -266,11 +343,24 @@ class _Staging:
             old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
             os.rename(self.out, old / "previous")
         os.rename(self.path, self.out)
+        self.path = None
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
 
     def discard(self) -> None:
-        shutil.rmtree(self.path, ignore_errors=True)
+        if self.path is not None:
+            shutil.rmtree(self.path, ignore_errors=True)
+            self.path = None
+
+    def release(self) -> None:
+        """Give up the claim on ``out`` (the lock file is removed while still held)."""
+        if self._fd is not None:
+            try:
+                os.unlink(self._lock)
+            except OSError:
+                pass
+            os.close(self._fd)
+            self._fd = None
 
 
 def _flat(summary: dict, dotted: str):
@@ -282,15 +372,18 @@ def _flat(summary: dict, dotted: str):
     return value
 
 
-def write_summary_csv(path: Path, rows: list[tuple[str, str, dict]]) -> None:
-    """summary.csv: one row per (name, output_dir, summary) with `SUMMARY_CSV_COLUMNS`."""
+def write_summary_csv(path: Path, rows: list[tuple]) -> None:
+    """summary.csv: one row per (name, output_dir, summary[, status, error]) with
+    `SUMMARY_CSV_COLUMNS` (status defaults to ok)."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(SUMMARY_CSV_COLUMNS)
-        for name, out_dir, summary in rows:
+        for name, out_dir, summary, *rest in rows:
+            status, error = (list(rest) + [STATUS_OK, ""])[:2] if rest else (STATUS_OK, "")
+            fixed = {"name": name, "output_dir": out_dir, "status": status, "error": error}
             row = []
             for col in SUMMARY_CSV_COLUMNS:
-                value = {"name": name, "output_dir": out_dir}.get(col, _flat(summary, col))
+                value = fixed[col] if col in fixed else _flat(summary, col)
                 row.append("" if value is None else (f"{value:.9g}" if isinstance(value, float)
                                                      else value))
             w.writerow(row)
@@ -307,6 +400,25 @@ def _replay_one(bag: str, out_dir: str, cfg: NavConfig, topic: str | None, count
     return res.summary
 
 
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    if isinstance(err, (UsageError, bagio.BagError)):
+        return text or type(err).__name__
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _replay_one_kept(bag: str, out_dir: str, cfg: NavConfig, topic: str | None, count: int,
+                     publish_rate_hz: float | None, report: bool, progress=None) -> tuple:
+    """`_replay_one` for one bag of many: (STATUS_OK, summary) or (STATUS_FAILED, one-line
+    reason) with the bag's partial ``out_dir`` removed; never raises for a bad bag."""
+    try:
+        return STATUS_OK, _replay_one(bag, out_dir, cfg, topic, count, publish_rate_hz, report,
+                                      progress)
+    except Exception as err:  # any failure of this bag is this bag's status, not the run's
+        shutil.rmtree(out_dir, ignore_errors=True)
+        return STATUS_FAILED, _one_line(err)
+
+
 def _worker_init() -> None:
     # Ctrl-C goes to the whole process group: the parent handles it and cancels the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -318,26 +430,50 @@ def _run_offline(args, cfg: NavConfig) -> int:
     for opt in ("live_topic",):
         if getattr(args, opt) is not None:
             raise UsageError(f"--{opt.replace('_', '-')} applies to --live only")
-    checked = [_check_bag(bag, args.topic) for bag in args.bags]
-    names = _bag_names(args.bags)
     multi = len(args.bags) > 1
-    rows = []
-    staging = _Staging(args.out, args.force)
+    if not multi:
+        checked = [_check_bag(args.bags[0], args.topic)]
+    else:  # a bad bag among many is that bag's status (reported, listed), not the run's
+        checked = []
+        for bag in args.bags:
+            try:
+                checked.append(_check_bag(bag, args.topic))
+            except UsageError as err:
+                checked.append(str(err))
+    names = _bag_names(args.bags)
+    staging = _Staging(args.out, args.force, quiet=args.quiet)
     try:
         targets = [staging.path / name if multi else staging.path for name in names]
-        if args.jobs > 1 and multi:
+        if not multi:
+            (topic, count), = checked
+            bar = Progress(count, names[0], enabled=_progress_enabled(args))
+            try:
+                summary = _replay_one(str(args.bags[0]), str(targets[0]), cfg, topic, count,
+                                      args.publish_rate_hz, not args.no_report, bar)
+            finally:
+                bar.close()
+            rows = [(names[0], ".", summary)]
+            _print_line(args, names[0], summary)
+        elif args.jobs > 1:
             rows = _run_pool(args, cfg, names, targets, checked)
         else:
-            for bag, name, target, (topic, count) in zip(args.bags, names, targets, checked,
-                                                         strict=True):
-                bar = Progress(count, name, enabled=_progress_enabled(args))
-                try:
-                    summary = _replay_one(str(bag), str(target), cfg, topic, count,
-                                          args.publish_rate_hz, not args.no_report, bar)
-                finally:
-                    bar.close()
-                rows.append((name, name if multi else ".", summary))
-                _print_line(args, name, summary)
+            rows = []
+            for bag, name, target, check in zip(args.bags, names, targets, checked,
+                                                strict=True):
+                if isinstance(check, str):
+                    result = (STATUS_FAILED, check)
+                else:
+                    topic, count = check
+                    bar = Progress(count, name, enabled=_progress_enabled(args))
+                    try:
+                        result = _replay_one_kept(str(bag), str(target), cfg, topic, count,
+                                                  args.publish_rate_hz, not args.no_report, bar)
+                    finally:
+                        bar.close()
+                rows.append(_row(args, bag, name, result))
+        failed = [r for r in rows if len(r) > 3 and r[3] == STATUS_FAILED]
+        if failed and len(failed) == len(rows):
+            raise UsageError(f"no bag could be replayed ({len(rows)} failed); nothing written")
         write_summary_csv(staging.path / SUMMARY_CSV, rows)
         staging.commit()
     except KeyboardInterrupt:
@@ -351,26 +487,49 @@ def _run_offline(args, cfg: NavConfig) -> int:
     except BaseException:
         staging.discard()
         raise
-    return 0
+    finally:
+        staging.release()
+    if failed and not args.quiet:
+        print(f"{PROG}: {len(failed)} of {len(rows)} bags failed (status in "
+              f"{args.out / SUMMARY_CSV}); the others' outputs are in {args.out}",
+              file=sys.stderr)
+    return EXIT_SOME_FAILED if failed else 0
+
+
+def _row(args, bag, name: str, result: tuple) -> tuple:
+    """A summary.csv row of one bag of many; prints its line (stdout ok, stderr failed)."""
+    status, value = result
+    if status == STATUS_OK:
+        _print_line(args, name, value)
+        return (name, name, value, STATUS_OK, "")
+    print(f"{PROG}: error: {bag}: {value}", file=sys.stderr)
+    return (name, "", {"bag": str(bag)}, STATUS_FAILED, value)
 
 
 def _run_pool(args, cfg, names, targets, checked) -> list:
-    rows = [None] * len(names)
+    results = [None] * len(names)
+    for i, check in enumerate(checked):
+        if isinstance(check, str):
+            results[i] = (STATUS_FAILED, check)
     with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs,
                                                 initializer=_worker_init) as pool:
         futures = {
-            pool.submit(_replay_one, str(bag), str(target), cfg, topic, count,
+            pool.submit(_replay_one_kept, str(bag), str(target), cfg, check[0], check[1],
                         args.publish_rate_hz, not args.no_report): i
-            for i, (bag, target, (topic, count)) in enumerate(zip(args.bags, targets, checked,
-                                                                  strict=True))
+            for i, (bag, target, check) in enumerate(zip(args.bags, targets, checked,
+                                                         strict=True))
+            if not isinstance(check, str)
         }
-        bar = Progress(len(names), "bags", enabled=_progress_enabled(args))
+        bar = Progress(len(futures), "bags", enabled=_progress_enabled(args))
         try:
             done = 0
             for fut in concurrent.futures.as_completed(futures):
                 i = futures[fut]
-                summary = fut.result()
-                rows[i] = (names[i], names[i], summary)
+                try:
+                    results[i] = fut.result()
+                except concurrent.futures.process.BrokenProcessPool as err:
+                    shutil.rmtree(targets[i], ignore_errors=True)
+                    results[i] = (STATUS_FAILED, f"worker process died ({_one_line(err)})")
                 done += 1
                 bar(done)
         except BaseException:
@@ -379,9 +538,8 @@ def _run_pool(args, cfg, names, targets, checked) -> list:
             raise
         finally:
             bar.close()
-    for name, _, summary in rows:
-        _print_line(args, name, summary)
-    return rows
+    return [_row(args, bag, name, result)
+            for bag, name, result in zip(args.bags, names, results, strict=True)]
 
 
 def _print_line(args, name: str, summary: dict) -> None:
@@ -526,7 +684,8 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     except _Interrupted as err:
         print(f"{PROG}: interrupted; partial output left in {err.staging} (marked "
-              f"{INCOMPLETE_MARKER}); --out not written", file=sys.stderr)
+              f"{INCOMPLETE_MARKER}; the next run into the same --out removes it); --out not "
+              "written", file=sys.stderr)
         return EXIT_INTERRUPTED
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
