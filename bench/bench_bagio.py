@@ -3,13 +3,19 @@
 Prints messages/s for: writing (mcap, and mcap + zstd), read_imu_bag (whole topic into arrays),
 iter_imu_messages (the streaming reader the replay tool uses, item by item), and for reference
 rosbags' own generic deserializer. Target: streaming >= 30,000 messages/s including decoding.
+With ``--import-rss`` it also prints the peak RSS of ``zupt_import`` (a fresh process each) on
+generic CSVs of 200,000 and 2,000,000 rows: the CSV is streamed, so the peak must not grow
+with the file's length.
 
-    .venv/bin/python bench/bench_bagio.py [--minutes 10] [--rate-hz 800]
+    .venv/bin/python bench/bench_bagio.py [--minutes 10] [--rate-hz 800] [--import-rss]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,11 +30,54 @@ def _rate(n: int, seconds: float) -> str:
     return f'{n / seconds:>12,.0f} msg/s  ({seconds:6.2f} s)'
 
 
+def _write_csv(path: Path, rows: int) -> None:
+    """A headerless generic log (t s, gyro rad/s, accel m/s^2) at 400 Hz, written in blocks."""
+    rng = np.random.default_rng(2)
+    with open(path, 'w') as fh:
+        for start in range(0, rows, 100_000):
+            n = min(100_000, rows - start)
+            moving = (np.arange(start, start + n) % 400) >= 200
+            gyro = rng.normal(0, 0.01, (n, 3)) + moving[:, None] * rng.normal(0, 3.0, (n, 3))
+            accel = ([0.0, 0.0, 9.81] + rng.normal(0, 0.02, (n, 3))
+                     + moving[:, None] * rng.normal(0, 8.0, (n, 3)))
+            t = np.arange(start, start + n) / 400.0
+            np.savetxt(fh, np.column_stack([t, gyro, accel]), fmt='%.9g', delimiter=',')
+
+
+def import_rss(rows_list=(200_000, 2_000_000)) -> None:
+    """Peak RSS (MB) and time of one zupt_import process per CSV size."""
+    print('zupt_import of a generic CSV (streamed; peak RSS of the process):')
+    with tempfile.TemporaryDirectory() as tmp:
+        for rows in rows_list:
+            src = Path(tmp) / f'log_{rows}.csv'
+            _write_csv(src, rows)
+            cmd = [sys.executable, '-m', 'zupt_ros.cli.import_cli', str(src), '--out',
+                   str(Path(tmp) / f'bag_{rows}'), '--time-column', '0', '--gyro-columns',
+                   '1,2,3', '--accel-columns', '4,5,6', '--gyro-units', 'rad/s',
+                   '--accel-units', 'm/s2']
+            start = time.perf_counter()
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            _, status, usage = os.wait4(proc.pid, 0)
+            elapsed = time.perf_counter() - start
+            err = proc.stderr.read().decode().strip()
+            if status != 0:
+                raise SystemExit(f'zupt_import failed: {err}')
+            size_mb = src.stat().st_size / 1e6
+            print(f'  {rows:>9,} rows ({size_mb:6.1f} MB CSV): peak RSS '
+                  f'{usage.ru_maxrss / 1024:6.1f} MB, {elapsed:6.1f} s, '
+                  f'{rows / elapsed:>9,.0f} rows/s')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--minutes', type=float, default=10.0)
     parser.add_argument('--rate-hz', type=float, default=800.0)
+    parser.add_argument('--import-rss', action='store_true',
+                        help='only the zupt_import peak-RSS figures (200k and 2M rows)')
     args = parser.parse_args()
+    if args.import_rss:
+        import_rss()
+        return
     n = int(round(args.minutes * 60.0 * args.rate_hz))
     rng = np.random.default_rng(1)
     t_s = 1000.0 + np.arange(n) / args.rate_hz

@@ -453,3 +453,109 @@ def test_umn_feet_at_60_hz_with_a_reference_position_per_sample(data_dir, record
     assert 0.15 < gap.min() and gap.max() < 0.6
     with pytest.raises(ValueError, match="'left' or 'right'"):
         load_umn_mocap(gt, 'both')
+
+
+# -- streaming reader, header rule, time-unit check ---------------------------------------------
+def _stream_all(path, **kw):
+    stream = datasets.CsvStream(path, **kw)
+    blocks = list(stream)
+    summary = stream.finish()
+    t, g, a = (np.concatenate([b[i] for b in blocks]) for i in range(3))
+    return t, g, a, summary, len(blocks)
+
+
+XIO_COLUMNS = dict(time_column='Time (s)',
+                   gyro_columns=[f'Gyroscope {a} (deg/s)' for a in 'XYZ'],
+                   accel_columns=[f'Accelerometer {a} (g)' for a in 'XYZ'],
+                   gyro_units='deg/s', accel_units='g')
+
+
+def test_csv_stream_in_small_blocks_equals_load_csv(data_dir, tmp_path):
+    """Blocks of 500 rows give exactly load_csv's samples and counts (duplicates across block
+    boundaries, a step back, bad cells), on the x-io excerpt and on a damaged copy of it."""
+    src = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
+    lines = src.read_text().splitlines()
+    lines[500] = lines[499]  # a duplicate exactly at a block boundary
+    lines[1200] = lines[1200].replace(',', ',x', 1)  # a bad cell
+    cells = lines[2000].split(',')
+    cells[0] = '1.0'  # a step back in time
+    lines[2000] = ','.join(cells)
+    damaged = _write(tmp_path / 'damaged.csv', '\n'.join(lines) + '\n')
+    for path in (src, damaged):
+        ref = load_csv(path, **XIO_COLUMNS)
+        t, g, a, summary, n_blocks = _stream_all(path, block_rows=500, **XIO_COLUMNS)
+        assert n_blocks > 10
+        np.testing.assert_array_equal(t, ref.t_s)
+        np.testing.assert_array_equal(g, ref.gyro_rad_s)
+        np.testing.assert_array_equal(a, ref.accel_m_s2)
+        assert len(summary) == len(ref) and summary.dropped_duplicates == ref.dropped_duplicates
+        for key in ('dropped_nonfinite', 'dropped_time_reversals', 'rows_read', 'columns',
+                    'time_source'):
+            assert summary.notes[key] == ref.notes[key], key
+        assert summary.duration_s == pytest.approx(ref.duration_s, abs=0)
+        assert summary.rate_hz == pytest.approx(ref.rate_hz, rel=0.01)
+        assert summary.notes['accel_norm_at_rest_m_s2'] == pytest.approx(
+            ref.notes['accel_norm_at_rest_m_s2'], rel=0.01)
+
+
+def test_csv_stream_unit_check_sees_the_whole_file(tmp_path):
+    """The units check of the stream uses an evenly spaced subsample of the whole file: a
+    recording that rests for its first 100,000 rows (more than a block) and then walks still
+    has its deg/s-declared rad/s gyro caught."""
+    gyro, accel = _walk_like()
+    rest_rows, tiles = 100_000, 250
+    data = np.column_stack([np.arange(rest_rows + tiles * len(gyro)) / 100.0,
+                            np.vstack([np.zeros((rest_rows, 3)), np.tile(gyro, (tiles, 1))]),
+                            np.vstack([np.tile([0.0, 0.0, G], (rest_rows, 1)),
+                                       np.tile(accel, (tiles, 1))])])
+    path = tmp_path / 'long.csv'
+    np.savetxt(path, data, fmt='%.6g', delimiter=',')
+    kw = dict(time_column=0, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
+              accel_units='m/s2')
+    with pytest.raises(ValueError, match="gyro units 'deg/s' look wrong"):
+        _stream_all(path, gyro_units='deg/s', **kw)
+    *_, summary, _ = _stream_all(path, gyro_units='rad/s', **kw)
+    assert len(summary) == len(data)
+
+
+@pytest.mark.parametrize('declared, true_unit', [
+    ('s', 'ms'), ('s', 'us'), ('ms', 's'), ('us', 'ns'), ('ns', 'ms')])
+def test_implausible_rate_names_the_likely_time_unit(tmp_path, declared, true_unit):
+    """Stamps (200 Hz) in another unit than declared give a rate outside 10 Hz - 10 kHz:
+    refused by load_csv and by the stream (on its first block), naming the likely unit."""
+    gyro, accel = _walk_like()
+    t = np.arange(len(gyro)) * 0.005 / datasets.TIME_UNITS[true_unit]
+    path = tmp_path / 'log.csv'
+    np.savetxt(path, np.column_stack([t, gyro, accel]), fmt='%.12g', delimiter=',')
+    kw = dict(time_column=0, time_units=declared, gyro_columns=[1, 2, 3],
+              accel_columns=[4, 5, 6], gyro_units='rad/s', accel_units='m/s2')
+    words = datasets._TIME_UNIT_WORDS[true_unit]
+    for load in (lambda: load_csv(path, **kw), lambda: _stream_all(path, **kw)):
+        with pytest.raises(ValueError, match=f'stamps look like {words} .*--time-units '
+                           f'{true_unit}'):
+            load()
+    assert len(load_csv(path, check=False, **kw)) == len(gyro)  # the check can be switched off
+    assert len(load_csv(path, **{**kw, 'time_units': true_unit})) == len(gyro)
+
+
+def test_a_bad_cell_in_the_first_data_row_is_a_bad_row_not_a_header(tmp_path):
+    """Header detection: a row is a header only if none of its cells is a number (or it
+    holds a requested column name), so one bad cell in the first data row drops that row
+    (counted) instead of turning it into a header."""
+    gyro, accel = _walk_like()
+    rows = [','.join(repr(float(v)) for v in (i * 0.005, *gyro[i], *accel[i]))
+            for i in range(len(gyro))]
+    rows[0] = rows[0].replace(',', ',oops', 1)
+    kw = dict(gyro_units='rad/s', accel_units='m/s2', time_column=0)
+    headerless = _write(tmp_path / 'a.csv', '\n'.join(rows) + '\n')
+    named = _write(tmp_path / 'b.csv', 't,gx,gy,gz,ax,ay,az\n' + '\n'.join(rows) + '\n')
+    for path, cols in ((headerless, ([1, 2, 3], [4, 5, 6])),
+                       (named, (['gx', 'gy', 'gz'], ['ax', 'ay', 'az']))):
+        for rec in (load_csv(path, gyro_columns=cols[0], accel_columns=cols[1], **kw),
+                    _stream_all(path, gyro_columns=cols[0], accel_columns=cols[1], **kw)[3]):
+            assert rec.notes['dropped_nonfinite'] == 1
+            assert len(rec) == len(gyro) - 1
+    # A header row holding a number in a name cell is still a header when it names columns.
+    odd = _write(tmp_path / 'c.csv', 't,1,gy,gz,ax,ay,az\n' + '\n'.join(rows[1:]) + '\n')
+    rec = load_csv(odd, gyro_columns=['1', 'gy', 'gz'], accel_columns=['ax', 'ay', 'az'], **kw)
+    assert len(rec) == len(gyro) - 1

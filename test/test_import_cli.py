@@ -272,3 +272,92 @@ def test_every_test_data_folder_has_its_licence_and_provenance(data_dir):
         provenance = (folder / 'PROVENANCE.md').read_text()
         assert 'https://github.com/' in provenance and 'commit' in provenance, folder.name
         assert 'head -n' in provenance or 'zupt_import' in provenance, folder.name
+
+
+# -- time units, interruption, streaming -------------------------------------------------------
+def _log_csv(path, rows, step_s=0.005, time_scale=1.0, seed=0):
+    """A headerless 7-column log (t, gyro rad/s, accel m/s^2) of a walking-like foot."""
+    rng = np.random.default_rng(seed)
+    moving = np.arange(rows) % 100 >= 50
+    gyro = rng.normal(0.0, 0.01, (rows, 3)) + moving[:, None] * rng.normal(0.0, 3.0, (rows, 3))
+    accel = (np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.02, (rows, 3))
+             + moving[:, None] * rng.normal(0.0, 8.0, (rows, 3)))
+    t = np.arange(rows) * step_s * time_scale
+    np.savetxt(path, np.column_stack([t, gyro, accel]), fmt='%.9g', delimiter=',')
+    return path
+
+
+GENERIC = ('--time-column', '0', '--gyro-columns', '1,2,3', '--accel-columns', '4,5,6',
+           '--gyro-units', 'rad/s', '--accel-units', 'm/s2')
+
+
+def test_millisecond_stamps_declared_as_seconds_are_refused_naming_the_unit(repo_root,
+                                                                            tmp_path):
+    """200 Hz stamps in ms read as s give 0.2 Hz: exit 2, one line naming milliseconds and the
+    option to use; with --time-units ms the same file imports at 200 Hz."""
+    src = _log_csv(tmp_path / 'log.csv', 2000, time_scale=1e3)
+    out = tmp_path / 'bag'
+    _fails(_run(repo_root, src, '--out', out, *GENERIC),
+           'the stamps look like milliseconds (200 Hz): use time units ms (--time-units ms)')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['log.csv']
+    line = _ok(_run(repo_root, src, '--out', out, *GENERIC, '--time-units', 'ms'))
+    assert '2000 samples' in line and '200.0 Hz' in line
+
+
+@pytest.fixture(scope='module')
+def big_csv(tmp_path_factory):
+    return _log_csv(tmp_path_factory.mktemp('big') / 'big.csv', 800_000)
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_interrupt_is_one_line_exit_130_and_leaves_no_bag(repo_root, tmp_path, big_csv, sig):
+    """Ctrl-C (or SIGTERM) while a big CSV is being converted: one line, exit 130, neither
+    --out nor the hidden staging bag is left."""
+    import signal
+    import time
+
+    src = big_csv
+    out = tmp_path / 'bag'
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(repo_root), env.get('PYTHONPATH', '')])
+    proc = subprocess.Popen([sys.executable, '-m', 'zupt_ros.cli.import_cli', str(src),
+                             '--out', str(out), *GENERIC], cwd=repo_root, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        staged = []
+        while not staged and proc.poll() is None and time.monotonic() < deadline:
+            staged = [p for p in tmp_path.glob('.zupt_import-*/bag/*') if p.stat().st_size]
+            time.sleep(0.01)
+        assert staged, 'the staged bag never started'
+        proc.send_signal(getattr(signal, sig))
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    assert stderr.splitlines() == ['zupt_import: interrupted; no bag written (--out untouched)']
+    assert stdout == ''
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_streamed_generic_import_equals_the_dataset_loader(repo_root, tmp_path):
+    """A generic CSV of 200,000 rows (several stream blocks, with a duplicate row and a bad
+    row) gives a bag holding exactly load_csv's samples, and the summary counts them."""
+    from zupt_ros.io.datasets import load_csv
+
+    src = _log_csv(tmp_path / 'log.csv', 200_000)
+    lines = src.read_text().splitlines()
+    lines[70_000] = lines[69_999]
+    lines[140_000] = 'x,' + lines[140_000].split(',', 1)[1]
+    src.write_text('\n'.join(lines) + '\n')
+    out = tmp_path / 'bag'
+    line = _ok(_run(repo_root, src, '--out', out, *GENERIC))
+    assert '199998 samples' in line and '200.0 Hz' in line
+    assert 'dropped 1 duplicate/non-increasing stamps and 1 non-finite rows' in line
+    ref = load_csv(src, time_column=0, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
+                   gyro_units='rad/s', accel_units='m/s2')
+    rec = read_imu_bag(out)
+    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
+    np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)

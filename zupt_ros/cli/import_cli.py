@@ -7,14 +7,20 @@ file's time stamps).
         --gyro-units deg/s --accel-units g
     zupt_import walk.mat --out bag            # imu_data N x 6 (m/s^2, rad/s) + timestamps
 
-Prints one summary line. Errors: one line on stderr, exit status 2. ``--out`` ending in
-``.bag`` writes ROS 1. Also runnable as ``python -m zupt_ros.cli.import_cli``.
+Prints one summary line. Errors: one line on stderr, exit status 2 (time stamps whose rate is
+implausible for an IMU, 10 Hz - 10 kHz, name the likely ``--time-units``). Ctrl-C / SIGTERM: one
+line, exit 130, no bag left behind. A generic CSV (no ``--preset``) is streamed in blocks: memory
+does not grow with the file's length. The bag is written to a hidden sibling and moved onto
+``--out`` only when complete. ``--out`` ending in ``.bag`` writes ROS 1. Also runnable as
+``python -m zupt_ros.cli.import_cli``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -22,6 +28,7 @@ from pathlib import Path
 from zupt_ros.io import bagio, datasets
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class _UsageError(Exception):
@@ -102,8 +109,9 @@ def _flag(option: str) -> str:
     return '--' + option.replace('_', '-')
 
 
-def _load(args) -> datasets.ImuRecording:
-    """The recording described by the command line (preset, .mat or generic columns)."""
+def _load(args):
+    """The recording described by the command line: an ImuRecording (preset, .mat) or, for
+    generic columns, a `datasets.CsvStream` (read while the bag is written)."""
     check = not args.no_units_check
     if not args.input.exists():
         raise _UsageError(f'input file not found: {args.input}')
@@ -139,7 +147,7 @@ def _load(args) -> datasets.ImuRecording:
         raise _UsageError(f'without --preset give {", ".join(missing)}')
     if args.time_column is None and args.rate_hz is None:
         raise _UsageError('give --time-column or --rate-hz (t = i / rate)')
-    return datasets.load_csv(
+    return datasets.CsvStream(
         args.input,
         time_column=args.time_column,
         time_units=args.time_units,
@@ -175,8 +183,16 @@ def _check_out(args) -> None:
         raise _UsageError(f'output directory does not exist: {parent}')
 
 
-def _write(args, rec: datasets.ImuRecording) -> None:
-    """Write to a temporary sibling first, then move into place (no half-written --out)."""
+def _blocks(source):
+    """(blocks of (t_s, gyro, accel), finish() -> summary) of an ImuRecording or a CsvStream."""
+    if isinstance(source, datasets.CsvStream):
+        return source, source.finish
+    return [(source.t_s, source.gyro_rad_s, source.accel_m_s2)], lambda: source
+
+
+def _write(args, source):
+    """Write to a temporary sibling first, then move into place (no half-written --out);
+    returns the recording's summary (an ImuRecording or a `datasets.StreamSummary`)."""
     out: Path = args.out
     parent = out.parent if str(out.parent) else Path('.')
     try:
@@ -185,20 +201,16 @@ def _write(args, rec: datasets.ImuRecording) -> None:
         raise _UsageError(f'cannot write to {parent}: {err.strerror or err}') from None
     try:
         staged = tmpdir / out.name
-        bagio.write_recording_bag(
-            staged,
-            rec,
-            topic=args.topic,
-            frame_id=args.frame_id,
-            storage=args.storage,
-            compress=args.compress,
-            stamp_offset_s=args.stamp_offset_s,
-            custom_data={
-                'zupt_import.source': args.input.name,
-                'zupt_import.name': rec.name,
-                'zupt_import.dropped_duplicates': str(rec.dropped_duplicates),
-            },
-        )
+        blocks, finish = _blocks(source)
+        with bagio.BagWriter(staged, storage=args.storage, compress=args.compress,
+                             custom_data={'zupt_import.source': args.input.name}) as bag:
+            for t_s, gyro, accel in blocks:
+                bagio.write_imu_block(bag, t_s, gyro, accel, topic=args.topic,
+                                      frame_id=args.frame_id,
+                                      stamp_offset_s=args.stamp_offset_s)
+            rec = finish()
+            bag.set_custom_data('zupt_import.name', rec.name)
+            bag.set_custom_data('zupt_import.dropped_duplicates', str(rec.dropped_duplicates))
         if out.exists():
             if out.is_dir():
                 shutil.rmtree(out)
@@ -206,10 +218,13 @@ def _write(args, rec: datasets.ImuRecording) -> None:
                 out.unlink()
         staged.rename(out)
     finally:
+        if isinstance(source, datasets.CsvStream):
+            source.close()
         shutil.rmtree(tmpdir, ignore_errors=True)
+    return rec
 
 
-def _summary(args, rec: datasets.ImuRecording) -> str:
+def _summary(args, rec) -> str:
     kind = 'ros1' if args.out.suffix == '.bag' else (args.storage or 'mcap')
     nonfinite = rec.notes.get('dropped_nonfinite', 0)
     return (
@@ -220,14 +235,25 @@ def _summary(args, rec: datasets.ImuRecording) -> str:
     )
 
 
+def _sigterm(signum, frame):  # pragma: no cover - exercised by a subprocess
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``zupt_import``; returns the exit status (0 ok, 2 bad input)."""
+    """Entry point of ``zupt_import``; returns the exit status (0 ok, 2 bad input, 130
+    interrupted)."""
     parser = build_parser()
+    try:
+        previous = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not the main thread
+        previous = None
     try:
         args = parser.parse_args(argv)
         _check_out(args)
-        rec = _load(args)
-        _write(args, rec)
+        rec = _write(args, _load(args))
+    except KeyboardInterrupt:
+        print('zupt_import: interrupted; no bag written (--out untouched)', file=sys.stderr)
+        return EXIT_INTERRUPTED
     except _UsageError as err:
         print(f'zupt_import: error: {err}', file=sys.stderr)
         return EXIT_USAGE
@@ -235,9 +261,17 @@ def main(argv: list[str] | None = None) -> int:
         text = str(err).replace('\n', ' ') or type(err).__name__
         print(f'zupt_import: error: {text}', file=sys.stderr)
         return EXIT_USAGE
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     print(_summary(args, rec))
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    status = main()
+    if status == EXIT_INTERRUPTED:  # a second Ctrl-C during shutdown must not become -2
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

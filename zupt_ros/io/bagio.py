@@ -374,6 +374,12 @@ class BagWriter:
         self._writer.write(conn, int(t_ns), data)
         self.message_count += 1
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A metadata key of a ROS 2 bag (written at `close`; ROS 1 bags have none)."""
+        self.custom_data[str(key)] = str(value)
+        if self._writer is not None and not self.ros1:
+            self._writer.set_custom_data(str(key), str(value))
+
     def close(self) -> None:
         """Finish the bag (index, metadata)."""
         if self._writer is not None:
@@ -520,23 +526,43 @@ def write_imu_bag(
     'sqlite3'. A path ending in ``.bag`` writes ROS 1 (see :func:`write_ros1_imu_bag`).
     """
     path = Path(path)
-    ros1 = _is_ros1_path(path)
+    with BagWriter(path, storage=storage, compress=compress, custom_data=custom_data) as bag:
+        write_imu_block(bag, t_s, gyro_rad_s, accel_m_s2, topic=topic, frame_id=frame_id,
+                        stamp_offset_s=stamp_offset_s,
+                        angular_velocity_covariance=angular_velocity_covariance,
+                        linear_acceleration_covariance=linear_acceleration_covariance)
+    return path
+
+
+def write_imu_block(
+    bag: BagWriter,
+    t_s,
+    gyro_rad_s,
+    accel_m_s2,
+    *,
+    topic: str = '/imu/data_raw',
+    frame_id: str = 'imu_link',
+    stamp_offset_s: float = 0.0,
+    angular_velocity_covariance=None,
+    linear_acceleration_covariance=None,
+) -> None:
+    """Append one block of ``sensor_msgs/msg/Imu`` messages to an open `BagWriter` (the
+    message layout of :func:`write_imu_bag`); call once per block to write a recording of any
+    length with memory bounded by the block size."""
     gyro, accel = _imu_arrays(t_s, gyro_rad_s, accel_m_s2)
-    stamps_ns = _stamps_ns(t_s, stamp_offset_s, ros1=ros1)
+    stamps_ns = _stamps_ns(t_s, stamp_offset_s, ros1=bag.ros1)
     doubles = _imu_doubles(
         gyro,
         accel,
         _cov9(angular_velocity_covariance, 'angular_velocity_covariance'),
         _cov9(linear_acceleration_covariance, 'linear_acceleration_covariance'),
     )
-    encode = _encode_imu_ros1 if ros1 else _encode_imu_cdr
-    with BagWriter(path, storage=storage, compress=compress, custom_data=custom_data) as bag:
-        for start in range(0, stamps_ns.size, _BATCH):
-            stop = start + _BATCH
-            buf = encode(stamps_ns[start:stop], doubles[start:stop], frame_id)
-            for row, stamp in zip(buf, stamps_ns[start:stop].tolist(), strict=True):
-                bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), stamp)
-    return path
+    encode = _encode_imu_ros1 if bag.ros1 else _encode_imu_cdr
+    for start in range(0, stamps_ns.size, _BATCH):
+        stop = start + _BATCH
+        buf = encode(stamps_ns[start:stop], doubles[start:stop], frame_id)
+        for row, stamp in zip(buf, stamps_ns[start:stop].tolist(), strict=True):
+            bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), stamp)
 
 
 def write_ros1_imu_bag(path: str | Path, t_s, gyro_rad_s, accel_m_s2, **kw) -> Path:

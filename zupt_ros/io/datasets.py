@@ -33,8 +33,11 @@ __all__ = [
     'DATASETS',
     'DatasetEntry',
     'GcpTruth',
+    'CsvStream',
     'ImuRecording',
     'MocapTruth',
+    'StreamSummary',
+    'check_rate',
     'check_units',
     'load_csv',
     'load_gaitmap_mocap',
@@ -124,28 +127,76 @@ class ImuRecording:
 # ---------------------------------------------------------------------------------------------
 
 
+class _RowCleaner:
+    """Drops non-finite rows, then rows whose time does not exceed every earlier time, over
+    consecutive blocks of one recording (the counts add up across blocks)."""
+
+    def __init__(self) -> None:
+        self.t_max_s = -math.inf
+        self.n_rows = self.n_finite = self.n_nonfinite = self.n_dropped = self.n_reversals = 0
+
+    def __call__(self, t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray):
+        self.n_rows += int(t_s.shape[0])
+        finite = (np.isfinite(t_s) & np.isfinite(gyro).all(axis=1)
+                  & np.isfinite(accel).all(axis=1))
+        self.n_nonfinite += int((~finite).sum())
+        t_s, gyro, accel = t_s[finite], gyro[finite], accel[finite]
+        self.n_finite += int(t_s.size)
+        if t_s.size == 0:
+            return t_s, gyro, accel
+        previous_max = np.maximum.accumulate(np.concatenate(([self.t_max_s], t_s)))[:-1]
+        keep = t_s > previous_max
+        self.n_dropped += int((~keep).sum())
+        self.n_reversals += int((t_s < previous_max).sum())
+        self.t_max_s = max(self.t_max_s, float(t_s.max()))
+        return t_s[keep], gyro[keep], accel[keep]
+
+    def check(self) -> None:
+        if self.n_dropped > _MAX_TIME_REVERSAL_FRACTION * self.n_finite:
+            raise ValueError(
+                f'time stamps do not increase on {self.n_dropped} of {self.n_finite} rows '
+                '(wrong time column or time units?)'
+            )
+
+
 def _clean_rows(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray):
     """Drop non-finite rows, then rows whose time does not exceed every earlier time.
 
     Returns (t_s, gyro, accel, n_nonfinite, n_non_increasing, n_time_reversals) where
     n_time_reversals counts the dropped rows that stepped strictly backwards (dt < 0).
     """
-    finite = np.isfinite(t_s) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
-    n_nonfinite = int((~finite).sum())
-    t_s, gyro, accel = t_s[finite], gyro[finite], accel[finite]
-    if t_s.size == 0:
-        return t_s, gyro, accel, n_nonfinite, 0, 0
-    previous_max = np.maximum.accumulate(t_s)
-    keep = np.ones(t_s.shape, dtype=bool)
-    keep[1:] = t_s[1:] > previous_max[:-1]
-    n_dropped = int((~keep).sum())
-    n_reversals = int((t_s[1:] < previous_max[:-1]).sum())
-    if n_dropped > _MAX_TIME_REVERSAL_FRACTION * t_s.size:
-        raise ValueError(
-            f'time stamps do not increase on {n_dropped} of {t_s.size} rows '
-            '(wrong time column or time units?)'
-        )
-    return t_s[keep], gyro[keep], accel[keep], n_nonfinite, n_dropped, n_reversals
+    cleaner = _RowCleaner()
+    t_s, gyro, accel = cleaner(t_s, gyro, accel)
+    cleaner.check()
+    return t_s, gyro, accel, cleaner.n_nonfinite, cleaner.n_dropped, cleaner.n_reversals
+
+
+#: Sample rates a foot IMU logs at; a time column giving a rate outside them has wrong units.
+IMPORT_RATE_LIMITS_HZ = (10.0, 10000.0)
+_TIME_UNIT_WORDS = {'s': 'seconds', 'ms': 'milliseconds', 'us': 'microseconds',
+                    'ns': 'nanoseconds'}
+
+
+def check_rate(rate_hz: float, time_units: str) -> None:
+    """ValueError naming the likely time unit when the stamps, read in ``time_units``, give a
+    rate outside `IMPORT_RATE_LIMITS_HZ` (e.g. milliseconds declared as seconds: 0.4 Hz)."""
+    lo, hi = IMPORT_RATE_LIMITS_HZ
+    if not math.isfinite(rate_hz) or lo <= rate_hz <= hi or time_units not in _TIME_UNIT_WORDS:
+        return
+    fits = []
+    for unit in _TIME_UNIT_WORDS:
+        rate = rate_hz * TIME_UNITS[time_units] / TIME_UNITS[unit]
+        if lo <= rate <= hi:
+            fits.append((abs(math.log(rate / 300.0)), unit, rate))
+    if fits:
+        _, unit, rate = min(fits)
+        hint = (f'the stamps look like {_TIME_UNIT_WORDS[unit]} ({rate:.4g} Hz): use time '
+                f'units {unit} (--time-units {unit})')
+    else:
+        hint = 'check the time column and its units'
+    raise ValueError(f'time stamps read as {_TIME_UNIT_WORDS[time_units]} give a sample rate '
+                     f'of {rate_hz:.4g} Hz, implausible for an IMU ({lo:g} Hz - {hi:g} Hz); '
+                     f'{hint}')
 
 
 def _rest_mask(gyro: np.ndarray) -> np.ndarray:
@@ -291,12 +342,26 @@ def _split_lines(lines: Sequence[str], delimiter: str | None) -> list[list[str]]
     return list(csv.reader(lines, delimiter=delimiter))
 
 
-def _read_table(path: Path, header_rows: int | None, delimiter: str | None):
+def _count_header_rows(rows: Sequence[Sequence[str]], names=()) -> int:
+    """Leading header rows: a row is a header when none of its cells parses as a number, or
+    when it holds one of the column ``names`` asked for. A data row with one bad cell is a
+    (bad) data row, not a header."""
+    wanted = {str(n).strip() for n in names if isinstance(n, str)}
+    count = 0
+    for row in rows:
+        cells = [c.strip() for c in row if c.strip()]
+        if any(_is_number(c) for c in cells) and not wanted.intersection(cells):
+            break
+        count += 1
+    return count
+
+
+def _read_table(path: Path, header_rows: int | None, delimiter: str | None, wanted=()):
     """Read a delimited numeric table.
 
     Returns (column_names, data) where data is an (n_rows, n_cols) float64 array with NaN in
-    empty, missing or unparsable cells. Header rows (auto-detected when None: leading rows
-    holding a non-numeric cell) are joined per column with '/'.
+    empty, missing or unparsable cells. Header rows (auto-detected when None, see
+    `_count_header_rows`) are joined per column with '/'.
     """
     if not path.exists():
         raise FileNotFoundError(f'input file not found: {path}')
@@ -308,11 +373,7 @@ def _read_table(path: Path, header_rows: int | None, delimiter: str | None):
         raise ValueError(f'{path} is not a text file ({err.reason})') from None
     lines = [line for line in text.splitlines() if line.strip() and not line.startswith('#')]
     if header_rows is None:
-        header_rows = 0
-        for row in _split_lines(lines[:5], delimiter):
-            if all(_is_number(c) for c in row if c.strip()):
-                break
-            header_rows += 1
+        header_rows = _count_header_rows(_split_lines(lines[:5], delimiter), names=wanted)
     if header_rows < 0:
         raise ValueError(f'header_rows must be >= 0, got {header_rows}')
     head = _split_lines(lines[:header_rows], delimiter)
@@ -400,7 +461,8 @@ def load_csv(
         raise ValueError(f'time units must be one of {sorted(TIME_UNITS)}, got {time_units!r}')
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f'rate_hz must be a positive number, got {rate_hz!r}')
-    names, data = _read_table(path, header_rows, delimiter)
+    wanted = [*gyro_columns, *accel_columns, *([] if time_column is None else [time_column])]
+    names, data = _read_table(path, header_rows, delimiter, wanted=wanted)
     n_cols = data.shape[1]
     gyro_idx = [_resolve_column(c, names, n_cols, path) for c in gyro_columns]
     accel_idx = [_resolve_column(c, names, n_cols, path) for c in accel_columns]
@@ -428,7 +490,7 @@ def load_csv(
         'gyro': [names[i] or i for i in gyro_idx],
         'accel': [names[i] or i for i in accel_idx],
     }
-    return _build_recording(
+    rec = _build_recording(
         t_raw_s,
         data[:, gyro_idx],
         data[:, accel_idx],
@@ -439,6 +501,251 @@ def load_csv(
         notes=extra,
         check=check,
     )
+    if check and time_column is not None:
+        check_rate(rec.rate_hz, time_units)
+    return rec
+
+
+#: Rows per block of `CsvStream` and rows kept for its unit check (evenly spaced over the file).
+STREAM_BLOCK_ROWS = 65536
+_STREAM_SAMPLE_ROWS = 65536
+
+
+@dataclass
+class StreamSummary:
+    """What a finished `CsvStream` read: the figures of an `ImuRecording` without its arrays."""
+
+    name: str
+    source: str
+    n_samples: int
+    t_first_s: float
+    t_last_s: float
+    rate_hz: float
+    dropped_duplicates: int
+    notes: dict
+
+    def __len__(self) -> int:
+        return self.n_samples
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_last_s - self.t_first_s
+
+
+class CsvStream:
+    """A delimited IMU log read in blocks of `STREAM_BLOCK_ROWS` rows: memory does not grow
+    with the file's length.
+
+    Same arguments and rules as :func:`load_csv` (header detection, columns, units, cleaning,
+    counts). Iterating yields cleaned SI blocks ``(t_s, gyro_rad_s, accel_m_s2)`` (sensor axes);
+    `finish` then runs the whole-file checks (bad-row and time-reversal fractions, units on an
+    evenly spaced subsample of `_STREAM_SAMPLE_ROWS` rows) and returns a `StreamSummary`.
+    The time-unit check (`check_rate`) runs on the first block, before anything is written.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        gyro_columns: Sequence[int | str],
+        accel_columns: Sequence[int | str],
+        gyro_units: str,
+        accel_units: str,
+        time_column: int | str | None = None,
+        time_units: str = 's',
+        rate_hz: float | None = None,
+        header_rows: int | None = None,
+        delimiter: str | None = ',',
+        name: str | None = None,
+        check: bool = True,
+        block_rows: int = STREAM_BLOCK_ROWS,
+    ) -> None:
+        self.path = path = Path(path)
+        gyro_columns = _three_columns(gyro_columns, 'gyro_columns')
+        accel_columns = _three_columns(accel_columns, 'accel_columns')
+        if time_units not in TIME_UNITS:
+            raise ValueError(f'time units must be one of {sorted(TIME_UNITS)}, got '
+                             f'{time_units!r}')
+        if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f'rate_hz must be a positive number, got {rate_hz!r}')
+        if time_column is None and rate_hz is None:
+            raise ValueError('a file without a time column needs rate_hz (t = i / rate_hz)')
+        if time_units == 'samples' and time_column is not None and rate_hz is None:
+            raise ValueError("time_units='samples' needs rate_hz")
+        if header_rows is not None and header_rows < 0:
+            raise ValueError(f'header_rows must be >= 0, got {header_rows}')
+        self.gyro_scale = GYRO_UNITS[_norm_gyro_units(gyro_units)]
+        self.accel_scale = ACCEL_UNITS[_norm_accel_units(accel_units)]
+        self.gyro_units, self.accel_units = _norm_gyro_units(gyro_units), \
+            _norm_accel_units(accel_units)
+        self.time_units, self.rate_hz_given, self.check = time_units, rate_hz, check
+        self.delimiter, self.block_rows = delimiter, int(block_rows)
+        self.name = name if name is not None else path.stem
+        if not path.exists():
+            raise FileNotFoundError(f'input file not found: {path}')
+        if path.is_dir():
+            raise ValueError(f'input is a directory, not a data file: {path}')
+        self._fh = open(path, encoding='utf-8-sig', newline='')  # noqa: SIM115 - closed by us
+        try:
+            self._lines = self._data_lines()
+            peek = [line for _, line in zip(range(5), self._lines, strict=False)]
+            wanted = [*gyro_columns, *accel_columns,
+                      *([] if time_column is None else [time_column])]
+            if header_rows is None:
+                header_rows = _count_header_rows(_split_lines(peek, delimiter), names=wanted)
+            while len(peek) < header_rows + 1:
+                more = next(self._lines, None)
+                if more is None:
+                    break
+                peek.append(more)
+            head = _split_lines(peek[:header_rows], delimiter)
+            self._pending = peek[header_rows:]
+            if not self._pending:
+                raise ValueError(f'no data rows in {path}')
+            n_cols = max(len(r) for r in [*head, *_split_lines(self._pending, delimiter)])
+            names = ['/'.join(r[j].strip() if j < len(r) else '' for r in head)
+                     for j in range(n_cols)]
+            self.gyro_idx = [_resolve_column(c, names, n_cols, path) for c in gyro_columns]
+            self.accel_idx = [_resolve_column(c, names, n_cols, path) for c in accel_columns]
+            self.time_idx = (None if time_column is None
+                             else _resolve_column(time_column, names, n_cols, path))
+        except BaseException:
+            self.close()
+            raise
+        notes = {}
+        if self.time_idx is None:
+            notes['time_source'] = f'row index / {rate_hz:g} Hz'
+        else:
+            label = names[self.time_idx] or self.time_idx
+            notes['time_source'] = (f'column {label} (samples) / {rate_hz:g} Hz'
+                                    if time_units == 'samples' else
+                                    f'column {label} ({time_units})')
+            if rate_hz is not None:
+                notes['nominal_rate_hz'] = float(rate_hz)
+        notes['columns'] = {'gyro': [names[i] or i for i in self.gyro_idx],
+                            'accel': [names[i] or i for i in self.accel_idx]}
+        self.notes = notes
+        self._cleaner = _RowCleaner()
+        self._rates_hz: list[float] = []
+        self._sample_i: list[np.ndarray] = []
+        self._sample_g: list[np.ndarray] = []
+        self._sample_a: list[np.ndarray] = []
+        self._sample_n = self._seen = 0
+        self._stride = 1
+        self._n_out = 0
+        self._t_first_s = self._t_last_s = math.nan
+
+    def _data_lines(self):
+        try:
+            for line in self._fh:
+                if line.strip() and not line.startswith('#'):
+                    yield line.rstrip('\r\n')
+        except UnicodeDecodeError as err:
+            raise ValueError(f'{self.path} is not a text file ({err.reason})') from None
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def _parse(self, lines: list[str]) -> np.ndarray:
+        try:
+            return np.loadtxt(lines, delimiter=self.delimiter, ndmin=2, dtype=np.float64)
+        except ValueError:
+            rows = _split_lines(lines, self.delimiter)
+            data = np.full((len(rows), max(len(r) for r in rows)), np.nan)
+            for i, row in enumerate(rows):
+                for j, cell in enumerate(row):
+                    try:
+                        data[i, j] = float(cell)
+                    except ValueError:
+                        pass
+            return data
+
+    def _raw_blocks(self):
+        row0 = 0
+        while True:
+            lines = self._pending
+            self._pending = []
+            lines.extend(line for _, line in zip(range(self.block_rows - len(lines)),
+                                                 self._lines, strict=False))
+            if not lines:
+                return
+            data = self._parse(lines)
+            need = max([*self.gyro_idx, *self.accel_idx, self.time_idx or 0]) + 1
+            if data.shape[1] < need:
+                data = np.hstack([data, np.full((data.shape[0], need - data.shape[1]), np.nan)])
+            if self.time_idx is None:
+                t_s = (row0 + np.arange(data.shape[0], dtype=np.float64)) / self.rate_hz_given
+            elif self.time_units == 'samples':
+                t_s = data[:, self.time_idx] / self.rate_hz_given
+            else:
+                t_s = data[:, self.time_idx] * TIME_UNITS[self.time_units]
+            row0 += data.shape[0]
+            yield (t_s, data[:, self.gyro_idx] * self.gyro_scale,
+                   data[:, self.accel_idx] * self.accel_scale)
+
+    def _keep_sample(self, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """Rows whose index in the cleaned stream is a multiple of `_stride`; the stride
+        doubles whenever more than `_STREAM_SAMPLE_ROWS` are kept (evenly spaced, bounded)."""
+        index = self._seen + np.arange(gyro.shape[0])
+        self._seen += gyro.shape[0]
+        keep = index % self._stride == 0
+        self._sample_i.append(index[keep])
+        self._sample_g.append(gyro[keep])
+        self._sample_a.append(accel[keep])
+        self._sample_n += int(keep.sum())
+        while self._sample_n > _STREAM_SAMPLE_ROWS:
+            self._stride *= 2
+            i, g, a = (np.concatenate(x) for x in (self._sample_i, self._sample_g,
+                                                    self._sample_a))
+            keep = i % self._stride == 0
+            self._sample_i, self._sample_g, self._sample_a = [i[keep]], [g[keep]], [a[keep]]
+            self._sample_n = int(keep.sum())
+
+    def __iter__(self):
+        try:
+            for t_s, gyro, accel in self._raw_blocks():
+                t_s, gyro, accel = self._cleaner(t_s, gyro, accel)
+                if t_s.size == 0:
+                    continue
+                if t_s.size >= 2:
+                    rate = estimate_rate_hz(t_s)
+                    if self.check and self.time_idx is not None and not self._rates_hz:
+                        check_rate(rate, self.time_units)
+                    if math.isfinite(rate):
+                        self._rates_hz.append(rate)
+                self._keep_sample(gyro, accel)
+                if self._n_out == 0:
+                    self._t_first_s = float(t_s[0])
+                self._t_last_s = float(t_s[-1])
+                self._n_out += int(t_s.size)
+                yield t_s, gyro, accel
+        finally:
+            self.close()
+
+    def finish(self) -> StreamSummary:
+        """The whole-file checks of :func:`load_csv` after the last block; ValueError."""
+        c = self._cleaner
+        if c.n_rows and c.n_nonfinite > _MAX_BAD_ROW_FRACTION * c.n_rows:
+            raise ValueError(
+                f'{c.n_nonfinite} of {c.n_rows} rows are empty, unparsable or non-finite in the '
+                'chosen columns (wrong delimiter, header rows or columns?)'
+            )
+        c.check()
+        if self._n_out < 2:
+            raise ValueError(f'fewer than 2 usable samples in {self.path}')
+        notes = dict(self.notes)
+        notes.update({'input_gyro_units': self.gyro_units, 'input_accel_units': self.accel_units,
+                      'rows_read': c.n_rows, 'dropped_nonfinite': c.n_nonfinite,
+                      'dropped_time_reversals': c.n_reversals})
+        if self.check:
+            notes.update(check_units(np.concatenate(self._sample_g),
+                                     np.concatenate(self._sample_a),
+                                     gyro_units=self.gyro_units, accel_units=self.accel_units))
+        rate_hz = (float(np.median(self._rates_hz)) if self._rates_hz
+                   else (self._n_out - 1) / (self._t_last_s - self._t_first_s))
+        return StreamSummary(name=self.name, source=str(self.path), n_samples=self._n_out,
+                             t_first_s=self._t_first_s, t_last_s=self._t_last_s,
+                             rate_hz=rate_hz, dropped_duplicates=c.n_dropped, notes=notes)
 
 
 # ---------------------------------------------------------------------------------------------
