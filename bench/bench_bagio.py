@@ -56,7 +56,8 @@ def import_rss(rows_list=(200_000, 2_000_000)) -> None:
                    '1,2,3', '--accel-columns', '4,5,6', '--gyro-units', 'rad/s',
                    '--accel-units', 'm/s2']
             start = time.perf_counter()
-            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    cwd=tmp)  # the zupt_ros of PYTHONPATH, not of the cwd
             _, status, usage = os.wait4(proc.pid, 0)
             elapsed = time.perf_counter() - start
             err = proc.stderr.read().decode().strip()
