@@ -464,8 +464,8 @@ def test_a_jog_navigates_through_the_real_replay_path(tmp_path):
 def test_the_analytic_sigmas_are_nan_not_an_error_for_a_one_sample_stance():
     nav = Navigator(NavConfig(), rate_hz=100.0)
     # median stance 0.00999 s at 100 Hz: stance * rate < 1 (what eq. 11 cannot take)
-    assert nav._analytic(10.0, (1.0, 0.00999, 1.3, 1.0, 0.0, 100.0)) == (
-        pytest.approx(math.nan, nan_ok=True), pytest.approx(math.nan, nan_ok=True))
+    assert math.isnan(nav._zupt_rate((1.0, 0.00999, 1.3, 1.0, 0.0, 100.0)))
+    assert nav.analytic_validity() is None  # no gait yet
     w = simulate_walk(20, rate_hz=100.0, gait="run", noise=GAIT_NOISE, seed=4)
     nav = Navigator(NavConfig())
     res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)  # never raises from the data

@@ -42,6 +42,8 @@ class GaitEstimator:
         self.stride_length_m = math.nan
         self.mean_speed_mps = math.nan
         self.version = 0  # increments whenever an estimate changes
+        self.footfalls = 0  # stance onsets so far (a flicker-split stance is one)
+        self.last_footfall = None  # (t_s, north_m, east_m) of the last one
 
     def update(self, t_s: float, stance: bool, north_m: float, east_m: float) -> None:
         self.samples += 1
@@ -71,6 +73,8 @@ class GaitEstimator:
         self._was_stance = stance
 
     def _new_stride(self, t_s, north_m, east_m) -> None:
+        self.footfalls += 1
+        self.last_footfall = (t_s, north_m, east_m)
         if self._onset_t is not None:
             period = t_s - self._onset_t
             dn, de = north_m - self._onset_xy[0], east_m - self._onset_xy[1]

@@ -4,8 +4,11 @@
 passes them through its `InputGate` (the one set of input rules, shared with the ROS node and
 the bag replay; saturated axes are used and flagged, see `zupt_ros.core.input_gate`), detects
 stance, aligns at the first rest, runs the ZUPT-EKF and the online gait
-estimate, and reports per sample the state with the filter's and the paper's analytic position
-uncertainty along and across the walking direction.
+estimate, and reports per sample the state with the filter's and the analytic position
+uncertainty along and across the walking direction. The analytic sigmas are the path-aware form
+of the paper's eqs. (11)/(12) (`zupt_ros.core.path_bound`: the heading error of every earlier
+stride acts perpendicular to that stride's direction), which equals eqs. (11)/(12) on a straight
+walk; the straight-walk equations themselves stay in `zupt_ros.core.analytic`.
 
 Frames of every output: navigation frame NED (x north, y east, z down), origin at the sensor's
 position at alignment, north defined by ``alignment.initial_yaw_deg`` (the IMU has no heading
@@ -38,6 +41,7 @@ from zupt_ros.core.input_gate import (
     estimate_rate_hz,
 )
 from zupt_ros.core.kalman import ATT, BA, BG, NAV, POS, VEL
+from zupt_ros.core.path_bound import PathBound, path_sigmas_m
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm
 from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
@@ -136,6 +140,8 @@ class Navigator:
             zupt_correlation_s=c.zupt.correlation_s,
             gyro_scale_sigma=c.filter.gyro_scale_sigma)
         self.gait = GaitEstimator()
+        self.path_bound = PathBound()  # started at the first alignment
+        self._footfalls_seen = 0
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
         self._detector_params = None
@@ -307,6 +313,7 @@ class Navigator:
         out_cov9 = np.empty((n, 9, 9))  # attitude, velocity, position blocks (standard, NED)
         t_last_before, stance_before = self._t_last, self._stance
         pos_rows, vel_rows, q_rows, aligned_rows, gait_rows, bias_rows = [], [], [], [], [], []
+        foot_rows = []
         cov_refs = []  # ekf.cov is a fresh array after every step, never changed in place
         cov_done = 0
         gait = self.gait
@@ -342,6 +349,7 @@ class Navigator:
                 bias_rows.append(ekf.bg)
                 cov_refs.append(ekf.cov)
                 gait_rows.append(gait.version)
+                foot_rows.append(self._footfalls_seen)
                 if len(cov_refs) == _COV_FLUSH_ROWS:
                     cov_done = self._flush_covariances(cov_refs, cov_done, out_cov9, out_cov)
         finally:
@@ -364,7 +372,8 @@ class Navigator:
         out_pcov = out_cov9[:, POS, POS]
         # A rejected row repeats the last state: its sigmas are those at the last accepted time.
         sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
-                                            snapshots)
+                                            snapshots, out_pos,
+                                            np.array(foot_rows, dtype=np.int64))
         res = NavResult(
             t_s=t, position=out_pos, velocity=out_vel, attitude=out_q,
             position_covariance=out_pcov, velocity_covariance=out_cov9[:, VEL, VEL],
@@ -428,7 +437,11 @@ class Navigator:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:
                 ekf.zero_angular_rate_update(gyro)
-        self.gait.update(t, stance, ekf.pos[0], ekf.pos[1])
+        gait = self.gait
+        gait.update(t, stance, ekf.pos[0], ekf.pos[1])
+        if gait.footfalls != self._footfalls_seen:
+            self._footfalls_seen = gait.footfalls
+            self.path_bound.add_footfall(*gait.last_footfall)
 
     def _initialize(self, gyro, accel, t, rest) -> None:
         """Level from the mean specific force of the `alignment.Rest`. The first time, yaw comes
@@ -481,24 +494,49 @@ class Navigator:
         self._aligned = True
         if first:
             self._nav_start_t = t
+            self.path_bound.start(t, float(self._position_keep[0]),
+                                  float(self._position_keep[1]))
 
     def _note_gait(self) -> None:
         """Record the sample rate (`sample_rate_hz`) with a new gait estimate."""
         self._gait_version_seen = self.gait.version
         self._gait_rate_hz = self._rate_hint or math.nan
 
-    def _analytic(self, time_s, gait_tuple):
-        """Eqs. (11)/(12) (`analytic.analytic_bounds`) for a gait snapshot; NaN if not known."""
+    def _zupt_rate(self, gait_tuple) -> float:
+        """The eq. (11) rate k (m^2/s) for a gait snapshot; NaN while the gait is not known (or
+        the equations cannot take it, see `analytic.analytic_bounds`)."""
         stride, stance, speed, _, _, rate = gait_tuple
         if not (stride > stance > 0 and speed >= 0 and rate > 0):
-            return math.nan, math.nan
+            return math.nan
+        try:
+            return analytic.along_track_variance_rate_m2_per_s(stride, stance, rate,
+                                                               self.cfg.zupt.sigma_mps)
+        except ValueError:
+            return math.nan
+
+    def _path_sigmas(self, t, north, east, dir_n, dir_e, moment, k):
+        """Path-aware analytic (sigma_par, sigma_perp), m (`path_bound.path_sigmas_m`)."""
+        c = self.cfg
+        return path_sigmas_m(t, north, east, dir_n, dir_e, moment, k, c.imu.arw_rad_per_sqrt_s,
+                             math.radians(c.alignment.initial_heading_sigma_deg))
+
+    def analytic_validity(self):
+        """The validity checks of the analytic bound for the current gait estimate: a dict of
+        ``vrw_ratio``, ``vrw_flag``, ``high_arw_ratio``, ``high_arw_flag`` (`analytic`), or None
+        while the gait is not known. A raised flag means the model does not apply."""
+        stride, stance, speed, _, _, rate = self._gait_tuple()
+        if not (stride > stance > 0 and speed >= 0 and rate > 0):
+            return None
         c = self.cfg
         b = analytic.analytic_bounds(
-            time_s, stride_period_s=stride, stance_s=stance, rate_hz=rate,
+            0.0, stride_period_s=stride, stance_s=stance, rate_hz=rate,
             zupt_sigma_mps=c.zupt.sigma_mps, arw_rad_per_sqrt_s=c.imu.arw_rad_per_sqrt_s,
-            mean_speed_mps=speed,
-            initial_heading_sigma_rad=math.radians(c.alignment.initial_heading_sigma_deg))
-        return b.sigma_parallel_m, b.sigma_perpendicular_m
+            mean_speed_mps=speed, vrw_m_s_per_sqrt_s=c.imu.vrw_m_s_per_sqrt_s,
+            gravity_m_s2=self.gravity_m_s2 if self.gravity_m_s2 > 0 else STANDARD_GRAVITY_M_S2)
+        if not b.valid:
+            return None
+        return {"vrw_ratio": b.vrw_ratio, "vrw_flag": b.vrw_flag,
+                "high_arw_ratio": b.high_arw_ratio, "high_arw_flag": b.high_arw_flag}
 
     def _gait_tuple(self):
         return (*self.gait.snapshot(), self._gait_rate_hz)
@@ -511,11 +549,17 @@ class Navigator:
         g = self.gait
         par, perp = analytic_bridge.directional_sigmas(float(c[6, 6]), float(c[6, 7]),
                                                        float(c[7, 7]), *g.direction_ne)
-        a_par, a_perp = self._analytic(max(t - self._nav_start_t, 0.0), self._gait_tuple())
+        k = self._zupt_rate(self._gait_tuple())
+        if math.isnan(k):
+            return (float(par), float(perp), math.nan, math.nan)
+        pos = self.ekf.pos
+        moment, (tr, n, e) = self.path_bound.moment(max(t, self._nav_start_t), pos[0], pos[1])
+        a_par, a_perp = self._path_sigmas(tr, n, e, *g.direction_ne, moment, k)
         return (float(par), float(perp), float(a_par), float(a_perp))
 
-    def _sigmas_batch(self, t, ok, pcov, nav_start_t, gait_version, snapshots):
-        """`_sigmas` for every sample of a `run` call, vectorised per gait estimate."""
+    def _sigmas_batch(self, t, ok, pcov, nav_start_t, gait_version, snapshots, pos, footfalls):
+        """`_sigmas` for every sample of a `run` call, vectorised per gait estimate (``pos``
+        (N, 3) and ``footfalls`` (N,): the position and the footfall count of each row)."""
         versions = np.array(sorted(snapshots))
         table = np.array([snapshots[v] for v in versions.tolist()])
         row = np.searchsorted(versions, gait_version)
@@ -525,11 +569,16 @@ class Navigator:
         a_par = np.full(t.shape[0], np.nan)
         a_perp = np.full(t.shape[0], np.nan)
         aligned = ~np.isnan(nav_start_t)
+        table = self.path_bound.table() if self.path_bound.started else None
         for i, v in enumerate(versions.tolist()):
+            k = self._zupt_rate(snapshots[v])
             idx = np.flatnonzero((row == i) & aligned)
-            if idx.size:
-                tt = np.maximum(t[idx] - nav_start_t[idx], 0.0)
-                a_par[idx], a_perp[idx] = self._analytic(tt, snapshots[v])
+            if idx.size and not math.isnan(k):
+                tt = np.maximum(t[idx], nav_start_t[idx])
+                moment, (tr, n, e) = self.path_bound.moment_batch(
+                    tt, pos[idx, 0], pos[idx, 1], footfalls[idx], table)
+                a_par[idx], a_perp[idx] = self._path_sigmas(tr, n, e, g[idx, 3], g[idx, 4],
+                                                            moment, k)
         par[~aligned] = np.nan
         perp[~aligned] = np.nan
         return (par, perp, a_par, a_perp), g[:, 3:5]

@@ -204,6 +204,15 @@ def loop_footfalls(n_strides: int, stride_length_m: float, clockwise: bool = Tru
     return xy, headings
 
 
+def figure_eight_footfalls(n_strides: int, stride_length_m: float):
+    """Footfalls of a figure-eight: a clockwise loop of n/2 strides, then a counter-clockwise
+    one of n/2, both through the origin heading north. Returns (n+1, 2) NED and headings."""
+    half = max(int(n_strides) // 2, 4)
+    xy1, h1 = loop_footfalls(half, stride_length_m, clockwise=True)
+    xy2, h2 = loop_footfalls(half, stride_length_m, clockwise=False)
+    return np.concatenate([xy1, xy2[1:]]), np.concatenate([h1, h2[1:]])
+
+
 def simulate_walk(
     duration_s: float | None = None,
     *,
@@ -222,7 +231,8 @@ def simulate_walk(
     accel_range_m_s2: float | None = None,
     start_in_motion: bool = False,
 ) -> SimulatedWalk:
-    """Simulate a walk (``path`` 'straight' along ``heading_rad``, or 'loop' closing at the start).
+    """Simulate a walk (``path`` 'straight' along ``heading_rad``, 'loop' closing at the start,
+    or 'figure8': two loops turning opposite ways, `figure_eight_footfalls`).
 
     Give either ``duration_s`` (walking time after the initial rest; whole strides are used)
     or ``n_strides``. ``gait`` is a `GaitSpec` or a `GAITS` name. Returns samples at
@@ -247,8 +257,11 @@ def simulate_walk(
     elif path == "loop":
         xy, headings = loop_footfalls(n_strides, gait.stride_length_m)
         n_strides = len(xy) - 1
+    elif path == "figure8":
+        xy, headings = figure_eight_footfalls(n_strides, gait.stride_length_m)
+        n_strides = len(xy) - 1
     else:
-        raise ValueError(f"unknown path {path!r}; use 'straight' or 'loop'")
+        raise ValueError(f"unknown path {path!r}; use 'straight', 'loop' or 'figure8'")
 
     # Timeline: initial rest, then per stride: stance then swing; then a last stance + final rest.
     walk_start = initial_rest_s
