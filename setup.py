@@ -51,6 +51,7 @@ def _sample_bag_data_files():
 
 CONSOLE_SCRIPTS = [
     'zupt_node = zupt_ros.ros.node:main',
+    'zupt_monitor = zupt_ros.ros.monitor_node:main',
     'zupt_replay = zupt_ros.cli.replay_cli:main',
     'zupt_import = zupt_ros.cli.import_cli:main',
     'zupt_predict = zupt_ros.cli.predict_cli:main',

@@ -42,6 +42,14 @@ def test_cdr_encoders_equal_the_rosbags_serializer():
             msg = bagio.make_odometry(int(stamps[k]), frame, child, pos[k], quat[k], cov[k],
                                       lin[k], ang[k], tw[k])
             assert odoms[k] == bytes(ts.serialize_cdr(msg, ODOM))
+        vec = rng.normal(size=(n, 3))
+        vecs = cdr.encode_vector3_stamped_cdr(stamps, frame, vec)
+        for k in range(n):
+            msg = ts.types['geometry_msgs/msg/Vector3Stamped'](
+                header=bagio.make_pose_with_covariance_stamped(
+                    int(stamps[k]), frame, pos[k], quat[k], cov[k]).header,
+                vector=ts.types['geometry_msgs/msg/Vector3'](*vec[k]))
+            assert vecs[k] == bytes(ts.serialize_cdr(msg, 'geometry_msgs/msg/Vector3Stamped'))
     for value in (True, False):
         assert cdr.encode_bool_cdr([value])[0] == bytes(
             ts.serialize_cdr(bagio.make_bool(value), 'std_msgs/msg/Bool'))

@@ -9,7 +9,8 @@ When (`PublicationSchedule`), over accepted samples only:
 - `select` (chunks) makes the decisions of `step` (one by one), in any chunking.
 What (`navigation_records`): ENU via `frames`; the twist's angular rate is the gyro less the
 filter's bias at that sample; the analytic pose only where both analytic sigmas are known, with
-them as its horizontal principal sigmas; stacked rows equal one-row `state_records`.
+them as its horizontal principal sigmas; the walking direction as a unit ENU vector (z = 0) along
+the analytic pose's parallel axis; stacked rows equal one-row `state_records`.
 """
 
 import numpy as np
@@ -131,6 +132,15 @@ def test_records_are_the_navigator_state_in_enu(walk_result):
     np.testing.assert_allclose(eig, sorted([res.sigma_par_analytic[j] ** 2,
                                             res.sigma_perp_analytic[j] ** 2]), rtol=1e-9)
     assert np.all(np.linalg.eigvalsh(rec.twist_covariance[known]) > 0)
+    # the walking direction: unit, ENU (east, north, 0) of the navigator's (north, east)
+    d = res.walking_direction_ne
+    np.testing.assert_allclose(rec.walking_direction,
+                               np.column_stack([d[:, 1], d[:, 0], np.zeros(len(d))]), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(rec.walking_direction, axis=1), 1.0, rtol=1e-12)
+    # the major axis of the analytic pose lies along (or across) that direction
+    u = rec.walking_direction[j, :2]
+    c = rec.analytic_covariance[j][:2, :2]
+    assert u @ c @ u == pytest.approx(res.sigma_par_analytic[j] ** 2, rel=1e-9)
 
 
 def test_one_state_gives_the_row_of_the_stack(walk_result):

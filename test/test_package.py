@@ -23,6 +23,7 @@ PACKAGE = 'zupt_ros'
 # The command-line tools and the module each one runs (entry point ``<module>:main``).
 CONSOLE_SCRIPTS = {
     'zupt_node': 'zupt_ros.ros.node',
+    'zupt_monitor': 'zupt_ros.ros.monitor_node',
     'zupt_replay': 'zupt_ros.cli.replay_cli',
     'zupt_import': 'zupt_ros.cli.import_cli',
     'zupt_predict': 'zupt_ros.cli.predict_cli',
@@ -163,8 +164,8 @@ def test_package_version_is_the_manifest_version(manifest):
 # ---------------------------------------------------------------------------------------
 
 
-def test_console_scripts_are_the_five_tools(setup_metadata):
-    """setup.py declares exactly the five tools, each running ``<module>:main``."""
+def test_console_scripts_are_the_six_tools(setup_metadata):
+    """setup.py declares exactly the six tools, each running ``<module>:main``."""
     declared = {}
     for spec in setup_metadata['entry_points']['console_scripts']:
         name, target = (s.strip() for s in spec.split('=', 1))

@@ -3,6 +3,7 @@
 - On a straight walk it is eqs. (11)/(12) (`zupt_ros.core.analytic`), to 1e-9, in any direction
   and with an initial heading sigma.
 - The vectorised (batch) evaluation equals the streaming one.
+- The gyro-bias extension adds (b v t^2 / 2)^2 across a straight walk.
 - On simulated loops and figure-eights it matches the covariance of the 9-state paper-model
   filter (the paper's noise: VRW 0.14 mg/sqrt(Hz), w = 0.01 m/s, 100 Hz; ARW 2 deg/sqrt(h))
   within 15 % along and across once the heading term dominates (the second half of the walk),
@@ -83,8 +84,26 @@ def test_batch_equals_streaming_on_a_turning_path():
             streamed.append(pb.moment(t, *p)[0])
         pb.add_footfall(t, *p)
     s = np.array(samples)
-    batch, _ = pb.moment_batch(s[:, 0], s[:, 1], s[:, 2], counts)
-    np.testing.assert_allclose(np.stack(batch, axis=1), np.array(streamed), rtol=1e-12)
+    (m2, m1), _ = pb.moment_batch(s[:, 0], s[:, 1], s[:, 2], counts)
+    np.testing.assert_allclose(np.stack(m2, axis=1), np.array([x[0] for x in streamed]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.stack(m1, axis=1), np.array([x[1] for x in streamed]),
+                               rtol=1e-12)
+
+
+def test_gyro_bias_extension_on_a_straight_walk():
+    """A constant vertical gyro bias of sigma b adds (b v t^2 / 2)^2 across, nothing along."""
+    b = math.radians(100.0 / 3600.0)
+    pb = PathBound()
+    pb.start(0.0, 0.0, 0.0)
+    for i in range(1, 41):
+        t = i * T_STRIDE
+        pb.add_footfall(t, SPEED * t, 0.0)
+        base = pb.sigmas(t, SPEED * t, 0.0, 1.0, 0.0, K, ARW)
+        par, perp = pb.sigmas(t, SPEED * t, 0.0, 1.0, 0.0, K, ARW, gyro_bias_sigma_rad_s=b)
+        assert par == pytest.approx(base[0], rel=1e-12)
+        assert perp**2 == pytest.approx(base[1] ** 2 + (b * SPEED * t * t / 2.0) ** 2,
+                                        rel=1e-9)
 
 
 def paper_config():

@@ -24,7 +24,12 @@ last footfall to the current position. Along the walking direction u and across 
 with k t the ZUPT-noise term of eq. (11) (isotropic in eqs. 11/12). On a straight walk at speed
 v, M = v^2 t^3 / 3 u u^T, so this is eqs. (11)/(12) exactly (with the initial-heading extension of
 `zupt_ros.core.analytic`); on a turning path the cross-track error of earlier strides becomes
-along-track error. numpy only, no ROS.
+along-track error.
+
+Extension (not in the paper, 0 by default): a constant vertical gyro bias of sigma b (rad/s,
+unobservable from ZUPTs, as the 15-state filter models it without ZARU) turns the heading by
+b dtau at every instant, so it adds b^2 J m m^T J^T with m = int_0^t (p(t) - p(tau)) dtau =
+t p - S1 (on a straight walk (b v t^2 / 2)^2 across). numpy only, no ROS.
 """
 
 from __future__ import annotations
@@ -37,12 +42,13 @@ __all__ = ["PathBound", "heading_moment_m2_s", "path_sigmas_m"]
 
 
 def heading_moment_m2_s(t_s, north_m, east_m, seg_t_s, seg_n_m, seg_e_m, s1n, s1e, s2nn, s2ne,
-                        s2ee):
+                        s2ee, with_first=False):
     """M(t) (m^2 s, entries nn, ne, ee) at time ``t_s`` and position (north, east), from the
     accumulators after the last footfall (its time ``seg_t_s``, position ``seg_n/e_m``, and
     S1 (m s), S2 (m^2 s) up to it). Positions relative to the start of navigation. The stride in
     progress is the segment from the footfall to the current position. Plain arithmetic: floats
-    or broadcasting arrays alike."""
+    or broadcasting arrays alike. ``with_first``: also return m = t p - S1 (m s, north and
+    east) as a second item."""
     d = t_s - seg_t_s
     s1n = s1n + d * (seg_n_m + north_m) / 2.0
     s1e = s1e + d * (seg_e_m + east_m) / 2.0
@@ -53,14 +59,18 @@ def heading_moment_m2_s(t_s, north_m, east_m, seg_t_s, seg_n_m, seg_e_m, s1n, s1
     m_nn = t_s * north_m * north_m - 2.0 * north_m * s1n + s2nn
     m_ee = t_s * east_m * east_m - 2.0 * east_m * s1e + s2ee
     m_ne = t_s * north_m * east_m - north_m * s1e - east_m * s1n + s2ne
+    if with_first:
+        return (m_nn, m_ne, m_ee), (t_s * north_m - s1n, t_s * east_m - s1e)
     return m_nn, m_ne, m_ee
 
 
 def path_sigmas_m(t_s, north_m, east_m, dir_n, dir_e, moment, zupt_rate_m2_per_s,
-                  arw_rad_per_sqrt_s, initial_heading_sigma_rad=0.0):
+                  arw_rad_per_sqrt_s, initial_heading_sigma_rad=0.0, first_moment=None,
+                  gyro_bias_sigma_rad_s=0.0):
     """(sigma_par, sigma_perp) in m along / across the unit walking direction (dir_n, dir_e),
     from M (`heading_moment_m2_s`), the eq. (11) rate k (m^2/s) and the position relative to the
-    start (m). Floats or arrays."""
+    start (m); with ``gyro_bias_sigma_rad_s`` > 0 also the bias term from ``first_moment`` m
+    (m s, north and east; `heading_moment_m2_s` with ``with_first=True``). Floats or arrays."""
     m_nn, m_ne, m_ee = moment
     a2 = arw_rad_per_sqrt_s * arw_rad_per_sqrt_s
     p2 = initial_heading_sigma_rad * initial_heading_sigma_rad
@@ -72,6 +82,13 @@ def path_sigmas_m(t_s, north_m, east_m, dir_n, dir_e, moment, zupt_rate_m2_per_s
     r_q = -dir_e * north_m + dir_n * east_m
     var_par = kt + a2 * along + p2 * r_q * r_q
     var_perp = kt + a2 * across + p2 * r_u * r_u
+    if gyro_bias_sigma_rad_s:
+        b2 = gyro_bias_sigma_rad_s * gyro_bias_sigma_rad_s
+        mn, me = first_moment
+        m_u = dir_n * mn + dir_e * me
+        m_q = -dir_e * mn + dir_n * me
+        var_par = var_par + b2 * m_q * m_q
+        var_perp = var_perp + b2 * m_u * m_u
     if isinstance(var_par, float):
         return math.sqrt(max(var_par, 0.0)), math.sqrt(max(var_perp, 0.0))
     return np.sqrt(np.maximum(var_par, 0.0)), np.sqrt(np.maximum(var_perp, 0.0))
@@ -119,18 +136,20 @@ class PathBound:
         self.footfalls += 1
 
     def moment(self, t_s: float, north_m: float, east_m: float):
-        """(M_nn, M_ne, M_ee) (m^2 s) and the relative (t, north, east) now."""
+        """((M_nn, M_ne, M_ee) (m^2 s), (m_n, m_e) (m s)) and the relative (t, north, east)
+        now."""
         t, n, e = self._relative(t_s, north_m, east_m)
-        return heading_moment_m2_s(t, n, e, *self._rows[-1]), (t, n, e)
+        return heading_moment_m2_s(t, n, e, *self._rows[-1], with_first=True), (t, n, e)
 
     def sigmas(self, t_s, north_m, east_m, dir_n, dir_e, zupt_rate_m2_per_s,
-               arw_rad_per_sqrt_s, initial_heading_sigma_rad=0.0):
+               arw_rad_per_sqrt_s, initial_heading_sigma_rad=0.0, gyro_bias_sigma_rad_s=0.0):
         """(sigma_par, sigma_perp) in m now (NaN before `start`)."""
         if not self.started:
             return math.nan, math.nan
-        m, (t, n, e) = self.moment(float(t_s), float(north_m), float(east_m))
+        (m, m1), (t, n, e) = self.moment(float(t_s), float(north_m), float(east_m))
         return path_sigmas_m(t, n, e, float(dir_n), float(dir_e), m, zupt_rate_m2_per_s,
-                             arw_rad_per_sqrt_s, initial_heading_sigma_rad)
+                             arw_rad_per_sqrt_s, initial_heading_sigma_rad, m1,
+                             gyro_bias_sigma_rad_s)
 
     def table(self) -> np.ndarray:
         """(footfalls + 1, 8): per footfall count c, (T, n, e, S1n, S1e, S2nn, S2ne, S2ee)."""
@@ -142,4 +161,4 @@ class PathBound:
         r = tab[np.asarray(footfall_count, dtype=np.int64)]
         t, n, e = self._relative(np.asarray(t_s, float), np.asarray(north_m, float),
                                  np.asarray(east_m, float))
-        return heading_moment_m2_s(t, n, e, *r.T), (t, n, e)
+        return heading_moment_m2_s(t, n, e, *r.T, with_first=True), (t, n, e)

@@ -514,11 +514,17 @@ class Navigator:
         except ValueError:
             return math.nan
 
-    def _path_sigmas(self, t, north, east, dir_n, dir_e, moment, k):
-        """Path-aware analytic (sigma_par, sigma_perp), m (`path_bound.path_sigmas_m`)."""
+    def _path_sigmas(self, t, north, east, dir_n, dir_e, moments, k):
+        """Path-aware analytic (sigma_par, sigma_perp), m (`path_bound.path_sigmas_m`): ARW,
+        the initial heading sigma and, for the 15-state filter without ZARU (where the vertical
+        gyro bias is unobservable), its initial sigma."""
         c = self.cfg
-        return path_sigmas_m(t, north, east, dir_n, dir_e, moment, k, c.imu.arw_rad_per_sqrt_s,
-                             math.radians(c.alignment.initial_heading_sigma_deg))
+        bias = (c.imu.gyro_bias_sigma_rad_s if c.filter.states == 15 and not c.zupt.zaru
+                else 0.0)
+        return path_sigmas_m(t, north, east, dir_n, dir_e, moments[0], k,
+                             c.imu.arw_rad_per_sqrt_s,
+                             math.radians(c.alignment.initial_heading_sigma_deg), moments[1],
+                             bias)
 
     def analytic_validity(self):
         """The validity checks of the analytic bound for the current gait estimate: a dict of

@@ -3,8 +3,9 @@ home of every message layout the package reads or writes byte by byte (numpy / s
 
 - `decode_imu_cdr`: one serialized ``sensor_msgs/msg/Imu`` -> stamp, frame id, gyro, accel (the
   live node's per-message reader; `zupt_ros.io.bagio` has the vectorised reader of bags);
-- `encode_pose_with_covariance_cdr`, `encode_odometry_cdr`, `encode_bool_cdr`: the node's
-  output messages, many rows at once (the replay's output bag);
+- `encode_pose_with_covariance_cdr`, `encode_odometry_cdr`, `encode_bool_cdr`,
+  `encode_vector3_stamped_cdr`: the node's output messages, many rows at once (the replay's
+  output bag);
 - `pose_stamped_cdr_record`, `path_cdr`: ``nav_msgs/msg/Path`` pre-serialized (the node's
   ~/path: each pose encoded once).
 
@@ -24,6 +25,7 @@ __all__ = [
     "encode_bool_cdr",
     "encode_odometry_cdr",
     "encode_pose_with_covariance_cdr",
+    "encode_vector3_stamped_cdr",
     "path_cdr",
     "pose_stamped_cdr_record",
 ]
@@ -105,6 +107,11 @@ def encode_odometry_cdr(stamps_ns, frame_id, child_frame_id, position_m, orienta
         np.reshape(pose_covariance, (n, 36)), np.reshape(linear_m_s, (n, 3)),
         np.reshape(angular_rad_s, (n, 3)), np.reshape(twist_covariance, (n, 36))], axis=1)
     return _cdr_messages(stamps_ns, [frame_id, child_frame_id], doubles)
+
+
+def encode_vector3_stamped_cdr(stamps_ns, frame_id, vectors) -> list[bytes]:
+    """CDR ``geometry_msgs/msg/Vector3Stamped`` messages, one per row of ``vectors`` (N, 3)."""
+    return _cdr_messages(stamps_ns, [frame_id], np.reshape(vectors, (len(stamps_ns), 3)))
 
 
 def encode_bool_cdr(values) -> list[bytes]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from zupt_ros.core.analytic import cep50_m
+from zupt_ros.core.analytic import HIGH_ARW_FLAG_RATIO, VRW_FLAG_RATIO, cep50_m
 from zupt_ros.ros import frames
 
 OK, WARN, ERROR = 0, 1, 2
@@ -54,6 +54,8 @@ class DiagnosticSnapshot:
     rate_known: bool
     last_stance_t_s: float | None  # navigator time of the last stance while aligned
     imu_topic: str = ''
+    #: `Navigator.analytic_validity` (the bound's VRW / high-ARW checks), None: gait unknown
+    analytic_validity: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,7 @@ class Assessment:
     receive_rate_hz: float
     errors: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)  # said in the message, do not raise the level
 
 
 def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
@@ -103,6 +106,7 @@ def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
         'cep50_m': cep,
         'cep50_analytic_m': a_cep,
         'filter_to_analytic_ratio': max(ratios) if ratios else nan,
+        **_validity_values(snap.analytic_validity),
         **{k: gait.get(k, nan) for k in _GAIT_KEYS},
         'strides': gait.get('strides', 0),
         'input_rate_hz': snap.input_rate_hz,
@@ -147,9 +151,13 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
     if snap.last_arrival_s is not None and not values['aligned']:
         warnings.append('not aligned: waiting for rest' if snap.rate_known else
                         'not aligned: estimating the sample rate')
-    ratio = values['filter_to_analytic_ratio']
-    if math.isfinite(ratio) and ratio > RATIO_WARN:
-        warnings.append(f'filter sigma exceeds analytic bound by {ratio:.1f}x')
+    notes = []
+    ratio_warning, ratio_note = ratio_check(values['filter_to_analytic_ratio'],
+                                            snap.analytic_validity)
+    if ratio_warning:
+        warnings.append(ratio_warning)
+    if ratio_note:
+        notes.append(ratio_note)
     nominal = snap.nominal_rate_hz
     rate = values['input_rate_hz']
     if nominal > 0 and math.isfinite(rate) and rate < RATE_LOW_FRACTION * nominal:
@@ -162,8 +170,43 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
     if new_gaps:
         warnings.append(f'{new_gaps} gap(s) in IMU stamps')
     level = ERROR if errors else WARN if warnings else OK
-    return Assessment(level=level, message='; '.join(errors + warnings) or 'navigating',
-                      receive_rate_hz=receive_rate, errors=errors, warnings=warnings)
+    message = '; '.join(errors + warnings) or 'navigating'
+    return Assessment(level=level, message='; '.join([message, *notes]),
+                      receive_rate_hz=receive_rate, errors=errors, warnings=warnings,
+                      notes=notes)
+
+
+def _validity_values(validity) -> dict:
+    """Diagnostics keys of the analytic bound's validity checks (NaN / false when unknown)."""
+    if validity is None:
+        return {'analytic_valid': False, 'analytic_vrw_ratio': math.nan,
+                'analytic_high_arw_ratio': math.nan}
+    return {'analytic_valid': not (validity['vrw_flag'] or validity['high_arw_flag']),
+            'analytic_vrw_ratio': validity['vrw_ratio'],
+            'analytic_high_arw_ratio': validity['high_arw_ratio']}
+
+
+def ratio_check(ratio: float, validity) -> tuple:
+    """(warning or None, note or None) of the filter / analytic ratio check: WARN above
+    `RATIO_WARN` while the bound's model applies; while a validity flag is raised (VRW not
+    negligible, high ARW: `zupt_ros.core.analytic`) the check is suppressed and the note says
+    why."""
+    if not math.isfinite(ratio):
+        return None, None
+    reasons = []
+    if validity is not None:
+        if validity['vrw_flag']:
+            reasons.append(f"VRW not negligible (ratio {validity['vrw_ratio']:.2g} > "
+                           f"{VRW_FLAG_RATIO:g})")
+        if validity['high_arw_flag']:
+            reasons.append(f"high ARW (ratio {validity['high_arw_ratio']:.2g} > "
+                           f"{HIGH_ARW_FLAG_RATIO:g})")
+    if reasons:
+        return None, ('filter/analytic ratio check suppressed: the analytic model does not '
+                      f"apply ({', '.join(reasons)}); ratio {ratio:.1f}")
+    if ratio > RATIO_WARN:
+        return f'filter sigma exceeds analytic bound by {ratio:.1f}x', None
+    return None, None
 
 
 def mark_of(snap: DiagnosticSnapshot, values: dict) -> DiagnosticMark:

@@ -10,8 +10,12 @@ Interface (names relative to the node; ENU world frame ``node.world_frame``, REP
   with the attitude/position cross terms), ``~/odom`` (nav_msgs/Odometry; the twist is expressed
   in the sensor frame ``node.base_frame``, REP-105 child frame, with its first-order covariance
   from the filter's velocity and attitude covariance), ``~/analytic_pose`` (the same pose; its
-  horizontal covariance is the paper's eqs. (11)/(12) along/across the walking direction, z and
-  rotation blocks from the filter; published only once the gait is estimated), ``~/path``
+  horizontal covariance is the path-aware bound (`zupt_ros.core.path_bound`; eqs. (11)/(12) on
+  a straight walk) along/across the walking direction, z and rotation blocks from the filter;
+  published only once the gait is estimated), ``~/walking_direction``
+  (geometry_msgs/Vector3Stamped: the unit walking direction of the last stride in the world
+  frame, ENU; same stamp as ~/pose; the outputs of one stamp go out together, the pose last:
+  `output_policy.NAVIGATION_ORDER`), ``~/path``
   (nav_msgs/Path: one pose per footfall, i.e. at each stance onset, the last ``node.path_length``
   kept); ``~/stance`` (std_msgs/Bool: at every change and at every publication tick, also before
   alignment, to help tuning the detector) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
@@ -78,7 +82,7 @@ from collections import deque
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -200,6 +204,7 @@ class ZuptNode(Node):
         self._odom_pub = publisher(Odometry, '~/odom', OUTPUT_DEPTH)
         self._analytic_pub = publisher(PoseWithCovarianceStamped, '~/analytic_pose',
                                        OUTPUT_DEPTH)
+        self._direction_pub = publisher(Vector3Stamped, '~/walking_direction', OUTPUT_DEPTH)
         self._stance_pub = publisher(Bool, '~/stance', OUTPUT_DEPTH)
         self._path_pub = publisher(Path, '~/path', 10)
         self._diag_pub = publisher(DiagnosticArray, '/diagnostics', 10)
@@ -430,7 +435,8 @@ class ZuptNode(Node):
         o.x, o.y, o.z, o.w = (float(c) for c in q)
 
     def _publish_navigation(self, rec) -> None:
-        """~/pose, ~/odom and (once the gait is known) ~/analytic_pose of one record row."""
+        """The outputs of one record row in `output_policy.NAVIGATION_ORDER`:
+        ~/walking_direction, ~/analytic_pose (once the gait is known), ~/odom, ~/pose last."""
         stamp = ns_to_stamp(int(rec.stamp_ns[0]))
         world = self.cfg.node.world_frame
 
@@ -439,8 +445,7 @@ class ZuptNode(Node):
         pose.header.frame_id = world
         self._fill_pose(pose.pose.pose, rec.position_m[0], rec.orientation_xyzw[0])
         pose.pose.covariance = rec.pose_covariance[0].ravel()
-        self._pose_pub.publish(pose)
-        self.poses_published += 1
+        self._publish_direction_and_bound(rec, pose)
 
         odom = Odometry()
         odom.header = pose.header
@@ -452,7 +457,17 @@ class ZuptNode(Node):
             float(c) for c in rec.angular_velocity_rad_s[0])
         odom.twist.covariance = rec.twist_covariance[0].ravel()
         self._odom_pub.publish(odom)
+        self._pose_pub.publish(pose)
+        self.poses_published += 1
 
+    def _publish_direction_and_bound(self, rec, pose) -> None:
+        """~/walking_direction (unit, world frame ENU) and, once the gait is known,
+        ~/analytic_pose (the path-aware bound) of one record row, with the pose's header."""
+        direction = Vector3Stamped()
+        direction.header = pose.header
+        v = direction.vector
+        v.x, v.y, v.z = (float(c) for c in rec.walking_direction[0])
+        self._direction_pub.publish(direction)
         if rec.has_analytic[0]:
             analytic = PoseWithCovarianceStamped()
             analytic.header = pose.header
@@ -558,7 +573,8 @@ class ZuptNode(Node):
             internal_errors=self.internal_errors, latency=self.latency.snapshot(),
             wall_s=time.monotonic(), last_arrival_s=self._last_arrival,
             rate_known=bool(self.rate_hz), last_stance_t_s=self._last_stance_t,
-            imu_topic=self._imu_sub.topic_name)
+            imu_topic=self._imu_sub.topic_name,
+            analytic_validity=nav.analytic_validity() if nav is not None else None)
 
     def diagnostic_values(self) -> dict:
         """The numeric diagnostics (NaN where unknown); reading them changes nothing."""
@@ -604,8 +620,8 @@ USAGE = """usage: zupt_node [--ros-args --params-file config/zupt.yaml [-p key:=
                   [-r imu:=imu/data_raw]]
 
 Foot-mounted ZUPT navigation node: subscribes imu (sensor_msgs/Imu), publishes ~/pose, ~/odom,
-~/analytic_pose, ~/stance, ~/path and /diagnostics; services ~/reset. Exit code 2 on a bad
-parameter."""
+~/analytic_pose, ~/walking_direction, ~/stance, ~/path and /diagnostics; services ~/reset.
+Exit code 2 on a bad parameter."""
 
 
 def _params_files(args) -> list:

@@ -9,9 +9,13 @@ When (`PublicationSchedule`, over accepted samples only; stamps are IMU header s
 - a *tick* is the first accepted sample at or after each point of a grid of period
   round(1e9 / ``node.publish_rate_hz``) ns that starts at the first accepted sample;
 - ``~/stance``: at every tick and at every change of the stance flag (also before alignment);
-- ``~/pose``, ``~/odom``, ``~/analytic_pose`` (the latter once the gait is known): while
-  aligned, at ticks, at the first sample of each aligned stretch and, with
-  ``node.publish_on_stance``, at each stance onset;
+- ``~/walking_direction``, ``~/analytic_pose`` (once the gait is known), ``~/odom``,
+  ``~/pose``: while aligned, at ticks, at the first sample of each aligned stretch and, with
+  ``node.publish_on_stance``, at each stance onset. All of one sample carry its stamp and go
+  out together, in that order (`NAVIGATION_ORDER`): the pose LAST, so a downstream monitor that
+  pairs in its pose callback already holds the bound and the direction of that stamp (DDS
+  keeps the order per topic only, so a robust monitor pairs in every callback, as
+  `zupt_ros.core.monitor` does);
 - ``~/path``: a footfall (a pose) at each stance onset and at the first sample of each aligned
   stretch.
 
@@ -19,8 +23,9 @@ What (`navigation_records`): ENU (REP-103) records built with `zupt_ros.ros.fram
 NED -> ENU conversion: position (m), orientation quaternion (x, y, z, w) of the sensor frame,
 the 6x6 pose covariance (x, y, z, rot x, rot y, rot z), the body-frame twist (velocity m/s, gyro
 less the filter's gyro bias rad/s) with its first-order covariance, and the analytic pose
-covariance (eqs. 11/12 along / across the walking direction). Header stamps are the stamps of
-the IMU samples that produced them.
+covariance (the path-aware bound of `zupt_ros.core.path_bound`, eqs. 11/12 on a straight walk,
+along / across the walking direction) and the walking direction itself (unit vector, ENU,
+z = 0). Header stamps are the stamps of the IMU samples that produced them.
 """
 
 from __future__ import annotations
@@ -32,11 +37,13 @@ import numpy as np
 from zupt_ros.core.so3 import quaternion_to_dcm
 from zupt_ros.ros import frames
 
-__all__ = ["NAVIGATION", "PATH", "STANCE", "NavigationRecords", "PublicationSchedule",
-           "navigation_records", "state_records"]
+__all__ = ["NAVIGATION", "NAVIGATION_ORDER", "PATH", "STANCE", "NavigationRecords",
+           "PublicationSchedule", "navigation_records", "state_records"]
 
 #: `PublicationSchedule.step` flags.
 STANCE, NAVIGATION, PATH = 1, 2, 4
+#: Publication order of the per-sample outputs of one stamp (node names): the pose last.
+NAVIGATION_ORDER = ("~/walking_direction", "~/analytic_pose", "~/odom", "~/pose")
 _NS_PER_S = 1_000_000_000
 
 
@@ -117,6 +124,7 @@ class NavigationRecords:
     twist_covariance: np.ndarray  # (N, 6, 6) sensor frame
     has_analytic: np.ndarray  # (N,) bool: the gait is known, ~/analytic_pose goes out
     analytic_covariance: np.ndarray  # (N, 6, 6); rows without analytic bounds are NaN
+    walking_direction: np.ndarray = None  # (N, 3) unit vector, ENU (z = 0)
 
     def __len__(self) -> int:
         return self.stamp_ns.shape[0]
@@ -154,7 +162,19 @@ def navigation_records(stamps_ns, position_ned, attitude_wxyz, velocity_ned, cov
         angular_velocity_rad_s=(np.asarray(gyro_rad_s, dtype=float)
                                 - np.asarray(gyro_bias_rad_s, dtype=float)),
         twist_covariance=frames.twist_covariance_body(cov, c_bn, v_ned, gyro_variance_rad2_s2),
-        has_analytic=known, analytic_covariance=analytic)
+        has_analytic=known, analytic_covariance=analytic,
+        walking_direction=_direction_enu(walking_direction_ne))
+
+
+def _direction_enu(walking_direction_ne) -> np.ndarray:
+    """(N, 2) horizontal (north, east) -> (N, 3) unit ENU (east, north, 0)."""
+    d = np.asarray(walking_direction_ne, dtype=float).reshape(-1, 2)
+    out = np.zeros((d.shape[0], 3))
+    norm = np.hypot(d[:, 0], d[:, 1])
+    good = norm > 0
+    out[good, 0] = d[good, 1] / norm[good]
+    out[good, 1] = d[good, 0] / norm[good]
+    return out
 
 
 def state_records(state, stamp_ns: int, gyro_rad_s,
