@@ -217,6 +217,8 @@ class CovarianceMonitor:
                                     "bound_parallel_m": nan, "bound_perpendicular_m": nan,
                                     "ratio_parallel": nan, "ratio_perpendicular": nan,
                                     "bound_valid": False})
+        values["stamp_s"] = (self.last_stamp_ns / _NS_PER_S if self.last_stamp_ns is not None
+                             else nan)  # the pair the values are of
         values["pairs"] = self.pairs
         values["dropped_unpaired"] = self.dropped_unpaired
         values["rejected"] = sum(self.rejected.values())

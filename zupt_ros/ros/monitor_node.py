@@ -12,7 +12,8 @@ A thin adapter over `zupt_ros.core.monitor.CovarianceMonitor` (pairing, ratios, 
 - publishes ``/diagnostics`` every ``diagnostics_period_s`` and at every level change: one
   status named ``zupt_monitor: <pose_topic>``, keys ``sigma_parallel_m``,
   ``sigma_perpendicular_m``, ``bound_parallel_m``, ``bound_perpendicular_m``, ``ratio_parallel``,
-  ``ratio_perpendicular``, ``bound_valid`` (then ``pairs``, ``dropped_unpaired``, ``rejected``);
+  ``ratio_perpendicular``, ``bound_valid`` (then ``stamp_s``, the stamp of that pair, ``pairs``,
+  ``dropped_unpaired``, ``rejected``);
   level WARN beyond ``warn_ratio`` (default 3; sigma / bound above it or below its inverse),
   ERROR beyond ``error_ratio`` (default 10), entered after ``min_duration_s`` and left below
   ``hysteresis`` x the threshold; WARN while an input is stale (``stale_timeout_s`` of wall
@@ -90,6 +91,7 @@ class MonitorNode(Node):
             self.destroy_node()
             raise
         self.params = p
+        self.received = {'pose': 0, 'bound': 0, 'direction': 0}  # messages per input
         self.monitor = CovarianceMonitor(config, start_clock_s=time.monotonic())
         self._names = {'pose': p['pose_topic'], 'bound': p['bound_topic'],
                        'direction': p['direction_topic']}
@@ -133,16 +135,19 @@ class MonitorNode(Node):
         return int(msg.header.stamp.sec) * _NS_PER_S + int(msg.header.stamp.nanosec)
 
     def _on_pose(self, msg) -> None:
+        self.received['pose'] += 1
         c = msg.pose.covariance
         self._after(self.monitor.add_pose(self._stamp_ns(msg), c[0], c[1], c[7],
                                           clock_s=time.monotonic()))
 
     def _on_bound(self, msg) -> None:
+        self.received['bound'] += 1
         c = msg.pose.covariance
         self._after(self.monitor.add_bound(self._stamp_ns(msg), c[0], c[1], c[7],
                                            clock_s=time.monotonic()))
 
     def _on_direction(self, msg) -> None:
+        self.received['direction'] += 1
         v = msg.vector
         self._after(self.monitor.add_direction(self._stamp_ns(msg), v.x, v.y,
                                                clock_s=time.monotonic()))
@@ -165,8 +170,15 @@ class MonitorNode(Node):
         status.level = bytes([st.level])
         status.name = f"{NODE_NAME}: {self.params['pose_topic']}"
         status.message = st.message
-        status.values = [KeyValue(key=k, value=format_value(v)) for k, v in st.values.items()]
+        status.values = [KeyValue(key=k, value=self._format(k, v)) for k, v in st.values.items()]
         return status
+
+    def _format(self, key, value) -> str:
+        """A diagnostics value; the pair's stamp printed exactly (s, 9 decimals)."""
+        ns = self.monitor.last_stamp_ns
+        if key == 'stamp_s' and ns is not None:
+            return f'{ns // _NS_PER_S}.{ns % _NS_PER_S:09d}'
+        return format_value(value)
 
     def publish_diagnostics(self) -> None:
         status = self.diagnostic_status()
