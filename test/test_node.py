@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry, Path
@@ -40,6 +40,7 @@ TIMEOUT_S = 20.0
 OUTPUT_TOPICS = {
     'pose': ('/zupt_node/pose', PoseWithCovarianceStamped),
     'analytic': ('/zupt_node/analytic_pose', PoseWithCovarianceStamped),
+    'direction': ('/zupt_node/walking_direction', Vector3Stamped),
     'odom': ('/zupt_node/odom', Odometry),
     'stance': ('/zupt_node/stance', Bool),
     'path': ('/zupt_node/path', Path),
@@ -268,6 +269,47 @@ def test_walk_north_odometry_analytic_pose_stance_and_path(harness, walk_north):
         np.testing.assert_allclose(xyz(ps.pose.position), enu(ref.position[k]), atol=1e-9)
 
 
+def test_walking_direction_goes_with_every_pose(harness, walk_north):
+    """~/walking_direction: one Vector3Stamped per ~/pose with the same stamp, frame odom, a
+    unit ENU vector: north (+y) on a walk north once the first stride is known; the analytic
+    pose's along-track axis lies along it."""
+    stamps, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    ref, _ = reference(harness.node, stamps, walk_north.gyro_rad_s, walk_north.accel_m_s2)
+    poses, dirs = harness.out['pose'], harness.out['direction']
+    assert len(dirs) == len(poses) > 100
+    assert [stamp_to_ns(d.header.stamp) for d in dirs] == [stamp_to_ns(p.header.stamp)
+                                                            for p in poses]
+    index = {s: k for k, s in enumerate(stamps)}
+    for d in dirs:
+        v = np.array([d.vector.x, d.vector.y, d.vector.z])
+        assert d.header.frame_id == 'odom'
+        assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-12) and v[2] == 0.0
+        k = index[stamp_to_ns(d.header.stamp)]
+        dn, de = ref.walking_direction_ne[k]
+        np.testing.assert_allclose(v[:2], [de, dn], atol=1e-12)
+    assert dirs[-1].vector.y == pytest.approx(1.0, abs=0.01)
+    a = harness.out['analytic'][-1]
+    d = next(x for x in dirs if x.header.stamp == a.header.stamp)
+    u = np.array([d.vector.x, d.vector.y])
+    c = np.array(a.pose.covariance).reshape(6, 6)[:2, :2]
+    k = index[stamp_to_ns(a.header.stamp)]
+    assert u @ c @ u == pytest.approx(ref.sigma_par_analytic[k] ** 2, rel=1e-9)
+
+
+def test_ratio_check_is_suppressed_while_the_model_does_not_apply(harness, walk_north):
+    """With the default IMU (VRW 1 mg/sqrt(Hz), w = 0.05 m/s at 100 Hz) the bound's VRW flag
+    is raised: the status says the ratio check is suppressed and why, without a WARN."""
+    _, msgs = walk_messages(walk_north)
+    harness.publish(msgs)
+    n = len(msgs)
+    status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == n)
+    assert v['analytic_valid'] is False and v['analytic_vrw_ratio'] > 0.1
+    assert 'ratio check suppressed: the analytic model does not apply (VRW not negligible' in (
+        status.message)
+    assert 'exceeds analytic bound' not in status.message
+
+
 def test_walk_north_diagnostics(harness, walk_north):
     """/diagnostics reports OK with the numeric key-values: filter and analytic sigmas, CEP50,
     their ratio, gait, input rate, counts (all zero rejections) and processing latency."""
@@ -488,13 +530,21 @@ def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, 
     got = _replay_messages(out / replay.OUTPUT_BAG_NAME)
     mine = {'/zupt_node/pose': harness.out['pose'], '/zupt_node/odom': harness.out['odom'],
             '/zupt_node/analytic_pose': harness.out['analytic'],
-            '/zupt_node/stance': harness.out['stance']}
+            '/zupt_node/stance': harness.out['stance'],
+            '/zupt_node/walking_direction': harness.out['direction']}
     assert len(mine['/zupt_node/pose']) > 500 and len(mine['/zupt_node/analytic_pose']) > 100
     for topic, live in mine.items():
         offline = got[topic]
         assert len(live) == len(offline), topic
         if topic == '/zupt_node/stance':
             assert [m.data for m in live] == [m.data for _, m in offline]
+            continue
+        if topic == '/zupt_node/walking_direction':
+            for m, (t_ns, r) in zip(live, offline, strict=True):
+                assert stamp_to_ns(m.header.stamp) == t_ns
+                assert m.header.frame_id == r.header.frame_id == 'odom'
+                assert (m.vector.x, m.vector.y, m.vector.z) == pytest.approx(
+                    (r.vector.x, r.vector.y, r.vector.z), abs=1e-12)
             continue
         for m, (t_ns, r) in zip(live, offline, strict=True):
             assert stamp_to_ns(m.header.stamp) == t_ns == (

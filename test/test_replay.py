@@ -114,7 +114,8 @@ def test_trajectory_csv_layout(sample):
     header, rows = _read_csv(sample['out'] / 'trajectory.csv')
     assert ','.join(header) == (
         't,x,y,z,qx,qy,qz,qw,vx,vy,vz,stance,sigma_par,sigma_perp,sigma_par_analytic,'
-        'sigma_perp_analytic,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz')
+        'sigma_perp_analytic,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz,ratio_par,ratio_perp,'
+        'monitor_level')
     assert tuple(header) == replay.TRAJECTORY_COLUMNS
     rec = sample['rec']
     assert len(rows) == len(rec) == sample['result'].summary['samples']
@@ -154,6 +155,29 @@ def test_csv_is_the_navigator_in_enu(sample):
         np.testing.assert_array_equal(np.isnan(v[:, col]), np.isnan(expected))
         ok = ~np.isnan(expected)
         np.testing.assert_allclose(v[ok, col], expected[ok], atol=6e-10, rtol=0)
+
+
+def test_csv_monitor_columns_are_the_monitor_over_the_sigmas(sample):
+    """ratio_par / ratio_perp = filter sigma / bound (nan without a bound), monitor_level what
+    `core.monitor.monitor_columns` (default thresholds) makes of the stamps and sigmas; the
+    summary's "monitor" counts the levels."""
+    from zupt_ros.core.monitor import monitor_columns
+
+    _, rows = _read_csv(sample['out'] / 'trajectory.csv')
+    v = np.array(rows, dtype=float)
+    ref = sample['ref']
+    rp, rq, level = monitor_columns(sample['rec'].notes['stamp_ns'], ref.sigma_par,
+                                    ref.sigma_perp, ref.sigma_par_analytic,
+                                    ref.sigma_perp_analytic)
+    np.testing.assert_array_equal(np.isnan(v[:, 22]), np.isnan(rp))
+    ok = np.isfinite(rp)
+    assert ok.sum() > 100
+    np.testing.assert_allclose(v[ok, 22], rp[ok], atol=1e-6, rtol=1e-6)
+    np.testing.assert_allclose(v[ok, 23], rq[ok], atol=1e-6, rtol=1e-6)
+    np.testing.assert_array_equal(v[:, 24], level)
+    m = sample['result'].summary['monitor']
+    assert m['samples_with_bound'] == ok.sum()
+    assert m['fraction_ok'] == pytest.approx(np.mean(level[ok] == 0))
 
 
 def test_chunked_replay_equals_batch_navigator(sample):
@@ -219,7 +243,7 @@ def test_report_png(sample):
 
 
 def test_output_bag_topics_and_rates(sample):
-    """output_bag/ is a ROS 2 mcap bag rosbags reads, with the node's four topics and types.
+    """output_bag/ is a ROS 2 mcap bag rosbags reads, with the node's five topics and types.
     Pose and odometry: once aligned, on the first sample of each 20 ms tick (50 Hz); analytic
     pose once the gait is known; stance at every tick and at every change of the flag."""
     bag_dir = sample['out'] / replay.OUTPUT_BAG_NAME

@@ -9,11 +9,15 @@ so chunked == batch and memory stays bounded), and writes into an existing direc
   (quaternion x, y, z, w of the sensor frame in the world frame) and the position covariance
   (m^2, upper triangle) are in the ENU world frame (REP-103: x east, y north, z up), origin at
   the sensor's position at alignment. sigma_par / sigma_perp (m) are the filter's position sigma
-  along / across the walking direction; the ``_analytic`` columns are eqs. (11) and (12) of
-  Wang et al. 2018 from the online gait estimate (nan before alignment / before the gait is
-  known). The covariance is the filter's own (NED inside, rotated to ENU here).
+  along / across the walking direction; the ``_analytic`` columns are the path-aware bound
+  (`zupt_ros.core.path_bound`: eqs. (11) and (12) of Wang et al. 2018 generalised to the walked
+  path) from the online gait estimate (nan before alignment / before the gait is known). The
+  covariance is the filter's own (NED inside, rotated to ENU here). ``ratio_par`` /
+  ``ratio_perp`` (filter sigma / bound) and ``monitor_level`` (0 OK, 1 WARN, 2 ERROR) are what
+  `zupt_ros.core.monitor` (zupt_monitor's core, default thresholds) makes of each sample.
 - ``output_bag/``: a ROS 2 bag (mcap) of the node's output topics (`OUTPUT_TOPICS`: pose,
-  odometry, analytic pose, stance; not ~/path, whose every message repeats the footfalls so far)
+  odometry, analytic pose, walking direction, stance; not ~/path, whose every message repeats
+  the footfalls so far)
   holding the messages zupt_node publishes for the same input: the node's input gate
   (`zupt_ros.core.input_gate`: stamps, frame id, values) and its output policy
   (`zupt_ros.ros.output_policy`: what is published when, and what each message holds, in ENU),
@@ -38,6 +42,7 @@ import numpy as np
 
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.input_gate import CLIP_KEYS
+from zupt_ros.core.monitor import CovarianceMonitor, monitor_columns
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.io import bagio, cdr
 from zupt_ros.ros import frames
@@ -58,19 +63,22 @@ __all__ = [
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "stance", "sigma_par",
     "sigma_perp", "sigma_par_analytic", "sigma_perp_analytic", "cov_xx", "cov_xy", "cov_xz",
-    "cov_yy", "cov_yz", "cov_zz",
+    "cov_yy", "cov_yz", "cov_zz", "ratio_par", "ratio_perp", "monitor_level",
 )
 #: Decimals printed per CSV column group: position 1 um, quaternion 1e-9, velocity 1 um/s,
-#: sigma 1 nm, covariance 1e-12 m^2.
-_DECIMALS = {"position": 6, "quaternion": 9, "velocity": 6, "sigma": 9, "covariance": 12}
+#: sigma 1 nm, covariance 1e-12 m^2, ratio 1e-6.
+_DECIMALS = {"position": 6, "quaternion": 9, "velocity": 6, "sigma": 9, "covariance": 12,
+             "ratio": 6}
 
 POSE_MSGTYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 ODOM_MSGTYPE = "nav_msgs/msg/Odometry"
 BOOL_MSGTYPE = "std_msgs/msg/Bool"
+VECTOR_MSGTYPE = "geometry_msgs/msg/Vector3Stamped"
 OUTPUT_TOPICS = {
     "/zupt_node/pose": POSE_MSGTYPE,
     "/zupt_node/odom": ODOM_MSGTYPE,
     "/zupt_node/analytic_pose": POSE_MSGTYPE,
+    "/zupt_node/walking_direction": VECTOR_MSGTYPE,
     "/zupt_node/stance": BOOL_MSGTYPE,
 }
 OUTPUT_BAG_NAME = "output_bag"
@@ -82,7 +90,7 @@ SUMMARY_KEYS = (
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
     "timings_s", "rejections", "clipped", "dropped_duplicates", "dropped_nonfinite", "gaps",
     "realignments", "alignment_refusals", "publish_rate_hz", "output_messages",
-    "exact_predictor", "walk_start_s", "frame", "config",
+    "exact_predictor", "walk_start_s", "frame", "config", "monitor",
 )
 
 _NS_PER_S = 1_000_000_000
@@ -169,7 +177,8 @@ def format_csv_rows(fields) -> bytes:
     return block[block != 0].tobytes()
 
 
-def _trajectory_rows(stamps_ns, pos_enu, q_xyzw, vel_enu, stance, sigmas, cov_enu) -> bytes:
+def _trajectory_rows(stamps_ns, pos_enu, q_xyzw, vel_enu, stance, sigmas, cov_enu,
+                     monitor) -> bytes:
     d = _DECIMALS
     fields = [_stamp_field(stamps_ns)]
     fields += [_fixed_field(pos_enu[:, i], d["position"]) for i in range(3)]
@@ -179,6 +188,9 @@ def _trajectory_rows(stamps_ns, pos_enu, q_xyzw, vel_enu, stance, sigmas, cov_en
     fields += [_fixed_field(s, d["sigma"]) for s in sigmas]
     for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
         fields.append(_fixed_field(cov_enu[:, i, j], d["covariance"]))
+    ratio_par, ratio_perp, level = monitor
+    fields += [_fixed_field(ratio_par, d["ratio"]), _fixed_field(ratio_perp, d["ratio"]),
+               _fixed_field(level.astype(np.float64), 0)]
     return format_csv_rows(fields)
 
 
@@ -320,6 +332,9 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     first_stamp = last_stamp = None
     aligned_at_s = walk_start_s = None
     last = {}
+    monitor = CovarianceMonitor()
+    levels_seen = np.zeros(3, dtype=np.int64)  # aligned samples with a bound, per level
+    worst = {"par": [math.inf, -math.inf], "perp": [math.inf, -math.inf]}  # ratio min, max
 
     csv_path = out_dir / "trajectory.csv"
     writer = bagio.BagWriter(out_dir / OUTPUT_BAG_NAME, storage="mcap")
@@ -345,8 +360,10 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 cov_enu = frames.ned_to_enu_covariance(res.position_covariance)
                 sigmas = (res.sigma_par, res.sigma_perp, res.sigma_par_analytic,
                           res.sigma_perp_analytic)
+                mon = monitor_columns(stamps, *sigmas, monitor=monitor)
+                _note_monitor(mon, levels_seen, worst)
                 csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
-                                                sigmas, cov_enu))
+                                                sigmas, cov_enu, mon))
                 stance_idx, nav_idx, _ = schedule.select(stamps, res.accepted, res.stance,
                                                          res.aligned)
                 gyro_var = cfg.imu.arw_rad_per_sqrt_s**2 * nav.sample_rate_hz  # per sample
@@ -408,6 +425,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
             report_data["exact"] = (exact[0] + aligned_at_s, exact[1], exact[2])
     summary = _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s,
                        walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
+    summary["monitor"] = _monitor_summary(monitor, levels_seen, worst)
     if write_report and report_data:
         from zupt_ros.io.report import write_report as _write_report
 
@@ -423,6 +441,38 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     if full is not None:
         arrays = {k: np.concatenate([c[k] for c in full]) for k in full[0]}
     return ReplayResult(summary=summary, out_dir=out_dir, arrays=arrays, report_data=report_data)
+
+
+def _note_monitor(mon, levels_seen, worst) -> None:
+    """Accumulate the monitor's per-level sample counts and ratio extremes of one chunk."""
+    rp, rq, level = mon
+    known = np.isfinite(rp) & np.isfinite(rq)
+    if known.any():
+        levels_seen += np.bincount(level[known], minlength=3)[:3]
+        for key, r in (("par", rp[known]), ("perp", rq[known])):
+            worst[key][0] = min(worst[key][0], float(r.min()))
+            worst[key][1] = max(worst[key][1], float(r.max()))
+
+
+def _monitor_summary(monitor, levels_seen, worst) -> dict:
+    """summary.json "monitor": fraction of the samples with a bound at each level, ratio range,
+    final ratios and level (`zupt_ros.core.monitor`, default thresholds)."""
+    n = int(levels_seen.sum())
+    last = monitor.last or {}
+    return {
+        "samples_with_bound": n,
+        "fraction_ok": levels_seen[0] / n if n else None,
+        "fraction_warn": levels_seen[1] / n if n else None,
+        "fraction_error": levels_seen[2] / n if n else None,
+        "ratio_par_range": worst["par"] if n else None,
+        "ratio_perp_range": worst["perp"] if n else None,
+        "final_level": int(monitor.level),
+        "warn_ratio": monitor.config.warn_ratio,
+        "error_ratio": monitor.config.error_ratio,
+        "min_duration_s": monitor.config.min_duration_s,
+        "final_ratio_par": last.get("ratio_parallel"),
+        "final_ratio_perp": last.get("ratio_perpendicular"),
+    }
 
 
 def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, world,
@@ -447,19 +497,24 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, w
                                     rec.orientation_xyzw, rec.pose_covariance,
                                     rec.linear_velocity_m_s, rec.angular_velocity_rad_s,
                                     rec.twist_covariance)
-    for raw_pose, raw_odom, stamp in zip(poses, odoms, rec.stamp_ns.tolist(), strict=True):
-        writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
+    directions = cdr.encode_vector3_stamped_cdr(rec.stamp_ns, world, rec.walking_direction)
+    known = rec.has_analytic
+    analytic = iter(cdr.encode_pose_with_covariance_cdr(
+        rec.stamp_ns[known], world, rec.position_m[known], rec.orientation_xyzw[known],
+        rec.analytic_covariance[known]) if known.any() else ())
+    # per stamp in the node's order (output_policy.NAVIGATION_ORDER): the pose last
+    for raw_dir, has_bound, raw_odom, raw_pose, stamp in zip(
+            directions, known.tolist(), odoms, poses, rec.stamp_ns.tolist(), strict=True):
+        writer.write_serialized("/zupt_node/walking_direction", VECTOR_MSGTYPE, raw_dir, stamp)
+        if has_bound:
+            writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, next(analytic),
+                                    stamp)
         writer.write_serialized("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp)
+        writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
     counts["/zupt_node/pose"] += sel.size
     counts["/zupt_node/odom"] += sel.size
-    known = rec.has_analytic
-    if known.any():
-        raws = cdr.encode_pose_with_covariance_cdr(
-            rec.stamp_ns[known], world, rec.position_m[known], rec.orientation_xyzw[known],
-            rec.analytic_covariance[known])
-        for raw, stamp in zip(raws, rec.stamp_ns[known].tolist(), strict=True):
-            writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, raw, stamp)
-        counts["/zupt_node/analytic_pose"] += int(known.sum())
+    counts["/zupt_node/walking_direction"] += sel.size
+    counts["/zupt_node/analytic_pose"] += int(known.sum())
 
 
 def _ratio(a, b):

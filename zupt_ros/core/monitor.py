@@ -264,4 +264,13 @@ def monitor_columns(stamps_ns, sigma_par_m, sigma_perp_m, bound_par_m, bound_per
         if good:
             adv(s / _NS_PER_S, max(a, 1.0 / a, b, 1.0 / b))
         level[i] = mon.level
+    good = np.flatnonzero(ok)
+    if good.size:  # the monitor's last pair: the last row with a bound
+        k = int(good[-1])
+        mon.pairs += int(good.size)
+        mon.last_stamp_ns = stamps[k]
+        mon.last = {"sigma_parallel_m": float(sp[k]), "sigma_perpendicular_m": float(sq[k]),
+                    "bound_parallel_m": float(bp[k]), "bound_perpendicular_m": float(bq[k]),
+                    "ratio_parallel": float(rp[k]), "ratio_perpendicular": float(rq[k]),
+                    "bound_valid": True}
     return rp, rq, level

@@ -1,0 +1,30 @@
+"""Specification of `zupt_ros.ros.diagnostics.ratio_check`: the node's filter / analytic ratio
+WARN, suppressed (and said so) while the bound's validity flags are raised."""
+
+import math
+
+from zupt_ros.ros.diagnostics import RATIO_WARN, ratio_check
+
+VALID = {'vrw_ratio': 0.01, 'vrw_flag': False, 'high_arw_ratio': 0.02, 'high_arw_flag': False}
+
+
+def test_warns_above_the_threshold_while_the_model_applies():
+    warning, note = ratio_check(RATIO_WARN * 1.5, VALID)
+    assert warning == 'filter sigma exceeds analytic bound by 4.5x' and note is None
+    assert ratio_check(RATIO_WARN * 0.9, VALID) == (None, None)
+    assert ratio_check(math.nan, VALID) == (None, None)
+
+
+def test_suppressed_with_the_reason_while_a_flag_is_raised():
+    vrw = {**VALID, 'vrw_ratio': 1.16, 'vrw_flag': True}
+    warning, note = ratio_check(20.0, vrw)
+    assert warning is None
+    assert note == ('filter/analytic ratio check suppressed: the analytic model does not apply '
+                    '(VRW not negligible (ratio 1.2 > 0.1)); ratio 20.0')
+    both = {**vrw, 'high_arw_ratio': 0.85, 'high_arw_flag': True}
+    _, note = ratio_check(1.0, both)
+    assert 'VRW not negligible' in note and 'high ARW (ratio 0.85 > 0.1)' in note
+
+
+def test_unknown_validity_keeps_the_check():
+    assert ratio_check(5.0, None)[0] == 'filter sigma exceeds analytic bound by 5.0x'
