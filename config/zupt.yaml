@@ -1,4 +1,4 @@
-zupt_node:
+"/**":
   ros__parameters:
     imu:
       # gyro angle random walk [deg/sqrt(h)]
@@ -71,8 +71,8 @@ zupt_node:
       # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance
       gyro_scale_sigma: 0.01
     alignment:
-      # initial heading of the sensor x axis from north (NED yaw) [deg]
-      initial_yaw_deg: 0.0
+      # initial heading of the sensor x axis: ENU yaw (REP-103), counter-clockwise from odom +x (east); 90 = north, +y of odom [deg]
+      initial_yaw_deg: 90.0
       # initial heading uncertainty (paper: 0) [deg]
       initial_heading_sigma_deg: 0.0
       # initial rest used for alignment (at most) [s]
@@ -92,11 +92,13 @@ zupt_node:
       max_gap_s: 0.1
       # expected IMU rate (0 = not checked) [Hz]
       nominal_rate_hz: 0.0
+      # largest speed of the foot during a gap longer than max_gap_s: at the re-alignment each position axis gets variance (this x gap)^2 / 4 (a displacement uniform in the disc of that radius) [m/s]
+      gap_velocity_bound_mps: 3.0
+      # reliable IMU subscription (lossless replay from a reliable publisher; a best-effort driver is then not heard); default best effort (read-only)
+      reliable: false
     node:
       # world frame of the published pose (ENU, REP-105) (read-only)
       world_frame: "odom"
-      # child frame of the odometry (read-only)
-      base_frame: "imu_link"
       # pose/odometry publication rate [Hz]
       publish_rate_hz: 50.0
       # also publish at each stance onset
@@ -105,3 +107,10 @@ zupt_node:
       path_length: 2000
       # diagnostics period [s]
       diagnostics_period_s: 1.0
+      # the IMU stream is stale (diagnostics ERROR) after this wall time without a message [s]
+      stale_timeout_s: 0.5
+      # broadcast odom -> the child frame on /tf (where tf2_msgs is importable)
+      publish_tf: true
+    frames:
+      # child frame of ~/odom and of the TF: empty = the IMU messages' header frame_id (imu_link when that is empty too) (read-only)
+      body: ""

@@ -65,6 +65,8 @@ class Harness:
     """ZuptNode + feeder node + output subscriptions on one executor."""
 
     def __init__(self, context, **overrides):
+        # The tests publish in bursts, not as a live stream: no stale verdict between bursts.
+        overrides.setdefault('node.stale_timeout_s', 30.0)
         params = [Parameter(k, value=v) for k, v in overrides.items()]
         self.node = ZuptNode(context=context, parameter_overrides=params)
         self.feeder = rclpy.create_node('zupt_test_feeder', context=context)
@@ -526,19 +528,22 @@ def test_the_node_publishes_what_zupt_replay_writes_for_the_same_input(harness, 
 
 
 def test_reset_service_restarts_at_origin_with_the_runtime_heading(harness, walk_north):
-    """alignment.initial_yaw_deg set at run time + ~/reset: the node waits for the next rest,
-    restarts at the origin and uses the new heading: the same walk (sensor x forward) now goes
-    east, i.e. +x in ENU."""
+    """alignment.initial_yaw_deg (ENU yaw, REP-103: counter-clockwise from odom +x; the default
+    90 makes the walk go north, +y) set to 0 at run time + ~/reset: the node waits for the
+    next rest, restarts at the origin and uses the new heading: the same walk (sensor x
+    forward) now goes along +x of odom (east)."""
     node = harness.node
     _, msgs = walk_messages(walk_north)
     harness.publish(msgs)
-    result = node.set_parameters([Parameter('alignment.initial_yaw_deg', value=90.0)])[0]
+    first_run = [xyz(p.pose.pose.position) for p in harness.out['pose']]
+    assert first_run[-1][1] == pytest.approx(walk_north.position_m[-1, 0], abs=0.1)  # north
+    result = node.set_parameters([Parameter('alignment.initial_yaw_deg', value=0.0)])[0]
     assert result.successful, result.reason
     assert harness.reset_client.wait_for_service(timeout_sec=10.0)
     future = harness.reset_client.call_async(Trigger.Request())
     harness.spin_until(future.done, 'the ~/reset response')
     assert future.result().success
-    assert '90' in future.result().message
+    assert 'heading 0 deg' in future.result().message
     assert node.last_state is None and not node.navigator.aligned
     n_before = len(harness.out['pose'])
     _, msgs2 = walk_messages(walk_north, first_ns=BASE_NS + 100 * 10**9)
@@ -561,7 +566,7 @@ def test_every_schema_key_is_declared_with_descriptor(harness):
         if meta.get('unit'):
             assert f"[{meta['unit']}]" in d.description
         assert d.read_only == bool(meta.get('read_only'))
-        if key != 'node.diagnostics_period_s':  # set by the fixture
+        if key not in ('node.diagnostics_period_s', 'node.stale_timeout_s'):  # set by the harness
             assert node.get_parameter(key).value == meta['default']
         if isinstance(meta['default'], float) and meta['min'] is not None:
             r = d.floating_point_range[0]

@@ -5,7 +5,11 @@ When (`PublicationSchedule`), over accepted samples only:
   at the first sample; stance goes out at ticks and at every change of the flag;
 - pose / odometry / analytic pose: while aligned, at ticks and at the first sample of each
   aligned stretch, plus every stance onset with ``publish_on_stance``;
-- path: at each stance onset and each alignment start, while aligned;
+- path: one pose per footfall: at each alignment start and at each stance onset after a swing
+  of at least FOOTFALL_MIN_SWING_S (a stance split by a flicker is one footfall; on the real
+  x-io walk the path holds one pose per stride);
+- TF: the child frame is frames.body, else the IMU frame_id, else imu_link; the transform is
+  the pose's position and unit orientation, none for a non-finite pose;
 - `select` (chunks) makes the decisions of `step` (one by one), in any chunking.
 What (`navigation_records`): ENU via `frames`; the twist's angular rate is the gyro less the
 filter's bias at that sample; the analytic pose only where both analytic sigmas are known, with
@@ -21,12 +25,15 @@ from zupt_ros.core.sim import ImuNoise, simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
 from zupt_ros.ros import frames
 from zupt_ros.ros.output_policy import (
+    FOOTFALL_MIN_SWING_S,
     NAVIGATION,
     PATH,
     STANCE,
     PublicationSchedule,
+    child_frame_id,
     navigation_records,
     state_records,
+    transform_record,
 )
 
 
@@ -73,7 +80,14 @@ def test_the_rules():
     starts = [acc[acc > 400][0], acc[acc >= 1600][0]]
     np.testing.assert_array_equal(nav_idx, np.union1d(ticks[aligned[ticks]], starts))
     onsets = acc[1:][stance[acc][1:] & ~stance[acc][:-1]]
-    np.testing.assert_array_equal(path_idx, np.union1d(onsets[aligned[onsets]], starts))
+    footfalls = []
+    for k in onsets[aligned[onsets]]:
+        before = acc[(acc < k) & stance[acc] & aligned[acc]]  # aligned stance samples before k
+        stretch = before[(before > 400) if k < 1500 else (before >= 1600)]
+        if not stretch.size or stamps[k] - stamps[stretch[-1]] >= FOOTFALL_MIN_SWING_S * 1e9:
+            footfalls.append(k)
+    assert 0 < len(footfalls) < len(onsets[aligned[onsets]])  # both kinds occur
+    np.testing.assert_array_equal(path_idx, np.union1d(footfalls, starts))
     assert accepted[np.concatenate([stance_idx, nav_idx, path_idx])].all()
     # publish_on_stance adds the aligned onsets to the navigation outputs
     _, nav_on, _ = PublicationSchedule(50.0, True).select(stamps, accepted, stance, aligned)
@@ -88,6 +102,55 @@ def test_a_new_setting_or_reset_restarts_the_grid():
     assert sched.step(60_000_000, False, True) == STANCE | NAVIGATION  # a new grid
     sched.reset()
     assert sched.step(61_000_000, False, True) == STANCE | NAVIGATION | PATH
+
+
+def test_a_stance_split_by_a_flicker_is_one_footfall():
+    """100 Hz: stance, a 0.1 s flicker, stance again, then a real 0.5 s swing, a stance."""
+    pattern = [True] * 20 + [False] * 10 + [True] * 20 + [False] * 50 + [True] * 20
+    sched = PublicationSchedule(1.0)
+    path = [k for k, st in enumerate(pattern)
+            if sched.step(10_000_000 * (k + 1), st, True) & PATH]
+    assert path == [0, 100]  # the alignment start and the footfall after the real swing
+    sched.reset()  # a swing of exactly the minimum counts
+    gap = round(FOOTFALL_MIN_SWING_S * 100)
+    pattern = [True] * 5 + [False] * (gap - 1) + [True] * 5
+    path = [k for k, st in enumerate(pattern)
+            if sched.step(10_000_000 * (k + 1), st, True) & PATH]
+    assert path == [0, 5 + gap - 1]
+
+
+def test_the_path_of_the_real_xio_walk_holds_one_pose_per_stride(data_dir):
+    """The shipped x-io walk (default detector): its stance onsets include flickers (30 onsets
+    for 16 strides before this rule); ~/path gets one pose per stride (+ the alignment)."""
+    from zupt_ros.io import bagio
+
+    rec = bagio.read_imu_bag(data_dir.parent.parent / "data" / "xio_short_walk" / "bag")
+    nav = Navigator(NavConfig())
+    t = rec.t_s - rec.t_s[0]
+    res = nav.run(t, rec.gyro_rad_s, rec.accel_m_s2)
+    stamps = np.round(t * 1e9).astype(np.int64) + 1
+    _, _, path_idx = PublicationSchedule(50.0).select(stamps, res.accepted, res.stance,
+                                                      res.aligned)
+    live = res.stance & res.aligned
+    onsets = np.count_nonzero(live[1:] & ~live[:-1])
+    assert onsets > nav.gait.strides + 5  # flickers are there
+    assert abs(len(path_idx) - (nav.gait.strides + 1)) <= 1
+
+
+def test_child_frame_and_transform():
+    assert child_frame_id("", "left_foot_imu") == "left_foot_imu"
+    assert child_frame_id("foot", "left_foot_imu") == "foot"
+    assert child_frame_id("", "") == "imu_link" and child_frame_id("", None) == "imu_link"
+    rec = navigation_records([7], [[1.0, 2.0, -3.0]], [[np.cos(0.2), 0.0, 0.0, np.sin(0.2)]],
+                             np.zeros((1, 3)), np.eye(9)[None], np.zeros((1, 3)),
+                             np.zeros((1, 3)), [np.nan], [np.nan], [[1.0, 0.0]], 1e-6)
+    tf = transform_record(rec, 0, "odom", "left_foot_imu")
+    assert (tf.stamp_ns, tf.parent_frame, tf.child_frame) == (7, "odom", "left_foot_imu")
+    assert tf.translation_m == (2.0, 1.0, 3.0)  # NED (1, 2, -3) in ENU
+    np.testing.assert_allclose(tf.rotation_xyzw, rec.orientation_xyzw[0], atol=1e-15)
+    assert np.linalg.norm(tf.rotation_xyzw) == pytest.approx(1.0, abs=1e-15)
+    rec.position_m[0, 0] = np.nan
+    assert transform_record(rec, 0, "odom", "x") is None
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,9 @@ Specification:
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
 - bad samples (NaN/inf, time going backwards or repeating, values beyond the hard limits) are
   rejected by the input gate, counted, and never change the state; a sample at full scale is
-  navigated, flagged clipped on its axes; a gap pauses navigation and re-aligns at the next rest;
+  navigated, flagged clipped on its axes; a gap pauses navigation and re-aligns at the next
+  rest, growing the position covariance by what the walker may have moved meanwhile
+  (`input.gap_velocity_bound_mps`), and ``degraded`` holds until the next stance;
 - with the default configuration (footfall detector) simulated walks, fast walks, jogs and runs
   navigate (end error < 0.5 % of distance), through the API and through the real replay path
   (a bag written by bagio, replayed by `replay_bag`, same stance decisions); with the gyro
@@ -307,6 +309,32 @@ def test_a_gap_pauses_navigation_and_realigns_keeping_position():
     after = res.position[np.flatnonzero(t[keep] >= 10.5)[0]]
     assert np.array_equal(before, after)
     assert np.isfinite(res.position).all()
+
+
+def test_a_5_s_gap_mid_walk_grows_the_covariance_so_the_error_after_it_stays_within_3_sigma():
+    """The walker keeps walking through a 5 s gap (no samples): the displacement is unknown.
+    At the re-alignment each position axis gets variance (input.gap_velocity_bound_mps x the
+    unknown time)^2 / 4, so the end error (about 7 m) is within 3 sigma on every seed; without
+    the growth (bound 0) it is far outside. ``degraded`` holds from the gap until the first
+    stance after a swing once navigation resumes."""
+    cfg = NavConfig()
+    for seed in range(5):
+        walk = simulate_walk(20, rate_hz=100.0, noise=_noise(cfg), seed=seed)
+        keep = (walk.t_s < 8.0) | (walk.t_s >= 13.0)
+        t, g, a = walk.t_s[keep], walk.gyro_rad_s[keep], walk.accel_m_s2[keep]
+        truth = walk.position_m[keep]
+        for bound, inside in ((cfg.input.gap_velocity_bound_mps, True), (0.0, False)):
+            nav = Navigator(cfg.replace(**{"input.gap_velocity_bound_mps": bound}))
+            resumed = np.flatnonzero(t >= 13.0)[0] + 80  # re-aligned, before the next stance
+            head = nav.run(t[:resumed], g[:resumed], a[:resumed])
+            assert nav.gaps == 1 and head.aligned[-1] and nav.degraded
+            res = nav.run(t[resumed:], g[resumed:], a[resumed:])
+            assert not nav.degraded
+            start = truth[np.argmax(head.aligned), :2]
+            err = res.position[-1, :2] - (truth[-1, :2] - start)
+            assert np.linalg.norm(err) > 5.0  # the walk through the gap is not seen
+            d = math.sqrt(err @ np.linalg.solve(res.position_covariance[-1][:2, :2], err))
+            assert (d < 3.0) == inside, (seed, bound, d)
 
 
 def test_clear_errors_for_misuse():

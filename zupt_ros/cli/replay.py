@@ -41,7 +41,7 @@ from zupt_ros.core.input_gate import CLIP_KEYS
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.io import bagio, cdr
 from zupt_ros.ros import frames
-from zupt_ros.ros.output_policy import PublicationSchedule, navigation_records
+from zupt_ros.ros.output_policy import PublicationSchedule, child_frame_id, navigation_records
 
 __all__ = [
     "DEFAULT_CHUNK_SAMPLES",
@@ -311,10 +311,11 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     chunks = _Chunks(stream, chunk_samples)
     nav = Navigator(cfg)
     schedule = PublicationSchedule(rate_pub, cfg.node.publish_on_stance)
-    world, child = cfg.node.world_frame, cfg.node.base_frame
+    world = cfg.node.world_frame
     counts = dict.fromkeys(OUTPUT_TOPICS, 0)
     timings = {"decode": 0.0, "filter": 0.0, "write": 0.0, "report": 0.0}
     kept = []  # decimated samples for the report
+    kept_stance = []  # (t_s, stance) at each ~/stance output, for the report's timeline
     full = [] if keep_arrays else None
     n_done = 0
     first_stamp = last_stamp = None
@@ -334,6 +335,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 t1 = time.perf_counter()
                 timings["decode"] += t1 - tick
                 codes, t_nav = nav.gate.check_headers(stamps, frame_ids)
+                child = child_frame_id(cfg.frames.body, nav.gate.frame_id)
                 res = nav.run(t_nav, gyro, accel, keep_full_covariance=True,
                               header_codes=codes)
                 t2 = time.perf_counter()
@@ -356,7 +358,11 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                     kept.append({"t_s": t[nav_idx], "aligned": res.aligned[nav_idx],
                                  "position_enu": pos_enu[nav_idx],
                                  "covariance_en": cov_enu[nav_idx][:, 0:2, 0:2],
+                                 "sigma_up_m": np.sqrt(np.maximum(cov_enu[nav_idx][:, 2, 2],
+                                                                  0.0)),
                                  "sigmas": np.stack([s[nav_idx] for s in sigmas], axis=1)})
+                if stance_idx.size:  # every change of the flag is in it
+                    kept_stance.append((t[stance_idx], res.stance[stance_idx]))
                 if aligned_at_s is None and res.aligned.any():
                     aligned_at_s = float(t[int(np.argmax(res.aligned))])
                 if walk_start_s is None:
@@ -397,6 +403,9 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                    "stride_length_m": gait.stride_length_m, "mean_speed_mps": gait.mean_speed_mps}
     duration_s = (last_stamp - first_stamp) / 1e9
     report_data = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]} if kept else {}
+    if report_data and kept_stance:
+        report_data["stance_t_s"] = np.concatenate([c[0] for c in kept_stance])
+        report_data["stance"] = np.concatenate([c[1] for c in kept_stance])
     exact, exact_status = None, "disabled"
     t_rep = time.perf_counter()
     if exact_predictor:

@@ -197,8 +197,9 @@ class FilterConfig:
 
 @dataclass
 class AlignmentConfig:
-    initial_yaw_deg: float = _p(0.0, "initial heading of the sensor x axis from north "
-                                "(NED yaw)", "deg", -360.0, 360.0)
+    initial_yaw_deg: float = _p(90.0, "initial heading of the sensor x axis: ENU yaw "
+                                "(REP-103), counter-clockwise from odom +x (east); 90 = "
+                                "north, +y of odom", "deg", -360.0, 360.0)
     initial_heading_sigma_deg: float = _p(0.0, "initial heading uncertainty (paper: 0)", "deg",
                                           0.0, 180.0)
     rest_s: float = _p(1.0, "initial rest used for alignment (at most)", "s", 0.05, 60.0)
@@ -213,6 +214,12 @@ class AlignmentConfig:
                                      0.0, 10.0)
     estimate_gyro_bias: bool = _p(False, "take the mean gyro at the initial rest as its bias", "")
 
+    @property
+    def initial_yaw_ned_rad(self) -> float:
+        """The NED yaw the core uses (clockwise from north): pi/2 - the ENU yaw (the one
+        conversion of this key)."""
+        return math.radians(90.0 - self.initial_yaw_deg)
+
 
 @dataclass
 class InputConfig:
@@ -220,6 +227,13 @@ class InputConfig:
                           "navigation until the next rest (re-alignment, position kept)", "s",
                           0.001, 60.0)
     nominal_rate_hz: float = _p(0.0, "expected IMU rate (0 = not checked)", "Hz", 0.0, 10000.0)
+    gap_velocity_bound_mps: float = _p(
+        3.0, "largest speed of the foot during a gap longer than max_gap_s: at the re-alignment "
+        "each position axis gets variance (this x gap)^2 / 4 (a displacement uniform in the disc "
+        "of that radius)", "m/s", 0.0, 100.0)
+    reliable: bool = _p(False, "reliable IMU subscription (lossless replay from a reliable "
+                        "publisher; a best-effort driver is then not heard); default best effort",
+                        "", read_only=True)
 
 
 @dataclass
@@ -228,16 +242,27 @@ class NodeConfig:
 
     world_frame: str = _p("odom", "world frame of the published pose (ENU, REP-105)", "",
                           read_only=True)
-    base_frame: str = _p("imu_link", "child frame of the odometry", "", read_only=True)
     publish_rate_hz: float = _p(50.0, "pose/odometry publication rate", "Hz", 0.1, 1000.0)
     publish_on_stance: bool = _p(False, "also publish at each stance onset", "")
     path_length: int = _p(2000, "poses kept in ~/path", "", 1, 100000)
     diagnostics_period_s: float = _p(1.0, "diagnostics period", "s", 0.05, 60.0)
+    stale_timeout_s: float = _p(0.5, "the IMU stream is stale (diagnostics ERROR) after this "
+                                "wall time without a message", "s", 0.01, 60.0)
+    publish_tf: bool = _p(True, "broadcast odom -> the child frame on /tf (where tf2_msgs is "
+                          "importable)", "")
+
+
+@dataclass
+class FramesConfig:
+    """ROS frame names (ignored by the numerical core)."""
+
+    body: str = _p("", "child frame of ~/odom and of the TF: empty = the IMU messages' "
+                   "header frame_id (imu_link when that is empty too)", "", read_only=True)
 
 
 SECTIONS = {"imu": ImuConfig, "detector": DetectorConfig, "zupt": ZuptConfig,
             "filter": FilterConfig, "alignment": AlignmentConfig, "input": InputConfig,
-            "node": NodeConfig}
+            "node": NodeConfig, "frames": FramesConfig}
 
 
 @dataclass
@@ -251,6 +276,7 @@ class NavConfig:
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
     input: InputConfig = field(default_factory=InputConfig)
     node: NodeConfig = field(default_factory=NodeConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
 
     def __post_init__(self):
         self.validate()
@@ -404,9 +430,11 @@ def _check_range(key, value, meta):
         raise ConfigError(f"{key} = {value!r} {unit} is outside [{lo}, {hi}]".replace("  ", " "))
 
 
-def default_yaml(node_name: str = "zupt_node") -> str:
-    """The defaults as a ROS 2 parameter file, each key commented with unit and meaning."""
-    lines = [f"{node_name}:", "  ros__parameters:"]
+def default_yaml(node_name: str = "/**") -> str:
+    """The defaults as a ROS 2 parameter file, each key commented with unit and meaning; keyed
+    ``/**`` (every node name, so a renamed node such as left_foot keeps its parameters)."""
+    key = f'"{node_name}"' if node_name.startswith(("/", "*")) else node_name
+    lines = [f"{key}:", "  ros__parameters:"]
     for section, cls in SECTIONS.items():
         lines.append(f"    {section}:")
         for f in dataclasses.fields(cls):

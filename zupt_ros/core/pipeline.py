@@ -8,8 +8,9 @@ estimate, and reports per sample the state with the filter's and the paper's ana
 uncertainty along and across the walking direction.
 
 Frames of every output: navigation frame NED (x north, y east, z down), origin at the sensor's
-position at alignment, north defined by ``alignment.initial_yaw_deg`` (the IMU has no heading
-reference). Attitude is C_bn of the sensor frame, reported as a quaternion (w, x, y, z).
+position at alignment, north defined by ``alignment.initial_yaw_deg`` (an ENU yaw, converted
+once in `config.AlignmentConfig.initial_yaw_ned_rad`; the IMU has no heading reference).
+Attitude is C_bn of the sensor frame, reported as a quaternion (w, x, y, z).
 Conversion to ENU (REP-103) happens only in the ROS adapters (`frames`).
 
 `push` (one sample) and `run` (arrays) share the per-sample step; `run` only vectorises the
@@ -137,6 +138,9 @@ class Navigator:
             gyro_scale_sigma=c.filter.gyro_scale_sigma)
         self.gait = GaitEstimator()
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
+        self._gap_from_t = None  # time of the last navigated sample before a pending gap
+        self.degraded = False  # a gap's unknown motion, until the next stance after it
+        self._degraded_swing = False  # a swing seen since the re-alignment after the gap
         self._detector = None  # built at the first samples, once the rate is known
         self._detector_params = None
         self._t_last = None
@@ -146,7 +150,7 @@ class Navigator:
         self.aligner = Aligner(c.alignment.rest_s, c.alignment.min_rest_s,
                                (c.alignment.gravity_min_m_s2, c.alignment.gravity_max_m_s2))
         self._position_keep = np.zeros(3)
-        self._yaw_keep = math.radians(c.alignment.initial_yaw_deg)
+        self._yaw_keep = c.alignment.initial_yaw_ned_rad
         self._last_state = None
         self._last_state_steps = -1
         self._stance = False
@@ -410,6 +414,9 @@ class Navigator:
             # A gap: the motion across it is unknown. Pause and re-align at the next rest,
             # keeping position and heading (their covariance is kept too).
             self.gaps += 1
+            self._gap_from_t = t - dt
+            self.degraded = True
+            self._degraded_swing = False
             self._position_keep = self.ekf.p.copy()
             self._yaw_keep = self.ekf.yaw_rad
             self._aligned = False
@@ -422,6 +429,11 @@ class Navigator:
             if rest is not None:
                 self._initialize(gyro, accel, t, rest)
             return
+        if self.degraded:  # confirmed again at the first stance after a swing
+            if not stance:
+                self._degraded_swing = True
+            elif self._degraded_swing:
+                self.degraded = False
         ekf = self.ekf
         ekf.propagate(dt, gyro, accel, clipped_gyro_axes=clipped_gyro_axes)
         if stance:
@@ -461,6 +473,13 @@ class Navigator:
         if first:
             cov0[2, 2] = math.radians(cfg.alignment.initial_heading_sigma_deg) ** 2
         cov0[3, 3] = cov0[4, 4] = cov0[5, 5] = cfg.zupt.sigma_mps**2
+        if not first and self._gap_from_t is not None:
+            # The motion from the last navigated sample to this rest is unknown: a displacement
+            # within the disc of radius v_max x unknown time, taken uniform in it (variance
+            # R^2 / 4 per axis, all three axes).
+            radius = cfg.input.gap_velocity_bound_mps * (t - self._gap_from_t)
+            cov0[POS, POS] += np.eye(3) * (radius * radius / 4.0)
+            self._gap_from_t = None
         bias = None
         if ns == 15 and first:
             cov0[BG, BG] = np.eye(3) * cfg.imu.gyro_bias_sigma_rad_s**2

@@ -1,10 +1,12 @@
-"""``report.png`` of a replay: plan view with 3-sigma ellipses, and position sigma versus time.
+"""``report.png`` of a replay: plan view with 3-sigma ellipses, position sigma, height, stance.
 
-Left: the track in the ENU world frame (x east, y north, m) with the filter's 3-sigma horizontal
-position ellipses at evenly spaced times (magnified by a stated factor when they would be too
-small to see). Right: sigma along (par) and across (perp) the walking direction versus time:
-the filter's, eqs. (11)/(12) of Wang et al. 2018 from the online gait, and the exact covariance
-predictor of `zupt_ros.core.analytic` for a straight walk with the same gait when available.
+Top left: the track in the ENU world frame (x east, y north, m) with the filter's 3-sigma
+horizontal position ellipses at evenly spaced times (magnified by a stated factor when they
+would be too small to see). Top right: sigma along (par) and across (perp) the walking direction
+versus time: the filter's, eqs. (11)/(12) of Wang et al. 2018 from the online gait, and the
+exact covariance predictor of `zupt_ros.core.analytic` for a straight walk with the same gait
+when available. Bottom left: height (ENU z, m) with its 3-sigma band versus time. Bottom right:
+the stance timeline (detected stance intervals, `stance_intervals`) versus time.
 
 matplotlib (Agg backend) is imported only when a report is written.
 """
@@ -28,12 +30,29 @@ def ellipse_axes(cov_2x2: np.ndarray, n_sigma: float = ELLIPSE_SIGMA):
     return 2 * n_sigma * math.sqrt(vals[1]), 2 * n_sigma * math.sqrt(vals[0]), angle
 
 
+def stance_intervals(t_s, stance) -> list:
+    """[(start_s, duration_s), ...] of the stance runs of a sampled flag: a run lasts from its
+    first stance sample to the next non-stance sample (or its own last sample at the end)."""
+    t = np.asarray(t_s, dtype=float)
+    st = np.asarray(stance, dtype=bool)
+    if t.size == 0:
+        return []
+    edges = np.diff(np.concatenate([[0], st.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    out = []
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        stop = t[b] if b < t.size else t[-1]
+        out.append((float(t[a]), float(stop - t[a])))
+    return out
+
+
 def write_report(path, data: dict, title: str = "", n_ellipses: int = 12) -> Path:
     """Draw the report from decimated replay samples.
 
     ``data``: t_s (K,), aligned (K,), position_enu (K, 3) m, covariance_en (K, 2, 2) m^2 (ENU
-    horizontal), sigmas (K, 4) m (filter par, perp, analytic par, perp), optional ``exact`` =
-    (t_s, sigma_par_m, sigma_perp_m).
+    horizontal), sigmas (K, 4) m (filter par, perp, analytic par, perp); optional
+    ``sigma_up_m`` (K,) (height sigma), ``stance_t_s`` / ``stance`` (M,) (the stance flag at
+    least at each of its changes) and ``exact`` = (t_s, sigma_par_m, sigma_perp_m).
     """
     import matplotlib
 
@@ -47,10 +66,12 @@ def write_report(path, data: dict, title: str = "", n_ellipses: int = 12) -> Pat
     pos = np.asarray(data["position_enu"], dtype=float)
     cov = np.asarray(data["covariance_en"], dtype=float)
     sig = np.asarray(data["sigmas"], dtype=float)
-    fig, (ax_map, ax_sig) = plt.subplots(1, 2, figsize=(13, 5.5),
-                                         gridspec_kw={"width_ratios": [1.1, 1]})
+    fig, axs = plt.subplots(2, 2, figsize=(13, 9),
+                            gridspec_kw={"width_ratios": [1.1, 1], "height_ratios": [1.6, 1]})
+    (ax_map, ax_sig), (ax_up, ax_st) = axs
+    t0 = t[aligned][0] if aligned.any() else (t[0] if t.size else 0.0)
+    _height_and_stance(ax_up, ax_st, data, t, aligned, pos, t0)
     if aligned.any():
-        t0 = t[aligned][0]
         idx = np.flatnonzero(aligned)
         ax_map.plot(pos[idx, 0], pos[idx, 1], "-", color="tab:blue", lw=1.0, label="track")
         ax_map.plot(pos[idx[0], 0], pos[idx[0], 1], "o", color="tab:green", label="start")
@@ -106,3 +127,33 @@ def write_report(path, data: dict, title: str = "", n_ellipses: int = 12) -> Pat
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _height_and_stance(ax_up, ax_st, data, t, aligned, pos, t0) -> None:
+    """The bottom row: height with its 3-sigma band, and the stance timeline."""
+    tn = t - t0
+    if aligned.any():
+        ax_up.plot(tn[aligned], pos[aligned, 2], "-", color="tab:green", lw=1.0,
+                   label="height (ENU z)")
+        sig_up = data.get("sigma_up_m")
+        if sig_up is not None:
+            s_up = np.asarray(sig_up, dtype=float)[aligned]
+            z = pos[aligned, 2]
+            ax_up.fill_between(tn[aligned], z - ELLIPSE_SIGMA * s_up, z + ELLIPSE_SIGMA * s_up,
+                               color="tab:green", alpha=0.2, lw=0, label="3-sigma band")
+        ax_up.legend(loc="upper left", fontsize=8)
+    ax_up.set_xlabel("time since alignment (s)")
+    ax_up.set_ylabel("height (m)")
+    ax_up.set_title("height")
+    ax_up.grid(True, alpha=0.3)
+    st_t = data.get("stance_t_s")
+    if st_t is not None and len(st_t):
+        spans = [(a - t0, d) for a, d in stance_intervals(st_t, data["stance"])]
+        ax_st.broken_barh(spans, (0.1, 0.8), color="tab:purple")
+        ax_st.set_title(f"stance timeline ({len(spans)} stance intervals)")
+    else:
+        ax_st.set_title("stance timeline (not recorded)")
+    ax_st.set_ylim(0, 1)
+    ax_st.set_yticks([0.5], ["stance"])
+    ax_st.set_xlabel("time since alignment (s)")
+    ax_st.grid(True, axis="x", alpha=0.3)

@@ -24,7 +24,13 @@ OK, WARN, ERROR = 0, 1, 2
 RATIO_WARN = 3.0  # filter sigma / analytic sigma
 RATE_LOW_FRACTION = 0.9  # measured / input.nominal_rate_hz
 NO_STANCE_WARN_S = 10.0  # IMU-stamp time without a stance while aligned
-INPUT_STALE_S = 5.0  # wall time without any IMU message (after the first)
+INPUT_STALE_S = 0.5  # wall time without any IMU message (after the first); node.stale_timeout_s
+#: Rate health, like diagnostic_updater's FrequencyStatus (tolerance 0.1): the accepted samples
+#: of a window per second of their stamps, against the expected rate (input.nominal_rate_hz,
+#: else the rate learned from the first stamps). Stamp time, not wall time: a replay faster
+#: than real time or a burst is not a rate fault; lost or extra messages are.
+RATE_TOLERANCE = 0.1
+RATE_MIN_SAMPLES = 20  # fewer accepted samples in a window: no rate verdict
 
 _GAIT_KEYS = ('stride_period_s', 'stance_s', 'stance_fraction', 'stride_length_m',
               'mean_speed_mps')
@@ -54,6 +60,9 @@ class DiagnosticSnapshot:
     rate_known: bool
     last_stance_t_s: float | None  # navigator time of the last stance while aligned
     imu_topic: str = ''
+    stale_timeout_s: float = INPUT_STALE_S
+    last_stamp_ns: int | None = None  # stamp of the last accepted sample
+    degraded: bool = False  # `Navigator.degraded`: a gap's unknown motion, until a stance
 
 
 @dataclass(frozen=True)
@@ -65,6 +74,8 @@ class DiagnosticMark:
     internal_errors: int = 0
     rejected_total: int = 0
     gaps: int = 0
+    samples_accepted: int = 0
+    last_stamp_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -72,6 +83,8 @@ class Assessment:
     level: int
     message: str
     receive_rate_hz: float
+    stamp_rate_hz: float = math.nan  # accepted samples per second of stamps, this window
+    expected_rate_hz: float = math.nan
     errors: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
 
@@ -116,6 +129,7 @@ def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
         **{f'rejected_{k}': v for k, v in snap.rejections.items()},
         **snap.clipped,
         'gaps': snap.gaps,
+        'degraded': bool(snap.degraded),
         'realignments': snap.realignments,
         'internal_errors': snap.internal_errors,
         **snap.latency,
@@ -139,8 +153,9 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
     if snap.last_arrival_s is None:
         warnings.append(f'no IMU messages received yet on {snap.imu_topic} '
                         f"({values['imu_publishers']} publisher(s))")
-    elif snap.wall_s - snap.last_arrival_s > INPUT_STALE_S:
-        errors.append(f'no IMU message for {snap.wall_s - snap.last_arrival_s:.0f} s')
+    elif snap.wall_s - snap.last_arrival_s > snap.stale_timeout_s:
+        errors.append(f'input stale: no IMU message for {snap.wall_s - snap.last_arrival_s:.2f}'
+                      f' s (node.stale_timeout_s = {snap.stale_timeout_s:g} s)')
     st = snap.state
     if st is not None and not np.all(np.isfinite(st.covariance)):
         errors.append('filter covariance is not finite')
@@ -161,16 +176,48 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
         warnings.append(f'{new_rejected} IMU message(s) rejected')
     if new_gaps:
         warnings.append(f'{new_gaps} gap(s) in IMU stamps')
+    if snap.degraded and values['aligned']:
+        warnings.append('degraded: position covariance grown over a gap '
+                        '(input.gap_velocity_bound_mps), until the next stance')
+    stamp_rate, expected = _stamp_rate_hz(snap, mark), _expected_rate_hz(snap)
+    if math.isfinite(stamp_rate) and math.isfinite(expected):
+        if stamp_rate < (1.0 - RATE_TOLERANCE) * expected:
+            warnings.append(f'input rate {stamp_rate:.1f} Hz below the expected '
+                            f'{expected:.1f} Hz (messages lost?)')
+        elif stamp_rate > (1.0 + RATE_TOLERANCE) * expected:
+            warnings.append(f'input rate {stamp_rate:.1f} Hz above the expected '
+                            f'{expected:.1f} Hz')
     level = ERROR if errors else WARN if warnings else OK
     return Assessment(level=level, message='; '.join(errors + warnings) or 'navigating',
-                      receive_rate_hz=receive_rate, errors=errors, warnings=warnings)
+                      receive_rate_hz=receive_rate, stamp_rate_hz=stamp_rate,
+                      expected_rate_hz=expected, errors=errors, warnings=warnings)
+
+
+def _expected_rate_hz(snap: DiagnosticSnapshot) -> float:
+    """input.nominal_rate_hz if configured, else the navigator's learned rate (NaN before)."""
+    if snap.nominal_rate_hz > 0:
+        return float(snap.nominal_rate_hz)
+    rate = snap.navigator_rate_hz
+    return float(rate) if rate and math.isfinite(rate) else math.nan
+
+
+def _stamp_rate_hz(snap: DiagnosticSnapshot, mark: DiagnosticMark) -> float:
+    """Samples accepted since ``mark`` per second of the stamps they span (NaN with fewer
+    than `RATE_MIN_SAMPLES`, or when the stamps went back: a reset or a time jump)."""
+    n = snap.samples_accepted - mark.samples_accepted
+    if n < RATE_MIN_SAMPLES or snap.last_stamp_ns is None or mark.last_stamp_ns is None:
+        return math.nan
+    span_ns = snap.last_stamp_ns - mark.last_stamp_ns
+    return n * 1e9 / span_ns if span_ns > 0 else math.nan
 
 
 def mark_of(snap: DiagnosticSnapshot, values: dict) -> DiagnosticMark:
     """The mark to compare the next publication against."""
     return DiagnosticMark(wall_s=snap.wall_s, messages_received=snap.messages_received,
                           internal_errors=snap.internal_errors,
-                          rejected_total=values['rejected_total'], gaps=values['gaps'])
+                          rejected_total=values['rejected_total'], gaps=values['gaps'],
+                          samples_accepted=snap.samples_accepted,
+                          last_stamp_ns=snap.last_stamp_ns)
 
 
 def format_value(value) -> str:

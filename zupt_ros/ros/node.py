@@ -3,19 +3,25 @@
 Interface (names relative to the node; ENU world frame ``node.world_frame``, REP-103/105):
 
 - subscribes ``imu`` (sensor_msgs/msg/Imu, best effort as ``qos_profile_sensor_data`` but with
-  a queue of `IMU_QUEUE_DEPTH` messages). Angular velocity (rad/s) and linear acceleration
+  a queue of `IMU_QUEUE_DEPTH` messages; reliable with ``input.reliable``, for a lossless
+  replay from a reliable publisher). Angular velocity (rad/s) and linear acceleration
   (specific force, m/s^2) in the sensor frame; the orientation field is ignored. Integration uses
   the header stamps, never the arrival time, so a bag replayed at any speed gives the same track.
 - publishes, once aligned, ``~/pose`` (geometry_msgs/PoseWithCovarianceStamped, 6x6 covariance
   with the attitude/position cross terms), ``~/odom`` (nav_msgs/Odometry; the twist is expressed
-  in the sensor frame ``node.base_frame``, REP-105 child frame, with its first-order covariance
-  from the filter's velocity and attitude covariance), ``~/analytic_pose`` (the same pose; its
-  horizontal covariance is the paper's eqs. (11)/(12) along/across the walking direction, z and
-  rotation blocks from the filter; published only once the gait is estimated), ``~/path``
+  in the child frame: ``frames.body`` if set, else the IMU messages' frame_id (REP-105), with
+  its first-order covariance from the filter's velocity and attitude covariance),
+  ``~/analytic_pose`` (the same pose; its horizontal covariance is the paper's eqs. (11)/(12)
+  along/across the walking direction, z and rotation blocks from the filter; published only
+  once the gait is estimated), ``~/path``
   (nav_msgs/Path: one pose per footfall, i.e. at each stance onset, the last ``node.path_length``
   kept); ``~/stance`` (std_msgs/Bool: at every change and at every publication tick, also before
   alignment, to help tuning the detector) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
-  every ``node.diagnostics_period_s`` of wall time, numeric key-values).
+  every ``node.diagnostics_period_s`` of wall time on a steady clock, so also under
+  ``use_sim_time`` without ``/clock``; at once when the input goes stale, i.e. no message for
+  ``node.stale_timeout_s``), and with ``node.publish_tf`` the transform ``node.world_frame`` ->
+  child frame on ``/tf`` with each ``~/pose`` where ``tf2_msgs`` is importable (said once at
+  start where it is not).
 - what is published when, and what each message holds: `zupt_ros.ros.output_policy` (shared
   with zupt_replay's output bag). Stamp-driven: pose, odometry, analytic pose and stance go out
   on the first accepted sample at or after each tick of a ``node.publish_rate_hz`` grid in
@@ -81,6 +87,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -102,8 +109,22 @@ from zupt_ros.core.pipeline import Navigator
 from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
 from zupt_ros.ros import diagnostics, fast_spin
 from zupt_ros.ros.latency import LatencyStats
-from zupt_ros.ros.output_policy import NAVIGATION, PATH, STANCE, PublicationSchedule, state_records
+from zupt_ros.ros.output_policy import (
+    NAVIGATION,
+    PATH,
+    STANCE,
+    PublicationSchedule,
+    child_frame_id,
+    state_records,
+    transform_record,
+)
 from zupt_ros.ros.parameters import declare_parameters
+
+try:  # any ROS 2 install has tf2_msgs; the PyPI set-up does not
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the installation
+    TFMessage = TransformStamped = None
 
 NODE_NAME = 'zupt_node'
 #: IMU subscription queue: best effort / volatile like qos_profile_sensor_data, but 200 deep
@@ -113,6 +134,10 @@ IMU_QUEUE_DEPTH = 200
 OUTPUT_DEPTH = 200
 #: At most this many queued IMU messages are taken in one callback (see `ZuptNode._on_imu`).
 IMU_DRAIN_MAX = 100
+#: A rejected message is logged at most once per this period (wall time, s); it is always
+#: counted. The node keeps its own last-logged time: rclpy's throttled logger inspects the
+#: caller's frame on every call, which made a rejection cost 8-10x an accepted message.
+REJECTION_LOG_PERIOD_S = 5.0
 _NS_PER_S = 1_000_000_000
 _REJECTION_DETAIL = {
     'non_finite': 'NaN or inf in angular velocity or acceleration',
@@ -170,6 +195,8 @@ class ZuptNode(Node):
         self.latency = LatencyStats()
         self._last_arrival = None
         self._diag_mark = diagnostics.DiagnosticMark(wall_s=time.monotonic())
+        self._reject_logged_s = -math.inf  # time.monotonic() of the last rejection warning
+        self._stale_flagged = False  # the stale input has been published already
         self._last_state = None
         self._state_source = None  # a navigator whose last accepted sample is not in _last_state
         self.last_stamp_ns = None
@@ -177,7 +204,9 @@ class ZuptNode(Node):
         self._reset_navigation_outputs()
 
         # ROS interface.
-        imu_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+        reliability = (ReliabilityPolicy.RELIABLE if self.cfg.input.reliable
+                       else ReliabilityPolicy.BEST_EFFORT)
+        imu_qos = QoSProfile(reliability=reliability,
                              durability=DurabilityPolicy.VOLATILE,
                              history=HistoryPolicy.KEEP_LAST, depth=IMU_QUEUE_DEPTH)
         # No QoS-event handlers: each one is polled by the executor at every wake-up (800 per
@@ -204,8 +233,19 @@ class ZuptNode(Node):
         self._path_pub = publisher(Path, '~/path', 10)
         self._diag_pub = publisher(DiagnosticArray, '/diagnostics', 10)
         self._reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._tf_pub = None
+        if TFMessage is not None:
+            self._tf_pub = publisher(TFMessage, '/tf', 100)
+        elif self.cfg.node.publish_tf:
+            self.get_logger().info('node.publish_tf: no TF broadcast, tf2_msgs is not '
+                                   'importable here (it is in any ROS 2 install)')
+        # A steady clock: diagnostics and the stale check also run under use_sim_time when
+        # nothing publishes /clock.
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(self.cfg.node.diagnostics_period_s,
-                                             self.publish_diagnostics)
+                                             self.publish_diagnostics, clock=self._steady)
+        self._health_timer = self.create_timer(self._health_period_s(), self._check_health,
+                                               clock=self._steady)
         rate = self.cfg.input.nominal_rate_hz
         self.get_logger().info(
             f'listening on {self._imu_sub.topic_name}; world frame {self.cfg.node.world_frame} '
@@ -253,7 +293,13 @@ class ZuptNode(Node):
         if old_period is not None and self._diag_period_s != old_period:
             self._diag_timer.cancel()
             self.destroy_timer(self._diag_timer)
-            self._diag_timer = self.create_timer(self._diag_period_s, self.publish_diagnostics)
+            self._diag_timer = self.create_timer(self._diag_period_s, self.publish_diagnostics,
+                                                 clock=self._steady)
+        if 'node.stale_timeout_s' in changed:
+            self._health_timer.cancel()
+            self.destroy_timer(self._health_timer)
+            self._health_timer = self.create_timer(self._health_period_s(), self._check_health,
+                                                   clock=self._steady)
         core = [k for k in changed if not k.startswith('node.')]
         if core:
             if self.navigator is not None and not self._ever_aligned:
@@ -414,13 +460,19 @@ class ZuptNode(Node):
                 self._append_path(rec)
 
     def _warn_rejected(self, reason: str, t, detail: str | None = None) -> None:
+        """Log a rejection at most once per `REJECTION_LOG_PERIOD_S` (the gate counts every
+        one); nothing is formatted for the messages that are not logged."""
+        now = time.monotonic()
+        if now - self._reject_logged_s < REJECTION_LOG_PERIOD_S:
+            return
+        self._reject_logged_s = now
         if detail is None:
             detail = _REJECTION_DETAIL.get(reason, reason)
             if t is not None:
                 detail += f' (t = {t:.6f} s)'
         totals = ', '.join(f'{k} {v}' for k, v in self.rejection_counts().items() if v)
-        self.get_logger().warn(f'rejected IMU message: {reason}: {detail}; totals: {totals}',
-                               throttle_duration_sec=5.0)
+        self.get_logger().warn(f'rejected IMU message: {reason}: {detail}; totals: {totals} '
+                               f'(logged at most every {REJECTION_LOG_PERIOD_S:g} s)')
 
     # -- output -------------------------------------------------------------------------------
     @staticmethod
@@ -444,7 +496,7 @@ class ZuptNode(Node):
 
         odom = Odometry()
         odom.header = pose.header
-        odom.child_frame_id = self.cfg.node.base_frame
+        odom.child_frame_id = child_frame_id(self.cfg.frames.body, self.gate.frame_id)
         odom.pose = pose.pose
         tw = odom.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(c) for c in rec.linear_velocity_m_s[0])
@@ -459,6 +511,17 @@ class ZuptNode(Node):
             analytic.pose.pose = pose.pose.pose
             analytic.pose.covariance = rec.analytic_covariance[0].ravel()
             self._analytic_pub.publish(analytic)
+
+        if self._tf_pub is not None and self.cfg.node.publish_tf:
+            tf = transform_record(rec, 0, world, odom.child_frame_id)
+            if tf is not None:
+                t = TransformStamped()
+                t.header = pose.header
+                t.child_frame_id = tf.child_frame
+                tr, r = t.transform.translation, t.transform.rotation
+                tr.x, tr.y, tr.z = tf.translation_m
+                r.x, r.y, r.z, r.w = tf.rotation_xyzw
+                self._tf_pub.publish(TFMessage(transforms=[t]))
 
     def _append_path(self, rec) -> None:
         """Add a footfall to ~/path and publish it. The path goes out pre-serialized
@@ -536,6 +599,19 @@ class ZuptNode(Node):
         return response
 
     # -- diagnostics --------------------------------------------------------------------------
+    def _health_period_s(self) -> float:
+        """The stale check runs 4 times per ``node.stale_timeout_s``."""
+        return max(0.01, self.cfg.node.stale_timeout_s / 4.0)
+
+    def _check_health(self) -> None:
+        """Steady-clock timer: publish the diagnostics at once when the input goes stale (no
+        message for ``node.stale_timeout_s``), not at the next period."""
+        last = self._last_arrival
+        stale = last is not None and time.monotonic() - last > self.cfg.node.stale_timeout_s
+        if stale and not self._stale_flagged:
+            self.publish_diagnostics()
+        self._stale_flagged = stale
+
     def diagnostic_snapshot(self) -> diagnostics.DiagnosticSnapshot:
         """What the diagnostics are computed from, read now (no state changes)."""
         nav = self.navigator
@@ -558,7 +634,9 @@ class ZuptNode(Node):
             internal_errors=self.internal_errors, latency=self.latency.snapshot(),
             wall_s=time.monotonic(), last_arrival_s=self._last_arrival,
             rate_known=bool(self.rate_hz), last_stance_t_s=self._last_stance_t,
-            imu_topic=self._imu_sub.topic_name)
+            imu_topic=self._imu_sub.topic_name, stale_timeout_s=self.cfg.node.stale_timeout_s,
+            last_stamp_ns=self.last_stamp_ns,
+            degraded=bool(nav is not None and nav.degraded))
 
     def diagnostic_values(self) -> dict:
         """The numeric diagnostics (NaN where unknown); reading them changes nothing."""
@@ -570,6 +648,8 @@ class ZuptNode(Node):
         v = diagnostics.diagnostic_values(snap)
         verdict = diagnostics.assess(snap, v, self._diag_mark)
         v['receive_rate_hz'] = verdict.receive_rate_hz
+        v['stamp_rate_hz'] = verdict.stamp_rate_hz
+        v['expected_rate_hz'] = verdict.expected_rate_hz
         status = DiagnosticStatus()
         status.level = bytes([verdict.level])
         status.name = f'{self.get_name()}: navigation'

@@ -12,8 +12,10 @@ When (`PublicationSchedule`, over accepted samples only; stamps are IMU header s
 - ``~/pose``, ``~/odom``, ``~/analytic_pose`` (the latter once the gait is known): while
   aligned, at ticks, at the first sample of each aligned stretch and, with
   ``node.publish_on_stance``, at each stance onset;
-- ``~/path``: a footfall (a pose) at each stance onset and at the first sample of each aligned
-  stretch.
+- ``~/path``: one pose per footfall: at the first sample of each aligned stretch and at each
+  stance onset that follows a swing of at least `FOOTFALL_MIN_SWING_S` (a stance split by a
+  shorter swing, a detector flicker, is one footfall).
+- TF (`transform_record`): odom -> the child frame (`child_frame_id`) with each ``~/pose``.
 
 What (`navigation_records`): ENU (REP-103) records built with `zupt_ros.ros.frames`, the one
 NED -> ENU conversion: position (m), orientation quaternion (x, y, z, w) of the sensor frame,
@@ -32,12 +34,25 @@ import numpy as np
 from zupt_ros.core.so3 import quaternion_to_dcm
 from zupt_ros.ros import frames
 
-__all__ = ["NAVIGATION", "PATH", "STANCE", "NavigationRecords", "PublicationSchedule",
-           "navigation_records", "state_records"]
+__all__ = ["DEFAULT_CHILD_FRAME", "FOOTFALL_MIN_SWING_S", "NAVIGATION", "PATH", "STANCE",
+           "NavigationRecords", "PublicationSchedule", "TransformRecord", "child_frame_id",
+           "navigation_records", "state_records", "transform_record"]
 
 #: `PublicationSchedule.step` flags.
 STANCE, NAVIGATION, PATH = 1, 2, 4
 _NS_PER_S = 1_000_000_000
+#: Shortest swing between two footfalls of ~/path (s). Measured on the x-io walk with the
+#: default detector: the swings that split one stance last 0.005-0.17 s, real swings 0.73 s
+#: or more; a running swing lasts 0.35 s or more (stride 0.5-0.7 s, stance 0.15-0.25 s).
+FOOTFALL_MIN_SWING_S = 0.3
+#: Child frame when neither ``frames.body`` nor the IMU messages name one (REP-145).
+DEFAULT_CHILD_FRAME = 'imu_link'
+
+
+def child_frame_id(body_frame: str, imu_frame_id: str | None) -> str:
+    """The child frame of ~/odom and the TF: ``frames.body`` if set, else the IMU messages'
+    header frame_id, else `DEFAULT_CHILD_FRAME`."""
+    return body_frame or imu_frame_id or DEFAULT_CHILD_FRAME
 
 
 class PublicationSchedule:
@@ -53,18 +68,30 @@ class PublicationSchedule:
         self.period_ns = max(1, round(_NS_PER_S / float(publish_rate_hz)))
         self.publish_on_stance = bool(publish_on_stance)
         self.next_tick_ns = None
+        self._min_swing_ns = round(FOOTFALL_MIN_SWING_S * _NS_PER_S)
+        self._last_ns = None
 
     def reset(self) -> None:
         """A new navigation (node reset): no previous stance, not aligned, a new grid."""
         self.next_tick_ns = None
         self.stance_prev = False
         self.aligned_prev = False
+        self.stance_end_ns = None  # stamp of the last stance sample before the current swing
+        self._last_ns = None
 
     def step(self, stamp_ns: int, stance: bool, aligned: bool) -> int:
         """Flags (`STANCE` | `NAVIGATION` | `PATH`) of one accepted sample."""
-        onset = stance and not self.stance_prev
-        changed = stance != self.stance_prev
+        prev = self.stance_prev
+        onset = stance and not prev
+        changed = stance != prev
         self.stance_prev = stance
+        footfall = False
+        if onset:
+            end = self.stance_end_ns
+            footfall = end is None or stamp_ns - end >= self._min_swing_ns
+        elif prev and not stance:
+            self.stance_end_ns = self._last_ns
+        self._last_ns = stamp_ns
         nxt = self.next_tick_ns
         tick = nxt is None or stamp_ns >= nxt
         if tick:
@@ -76,12 +103,13 @@ class PublicationSchedule:
         flags = STANCE if tick or changed else 0
         if not aligned:
             self.aligned_prev = False
+            self.stance_end_ns = None
             return flags
         first = not self.aligned_prev
         self.aligned_prev = True
         if tick or first or (onset and self.publish_on_stance):
             flags |= NAVIGATION
-        if onset or first:
+        if footfall or first:
             flags |= PATH
         return flags
 
@@ -166,3 +194,28 @@ def state_records(state, stamp_ns: int, gyro_rad_s,
         np.reshape(gyro_rad_s, (1, 3)), np.reshape(state.gyro_bias_rad_s, (1, 3)),
         [state.sigma_par_analytic_m], [state.sigma_perp_analytic_m],
         np.reshape(state.walking_direction_ne, (1, 2)), gyro_variance_rad2_s2)
+
+
+@dataclass(frozen=True)
+class TransformRecord:
+    """One odom -> child transform (geometry_msgs/TransformStamped content): the pose of the
+    child (sensor) frame in the ENU world frame."""
+
+    stamp_ns: int
+    parent_frame: str
+    child_frame: str
+    translation_m: tuple  # (x, y, z) ENU
+    rotation_xyzw: tuple  # unit quaternion, child frame in ENU
+
+
+def transform_record(rec: NavigationRecords, row: int, parent_frame: str,
+                     child_frame: str) -> TransformRecord | None:
+    """The TF of one navigation record row (the same position and orientation as ~/pose);
+    None if they are not finite (no transform is better than a broken tree)."""
+    p = np.asarray(rec.position_m[row], dtype=float)
+    q = np.asarray(rec.orientation_xyzw[row], dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and norm > 0.0):
+        return None
+    return TransformRecord(int(rec.stamp_ns[row]), parent_frame, child_frame,
+                           tuple(float(c) for c in p), tuple(float(c) for c in q / norm))
