@@ -760,3 +760,204 @@ def test_random_and_adversarial_imu_messages_never_break_the_node(fuzz_harness, 
     status = node.diagnostic_status()
     assert not any(math.isinf(float(kv.value)) for kv in status.values
                    if kv.value not in ('true', 'false'))
+
+
+# ---------------------------------------------------------------------------------------------
+# ROS conventions (issue 12) and health (issue 11): frames, QoS, TF, stale input, rate, logging
+
+
+def test_child_frame_follows_the_imu_frame_id_unless_frames_body_is_set(context, walk_north):
+    """~/odom's child_frame_id (the twist's frame) is the IMU messages' frame_id; the
+    parameter frames.body overrides it."""
+    _, msgs = walk_messages(walk_north, frame_id='left_foot_imu')
+    for overrides, child in (({}, 'left_foot_imu'), ({'frames.body': 'left_foot'}, 'left_foot')):
+        h = Harness(context, **overrides)
+        try:
+            h.publish(msgs[:300])
+            assert h.out['odom'], 'no odometry published'
+            assert {m.child_frame_id for m in h.out['odom']} == {child}
+            assert {m.header.frame_id for m in h.out['odom']} == {'odom'}
+        finally:
+            h.close()
+
+
+def _imu_subscription_reliability(node):
+    (info,) = node.get_subscriptions_info_by_topic('/imu')
+    return info.qos_profile.reliability
+
+
+def test_input_qos_is_best_effort_by_default_and_reliable_with_input_reliable(context,
+                                                                           walk_north):
+    """Over real DDS: by default the IMU subscription is best effort and hears a best-effort
+    driver and a reliable publisher alike; with input.reliable (lossless replay) it is
+    reliable, hears a reliable publisher and, as DDS rules say, not a best-effort one."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    _, msgs = walk_messages(walk_north)
+    for reliable in (False, True):
+        h = Harness(context, **{'input.reliable': reliable})
+        try:
+            assert _imu_subscription_reliability(h.node) == (
+                ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+            h.publish(msgs[:100])  # the harness's reliable publisher: always heard
+            assert h.node.messages_received == 100
+            best_effort = h.feeder.create_publisher(
+                Imu, 'imu', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            if not reliable:
+                h.spin_until(lambda pub=best_effort: pub.get_subscription_count() >= 1,
+                             'the best-effort publisher to match')
+                for m in msgs[100:150]:
+                    best_effort.publish(m)
+                h.spin_until(lambda node=h.node: node.messages_received == 150,
+                             'the best-effort messages')
+            else:
+                end = time.monotonic() + 2.0  # discovery is long done on loopback
+                while time.monotonic() < end:
+                    h.executor.spin_once(timeout_sec=0.02)
+                assert best_effort.get_subscription_count() == 0  # incompatible QoS
+                for m in msgs[100:150]:
+                    best_effort.publish(m)
+                for _ in range(50):
+                    h.executor.spin_once(timeout_sec=0.02)
+                assert h.node.messages_received == 100
+        finally:
+            h.close()
+
+
+def test_tf_odom_to_child_frame_where_tf2_msgs_is_importable(context, walk_north, capfd):
+    """node.publish_tf (default true): where tf2_msgs imports, each ~/pose comes with the
+    transform odom -> child frame holding the same position and orientation; where it does
+    not (the PyPI set-up), the node says so once at start and runs on."""
+    from zupt_ros.ros import node as node_module
+
+    h = Harness(context)
+    try:
+        _, msgs = walk_messages(walk_north)
+        if node_module.TFMessage is None:
+            assert h.node._tf_pub is None
+            h.publish(msgs[:300])
+            err = capfd.readouterr().err
+            assert err.count('no TF broadcast, tf2_msgs is not importable') == 1
+            assert h.out['pose']
+            return
+        got = []
+        h.feeder.create_subscription(node_module.TFMessage, '/tf', got.append, 10000)
+        h.spin_until(lambda: h.node._tf_pub.get_subscription_count() >= 1, 'the /tf match')
+        h.publish(msgs[:300])
+        assert len(got) == len(h.out['pose'])
+        for tf, pose in zip(got, h.out['pose'], strict=True):
+            (t,) = tf.transforms
+            assert (t.header.frame_id, t.child_frame_id) == ('odom', 'imu_link')
+            assert t.header.stamp == pose.header.stamp
+            p = pose.pose.pose.position
+            assert (t.transform.translation.x, t.transform.translation.y) == (p.x, p.y)
+    finally:
+        h.close()
+
+
+def test_stale_input_is_flagged_at_once_and_diagnostics_run_under_sim_time_without_clock(
+        context, walk_north):
+    """use_sim_time with nothing on /clock: the diagnostics still come (a steady-clock timer).
+    With a 60 s diagnostics period, a stream that stops is reported as stale (ERROR) after
+    node.stale_timeout_s by the health check, without waiting for the period."""
+    _, msgs = walk_messages(walk_north)
+    h = Harness(context, **{'use_sim_time': True, 'node.diagnostics_period_s': 0.05})
+    try:
+        assert h.node.get_parameter('use_sim_time').value is True
+        h.publish(msgs[:50])
+        status, _ = h.latest_diagnostics(lambda v: v['messages_received'] == 50)
+        assert 'not aligned' in status.message
+    finally:
+        h.close()
+    h = Harness(context, **{'node.diagnostics_period_s': 60.0, 'node.stale_timeout_s': 0.3})
+    try:
+        h.out['diag'].clear()
+        h.publish(msgs[:300])
+        h.spin_until(lambda: h.out['diag'], 'the stale report')
+        (status,) = h.out['diag'][0].status  # the only one: the period is 60 s
+        assert _values(status)['messages_received'] == 300
+        assert status.level == DiagnosticStatus.ERROR
+        assert 'input stale: no IMU message for' in status.message
+        assert '(node.stale_timeout_s = 0.3 s)' in status.message
+    finally:
+        h.close()
+
+
+def test_rate_health_warns_when_messages_are_lost(context, walk_north):
+    """Like FrequencyStatus, in stamp time: over a diagnostics window, the accepted samples per
+    second of their stamps against the learned rate (100 Hz). The complete stream is OK; with
+    every third message lost (about 67 Hz) the status warns with both rates."""
+    _, msgs = walk_messages(walk_north)
+    h = Harness(context, **{'node.diagnostics_period_s': 60.0})
+    try:
+        node = h.node
+        h.publish(msgs[:400])
+        node.publish_diagnostics()  # the window starts here
+        h.publish(msgs[400:800])
+        status = node.diagnostic_status()
+        v = _values(status)
+        assert status.level == DiagnosticStatus.OK, status.message
+        assert v['stamp_rate_hz'] == pytest.approx(100.0, rel=1e-6)
+        assert v['expected_rate_hz'] == pytest.approx(100.0)
+        node.publish_diagnostics()
+        lossy = [m for k, m in enumerate(msgs[800:1400]) if k % 3 != 2]
+        h.publish(lossy)
+        status = node.diagnostic_status()
+        v = _values(status)
+        assert v['stamp_rate_hz'] == pytest.approx(400 / 5.99, rel=0.01)
+        assert status.level == DiagnosticStatus.WARN
+        assert 'below the expected 100.0 Hz (messages lost?)' in status.message
+        assert v['gaps'] == 0 and v['rejected_total'] == 0
+    finally:
+        h.close()
+
+
+def test_rejections_are_all_counted_but_logged_at_most_once_per_period(context, capfd):
+    """300 rejected messages (NaN): every one counted, one warning line (the node keeps its
+    own last-logged time instead of calling rclpy's throttled logger per message)."""
+    from zupt_ros.ros.node import REJECTION_LOG_PERIOD_S
+
+    assert REJECTION_LOG_PERIOD_S >= 1.0
+    h = Harness(context)
+    try:
+        capfd.readouterr()
+        bad = [imu_msg(BASE_NS + k * STEP_NS, (math.nan, 0, 0), (0, 0, -9.8)) for k in range(300)]
+        h.publish(bad)
+        assert h.node.rejection_counts()['non_finite'] == 300
+        err = capfd.readouterr().err
+        assert err.count('rejected IMU message: non_finite') == 1
+    finally:
+        h.close()
+
+
+def test_after_a_gap_the_node_is_degraded_until_the_next_stance(context, walk_north):
+    """A 5 s gap mid-walk (input.max_gap_s 0.1 s): after the re-alignment the diagnostics say
+    'degraded' and the published position covariance has grown by the gap's bound; the flag
+    clears at the next stance after a swing."""
+    stamps, msgs = walk_messages(walk_north)
+    st_ = walk_north.stance
+    h = Harness(context, **{'node.diagnostics_period_s': 0.05})
+    try:
+        k_gap = next(k for k in range(800, len(st_)) if not st_[k] and not st_[k - 1])
+        h.publish(msgs[:k_gap])
+        cov_before = np.array(h.out['pose'][-1].pose.covariance).reshape(6, 6)
+        shifted = [imu_msg(s + 5 * 10**9, g, a) for s, g, a in zip(
+            stamps[k_gap:], walk_north.gyro_rad_s[k_gap:], walk_north.accel_m_s2[k_gap:],
+            strict=True)]
+        nav, k = h.node.navigator, 1
+        h.publish(shifted[:1])
+        assert nav.gaps == 1 and not nav.aligned and nav.degraded
+        while not nav.aligned and k < 200:  # until the re-alignment at the next rest
+            h.publish(shifted[k:k + 2])
+            k += 2
+        assert nav.aligned and nav.degraded and 0 < k < 200
+        status, v = h.latest_diagnostics(lambda v: v['aligned'] and v['gaps'] == 1)
+        assert v['degraded'] is True and 'degraded: position covariance grown' in status.message
+        cov_after = np.array(h.out['pose'][-1].pose.covariance).reshape(6, 6)
+        assert cov_after[0, 0] - cov_before[0, 0] >= (3.0 * 5.0) ** 2 / 4.0
+        h.publish(shifted[k:k + 150])  # more than a stride
+        assert nav.gaps == 1 and not nav.degraded
+        status, v = h.latest_diagnostics(lambda v: not v['degraded'])
+        assert 'degraded' not in status.message
+    finally:
+        h.close()
