@@ -5,7 +5,8 @@
 
 Arguments: ``params_file`` (default: share/zupt_ros/config/zupt.yaml), ``imu_topic`` (remapped
 onto the node's ``imu`` input; default ``imu/data_raw``, the REP-145 raw IMU topic).
-The node name is ``zupt_node``, the key of the parameter file.
+The node name is ``zupt_node``; the parameter file is keyed ``/**`` (any node name), see
+two_feet.launch.py for renamed nodes.
 """
 
 # ruff classifies `launch` as first-party (this directory is named launch/): keep ROS order.

@@ -1,4 +1,9 @@
-"""config: one schema for YAML, Python and ROS parameters; datasheet units in, SI out."""
+"""config: one schema for YAML, Python and ROS parameters; datasheet units in, SI out.
+
+The shipped config/zupt.yaml is the defaults, keyed ``/**`` (any node name);
+``alignment.initial_yaw_deg`` is an ENU yaw (REP-103, counter-clockwise from odom +x, default
+90 = north), converted once to the core's NED yaw (clockwise from north).
+"""
 
 import math
 from pathlib import Path
@@ -14,6 +19,24 @@ REPO = Path(__file__).resolve().parents[1]
 def test_shipped_yaml_is_the_defaults():
     assert NavConfig.from_yaml(REPO / "config" / "zupt.yaml") == NavConfig()
     assert (REPO / "config" / "zupt.yaml").read_text() == default_yaml()
+
+
+def test_shipped_yaml_is_keyed_for_every_node_name():
+    import yaml
+
+    tree = yaml.safe_load((REPO / "config" / "zupt.yaml").read_text())
+    assert list(tree) == ["/**"] and "ros__parameters" in tree["/**"]
+
+
+def test_initial_yaw_is_enu_and_converted_once_to_ned():
+    def ned(enu_deg):
+        return NavConfig().replace(**{"alignment.initial_yaw_deg": enu_deg}).alignment \
+            .initial_yaw_ned_rad
+    assert NavConfig().alignment.initial_yaw_deg == 90.0
+    assert ned(90.0) == pytest.approx(0.0)  # north
+    assert ned(0.0) == pytest.approx(math.pi / 2)  # odom +x = east
+    assert ned(180.0) == pytest.approx(-math.pi / 2)  # west
+    assert ned(-90.0) == pytest.approx(math.pi)  # south
 
 
 def test_yaml_with_nested_ros_parameters(tmp_path):

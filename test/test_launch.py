@@ -1,9 +1,13 @@
-"""Specification of launch/zupt.launch.py, checked statically.
+"""Specification of launch/zupt.launch.py and launch/two_feet.launch.py, checked statically.
 
-``launch`` and ``launch_ros`` are not on PyPI (they need a ROS install), so the file is
-parsed with ``ast`` instead of executed: it must start the ``zupt_node`` executable of package
-``zupt_ros`` (a console script of setup.py) with the installed config/zupt.yaml as default
-parameters file (a launch argument), and remap the node's ``imu`` input to ``imu/data_raw``.
+``launch`` and ``launch_ros`` are not on PyPI (they need a ROS install), so the files are
+parsed with ``ast`` instead of executed: zupt.launch.py must start the ``zupt_node``
+executable of package ``zupt_ros`` (a console script of setup.py) with the installed
+config/zupt.yaml as default parameters file (a launch argument), and remap the node's ``imu``
+input to ``imu/data_raw``. two_feet.launch.py starts two of them, ``left_foot`` and
+``right_foot``, each with its own remapped IMU topic and world frame, the same parameter file
+(keyed ``/**`` so renamed nodes keep their parameters) and only parameter keys of the schema.
+setup.py installs both (launch/*.launch.py).
 """
 
 import ast
@@ -15,6 +19,7 @@ from zupt_ros.core.config import NavConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = REPO_ROOT / 'launch' / 'zupt.launch.py'
+TWO_FEET_FILE = REPO_ROOT / 'launch' / 'two_feet.launch.py'
 
 
 @pytest.fixture(scope='module')
@@ -120,7 +125,7 @@ def test_parameters_come_from_a_params_file_argument_defaulting_to_installed_con
     """parameters=[LaunchConfiguration('params_file')]; params_file defaults to
     os.path.join(get_package_share_directory('zupt_ros'), 'config', 'zupt.yaml'), a file
     that exists in config/ (setup.py installs config/*.yaml to share/zupt_ros/config) and is a
-    valid configuration whose node key is zupt_node."""
+    valid configuration keyed /** (every node name)."""
     constants = _constants(tree)
     kw = _keywords(_calls(tree, 'Node')[0], constants)
     assert kw['parameters'] == [('LaunchConfiguration', 'params_file')]
@@ -142,5 +147,42 @@ def test_parameters_come_from_a_params_file_argument_defaulting_to_installed_con
     assert "'share/' + PACKAGE_NAME + '/config', _glob('config/*.yaml')" in setup_text
     import yaml
     tree_yaml = yaml.safe_load((REPO_ROOT / rel).read_text())
-    assert list(tree_yaml) == ['zupt_node']
+    assert list(tree_yaml) == ['/**']
     NavConfig.from_yaml(REPO_ROOT / rel)  # raises ConfigError if invalid
+
+
+@pytest.fixture(scope='module')
+def two_feet():
+    return ast.parse(TWO_FEET_FILE.read_text(), filename=str(TWO_FEET_FILE))
+
+
+def test_two_feet_starts_left_and_right_zupt_nodes_with_their_own_topics_and_frames(two_feet):
+    """Two Node actions of executable zupt_node (a console script), named left_foot and
+    right_foot; each remaps imu to its own launch argument (defaults
+    <foot>/imu/data_raw) and takes the params_file argument then a dict of schema keys giving
+    it its own world frame."""
+    from zupt_ros.core.config import parameter_schema
+
+    constants = _constants(two_feet)
+    functions = [n.name for n in two_feet.body if isinstance(n, ast.FunctionDef)]
+    assert 'generate_launch_description' in functions
+    args = _launch_arguments(two_feet, constants)
+    schema = parameter_schema()
+    nodes = [_keywords(n, constants) for n in _calls(two_feet, 'Node')]
+    assert [kw['name'] for kw in nodes] == ['left_foot', 'right_foot']
+    frames_seen = set()
+    for kw, side in zip(nodes, ('left', 'right'), strict=True):
+        assert kw['package'] == 'zupt_ros'
+        assert kw['executable'] in _console_scripts()
+        assert _console_scripts()[kw['executable']] == 'zupt_ros.ros.node:main'
+        topic_arg = f'{side}_imu_topic'
+        assert kw['remappings'] == [['imu', ('LaunchConfiguration', topic_arg)]]
+        assert _value(args[topic_arg], constants) == f'{side}_foot/imu/data_raw'
+        params_file, overrides = kw['parameters']
+        assert params_file == ('LaunchConfiguration', 'params_file')
+        overrides = ast.literal_eval(overrides)
+        assert set(overrides) <= set(schema), overrides
+        frames_seen.add(overrides['node.world_frame'])
+    assert frames_seen == {'left_foot_odom', 'right_foot_odom'}
+    assert 'params_file' in args
+    assert "_glob('launch/*.launch.py')" in (REPO_ROOT / 'setup.py').read_text()

@@ -961,3 +961,20 @@ def test_after_a_gap_the_node_is_degraded_until_the_next_stance(context, walk_no
         assert 'degraded' not in status.message
     finally:
         h.close()
+
+
+def test_a_renamed_node_keeps_its_parameters_from_a_wildcard_file(context, tmp_path):
+    """config/zupt.yaml is keyed /**: a node renamed left_foot (as in two_feet.launch.py) gets
+    the file's values; a file keyed zupt_node would not reach it."""
+    from zupt_ros.core.config import default_yaml
+
+    for key, applies in (('/**', True), ('zupt_node', False)):
+        path = tmp_path / f'p{applies}.yaml'
+        path.write_text(default_yaml(key).replace('sigma_mps: 0.05', 'sigma_mps: 0.02'))
+        node = ZuptNode(context=context, cli_args=['--ros-args', '-r', '__node:=left_foot',
+                                                   '--params-file', str(path)])
+        try:
+            assert node.get_name() == 'left_foot'
+            assert node.cfg.zupt.sigma_mps == (0.02 if applies else 0.05)
+        finally:
+            node.destroy_node()

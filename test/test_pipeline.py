@@ -337,6 +337,19 @@ def test_a_5_s_gap_mid_walk_grows_the_covariance_so_the_error_after_it_stays_wit
             assert (d < 3.0) == inside, (seed, bound, d)
 
 
+@pytest.mark.parametrize("yaw_enu_deg, direction_ne", [(90.0, (1.0, 0.0)), (0.0, (0.0, 1.0)),
+                                                       (180.0, (0.0, -1.0))])
+def test_initial_yaw_is_an_enu_yaw(yaw_enu_deg, direction_ne):
+    """A walk along the sensor's x axis goes where alignment.initial_yaw_deg (ENU,
+    counter-clockwise from east) points: 90 north, 0 east, 180 west (in NED: +x, +y, -y)."""
+    walk = simulate_walk(n_strides=6, rate_hz=100.0, seed=2)  # truth: sensor x forward
+    cfg = PAPER.replace(**{"alignment.initial_yaw_deg": yaw_enu_deg})
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    end = res.position[-1, :2]
+    distance = np.linalg.norm(walk.position_m[-1, :2])
+    np.testing.assert_allclose(end / distance, direction_ne, atol=0.01)
+
+
 def test_clear_errors_for_misuse():
     nav = Navigator(NavConfig())
     with pytest.raises(ValueError, match="sample rate"):
