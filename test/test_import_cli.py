@@ -49,7 +49,7 @@ def _fails(result, message):
 def test_xio_preset_end_to_end(repo_root, data_dir, tmp_path):
     """The x-io short walk excerpt becomes a compressed mcap bag of 7056 Imu messages (7149
     rows less 93 duplicates); the summary line says so; values equal the dataset loader's
-    exactly."""
+    exactly; the file's times start at 0, so the stamps are those times + 1 s."""
     src = data_dir / 'xio-gait-tracking' / 'short_walk.csv'
     out = tmp_path / 'walk_bag'
     line = _ok(_run(repo_root, src, '--preset', 'xio', '--out', out, '--compress'))
@@ -57,7 +57,8 @@ def test_xio_preset_end_to_end(repo_root, data_dir, tmp_path):
     assert 'dropped 93 duplicate' in line
     rec = read_imu_bag(out)
     ref = load_preset('xio', src)
-    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    assert 'stamps = file time + 1 s' in line
+    np.testing.assert_allclose(rec.t_s, ref.t_s + 1.0, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
     np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
     assert rec.notes['frame_id'] == 'imu_link' and rec.notes['topic'] == '/imu/data_raw'
@@ -85,6 +86,25 @@ def test_other_presets_storages_and_ros1_output(repo_root, data_dir, tmp_path):
     assert rec.notes['storage'] == 'ros1' and len(rec) == 1300
 
 
+def test_a_file_starting_at_time_zero_gets_a_first_stamp_of_1_s(repo_root, data_dir, tmp_path):
+    """OpenShoe's times are i / 820 Hz, starting at 0: ROS reads a zero stamp as "not set" and
+    zupt_node rejects it, so the bag's stamps are the file's times + 1 s (said in the summary);
+    an explicit --stamp-offset-s that leaves the first stamp at 0 is refused in one line."""
+    openshoe = data_dir / 'openshoe-820hz' / 'OpenShoeDataSet.txt'
+    line = _ok(_run(repo_root, openshoe, '--preset', 'openshoe', '--out', tmp_path / 'os'))
+    assert 'stamps = file time + 1 s' in line
+    ref = load_preset('openshoe', openshoe)
+    assert ref.t_s[0] == 0.0
+    stamp_ns = np.asarray(read_imu_bag(tmp_path / 'os').notes['stamp_ns'], dtype=np.int64)
+    assert stamp_ns[0] == 10**9
+    np.testing.assert_allclose((stamp_ns - 10**9) * 1e-9, ref.t_s, rtol=0, atol=1e-9)
+    bad = _run(repo_root, openshoe, '--preset', 'openshoe', '--out', tmp_path / 'os0',
+               '--stamp-offset-s', '0')
+    assert bad.returncode == 2 and bad.stdout == ''
+    assert bad.stderr.count('\n') == 1 and 'zupt_node rejects it' in bad.stderr
+    assert not (tmp_path / 'os0').exists()
+
+
 def test_generic_columns_by_name_and_by_index_with_a_rate(repo_root, data_dir, tmp_path):
     """Without a preset the layout comes from the options: header names with a time column, or
     indices with --rate-hz for a headerless file."""
@@ -110,7 +130,9 @@ def test_mat_input_with_imu_data_and_timestamps(repo_root, data_dir, tmp_path):
     _ok(_run(repo_root, mat, '--out', tmp_path / 'mat_bag'))
     rec = read_imu_bag(tmp_path / 'mat_bag')
     np.testing.assert_array_equal(rec.gyro_rad_s, src.gyro_rad_s)
-    np.testing.assert_array_equal(rec.t_s, src.t_s)
+    # the loader's times start at 0: the stamps are those times + 1 s
+    assert src.t_s[0] == 0.0
+    np.testing.assert_allclose(rec.t_s, src.t_s + 1.0, rtol=0, atol=1e-9)
 
 
 def test_existing_output_is_kept_unless_force(repo_root, data_dir, tmp_path):

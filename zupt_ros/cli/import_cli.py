@@ -86,8 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--compress', action='store_true',
                         help='compress (zstd chunks for mcap, zstd messages for sqlite3, '
                         'lz4 for ROS 1)')
-    parser.add_argument('--stamp-offset-s', type=float, default=0.0,
-                        help='add this to every time stamp, s (e.g. a wall-clock start)')
+    parser.add_argument('--stamp-offset-s', type=float, default=None,
+                        help='add this to every time stamp, s (e.g. a wall-clock start); '
+                        'default 0, or what makes the first stamp 1 s when the file starts at '
+                        'time 0 or before (ROS reads a zero stamp as "not set": zupt_node '
+                        'rejects it)')
     parser.add_argument('--no-units-check', action='store_true',
                         help='skip the wrong-units detection')
     parser.add_argument('--force', action='store_true', help='replace an existing --out bag')
@@ -175,6 +178,24 @@ def _check_out(args) -> None:
         raise _UsageError(f'output directory does not exist: {parent}')
 
 
+#: First header stamp (s) when the file's own times start at 0 or before (e.g. t = i / rate).
+FIRST_STAMP_S = 1.0
+
+
+def _stamp_offset_s(args, rec: datasets.ImuRecording) -> float:
+    """The offset added to the file's times: ``--stamp-offset-s``, else 0 if the first time
+    is positive, else what makes the first stamp `FIRST_STAMP_S`. A first stamp of 0 or less
+    is refused: zupt_node (and ROS) read a zero stamp as not set."""
+    t0 = float(rec.t_s[0])
+    if args.stamp_offset_s is None:
+        return 0.0 if t0 > 0 else FIRST_STAMP_S - t0
+    if t0 + args.stamp_offset_s <= 0:
+        raise _UsageError(f'the first header stamp would be {t0 + args.stamp_offset_s:g} s: ROS '
+                          'reads 0 as "not set" and zupt_node rejects it; choose a '
+                          '--stamp-offset-s that makes it positive (or omit it)')
+    return args.stamp_offset_s
+
+
 def _write(args, rec: datasets.ImuRecording) -> None:
     """Write to a temporary sibling first, then move into place (no half-written --out)."""
     out: Path = args.out
@@ -192,7 +213,7 @@ def _write(args, rec: datasets.ImuRecording) -> None:
             frame_id=args.frame_id,
             storage=args.storage,
             compress=args.compress,
-            stamp_offset_s=args.stamp_offset_s,
+            stamp_offset_s=args.offset_s,
             custom_data={
                 'zupt_import.source': args.input.name,
                 'zupt_import.name': rec.name,
@@ -217,6 +238,7 @@ def _summary(args, rec: datasets.ImuRecording) -> str:
         f'{len(rec)} samples, {rec.duration_s:.2f} s, {rec.rate_hz:.1f} Hz (median dt), '
         f'dropped {rec.dropped_duplicates} duplicate/non-increasing stamps and '
         f'{nonfinite} non-finite rows; topic {args.topic}, frame {args.frame_id}'
+        + (f'; stamps = file time + {args.offset_s:g} s' if args.offset_s else '')
     )
 
 
@@ -227,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         _check_out(args)
         rec = _load(args)
+        args.offset_s = _stamp_offset_s(args, rec)
         _write(args, rec)
     except _UsageError as err:
         print(f'zupt_import: error: {err}', file=sys.stderr)
