@@ -20,13 +20,20 @@ sensor_msgs/Imu at the given rate with sensor-data QoS, as a driver would, and p
 Targets (spec): no drops, receive-to-publish p99 < 2 ms, CPU < 30 % of one core. The machine's
 load average is printed too: on a shared machine other processes inflate latency.
 
+``--rejection-cost N`` instead measures, in process, the node's handling time per serialized
+IMU message (the raw-subscription path, `ZuptNode._process`) for N accepted messages and N
+rejected ones (NaN values), and for reference the cost of calling rclpy's throttled logger once
+per message (what the node did for each rejection before it kept its own last-logged time).
+
     .venv/bin/python bench/bench_node.py                # 300 s, as the spec
     .venv/bin/python bench/bench_node.py --duration 30  # a quick run
+    .venv/bin/python bench/bench_node.py --rejection-cost 20000
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import signal
@@ -38,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+import rclpy.parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.executors import SingleThreadedExecutor
@@ -141,12 +149,66 @@ class Bench:
         return len(g)
 
 
+def rejection_cost(n: int) -> int:
+    """Per-message handling time of accepted vs rejected (NaN) messages, in process."""
+    from rclpy.serialization import serialize_message
+
+    from zupt_ros.ros.node import ZuptNode
+
+    rate = 800.0
+    walk = simulate_walk(n / rate + 1.0, rate_hz=rate, seed=3)
+    base = 1_700_000_000 * 10**9
+    step = round(1e9 / rate)
+
+    def raw(k, gyro, accel):
+        m = Imu()
+        m.header.stamp = ns_to_stamp(base + k * step)
+        m.header.frame_id = 'imu_link'
+        m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = map(float, gyro)
+        a = m.linear_acceleration
+        a.x, a.y, a.z = map(float, accel)
+        return serialize_message(m)
+
+    good = [raw(k, walk.gyro_rad_s[k], walk.accel_m_s2[k]) for k in range(walk.t_s.size)]
+    bad = [raw(walk.t_s.size + k, (math.nan, 0.0, 0.0), (0.0, 0.0, -9.8)) for k in range(n)]
+    rclpy.init()
+    node = ZuptNode(parameter_overrides=[
+        rclpy.parameter.Parameter('input.nominal_rate_hz', value=rate)])
+    try:
+        def per_message_us(msgs):
+            t0 = time.perf_counter_ns()
+            for m in msgs:
+                node._process(m)
+            return (time.perf_counter_ns() - t0) / 1e3 / len(msgs)
+        warm = round(rate)  # the first second: alignment
+        per_message_us(good[:warm])
+        accepted_us = per_message_us(good[warm:warm + n])
+        rejected_us = per_message_us(bad)
+        logger = node.get_logger()
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            logger.warn('rejected IMU message', throttle_duration_sec=5.0)
+        throttled_us = (time.perf_counter_ns() - t0) / 1e3 / n
+        counted = node.rejection_counts()['non_finite']
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    print(f'per message, {n} each: accepted {accepted_us:.1f} us, rejected (NaN) '
+          f'{rejected_us:.1f} us ({rejected_us / accepted_us:.2f}x accepted; all {counted} '
+          f'counted); a throttled rclpy logger call alone: {throttled_us:.1f} us')
+    return 0 if counted == n else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=300.0, help='stream length, s')
     ap.add_argument('--rate', type=float, default=800.0, help='IMU rate, Hz')
     ap.add_argument('--publish-rate', type=float, default=50.0, help='node.publish_rate_hz')
+    ap.add_argument('--rejection-cost', type=int, default=0, metavar='N',
+                    help='only measure accepted vs rejected per-message cost over N messages')
     args = ap.parse_args(argv)
+    if args.rejection_cost > 0:
+        return rejection_cost(args.rejection_cost)
     if not (args.duration > 0 and args.rate > 0 and args.publish_rate > 0):
         print('bench_node: --duration, --rate and --publish-rate must be > 0', file=sys.stderr)
         return 2
