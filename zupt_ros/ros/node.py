@@ -50,9 +50,11 @@ Input: the node's `InputGate` (`zupt_ros.core.input_gate`, the rules zupt_replay
 Navigator apply too) rejects and counts per reason (diagnostics ``rejected_<reason>``):
 ``invalid_stamp``, ``frame_id_changed`` (call ``~/reset`` to switch sensors), ``non_finite``,
 ``time_not_increasing``, ``beyond_hard_limit`` and ``rate_unknown`` (held samples dropped
-because their stamps gave a rate outside `RATE_LIMITS_HZ`), with a throttled warning. Samples
-at the sensor's full scale are navigated and counted per axis (``clipped_gyro_x`` ...). Gaps
-longer than ``input.max_gap_s`` pause navigation until the next rest. Every received message is
+because their stamps gave a rate outside `RATE_LIMITS_HZ`), logged at most once per
+`REJECTION_LOG_PERIOD_S`. Samples at the sensor's full scale are navigated and counted per
+axis (``clipped_gyro_x`` ...). Gaps longer than ``input.max_gap_s`` pause navigation until the
+next rest (the position covariance grows by what ``input.gap_velocity_bound_mps`` allows and
+diagnostics say ``degraded`` until the next stance). Every received message is
 counted exactly once: accepted, rejected (per reason) or still held for the rate estimate. No
 Imu message can stop the node: an unexpected exception in the callback is logged, counted
 (``internal_errors``) and raises the diagnostics level to ERROR. The gate's counters live as long
