@@ -93,8 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--compress', action='store_true',
                         help='compress (zstd chunks for mcap, zstd messages for sqlite3, '
                         'lz4 for ROS 1)')
-    parser.add_argument('--stamp-offset-s', type=float, default=0.0,
-                        help='add this to every time stamp, s (e.g. a wall-clock start)')
+    parser.add_argument('--stamp-offset-s', type=float, default=None,
+                        help='add this to every time stamp, s (e.g. a wall-clock start); '
+                        'default 0, or what makes the first stamp 1 s when the file starts at '
+                        'time 0 or before (ROS reads a zero stamp as "not set": zupt_node '
+                        'rejects it)')
     parser.add_argument('--no-units-check', action='store_true',
                         help='skip the wrong-units detection')
     parser.add_argument('--force', action='store_true', help='replace an existing --out bag')
@@ -183,6 +186,23 @@ def _check_out(args) -> None:
         raise _UsageError(f'output directory does not exist: {parent}')
 
 
+#: First header stamp (s) when the file's own times start at 0 or before (e.g. t = i / rate).
+FIRST_STAMP_S = 1.0
+
+
+def _stamp_offset_s(args, t0: float) -> float:
+    """The offset added to the file's times (``t0``: its first time, s): ``--stamp-offset-s``,
+    else 0 if the first time is positive, else what makes the first stamp `FIRST_STAMP_S`. A
+    first stamp of 0 or less is refused: zupt_node (and ROS) read a zero stamp as not set."""
+    if args.stamp_offset_s is None:
+        return 0.0 if t0 > 0 else FIRST_STAMP_S - t0
+    if t0 + args.stamp_offset_s <= 0:
+        raise _UsageError(f'the first header stamp would be {t0 + args.stamp_offset_s:g} s: ROS '
+                          'reads 0 as "not set" and zupt_node rejects it; choose a '
+                          '--stamp-offset-s that makes it positive (or omit it)')
+    return args.stamp_offset_s
+
+
 def _blocks(source):
     """(blocks of (t_s, gyro, accel), finish() -> summary) of an ImuRecording or a CsvStream."""
     if isinstance(source, datasets.CsvStream):
@@ -205,9 +225,10 @@ def _write(args, source):
         with bagio.BagWriter(staged, storage=args.storage, compress=args.compress,
                              custom_data={'zupt_import.source': args.input.name}) as bag:
             for t_s, gyro, accel in blocks:
+                if args.offset_s is None and len(t_s):
+                    args.offset_s = _stamp_offset_s(args, float(t_s[0]))
                 bagio.write_imu_block(bag, t_s, gyro, accel, topic=args.topic,
-                                      frame_id=args.frame_id,
-                                      stamp_offset_s=args.stamp_offset_s)
+                                      frame_id=args.frame_id, stamp_offset_s=args.offset_s or 0.0)
             rec = finish()
             bag.set_custom_data('zupt_import.name', rec.name)
             bag.set_custom_data('zupt_import.dropped_duplicates', str(rec.dropped_duplicates))
@@ -232,6 +253,7 @@ def _summary(args, rec) -> str:
         f'{len(rec)} samples, {rec.duration_s:.2f} s, {rec.rate_hz:.1f} Hz (median dt), '
         f'dropped {rec.dropped_duplicates} duplicate/non-increasing stamps and '
         f'{nonfinite} non-finite rows; topic {args.topic}, frame {args.frame_id}'
+        + (f'; stamps = file time + {args.offset_s:g} s' if args.offset_s else '')
     )
 
 
@@ -250,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         _check_out(args)
+        args.offset_s = None  # set from the first block (`_stamp_offset_s`)
         rec = _write(args, _load(args))
     except KeyboardInterrupt:
         print('zupt_import: interrupted; no bag written (--out untouched)', file=sys.stderr)
