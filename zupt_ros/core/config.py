@@ -369,14 +369,16 @@ class NavConfig:
         if self.alignment.gravity_min_m_s2 >= self.alignment.gravity_max_m_s2:
             raise ConfigError("alignment.gravity_min_m_s2 must be below "
                               "alignment.gravity_max_m_s2")
-        for key in ("world_frame", "base_frame"):
-            frame = getattr(self.node, key)
-            if not frame or frame != frame.strip() or any(c.isspace() for c in frame):
-                raise ConfigError(f"node.{key} = {frame!r} must be a non-empty frame id "
-                                  "without blanks")
-        if self.node.world_frame == self.node.base_frame:
-            raise ConfigError(f"node.world_frame and node.base_frame must differ (both "
-                              f"{self.node.world_frame!r})")
+        world, body = self.node.world_frame, self.frames.body
+        for key, frame, may_be_empty in (("node.world_frame", world, False),
+                                         ("frames.body", body, True)):
+            if (frame or not may_be_empty) and (
+                    not frame or frame != frame.strip() or any(c.isspace() for c in frame)):
+                raise ConfigError(f"{key} = {frame!r} must be a non-empty frame id "
+                                  "without blanks" + (" (or empty: the IMU's frame_id)"
+                                                      if may_be_empty else ""))
+        if world == body:
+            raise ConfigError(f"node.world_frame and frames.body must differ (both {world!r})")
         if self.zupt.zaru and self.filter.states != 15:
             raise ConfigError("zupt.zaru needs filter.states = 15 (the angular-rate update "
                               "observes the gyro bias, which the 9-state filter does not have)")
