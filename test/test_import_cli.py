@@ -17,7 +17,7 @@ import pytest
 import yaml
 from scipy.io import savemat
 
-from zupt_ros.cli.import_cli import main
+from zupt_ros.cli.import_cli import FIRST_STAMP_S, main
 from zupt_ros.io.bagio import list_topics, read_imu_bag
 from zupt_ros.io.datasets import load_koroglu_gcp, load_preset
 
@@ -380,6 +380,7 @@ def test_streamed_generic_import_equals_the_dataset_loader(repo_root, tmp_path):
     ref = load_csv(src, time_column=0, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
                    gyro_units='rad/s', accel_units='m/s2')
     rec = read_imu_bag(out)
-    np.testing.assert_array_equal(rec.t_s, ref.t_s)
+    assert ref.t_s[0] == 0.0  # a file starting at t = 0: stamps = file time + FIRST_STAMP_S
+    np.testing.assert_allclose(rec.t_s, ref.t_s + FIRST_STAMP_S, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(rec.gyro_rad_s, ref.gyro_rad_s)
     np.testing.assert_array_equal(rec.accel_m_s2, ref.accel_m_s2)
