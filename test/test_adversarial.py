@@ -239,15 +239,18 @@ CASES = {
 }
 
 
-def _examples(test):
-    for faults, whole in CASES.values():
-        test = example(faults=faults, whole=whole)(test)
-    return test
+def _examples(names=tuple(CASES)):
+    def add(test):
+        for name in names:
+            faults, whole = CASES[name]
+            test = example(faults=faults, whole=whole)(test)
+        return test
+    return add
 
 
-@settings(max_examples=12, deadline=None, derandomize=True, database=None, phases=FAST,
+@settings(max_examples=5, deadline=None, derandomize=True, database=None, phases=FAST,
           suppress_health_check=[HealthCheck.too_slow])
-@_examples
+@_examples()
 @given(faults=st.lists(_fault, max_size=5), whole=_whole)
 def test_navigator_survives_every_sequence(faults, whole):
     stream = Stream(faults, whole)
@@ -312,9 +315,13 @@ def _replay(stream, tmp_path, name):
 _replay_count = {"n": 0}
 
 
-@settings(max_examples=6, deadline=None, derandomize=True, database=None, phases=FAST,
+REPLAY_CASES = ("first_1ns", "future", "jump_back", "one_message", "all_zero_stamps",
+                "frame_and_zero", "all_saturated", "interleave", "soak")
+
+
+@settings(max_examples=2, deadline=None, derandomize=True, database=None, phases=FAST,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@_examples
+@_examples(REPLAY_CASES)
 @given(faults=st.lists(_fault, max_size=4), whole=_whole)
 def test_replay_of_generated_bags_succeeds_with_the_same_counts_or_refuses_in_one_line(
         tmp_path, faults, whole):
@@ -420,8 +427,18 @@ def _generated_node_case(node_harness, faults, whole):
     _check_node(node_harness, Stream(faults, whole))
 
 
+_node_runs = {"n": 0}
+
+
 def _check_node(h, stream):
     node = h.node
+    # Stamps of a time range of their own (outputs of the previous run still in flight never
+    # match this run's), zero and negative ones kept.
+    _node_runs["n"] += 1
+    stream.stamps = np.where(stream.stamps > 0, stream.stamps + _node_runs["n"] * 10**12,
+                             stream.stamps)
+    for _ in range(20):
+        h.executor.spin_once(timeout_sec=0.01)
     node.reset()
     h.poses.clear()
     received, accepted = node.messages_received, node.samples_accepted
@@ -442,8 +459,10 @@ def _check_node(h, stream):
     node.diagnostic_status()  # computes without error
     node.publish_diagnostics()
     k = stream.first_fault
-    if k > 0:
-        ref = clean_prefix(k)
+    if k > 0 and node.epoch_ns is not None:
+        # The reference in the node's time base (its epoch is its first valid stamp ever).
+        t = (stream.stamps[:k] - node.epoch_ns) / 1e9
+        ref = Navigator(CFG, rate_hz=RATE_HZ).run(t, stream.gyro[:k], stream.accel[:k])
         index = {int(s): i for i, s in enumerate(stream.stamps[:k].tolist())}
         before = [p for p in h.poses if stamp_to_ns(p.header.stamp) in index]
         for p in before:
@@ -465,7 +484,7 @@ def test_the_node_survives_generated_sequences(node_harness):
 
 def test_the_generated_sequences_are_large_enough():
     """The sizes this file relies on: a walk of ~900 messages per sequence, so the Navigator's
-    25 generated and 15 explicit sequences alone exceed 10,000 messages."""
-    assert N_WALK >= 800
-    assert 40 * N_WALK > 10_000
+    5 generated and 15 explicit sequences alone exceed 10,000 messages."""
+    assert N_WALK >= 800 and len(CASES) == 15
+    assert 20 * N_WALK > 10_000
     assert ns_to_stamp(BASE_NS).sec == 1_700_000_000

@@ -569,11 +569,17 @@ def write_imu_messages(
               or stamps.max() // _NS_PER_S >= 2**31):
         raise ValueError('log times must be >= 0 and stamps within the int32 seconds range')
     doubles = _imu_doubles(gyro, accel, np.zeros(9), np.zeros(9))
+    raws = [b''] * n
+    frame_arr = np.array(frames, dtype=object)
+    for name in set(frames):
+        idx = np.flatnonzero(frame_arr == name)
+        buf = _encode_imu_cdr(stamps[idx], doubles[idx], name)
+        for i, row in zip(idx.tolist(), buf, strict=True):
+            raws[i] = row.tobytes()
     with BagWriter(path, storage=storage) as bag:
         bag.add_topic(topic, IMU_MSGTYPE)
-        for k in range(n):
-            row = _encode_imu_cdr(stamps[k:k + 1], doubles[k:k + 1], frames[k])[0]
-            bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), int(log[k]))
+        for raw, t_ns in zip(raws, log.tolist(), strict=True):
+            bag.write_serialized(topic, IMU_MSGTYPE, raw, t_ns)
     return Path(path)
 
 
