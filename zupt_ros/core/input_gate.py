@@ -398,8 +398,9 @@ class InputGate:
         last = self.t_last_s
         late, outlier = _CODE["time_not_increasing"], _CODE["time_outlier"]
         beyond_code = _CODE["beyond_hard_limit"]
-        acc = []  # accepted rows not yet handed to the counters and the rate window
+        flushed = 0  # rows before it are in the counters and the rate window
         start = 0  # the first row of the current time line in this batch
+        last_at_slow = last
         lo, hi = -JUMP_MIN_S, JUMP_MIN_S
         for k, tk, bk in zip(candidates.tolist(), t[candidates].tolist(),
                              beyond[candidates].tolist(), strict=True):
@@ -410,9 +411,13 @@ class InputGate:
                         codes[k] = late
                         continue
                 else:  # rare: far from the time line (the threshold needs the rate so far)
-                    self._flush_accepted(t, acc)
+                    self._flush_accepted(t, np.flatnonzero(codes[flushed:k] == 0) + flushed)
+                    flushed = k
+                    if last != last_at_slow:
+                        self._candidate = None  # a sample was accepted since: a new run
                     self.t_last_s = last
                     verdict = self._off_timeline(tk)
+                    last_at_slow = last
                     if verdict == "late":
                         codes[k] = late
                         continue
@@ -427,9 +432,9 @@ class InputGate:
                 codes[k] = beyond_code
                 continue
             last = tk
-            acc.append(k)
+        self._flush_accepted(t, np.flatnonzero(codes[flushed:] == 0) + flushed)
+        if last != last_at_slow:
             self._candidate = None
-        self._flush_accepted(t, acc)
         self.t_last_s = last
         self.jump = self.jump_rows[-1][1] if self.jump_rows else None
         ok = codes == 0
@@ -449,34 +454,29 @@ class InputGate:
             clip_g = np.zeros((n, 3), dtype=bool)
         return ok, codes, clip_g
 
-    def _flush_accepted(self, t, acc) -> None:
-        """Count the rows ``acc`` (accepted in `check_batch`) and add their times to the rate
-        window; empties ``acc``."""
-        if acc:
+    def _flush_accepted(self, t, rows) -> None:
+        """Count the accepted ``rows`` of a `check_batch` call and add their times to the
+        rate window."""
+        if rows.size:
             if self.t_first_s is None:
-                self.t_first_s = float(t[acc[0]])
-            self.accepted += len(acc)
-            self._recent.extend(t[acc[-RATE_WINDOW_SAMPLES:]].tolist())
-            acc.clear()
+                self.t_first_s = float(t[rows[0]])
+            self.accepted += int(rows.size)
+            self._recent.extend(t[rows[-RATE_WINDOW_SAMPLES:]].tolist())
 
     def _blocks_of_batch(self, t, codes, ok, start, accepted_before, back_before) -> None:
         """The interleaving blocks (`_end_block`) ending within a `check_batch` call, from the
-        first row of its last time line on."""
+        first row of its last time line on (every `INTERLEAVE_BLOCK`-th accepted row)."""
+        rows = np.flatnonzero(ok[start:]) + start
+        if not rows.size:
+            return
         acc_cum = accepted_before + np.cumsum(ok)
         back = (codes == _CODE["time_not_increasing"]) | (codes == _CODE["time_outlier"])
         back_cum = back_before + np.cumsum(back)
-        rows = np.flatnonzero(ok[start:]) + start
-        while rows.size:
-            mark = self._block_mark
-            if mark is None:
-                k = int(rows[0])
-            else:
-                due = np.flatnonzero(acc_cum[rows] - mark[0] >= INTERLEAVE_BLOCK)
-                if not due.size:
-                    break
-                k = int(rows[due[0]])
+        mark = self._block_mark
+        first = 0 if mark is None else max(0, mark[0] + INTERLEAVE_BLOCK - int(acc_cum[rows[0]]))
+        for j in range(first, rows.size, INTERLEAVE_BLOCK):
+            k = int(rows[j])
             self._end_block(int(acc_cum[k]), int(back_cum[k]), float(t[k]))
-            rows = rows[rows > k]
 
 
 def _clip_tuple(row) -> tuple | None:
