@@ -447,6 +447,21 @@ def test_stamps_jumping_back_reinitialise_the_navigation_and_say_so(harness, wal
     assert node.internal_errors == 0
 
 
+def test_a_jump_back_while_samples_are_held_for_the_rate_drops_them_counted(harness,
+                                                                            walk_north):
+    """Before the rate is known (samples held): the held samples of the time line left behind
+    are dropped as ``rate_unknown``; the new time line is navigated."""
+    node = harness.node
+    _, early = walk_messages(walk_north, first_ns=BASE_NS + 100 * 10**9)
+    _, msgs = walk_messages(walk_north)
+    harness.publish(early[:10] + msgs)
+    v = node.diagnostic_values()
+    assert v['time_jumps'] == 1 and v['rejected_rate_unknown'] == 10
+    assert v['rejected_time_outlier'] == 9 and v['rejected_total'] == 19
+    assert node.samples_accepted == len(msgs) - 9 and v['aligned'] is True
+    assert node.rate_hz == pytest.approx(RATE_HZ)
+
+
 def test_two_publishers_interleaving_on_the_topic_is_an_error(harness, walk_north):
     """Two sensors with the same frame on one topic (the second's clock 10 ms ahead), their
     messages alternating: diagnostics go to ERROR naming the interleaving, counted once."""

@@ -553,6 +553,7 @@ class ZuptNode(Node):
     def _replace_navigator(self) -> None:
         nav = self.navigator
         self.gate.configure(self.cfg.imu)
+        self.gate.reset_on_time_jump = self.cfg.input.reset_on_time_jump
         if nav is not None:
             self._retired['gaps'] += nav.gaps
             self._retired['realignments'] += nav.realignments
