@@ -208,6 +208,29 @@ def test_stamps_are_sorted_duplicates_and_nonfinite_dropped_and_counted(tmp_path
     assert {s.frame_id for s in items} == {'imu_link'}
 
 
+def test_recorded_order_yields_every_message_as_recorded(tmp_path):
+    """write_imu_messages writes stamps, values and frame ids exactly as given (zero, negative,
+    repeated, backwards stamps; NaN; two frame ids) at the given bag times; the stream with
+    ``recorded_order=True`` yields every message in bag-time order, nothing dropped."""
+    stamps = np.array([5 * 10**9, 0, -3 * 10**9, 5 * 10**9, 4 * 10**9, 7 * 10**9], np.int64)
+    gyro = np.arange(18, dtype=float).reshape(6, 3)
+    gyro[3, 1] = np.nan
+    accel = -gyro
+    frames = ['imu_link', 'imu_link', 'other', 'imu_link', 'imu_link', 'other']
+    log = np.array([10, 20, 30, 50, 40, 60], np.int64) * 10**6  # rows 3 and 4 received swapped
+    path = bagio.write_imu_messages(tmp_path / 'raw', stamps, gyro, accel, frame_ids=frames,
+                                    log_times_ns=log)
+    order = np.argsort(log)
+    blocks = list(iter_imu_messages(path, recorded_order=True).iter_blocks())
+    got_stamps = np.concatenate([b[0] for b in blocks])
+    np.testing.assert_array_equal(got_stamps, stamps[order])
+    np.testing.assert_array_equal(np.concatenate([b[2] for b in blocks]), gyro[order])
+    np.testing.assert_array_equal(np.concatenate([b[3] for b in blocks]), accel[order])
+    assert list(np.concatenate([b[4] for b in blocks])) == [frames[k] for k in order]
+    stream = iter_imu_messages(path)  # the stamp-order reader drops and sorts
+    assert len(list(stream)) < len(stamps)
+
+
 def test_a_message_later_than_the_reorder_window_is_dropped_not_yielded_backwards(tmp_path):
     """A message received ~6400 messages after its stamp is beyond the stream's reorder window:
     the stream skips and counts it (never yielding time backwards) while read_imu_bag, which

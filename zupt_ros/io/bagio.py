@@ -1,9 +1,11 @@
 """ROS bag input/output with rosbags (no ROS install needed): IMU in, any message out.
 
 - :func:`write_imu_bag` / :func:`write_ros1_imu_bag`: ``sensor_msgs/msg/Imu`` from arrays
-  (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145).
+  (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145);
+  :func:`write_imu_messages`: messages exactly as given (any stamps, values, frame ids, order).
 - :func:`read_imu_bag` -> :class:`~zupt_ros.io.datasets.ImuRecording` (header stamps, not receive
-  time) and :func:`iter_imu_messages`, a streaming reader in stamp order.
+  time) and :func:`iter_imu_messages`, a streaming reader in stamp order, or in recorded order
+  with nothing dropped (``recorded_order=True``: what zupt_replay feeds its input gate).
 - :class:`BagWriter`: a small writer for other message types, with builders for
   ``geometry_msgs/msg/PoseWithCovarianceStamped``, ``nav_msgs/msg/Odometry`` and
   ``std_msgs/msg/Bool``.
