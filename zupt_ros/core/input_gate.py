@@ -254,7 +254,8 @@ class InputGate:
         ref = self.reference_rate_hz
         if reason is None and span > 0 and ref > 0 and n_acc / span > INTERLEAVE_RATE_RATIO * ref:
             reason = (f"accepted rate {n_acc / span:.0f} Hz against {ref:.0f} Hz navigated: "
-                      "messages from several publishers interleave on the IMU topic")
+                      "messages from several publishers interleave on the IMU topic (or "
+                      "input.nominal_rate_hz is wrong)")
         if reason is not None and self.interleaving is None:
             self.interleaving_detections += 1
         self.interleaving = reason
