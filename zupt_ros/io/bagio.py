@@ -1,9 +1,11 @@
 """ROS bag input/output with rosbags (no ROS install needed): IMU in, any message out.
 
 - :func:`write_imu_bag` / :func:`write_ros1_imu_bag`: ``sensor_msgs/msg/Imu`` from arrays
-  (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145).
+  (rad/s, m/s^2, sensor frame ``frame_id``; orientation not provided, REP-145);
+  :func:`write_imu_messages`: messages exactly as given (any stamps, values, frame ids, order).
 - :func:`read_imu_bag` -> :class:`~zupt_ros.io.datasets.ImuRecording` (header stamps, not receive
-  time) and :func:`iter_imu_messages`, a streaming reader in stamp order.
+  time) and :func:`iter_imu_messages`, a streaming reader in stamp order, or in recorded order
+  with nothing dropped (``recorded_order=True``: what zupt_replay feeds its input gate).
 - :class:`BagWriter`: a small writer for other message types, with builders for
   ``geometry_msgs/msg/PoseWithCovarianceStamped``, ``nav_msgs/msg/Odometry`` and
   ``std_msgs/msg/Bool``.
@@ -595,11 +597,17 @@ def write_imu_messages(
               or stamps.max() // _NS_PER_S >= 2**31):
         raise ValueError('log times must be >= 0 and stamps within the int32 seconds range')
     doubles = _imu_doubles(gyro, accel, np.zeros(9), np.zeros(9))
+    raws = [b''] * n
+    frame_arr = np.array(frames, dtype=object)
+    for name in set(frames):
+        idx = np.flatnonzero(frame_arr == name)
+        buf = _encode_imu_cdr(stamps[idx], doubles[idx], name)
+        for i, row in zip(idx.tolist(), buf, strict=True):
+            raws[i] = row.tobytes()
     with BagWriter(path, storage=storage) as bag:
         bag.add_topic(topic, IMU_MSGTYPE)
-        for k in range(n):
-            row = _encode_imu_cdr(stamps[k:k + 1], doubles[k:k + 1], frames[k])[0]
-            bag.write_serialized(topic, IMU_MSGTYPE, row.tobytes(), int(log[k]))
+        for raw, t_ns in zip(raws, log.tolist(), strict=True):
+            bag.write_serialized(topic, IMU_MSGTYPE, raw, t_ns)
     return Path(path)
 
 
