@@ -76,8 +76,8 @@ def simulated(seeds: int):
                                 ("pa_par_all", ap / fp, slice(None)),
                                 ("pa_perp_all", aq / fq, slice(None)),
                                 ("eq_par_half", e11 / fp, half), ("eq_perp_half", e12 / fq, half)):
-                agg[key][0] = min(agg[key][0], float(r[sel].min()))
-                agg[key][1] = max(agg[key][1], float(r[sel].max()))
+                agg[key][0] = min(agg[key][0], float(np.nanmin(r[sel])))
+                agg[key][1] = max(agg[key][1], float(np.nanmax(r[sel])))
         rows.append((path, agg))
     return rows, series
 
@@ -139,7 +139,10 @@ def plot(series, xio, out_dir: Path):
     axes[2].plot(d["t"], d["ratio_perp"], "C2-", label="ratio across")
     axes[2].axhline(3.0, color="C3", ls=":", label="warn_ratio 3 (and 1/3)")
     axes[2].axhline(1 / 3.0, color="C3", ls=":")
-    axes[2].plot(d["t"], d["monitor_level"], "k.", ms=1, label="monitor level (0 OK)")
+    lv = d["monitor_level"][np.isfinite(d["ratio_par"])]
+    counts = np.bincount(lv.astype(int), minlength=3)
+    axes[2].set_title(f"monitor (defaults): OK {counts[0]}, WARN {counts[1]}, ERROR {counts[2]} "
+                      "samples", fontsize=9)
     axes[2].set_yscale("log")
     axes[2].set_ylim(0.1, 20)
     axes[2].set_xlabel("time since the first sample (s)")
@@ -169,7 +172,7 @@ def write_results(rows, summary, xio, seeds, out_dir: Path, elapsed_s: float):
             "eq_perp_half")]
         lines.append(f"| {path} | " + " | ".join(cells) + " |")
     lines += ["", "Early in the walk (before the heading term dominates) the bound inherits "
-              "eq. (11)'s known overestimate of the along-track ZUPT term (about 1.5x here; "
+              "eq. (11)'s known overestimate of the along-track ZUPT term (the whole-walk columns; "
               "`docs/paper_reproduction/results.md`).", "",
               "![simulated](path_bound_sim.png)", "",
               "## The shipped x-io short walk, default configuration", ""]
