@@ -65,7 +65,8 @@ def _print(summary: dict, how: str) -> None:
     print(f"  filter sigma   along {summary['sigma_par_m']:.3f} m, across "
           f"{summary['sigma_perp_m']:.3f} m")
     print(f"  analytic bound along {summary['sigma_par_analytic_m']:.3f} m, across "
-          f"{summary['sigma_perp_analytic_m']:.3f} m  (Wang et al. 2018, eqs. 11/12)")
+          f"{summary['sigma_perp_analytic_m']:.3f} m  (Wang et al. 2018, eqs. 11/12 along "
+          "the walked path)")
 
 
 def main(argv=None) -> int:
