@@ -216,12 +216,18 @@ def finish(proc, timeout_s=20.0):
                     pytrace=False)
 
 
-def test_console_script_rejects_a_bad_pose_type_with_exit_code_2():
-    proc = subprocess.run(monitor_command() + ['--ros-args', '-p', 'pose_type:=twist'],
+@pytest.mark.parametrize('param, message', [
+    ('pose_type:=twist',
+     "zupt_monitor: pose_type must be one of pose_with_covariance, odometry, got 'twist'"),
+    ('warn_ratio:=0.5', 'zupt_monitor: Invalid parameter value (0.5) for parameter. Reason: '
+                        'Parameter warn_ratio out of range'),
+    ('error_ratio:=2.0', 'zupt_monitor: error_ratio (2.0) must be >= warn_ratio (3.0)')])
+def test_console_script_rejects_a_bad_parameter_with_one_line_and_exit_code_2(param, message):
+    proc = subprocess.run(monitor_command() + ['--ros-args', '-p', param],
                           capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        "zupt_monitor: pose_type must be one of pose_with_covariance, odometry, got 'twist'"]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), lines
 
 
 def test_console_script_warns_on_a_shrunk_pose_stream_and_exits_cleanly(context):

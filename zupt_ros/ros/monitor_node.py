@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -219,7 +220,7 @@ def main(argv=None) -> int:
     try:
         node = MonitorNode()
         rclpy.spin(node)
-    except (ValueError, rclpy.exceptions.ParameterException) as exc:
+    except (ValueError, ParameterException) as exc:
         print(f'zupt_monitor: {str(exc).splitlines()[0]}', file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
