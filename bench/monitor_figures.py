@@ -172,8 +172,8 @@ def write_results(rows, summary, xio, seeds, out_dir: Path, elapsed_s: float):
             "eq_perp_half")]
         lines.append(f"| {path} | " + " | ".join(cells) + " |")
     lines += ["", "Early in the walk (before the heading term dominates) the bound inherits "
-              "eq. (11)'s known overestimate of the along-track ZUPT term (the whole-walk columns; "
-              "`docs/paper_reproduction/results.md`).", "",
+              "eq. (11)'s known overestimate of the along-track ZUPT term (the whole-walk "
+              "columns; `docs/paper_reproduction/results.md`).", "",
               "![simulated](path_bound_sim.png)", "",
               "## The shipped x-io short walk, default configuration", ""]
     m = summary["monitor"]
