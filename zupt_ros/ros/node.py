@@ -103,7 +103,12 @@ from zupt_ros.core.input_gate import (
     plausible_rate_hz,
 )
 from zupt_ros.core.pipeline import Navigator
-from zupt_ros.io.cdr import decode_imu_cdr, path_cdr, pose_stamped_cdr_record
+from zupt_ros.io.cdr import (
+    decode_imu_cdr,
+    encode_vector3_stamped_cdr,
+    path_cdr,
+    pose_stamped_cdr_record,
+)
 from zupt_ros.ros import diagnostics, fast_spin
 from zupt_ros.ros.latency import LatencyStats
 from zupt_ros.ros.output_policy import NAVIGATION, PATH, STANCE, PublicationSchedule, state_records
@@ -462,12 +467,11 @@ class ZuptNode(Node):
 
     def _publish_direction_and_bound(self, rec, pose) -> None:
         """~/walking_direction (unit, world frame ENU) and, once the gait is known,
-        ~/analytic_pose (the path-aware bound) of one record row, with the pose's header."""
-        direction = Vector3Stamped()
-        direction.header = pose.header
-        v = direction.vector
-        v.x, v.y, v.z = (float(c) for c in rec.walking_direction[0])
-        self._direction_pub.publish(direction)
+        ~/analytic_pose (the path-aware bound) of one record row, with the pose's header. The
+        direction goes out pre-serialized (`encode_vector3_stamped_cdr`, a few microseconds
+        instead of rclpy's message conversion)."""
+        self._direction_pub.publish(encode_vector3_stamped_cdr(
+            rec.stamp_ns[:1], pose.header.frame_id, rec.walking_direction[:1])[0])
         if rec.has_analytic[0]:
             analytic = PoseWithCovarianceStamped()
             analytic.header = pose.header
