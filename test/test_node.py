@@ -781,9 +781,57 @@ def test_child_frame_follows_the_imu_frame_id_unless_frames_body_is_set(context,
             h.close()
 
 
-def _imu_subscription_reliability(node):
-    (info,) = node.get_subscriptions_info_by_topic('/imu')
-    return info.qos_profile.reliability
+def _qos_case(context, msgs, reliable):
+    """A node with input.reliable = ``reliable`` on a topic of its own, fed 50 messages by a
+    reliable and 50 by a best-effort publisher; returns {publisher reliability: messages the
+    node heard} after checking its subscription's offered QoS."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    node = ZuptNode(context=context, cli_args=['--ros-args', '-r', 'imu:=qos_test_imu'],
+                    parameter_overrides=[Parameter('input.reliable', value=reliable)])
+    feeder = rclpy.create_node('zupt_qos_feeder', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(feeder)
+
+    def spin_until(predicate, what):
+        end = time.monotonic() + TIMEOUT_S
+        while not predicate():
+            if time.monotonic() > end:
+                pytest.fail(f'timed out waiting for {what}', pytrace=False)
+            executor.spin_once(timeout_sec=0.02)
+    try:
+        assert node._imu_sub.topic_name == '/qos_test_imu'
+        infos = node.get_subscriptions_info_by_topic('/qos_test_imu')
+        assert [i.qos_profile.reliability for i in infos] == [
+            ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT]
+        heard = {}
+        for kind in (ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT):
+            pub = feeder.create_publisher(Imu, 'qos_test_imu',
+                                          QoSProfile(depth=100, reliability=kind))
+            compatible = kind == ReliabilityPolicy.RELIABLE or not reliable
+            if compatible:
+                spin_until(lambda p=pub: p.get_subscription_count() == 1, f'{kind.name} match')
+            else:  # a best-effort writer never matches a reliable reader: give it time
+                for _ in range(100):
+                    executor.spin_once(timeout_sec=0.02)
+                assert pub.get_subscription_count() == 0
+            before = node.messages_received
+            for m in msgs[:50]:
+                pub.publish(m)
+            msgs = msgs[50:]
+            if compatible:
+                spin_until(lambda b=before: node.messages_received == b + 50,
+                           f'50 messages of the {kind.name} publisher')
+            else:
+                for _ in range(50):
+                    executor.spin_once(timeout_sec=0.02)
+            heard[kind] = node.messages_received - before
+        return heard
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        feeder.destroy_node()
 
 
 def test_input_qos_is_best_effort_by_default_and_reliable_with_input_reliable(context,
@@ -791,37 +839,12 @@ def test_input_qos_is_best_effort_by_default_and_reliable_with_input_reliable(co
     """Over real DDS: by default the IMU subscription is best effort and hears a best-effort
     driver and a reliable publisher alike; with input.reliable (lossless replay) it is
     reliable, hears a reliable publisher and, as DDS rules say, not a best-effort one."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import ReliabilityPolicy
 
     _, msgs = walk_messages(walk_north)
-    for reliable in (False, True):
-        h = Harness(context, **{'input.reliable': reliable})
-        try:
-            assert _imu_subscription_reliability(h.node) == (
-                ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
-            h.publish(msgs[:100])  # the harness's reliable publisher: always heard
-            assert h.node.messages_received == 100
-            best_effort = h.feeder.create_publisher(
-                Imu, 'imu', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-            if not reliable:
-                h.spin_until(lambda pub=best_effort: pub.get_subscription_count() >= 1,
-                             'the best-effort publisher to match')
-                for m in msgs[100:150]:
-                    best_effort.publish(m)
-                h.spin_until(lambda node=h.node: node.messages_received == 150,
-                             'the best-effort messages')
-            else:
-                end = time.monotonic() + 2.0  # discovery is long done on loopback
-                while time.monotonic() < end:
-                    h.executor.spin_once(timeout_sec=0.02)
-                assert best_effort.get_subscription_count() == 0  # incompatible QoS
-                for m in msgs[100:150]:
-                    best_effort.publish(m)
-                for _ in range(50):
-                    h.executor.spin_once(timeout_sec=0.02)
-                assert h.node.messages_received == 100
-        finally:
-            h.close()
+    reliable, best_effort = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
+    assert _qos_case(context, msgs, False) == {reliable: 50, best_effort: 50}
+    assert _qos_case(context, msgs, True) == {reliable: 50, best_effort: 0}
 
 
 def test_tf_odom_to_child_frame_where_tf2_msgs_is_importable(context, walk_north, capfd):

@@ -213,7 +213,7 @@ def test_sigint_right_after_start_exits_zero_without_traceback(feeder):
 def _params_with(tmp_path, **changes):
     """A copy of config/zupt.yaml with ``section.key`` values changed (or added)."""
     tree = yaml.safe_load(CONFIG.read_text())
-    params = tree['zupt_node']['ros__parameters']
+    params = tree['/**']['ros__parameters']
     for dotted, value in changes.items():
         section, key = dotted.split('__')
         params.setdefault(section, {})[key] = value
