@@ -56,6 +56,19 @@ class ImuConfig:
                                  0.1, 1000.0)
     accel_range_m_s2: float = _p(156.9, "accelerometer full scale per axis (16 g): a sample at "
                                  "or beyond it is used, flagged clipped", "m/s^2", 1.0, 10000.0)
+    # Saturation found without the range (`input_gate`): a gyro axis that flat-tops at one
+    # level twice has found its ceiling. 200 deg/s: a foot walking slowly or at rest never
+    # saturates a gyro, so flat stretches below it are motion. 0.5 %: the Koroglu 3DM-GX5
+    # ceiling wanders by 0.4 % through the factory compensation. 20 ms: 4 samples at 200 Hz;
+    # with the repeated level it leaves the walks' smooth peaks and plateaus unflagged.
+    gyro_clip_min_deg_s: float = _p(200.0, "auto-detected gyro saturation: only flat tops "
+                                    "above this rate count", "deg/s", 1.0, 1.0e5)
+    gyro_clip_tolerance: float = _p(0.005, "auto-detected gyro saturation: largest spread of a "
+                                    "flat top, and the band below a learnt ceiling, as a "
+                                    "fraction of the rate", "", 0.0, 0.1)
+    gyro_clip_flat_ms: float = _p(20.0, "auto-detected gyro saturation: shortest flat top; two "
+                                  "at one level (within the tolerance) make it the axis's "
+                                  "ceiling, and samples at it are clipped", "ms", 1.0, 1000.0)
     # Hard limits: no MEMS gyro or accelerometer on a foot outputs values this far beyond its
     # full scale (the analog path saturates at the range); such a value is a bus, decoding or
     # driver error. Twice the largest common gyro range (2 x 2000 deg/s) and 50 g (3 x a 16 g
@@ -82,6 +95,14 @@ class ImuConfig:
     @property
     def accel_bias_rw_m_s2_per_sqrt_s(self) -> float:
         return units.accel_bias_micro_g_to_m_s2(self.accel_bias_rw_ug_rt_h) / 60.0
+
+    @property
+    def gyro_clip_min_rad_s(self) -> float:
+        return self.gyro_clip_min_deg_s * units.DEG_TO_RAD
+
+    @property
+    def gyro_clip_flat_s(self) -> float:
+        return self.gyro_clip_flat_ms * 1e-3
 
     @property
     def gyro_bias_sigma_rad_s(self) -> float:
@@ -178,8 +199,18 @@ class FilterConfig:
     gravity_m_s2: float = _p(0.0, "gravity magnitude; 0 = estimate from the initial rest",
                              "m/s^2", 0.0, 20.0)
     clip_excess_rate_deg_s: float = _p(
-        500.0, "how far above a clipped gyro reading the true rate may be (the clipped "
-        "sample's rotation noise: excess uniform in [0, this])", "deg/s", 0.0, 1.0e5)
+        500.0, "how far above a clipped gyro reading the true rate may be: caps a reconstructed "
+        "peak, and bounds the rotation noise of a clip too long to reconstruct", "deg/s", 0.0,
+        1.0e5)
+    # Clipped peaks (`clip_repair`): 200 ms holds the longest flat top of the Koroglu runs
+    # (33 samples at 200 Hz); the fit's error is measured on simulated clipped swings.
+    clip_repair_max_ms: float = _p(
+        200.0, "longest gyro clip whose peak is reconstructed: its samples are held until it "
+        "ends (their outputs come that much later); 0 = navigate clipped samples as read",
+        "ms", 0.0, 2000.0)
+    clip_fit_sigma: float = _p(
+        0.5, "uncertainty (1 sigma) of a reconstructed peak's excess rotation, as a fraction "
+        "of it: rotation noise about the clipped axis, once per clip", "", 0.0, 10.0)
 
     gyro_scale_sigma: float = _p(
         0.01, "gyro scale-factor and misalignment error: each step's heading change dpsi adds "
@@ -193,6 +224,10 @@ class FilterConfig:
     @property
     def clip_excess_rate_rad_s(self) -> float:
         return self.clip_excess_rate_deg_s * units.DEG_TO_RAD
+
+    @property
+    def clip_repair_max_s(self) -> float:
+        return self.clip_repair_max_ms * 1e-3
 
 
 @dataclass

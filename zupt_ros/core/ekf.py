@@ -301,6 +301,15 @@ class ZuptEkf:
         cov[kalman.ATT, kalman.ATT] += variance_rad2 * np.outer(a, a)
         self.cov = cov
 
+    def add_body_rotation_noise(self, variances_rad2) -> None:
+        """Rotation noise about the three sensor axes, variances (rad^2) each (a rebuilt
+        clipped gyro peak, `clip_repair`): the attitude error covariance gets
+        C_bn diag(variances) C_bn^T."""
+        c = quaternion_to_dcm_tuple(self.q)
+        cov = self.cov.copy()
+        cov[kalman.ATT, kalman.ATT] += (c * np.asarray(variances_rad2, dtype=float)) @ c.T
+        self.cov = cov
+
     def add_heading_noise(self, variance_rad2: float) -> None:
         """Rotation noise about the NED vertical (a heading kick), variance in rad^2."""
         self.add_rotation_noise((0.0, 0.0, 1.0), variance_rad2)

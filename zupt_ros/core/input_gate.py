@@ -17,7 +17,15 @@ counted under the same reasons (`REJECTION_REASONS`):
 Saturation is not a rejection: an axis at or beyond the sensor's full scale
 (``imu.gyro_range_rad_s``, ``imu.accel_range_m_s2``) is accepted and flagged as clipped on that
 axis, counted per axis (`CLIP_KEYS`). The true value was at least the clipped one; the gyro
-flags go to `ZuptEkf.propagate` (``clipped_gyro_axes``), which accounts for it.
+flags go to the navigator, which reconstructs the clipped peak (`clip_repair`).
+
+A gyro ceiling is also found without the range (`GyroCeiling`, per axis and sign): a flat top
+is a run of consecutive samples above ``imu.gyro_clip_min_deg_s``, entered from below, whose
+spread stays within ``imu.gyro_clip_tolerance`` of the rate for ``imu.gyro_clip_flat_ms``.
+Two flat tops at one level (within the tolerance) make that level the axis's ceiling; from
+then on a sample at or above ceiling * (1 - tolerance) is clipped. A single plateau (a foot
+turning at a steady rate) or a smooth peak is not a ceiling: a sensor clips at the same level
+every time.
 
 Time base (header rules): stamps in integer ns become seconds since the epoch, the first valid
 stamp: ``(stamp_ns - epoch_ns) / 1e9``, exact to the ns for epoch-based stamps.
@@ -48,6 +56,7 @@ RATE_ESTIMATE_SAMPLES = 20
 RATE_WINDOW_SAMPLES = 1000
 
 _NS_PER_S = 1_000_000_000
+_ZERO3 = (0.0, 0.0, 0.0)
 _CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
 
 
@@ -85,6 +94,47 @@ def plausible_rate_hz(rate_hz: float) -> bool:
     return math.isfinite(rate_hz) and lo <= rate_hz <= hi
 
 
+class GyroCeiling:
+    """The learnt saturation level of one gyro axis, both signs (rad/s; rule in the module
+    docstring). `update` takes the axis's rate and the previous accepted sample's |rate|."""
+
+    __slots__ = ("min_rad_s", "tol", "flat_s", "ceiling", "levels", "sign", "t0", "lo", "hi",
+                 "below", "done")
+
+    def __init__(self, min_rad_s: float, tolerance: float, flat_s: float):
+        self.min_rad_s, self.tol, self.flat_s = min_rad_s, tolerance, flat_s
+        self.ceiling = [None, None]  # per sign (0: positive, 1: negative), |rate| rad/s
+        self.levels = ([], [])  # flat-top levels seen once, per sign
+        self.sign = None  # the current flat-top run's sign (None: no run)
+
+    def update(self, v: float, prev_abs: float, t: float) -> bool:
+        """True if this sample is clipped (at the learnt ceiling of its sign)."""
+        av = abs(v)
+        if av < self.min_rad_s:
+            self.sign = None
+            return False
+        s = 0 if v >= 0.0 else 1
+        ceiling = self.ceiling[s]
+        if ceiling is not None:
+            return av >= ceiling * (1.0 - self.tol)
+        if (self.sign == s and prev_abs >= self.min_rad_s
+                and max(self.hi, av) - min(self.lo, av) <= self.tol * av):
+            self.lo, self.hi = min(self.lo, av), max(self.hi, av)
+        else:
+            self.sign, self.t0, self.lo, self.hi = s, t, av, av
+            self.below, self.done = prev_abs < av, False
+        if self.below and not self.done and t - self.t0 >= self.flat_s - 1e-9:
+            self.done = True
+            level = 0.5 * (self.lo + self.hi)
+            seen = self.levels[s]
+            if any(abs(level - x) <= self.tol * x for x in seen):
+                self.ceiling[s] = level
+            else:
+                seen.append(level)
+                del seen[:-8]
+        return False
+
+
 def reason_of(code: int) -> str | None:
     """The rejection reason of a `check_batch` code (None for 0, accepted)."""
     return None if code == 0 else REJECTION_REASONS[code - 1]
@@ -104,6 +154,9 @@ class InputGate:
         self.epoch_ns = None
         self.configure(imu)
         self.restart()
+        # The sensor's learnt gyro ceilings (kept by `restart`: a property of the sensor).
+        self.ceilings = tuple(GyroCeiling(self.gyro_clip_min_rad_s, self.gyro_clip_tolerance,
+                                          self.gyro_clip_flat_s) for _ in range(3))
 
     def configure(self, imu) -> None:
         """Take the limits of an `ImuConfig` (at construction and at a reset)."""
@@ -111,6 +164,9 @@ class InputGate:
         self.accel_range_m_s2 = float(imu.accel_range_m_s2)
         self.gyro_hard_limit_rad_s = float(imu.gyro_hard_limit_rad_s)
         self.accel_hard_limit_m_s2 = float(imu.accel_hard_limit_m_s2)
+        self.gyro_clip_min_rad_s = float(imu.gyro_clip_min_rad_s)
+        self.gyro_clip_tolerance = float(imu.gyro_clip_tolerance)
+        self.gyro_clip_flat_s = float(imu.gyro_clip_flat_s)
 
     def restart(self) -> None:
         """Forget the stream: the next valid sample is accepted whatever its time or frame."""
@@ -118,6 +174,7 @@ class InputGate:
         self.t_first_s = None
         self.t_last_s = None
         self.last_clip_gyro = None
+        self._prev_abs_gyro = (0.0, 0.0, 0.0)  # |gyro| of the last accepted sample
         self._recent = deque(maxlen=RATE_WINDOW_SAMPLES)
 
     # -- counters -----------------------------------------------------------------------------
@@ -209,8 +266,12 @@ class InputGate:
             else:
                 gr, ar = self.gyro_range_rad_s, self.accel_range_m_s2
                 clip = None
-                if g0 >= gr or g1 >= gr or g2 >= gr:
-                    clip = (g0 >= gr, g1 >= gr, g2 >= gr)
+                cmin = self.gyro_clip_min_rad_s
+                low = min(cmin, gr)
+                if g0 >= low or g1 >= low or g2 >= low or self._prev_abs_gyro != _ZERO3:
+                    clip = self._gyro_clip(gyro, t)
+                    self._prev_abs_gyro = (g0, g1, g2) if max(g0, g1, g2) >= cmin else _ZERO3
+                if clip is not None:
                     self._count_clip(clip, 0)
                 if a0 >= ar or a1 >= ar or a2 >= ar:
                     self._count_clip((a0 >= ar, a1 >= ar, a2 >= ar), 3)
@@ -223,6 +284,13 @@ class InputGate:
                 return None
         self.rejections[reason] += 1
         return reason
+
+    def _gyro_clip(self, gyro, t) -> tuple | None:
+        """Per-axis clip flags of an accepted sample (range or learnt ceiling), or None."""
+        gr, prev, ceil = self.gyro_range_rad_s, self._prev_abs_gyro, self.ceilings
+        flags = tuple(abs(gyro[i]) >= gr or ceil[i].update(gyro[i], prev[i], t)
+                      for i in range(3))
+        return flags if (flags[0] or flags[1] or flags[2]) else None
 
     def _count_clip(self, flags, offset) -> None:
         for i in range(3):
@@ -260,6 +328,25 @@ class InputGate:
         self.t_last_s = last
         idx = np.flatnonzero(ok)
         if idx.size:
+            # The learnt ceilings: sequential over the accepted samples at a high rate (and
+            # the one after each, which ends a flat-top run), as `check` does one by one.
+            high = (abs_g[idx] >= self.gyro_clip_min_rad_s).any(axis=1)
+            prev_high = np.concatenate(([self._prev_abs_gyro != _ZERO3], high[:-1]))
+            rows = np.flatnonzero(high | prev_high)
+            if rows.size:
+                prev = self._prev_abs_gyro
+                ag = abs_g[idx]
+                g_rows, t_rows = gyro[idx[rows]].tolist(), t[idx[rows]].tolist()
+                for j, r, gk, tk in zip(rows.tolist(), high[rows].tolist(), g_rows, t_rows,
+                                        strict=True):
+                    if j > 0:
+                        prev = tuple(ag[j - 1].tolist()) if prev_high[j] else _ZERO3
+                    self._prev_abs_gyro = prev
+                    flags = self._gyro_clip(gk, tk)
+                    if flags is not None:
+                        clip_g[idx[j]] = flags
+                    prev = tuple(ag[j].tolist()) if r else _ZERO3
+                self._prev_abs_gyro = tuple(ag[-1].tolist()) if high[-1] else _ZERO3
             if self.t_first_s is None:
                 self.t_first_s = float(t[idx[0]])
             self.accepted += int(idx.size)

@@ -27,6 +27,7 @@ import numpy as np
 
 from zupt_ros.core import analytic, analytic_bridge
 from zupt_ros.core.alignment import Aligner
+from zupt_ros.core.clip_repair import PeakRepair
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
@@ -135,6 +136,8 @@ class Navigator:
             gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s,
             zupt_correlation_s=c.zupt.correlation_s,
             gyro_scale_sigma=c.filter.gyro_scale_sigma)
+        self.repair = PeakRepair(c.filter.clip_repair_max_s, c.filter.clip_excess_rate_rad_s,
+                                 c.filter.clip_fit_sigma)
         self.gait = GaitEstimator()
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
@@ -197,7 +200,8 @@ class Navigator:
         reason = self.feed(t_s, gyro_rad_s, accel_m_s2, stance_velocity_mps, stance)
         if reason is not None:
             return self._rejected_state(float(t_s), reason)
-        return self._state(self._t_last)
+        # A sample held by `PeakRepair` comes out later: this is the last navigated one's state.
+        return self._state(self._t_last if self._t_last is not None else float(t_s))
 
     def feed(self, t_s: float, gyro_rad_s, accel_m_s2, stance_velocity_mps=None,
              stance: bool | None = None) -> str | None:
@@ -235,7 +239,14 @@ class Navigator:
             decision = bool(stance)
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
-        self._step(t, gyro, accel, decision, stance_velocity_mps, clipped_gyro_axes)
+        repair = self.repair
+        if clipped_gyro_axes is None and not repair.held:
+            repair.history.append((t, gyro, None))
+            self._step(t, gyro, accel, decision, stance_velocity_mps, None)
+        else:
+            for sample in repair.add(t, gyro, accel, decision, stance_velocity_mps,
+                                     clipped_gyro_axes):
+                self._step(*sample)
         if self.gait.version != self._gait_version_seen:
             self._note_gait()
 
@@ -316,7 +327,8 @@ class Navigator:
         clip_list = [None] * n
         for k in np.flatnonzero(clip_gyro.any(axis=1)).tolist():
             clip_list[k] = tuple(clip_gyro[k].tolist())
-        ekf, step = self.ekf, self._step
+        ekf, step, repair = self.ekf, self._step, self.repair
+        history = repair.history
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
         gc_was_enabled = gc.isenabled()
@@ -326,7 +338,13 @@ class Navigator:
                     ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
                     svel_list, clip_list, strict=True):
                 if ok_k:
-                    step(t_k, gyro_k, accel_k, stance_k, svel_k, clip_k)
+                    if clip_k is None and not repair.held:
+                        history.append((t_k, gyro_k, None))
+                        step(t_k, gyro_k, accel_k, stance_k, svel_k, None)
+                    else:
+                        for sample in repair.add(t_k, gyro_k, accel_k, stance_k, svel_k,
+                                                 clip_k):
+                            step(*sample)
                     if gait.version != self._gait_version_seen:
                         self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
@@ -400,8 +418,10 @@ class Navigator:
         self.__init__(self.cfg, self._rate_hint_user, gate)
 
     # -- internals ----------------------------------------------------------------------------
-    def _step(self, t, gyro, accel, stance, stance_velocity, clipped_gyro_axes) -> None:
-        """One accepted sample. ``clipped_gyro_axes``: the gate's per-axis clip flags or None."""
+    def _step(self, t, gyro, accel, stance, stance_velocity, rotation_noise) -> None:
+        """One sample to navigate (accepted, and released by `PeakRepair`).
+        ``rotation_noise``: None or the variances (rad^2) about the body axes of a rebuilt
+        clipped peak, added after the propagation."""
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
         self._steps += 1
@@ -423,7 +443,9 @@ class Navigator:
                 self._initialize(gyro, accel, t, rest)
             return
         ekf = self.ekf
-        ekf.propagate(dt, gyro, accel, clipped_gyro_axes=clipped_gyro_axes)
+        ekf.propagate(dt, gyro, accel)
+        if rotation_noise is not None:
+            ekf.add_body_rotation_noise(rotation_noise)
         if stance:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:

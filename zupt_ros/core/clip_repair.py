@@ -1,0 +1,182 @@
+"""Clipped gyro peaks reconstructed, causally, with a bounded latency.
+
+A gyro axis that saturates (flagged by `input_gate`: the range or the learnt ceiling) hides a
+smooth peak under a flat top; integrating the flat top loses part of the swing's rotation on
+every running stride. `PeakRepair` holds the samples from the first clipped one until the clip
+has ended on every axis and `NEIGHBOURS` unclipped samples have followed it, then releases them
+with each clipped axis rebuilt from a parabola g(t) = a + b tau + c tau^2 fitted (least squares)
+to the `NEIGHBOURS` unclipped samples either side of that axis's clip (tau = t - the clip's mid
+time). A rebuilt sample is never below its reading (the true rate was at least that) and at
+most ``excess_cap_rad_s`` above it. Unclipped samples inside the hold are released as read.
+
+Uncertainty: the excess rotation of a rebuilt clip, A = sum of (rebuilt - read) dt over its
+samples (rad, about the clipped body axis), is known to a fraction ``fit_sigma`` of itself;
+its last sample carries rotation noise of variance (fit_sigma A)^2 about that body axis (one
+bounded angle per clip, not a rate variance integrated per sample). A clip held longer than
+``max_hold_s`` (or one without neighbours on a side) is released as read, with the noise of an
+unknown excess uniform in [0, W] over its duration T: variance (W T)^2 / 3, the angle capped at
+`MAX_UNKNOWN_ANGLE_RAD` (a first-order update is meaningless beyond it).
+
+Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus
+`NEIGHBOURS` samples). `Navigator` runs every path (push, feed, run, hence node and replay)
+through one `PeakRepair`, so batch and streaming navigate the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+#: Unclipped samples fitted on each side of a clip: 3 give the parabola's 3 parameters twice
+#: over (noise averaging) while staying on the peak's flanks (15 ms at 200 Hz).
+NEIGHBOURS = 3
+#: Largest angle noise (1 sigma) of a clip that is not reconstructed: 10 degrees.
+MAX_UNKNOWN_ANGLE_RAD = math.radians(10.0)
+
+
+def fit_parabola(tau_s, values):
+    """Least-squares (a, b, c) of a + b tau + c tau^2 through the points (None if fewer than
+    3 points or a degenerate spread)."""
+    n = len(tau_s)
+    if n < 3:
+        return None
+    s1 = s2 = s3 = s4 = y0 = y1 = y2 = 0.0
+    for x, y in zip(tau_s, values, strict=True):
+        x2 = x * x
+        s1 += x
+        s2 += x2
+        s3 += x2 * x
+        s4 += x2 * x2
+        y0 += y
+        y1 += x * y
+        y2 += x2 * y
+    # normal equations [[n s1 s2] [s1 s2 s3] [s2 s3 s4]] (a b c) = (y0 y1 y2), Cramer's rule
+    det = n * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+    if abs(det) < 1e-300 or not math.isfinite(det):
+        return None
+    da = y0 * (s2 * s4 - s3 * s3) - s1 * (y1 * s4 - s3 * y2) + s2 * (y1 * s3 - s2 * y2)
+    db = n * (y1 * s4 - y2 * s3) - y0 * (s1 * s4 - s3 * s2) + s2 * (s1 * y2 - y1 * s2)
+    dc = n * (s2 * y2 - s3 * y1) - s1 * (s1 * y2 - s3 * y0) + y0 * (s1 * s3 - s2 * s2)
+    return da / det, db / det, dc / det
+
+
+class PeakRepair:
+    """The hold-and-rebuild stage between the input gate and the filter (module docstring).
+
+    `add` takes one accepted sample (t s, gyro rad/s, accel m/s^2, the stance decision, the
+    stance velocity or None, the gate's gyro clip flags or None) and returns the samples ready
+    to navigate, in order, each as (t, gyro, accel, stance, stance velocity, rotation noise):
+    the rotation noise is None or the variances (rad^2) about the three body axes.
+    """
+
+    def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_sigma: float):
+        self.max_hold_s = float(max_hold_s)
+        self.excess_cap_rad_s = float(excess_cap_rad_s)
+        self.fit_sigma = float(fit_sigma)
+        self.held = []  # [t, gyro, accel, stance, svel, clip] of the samples held
+        self.history = deque(maxlen=NEIGHBOURS)  # (t, gyro, clip) of the last released
+        self._after = [0, 0, 0]  # unclipped samples since the last clipped one, per axis
+        self._clipped_axes = [False, False, False]  # axes clipped in the hold
+        self.rebuilt = 0  # clips reconstructed
+        self.unresolved = 0  # clips released as read (too long, no neighbours)
+
+    @property
+    def idle(self) -> bool:
+        return not self.held
+
+    def add(self, t, gyro, accel, stance, svel, clip) -> list:
+        """One sample in; the samples released by it out (see the class docstring)."""
+        if not self.held:
+            if clip is None:
+                self.history.append((t, gyro, None))
+                return [(t, gyro, accel, stance, svel, None)]
+            self._after = [0, 0, 0]
+            self._clipped_axes = [False, False, False]
+        self.held.append((t, gyro, accel, stance, svel, clip))
+        after, axes = self._after, self._clipped_axes
+        for i in range(3):
+            if clip is not None and clip[i]:
+                axes[i] = True
+                after[i] = 0
+            else:
+                after[i] += 1
+        if self.max_hold_s <= 0.0 or t - self.held[0][0] > self.max_hold_s:
+            return self._release(rebuild=False)
+        if all(after[i] >= NEIGHBOURS for i in range(3) if axes[i]):
+            return self._release(rebuild=True)
+        return []
+
+    def _release(self, rebuild: bool) -> list:
+        held, self.held = self.held, []
+        gyro = [list(row[1]) for row in held]
+        noise = [None] * len(held)
+        for axis in range(3):
+            if not self._clipped_axes[axis]:
+                continue
+            idx = [j for j, row in enumerate(held) if row[5] is not None and row[5][axis]]
+            var = self._rebuild_axis(axis, held, idx, gyro) if rebuild else None
+            if var is None:
+                self.unresolved += 1
+                var = self._unknown_variance(held, idx)
+            else:
+                self.rebuilt += 1
+            last = idx[-1]
+            if noise[last] is None:
+                noise[last] = [0.0, 0.0, 0.0]
+            noise[last][axis] += var
+        out = []
+        for j, row in enumerate(held):
+            g = tuple(gyro[j])
+            out.append((row[0], g, row[2], row[3], row[4],
+                        None if noise[j] is None else tuple(noise[j])))
+            self.history.append((row[0], g, row[5]))
+        return out
+
+    def _rebuild_axis(self, axis, held, idx, gyro):
+        """Rebuild the clipped samples ``idx`` of one axis in place (``gyro`` rows); return the
+        rotation-noise variance, or None if there are not enough clean neighbours."""
+        first, last = idx[0], idx[-1]
+        left = [(t, g[axis]) for t, g, c in self.history if c is None or not c[axis]]
+        if len(self.history) < NEIGHBOURS or len(left) < NEIGHBOURS:
+            return None  # a clip at the start of the stream, or right after another one
+        left += [(held[j][0], held[j][1][axis]) for j in range(first)
+                 if held[j][5] is None or not held[j][5][axis]]
+        left = left[-NEIGHBOURS:]
+        right = [(held[j][0], held[j][1][axis]) for j in range(last + 1, len(held))]
+        right = right[:NEIGHBOURS]
+        if len(right) < NEIGHBOURS:
+            return None
+        t_mid = 0.5 * (held[first][0] + held[last][0])
+        pts = left + right
+        fit = fit_parabola([t - t_mid for t, _ in pts], [v for _, v in pts])
+        if fit is None:
+            return None
+        a, b, c = fit
+        cap = self.excess_cap_rad_s
+        excess_angle = 0.0
+        t_prev = left[-1][0]
+        for j in range(first, last + 1):
+            t_j = held[j][0]
+            dt = t_j - t_prev
+            t_prev = t_j
+            clip = held[j][5]
+            if clip is None or not clip[axis]:
+                continue
+            read = held[j][1][axis]
+            tau = t_j - t_mid
+            model = a + (b + c * tau) * tau
+            if read >= 0.0:
+                value = min(max(read, model), read + cap)
+            else:
+                value = max(min(read, model), read - cap)
+            gyro[j][axis] = value
+            excess_angle += abs(value - read) * dt
+        return (self.fit_sigma * excess_angle) ** 2
+
+    def _unknown_variance(self, held, idx) -> float:
+        """(W T)^2 / 3 for a clip of duration T not rebuilt, the angle capped."""
+        dt = held[idx[-1]][0] - held[idx[0]][0]
+        if len(held) > 1:
+            dt += (held[-1][0] - held[0][0]) / (len(held) - 1)  # one sample's share
+        sigma = min(self.excess_cap_rad_s * dt / math.sqrt(3.0), MAX_UNKNOWN_ANGLE_RAD)
+        return sigma * sigma
