@@ -17,6 +17,12 @@ zupt_node:
       gyro_range_rad_s: 34.9
       # accelerometer full scale per axis (16 g): a sample at or beyond it is used, flagged clipped [m/s^2]
       accel_range_m_s2: 156.9
+      # auto-detected gyro saturation: only flat tops above this rate count [deg/s]
+      gyro_clip_min_deg_s: 200.0
+      # auto-detected gyro saturation: largest spread of a flat top, and the band below a learnt ceiling, as a fraction of the rate
+      gyro_clip_tolerance: 0.005
+      # auto-detected gyro saturation: shortest flat top; two at one level (within the tolerance) make it the axis's ceiling, and samples at it are clipped [ms]
+      gyro_clip_flat_ms: 20.0
       # gyro magnitude per axis beyond which a sample is physically impossible and rejected (beyond_hard_limit) [rad/s]
       gyro_hard_limit_rad_s: 69.8
       # accelerometer magnitude per axis beyond which a sample is physically impossible and rejected [m/s^2]
@@ -66,8 +72,12 @@ zupt_node:
       formulation: "invariant"
       # gravity magnitude; 0 = estimate from the initial rest [m/s^2]
       gravity_m_s2: 0.0
-      # how far above a clipped gyro reading the true rate may be (the clipped sample's rotation noise: excess uniform in [0, this]) [deg/s]
+      # how far above a clipped gyro reading the true rate may be: caps a reconstructed peak, and bounds the rotation noise of a clip too long to reconstruct [deg/s]
       clip_excess_rate_deg_s: 500.0
+      # longest gyro clip whose peak is reconstructed: its samples are held until it ends (their outputs come that much later); 0 = navigate clipped samples as read [ms]
+      clip_repair_max_ms: 200.0
+      # uncertainty (1 sigma) of a reconstructed peak's excess rotation, as a fraction of it: rotation noise about the clipped axis, once per clip
+      clip_fit_sigma: 0.2
       # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance
       gyro_scale_sigma: 0.01
     alignment:

@@ -203,13 +203,15 @@ class FilterConfig:
         "peak, and bounds the rotation noise of a clip too long to reconstruct", "deg/s", 0.0,
         1.0e5)
     # Clipped peaks (`clip_repair`): 200 ms holds the longest flat top of the Koroglu runs
-    # (33 samples at 200 Hz); the fit's error is measured on simulated clipped swings.
+    # (33 samples at 200 Hz). The parabola's excess rotation is off by 12 % (68th percentile;
+    # 17 % 95th) on 424 simulated clipped swings (jog / run, clipping at 600-1000 deg/s);
+    # real swing peaks are less parabolic than the simulator's: 0.2.
     clip_repair_max_ms: float = _p(
         200.0, "longest gyro clip whose peak is reconstructed: its samples are held until it "
         "ends (their outputs come that much later); 0 = navigate clipped samples as read",
         "ms", 0.0, 2000.0)
     clip_fit_sigma: float = _p(
-        0.5, "uncertainty (1 sigma) of a reconstructed peak's excess rotation, as a fraction "
+        0.2, "uncertainty (1 sigma) of a reconstructed peak's excess rotation, as a fraction "
         "of it: rotation noise about the clipped axis, once per clip", "", 0.0, 10.0)
 
     gyro_scale_sigma: float = _p(

@@ -23,9 +23,10 @@ A gyro ceiling is also found without the range (`GyroCeiling`, per axis and sign
 is a run of consecutive samples above ``imu.gyro_clip_min_deg_s``, entered from below, whose
 spread stays within ``imu.gyro_clip_tolerance`` of the rate for ``imu.gyro_clip_flat_ms``.
 Two flat tops at one level (within the tolerance) make that level the axis's ceiling; from
-then on a sample at or above ceiling * (1 - tolerance) is clipped. A single plateau (a foot
-turning at a steady rate) or a smooth peak is not a ceiling: a sensor clips at the same level
-every time.
+then on a sample at or above ceiling * (1 - tolerance) is clipped; a rate beyond
+`CEILING_REFUTED` times the ceiling refutes it (learning starts again). A single plateau (a
+foot turning at a steady rate) or a smooth peak is not a ceiling: a sensor clips at the same
+level every time.
 
 Time base (header rules): stamps in integer ns become seconds since the epoch, the first valid
 stamp: ``(stamp_ns - epoch_ns) / 1e9``, exact to the ns for epoch-based stamps.
@@ -94,6 +95,11 @@ def plausible_rate_hz(rate_hz: float) -> bool:
     return math.isfinite(rate_hz) and lo <= rate_hz <= hi
 
 
+#: A rate beyond this factor of a learnt ceiling refutes it (the Koroglu runs' compensated
+#: output exceeds its flat tops by up to 2 % on single samples).
+CEILING_REFUTED = 1.05
+
+
 class GyroCeiling:
     """The learnt saturation level of one gyro axis, both signs (rad/s; rule in the module
     docstring). `update` takes the axis's rate and the previous accepted sample's |rate|."""
@@ -116,7 +122,10 @@ class GyroCeiling:
         s = 0 if v >= 0.0 else 1
         ceiling = self.ceiling[s]
         if ceiling is not None:
-            return av >= ceiling * (1.0 - self.tol)
+            if av <= ceiling * CEILING_REFUTED:
+                return av >= ceiling * (1.0 - self.tol)
+            self.ceiling[s] = None  # a rate well beyond it: that level was not the ceiling
+            self.levels[s].clear()
         if (self.sign == s and prev_abs >= self.min_rad_s
                 and max(self.hi, av) - min(self.lo, av) <= self.tol * av):
             self.lo, self.hi = min(self.lo, av), max(self.hi, av)
