@@ -14,8 +14,9 @@ Specification:
   navigate (end error < 0.5 % of distance), through the API and through the real replay path
   (a bag written by bagio, replayed by `replay_bag`, same stance decisions); with the gyro
   clipping at 800-1000 deg/s on 4-6 % of the samples stance is still found and the error stays
-  under 5 % of distance; the running targets on a clipped run (RMSE <= 2 m, end <= 5 m) are
-  not met yet (xfail: clipped samples are integrated as measured);
+  under 5 % of distance, and with no range configured the running targets (RMSE <= 2 m, end
+  <= 5 m) are met (ceiling learnt by the gate, peaks rebuilt by `clip_repair`); a clipped jog
+  gives the same numbers pushed, run and in chunks cut inside a clip;
 - the analytic sigmas are NaN, never an exception, when the online gait estimate is one the
   equations cannot take; the sample rate inferred from jittery stamps is the true one.
 """
@@ -419,11 +420,10 @@ def test_every_gait_navigates_with_the_default_configuration(gait):
             f"{gait} seed {seed}: {rmse:.3f} / {err[-1]:.3f} m over {w.distance_m():.0f} m")
 
 
-@pytest.mark.xfail(strict=True, reason="clipped gyro samples are integrated as measured: the "
-                   "lost part of the swing rotation (tens of degrees per stride) needs the "
-                   "clipped-sample noise inflation / peak reconstruction of issue 10 item 2")
 @pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
 def test_a_clipped_run_navigates_within_the_running_targets(gait, clip_deg_s):
+    """The ceiling is learnt from the flat tops and the clipped peaks are rebuilt
+    (`clip_repair`), with no range configured."""
     w, _, err = _navigate(gait, 1, clip_deg_s)
     clipped = (np.abs(w.gyro_rad_s) >= math.radians(clip_deg_s)).any(axis=1).mean()
     assert 0.03 < clipped < 0.08
@@ -481,3 +481,22 @@ def test_the_rate_of_jittery_stamps_is_the_true_rate():
     nav = Navigator(NavConfig())
     nav.run(t, w.gyro_rad_s, w.accel_m_s2)
     assert nav._rate_hint == pytest.approx(200.0, rel=0.01)
+
+
+def test_a_clipped_jog_gives_the_same_numbers_pushed_run_and_in_chunks():
+    """Clipped samples are held by `PeakRepair` on every path: a pushed sample's state (the last
+    navigated one) is `run`'s row, also with a chunk boundary inside a clip."""
+    w = simulate_walk(12, rate_hz=200.0, gait="jog", noise=GAIT_NOISE, seed=4,
+                      gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
+    nav = Navigator(NavConfig())
+    whole = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    assert nav.repair.rebuilt > 5
+    states = _push_all(Navigator(NavConfig(), rate_hz=res_rate(w)), w)
+    assert np.abs(np.array([s.position_m for s in states]) - whole.position).max() < 1e-9
+    assert np.abs(np.array([s.position_covariance for s in states])
+                  - whole.position_covariance).max() < 1e-12
+    cut = int(np.flatnonzero(whole.clipped_gyro.any(axis=1))[-20]) + 1  # inside a clip
+    chunked = Navigator(NavConfig())
+    parts = [chunked.run(w.t_s[a:b], w.gyro_rad_s[a:b], w.accel_m_s2[a:b])
+             for a, b in ((0, cut), (cut, len(w.t_s)))]
+    assert np.abs(np.concatenate([p.position for p in parts]) - whole.position).max() < 1e-9

@@ -1,0 +1,120 @@
+"""clip_repair: clipped gyro peaks rebuilt causally, with a bounded latency.
+
+Specification:
+- `fit_parabola` recovers a parabola exactly and refuses fewer than 3 points;
+- a clipped simulated peak is rebuilt from 3 unclipped samples either side: the excess rotation
+  over 424-ish simulated clipped swings is recovered within 25 % (median within 15 %), every
+  rebuilt sample is at least its reading, and the peak is never below the clip level;
+- samples are held from the first clipped one until 3 unclipped samples follow the clip on every
+  clipped axis, and released in order, unclipped ones unchanged; a clip held longer than
+  ``max_hold_s`` is released as read, with a bounded rotation noise;
+- each rebuilt clip carries one rotation noise (fit_sigma x its excess rotation)^2 about its
+  body axis, on its last sample.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from zupt_ros.core.clip_repair import MAX_UNKNOWN_ANGLE_RAD, NEIGHBOURS, PeakRepair, fit_parabola
+from zupt_ros.core.config import NavConfig
+from zupt_ros.core.input_gate import InputGate
+from zupt_ros.core.sim import ImuNoise, simulate_walk
+
+NOISE = ImuNoise(math.radians(0.5) / 60.0, 0.2e-3 * 9.80665)
+
+
+def test_fit_parabola_is_exact_on_a_parabola_and_needs_three_points():
+    tau = [-0.03, -0.025, -0.02, 0.02, 0.025, 0.03]
+    a, b, c = fit_parabola(tau, [9.0 + 4.0 * x - 3000.0 * x * x for x in tau])
+    assert (a, b, c) == pytest.approx((9.0, 4.0, -3000.0), rel=1e-9)
+    assert fit_parabola([0.0, 1.0], [1.0, 2.0]) is None
+
+
+def _repair_stream(walk, gate, repair):
+    out = []
+    for k in range(len(walk.t_s)):
+        assert gate.check(walk.t_s[k], walk.gyro_rad_s[k], walk.accel_m_s2[k]) is None
+        out += repair.add(walk.t_s[k], tuple(walk.gyro_rad_s[k]), k, None, None,
+                          gate.last_clip_gyro)
+    return out
+
+
+def test_a_clipped_simulated_peak_is_rebuilt_within_its_stated_tolerance():
+    errors = []
+    for gait, clip_deg_s, seed in (("jog", 800.0, 1), ("run", 1000.0, 2), ("jog", 600.0, 3)):
+        kw = dict(rate_hz=200.0, gait=gait, noise=NOISE, seed=seed,
+                  mounting_rpy_rad=(0.05, -0.1, 0.0))
+        clipped = simulate_walk(30, gyro_range_rad_s=math.radians(clip_deg_s), **kw)
+        truth = simulate_walk(30, **kw)
+        cfg = NavConfig()
+        out = _repair_stream(clipped, InputGate(cfg.imu),
+                             PeakRepair(0.2, cfg.filter.clip_excess_rate_rad_s, 0.2))
+        assert [o[2] for o in out] == list(range(len(out)))  # in order, none lost or repeated
+        n = len(out)
+        rebuilt = np.array([o[1] for o in out])
+        read = clipped.gyro_rad_s[:n]
+        assert (np.abs(rebuilt) >= np.abs(read) - 1e-15).all()
+        at_level = np.abs(read) >= math.radians(clip_deg_s) * 0.995
+        for axis in range(3):
+            edges = np.flatnonzero(np.diff(np.r_[0, at_level[:, axis].astype(int), 0]))
+            for s, e in zip(edges[::2], edges[1::2], strict=True):
+                true_excess = np.sum(np.abs(truth.gyro_rad_s[s:e, axis])
+                                     - np.abs(read[s:e, axis])) / 200.0
+                got = np.sum(np.abs(rebuilt[s:e, axis]) - np.abs(read[s:e, axis])) / 200.0
+                if got > 0 and true_excess > math.radians(1.0):
+                    errors.append(abs(got - true_excess) / true_excess)
+    errors = np.array(errors)
+    assert errors.size > 100
+    assert np.median(errors) < 0.15 and np.percentile(errors, 95) < 0.25
+
+
+def _peak_stream(n_flat):
+    """A 200 Hz rate on the y axis: a ramp up 10 rad/s^2 per sample into a flat top at 8 rad/s
+    for ``n_flat`` samples, then down (flags as a gate would give them)."""
+    up = [2.0 + 0.5 * k for k in range(13)]  # 2 .. 8
+    flat = [8.0] * n_flat
+    down = [8.0 - 0.5 * k for k in range(1, 13)]
+    g = up[:-1] + flat + down
+    return [(0.005 * k, (0.0, v, 0.0), None, False, None,
+             (False, True, False) if v >= 8.0 else None) for k, v in enumerate(g)]
+
+
+def test_samples_are_held_until_three_unclipped_ones_follow_and_come_out_in_order():
+    rep = PeakRepair(0.2, math.radians(500.0), 0.2)
+    stream = _peak_stream(10)
+    released_at = {}
+    for k, sample in enumerate(stream):
+        for out in rep.add(*sample):
+            released_at[out[0]] = k
+    first_clip = next(k for k, s in enumerate(stream) if s[5] is not None)
+    last_clip = max(k for k, s in enumerate(stream) if s[5] is not None)
+    assert len(released_at) == len(stream)
+    for k, s in enumerate(stream):  # late by the hold: released with the NEIGHBOURS-th after
+        expected = last_clip + NEIGHBOURS if first_clip <= k <= last_clip + NEIGHBOURS else k
+        assert released_at[s[0]] == expected
+    assert rep.rebuilt == 1 and rep.unresolved == 0
+
+
+def test_a_rebuilt_clip_carries_one_rotation_noise_about_its_axis_on_its_last_sample():
+    rep = PeakRepair(0.2, math.radians(500.0), 0.2)
+    out = [o for s in _peak_stream(10) for o in rep.add(*s)]
+    noisy = [k for k, o in enumerate(out) if o[5] is not None]
+    assert len(noisy) == 1
+    var = out[noisy[0]][5]
+    assert var[0] == var[2] == 0.0
+    excess = sum((o[1][1] - 8.0) * 0.005 for o in out if o[1][1] > 8.0)
+    assert excess > 0.01  # the ramps continue above the flat top
+    assert var[1] == pytest.approx((0.2 * excess) ** 2)
+    assert max(o[1][1] for o in out) > 8.1  # the rebuilt peak rises above the clip level
+
+
+def test_a_clip_longer_than_the_hold_is_released_as_read_with_bounded_noise():
+    rep = PeakRepair(0.05, math.radians(500.0), 0.2)  # 50 ms: the 30-sample top overflows it
+    stream = _peak_stream(30)
+    out = [o for s in stream for o in rep.add(*s)]
+    assert [o[1] for o in out] == [s[1] for s in stream]
+    assert rep.unresolved >= 1 and rep.rebuilt == 0
+    noise = [o[5][1] for o in out if o[5] is not None]
+    assert noise and max(noise) <= MAX_UNKNOWN_ANGLE_RAD**2 + 1e-15
