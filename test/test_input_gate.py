@@ -180,3 +180,71 @@ def test_batch_decisions_equal_the_sample_by_sample_ones(rows, cuts):
     assert set(batch.rejections) == set(REJECTION_REASONS)
     assert set(batch.clipped) == set(CLIP_KEYS)
     assert batch.t_last_s == one.t_last_s and batch.epoch_ns == one.epoch_ns
+
+
+# -- saturation found without the range (GyroCeiling) ------------------------------------------
+def _gate_on(preset, path, **kw):
+    from zupt_ros.io import datasets
+
+    rec = datasets.load_preset(preset, path, **kw)
+    gate = InputGate(NavConfig().imu)
+    ok, _, clip = gate.check_batch(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
+    return rec, gate, ok, clip
+
+
+def test_a_running_recording_s_flat_tops_teach_the_ceiling_and_are_flagged(data_dir):
+    """Koroglu run 53 (3DM-GX5, pitch gyro flat-topping near 500 deg/s; default range 2000):
+    the ceiling is learnt on y and only samples at it are flagged; streaming agrees."""
+    rec, gate, ok, clip = _gate_on("koroglu_running", data_dir / "koroglu-running"
+                                   / "SensorConnectData_53_GDLBIO.mat")
+    assert clip[:, 1].sum() > 100 and clip[:, 0].sum() == clip[:, 2].sum() == 0
+    level = [c for c in gate.ceilings[1].ceiling if c is not None]
+    assert level and all(abs(math.degrees(c) - 502.0) < 5.0 for c in level)
+    assert (np.abs(np.degrees(rec.gyro_rad_s[clip[:, 1], 1])) > 490.0).all()
+    assert gate.clipped["clipped_gyro_y"] == int(clip[:, 1].sum())
+    one = InputGate(NavConfig().imu)
+    flags = []
+    for k in range(len(rec.t_s)):
+        assert one.check(rec.t_s[k], rec.gyro_rad_s[k], rec.accel_m_s2[k]) is None
+        flags.append(one.last_clip_gyro or (False, False, False))
+    assert np.array_equal(np.array(flags), clip) and one.clipped == gate.clipped
+
+
+@pytest.mark.parametrize(("preset", "path", "kw"), [
+    ("koroglu", "koroglu-gcp/own/SensorConnectData_31.csv", {}),
+    ("xio", "xio-gait-tracking/short_walk.csv", {}),
+    ("xio", "xio-gait-tracking/long_walk.csv", {}),
+    ("openshoe", "openshoe-820hz/OpenShoeDataSet.txt", {}),
+    ("umn", "umn-dual-foot-mocap/imuMeasLeft.csv", {}),
+    ("gaitmap", "gaitmap/imu_sample.csv", {"foot": "left"}),
+])
+def test_walks_have_no_false_clip_flags(data_dir, preset, path, kw):
+    """Smooth swing peaks (up to 600-700 deg/s) and steady-rate plateaus are not a ceiling."""
+    _, gate, _, clip = _gate_on(preset, data_dir / path, **kw)
+    assert clip.sum() == 0
+    assert gate.clipped["clipped_gyro_x"] == gate.clipped["clipped_gyro_y"] == (
+        gate.clipped["clipped_gyro_z"]) == 0
+
+
+def test_one_plateau_is_not_a_ceiling_two_at_one_level_are_and_a_faster_rate_refutes_it():
+    from zupt_ros.core.input_gate import GyroCeiling
+
+    c = GyroCeiling(math.radians(200.0), 0.005, 0.02)
+    t, last = [0.0], [0.0]
+
+    def top(level, n=8):  # a ramp into a flat top of n samples at 200 Hz, then down to 0
+        out = []
+        for v in [0.5 * level, 0.8 * level] + [level] * n + [0.5 * level, 0.0]:
+            prev = abs(last[0])
+            out.append(c.update(v, prev if prev >= c.min_rad_s else 0.0, t[0]))
+            last[0] = v
+            t[0] += 0.005
+        return out
+
+    assert not any(top(9.0))  # the first flat top: a level seen once
+    assert not any(top(6.0))  # another level: still no ceiling
+    second = top(9.0 * 1.002)  # the same level again: it is the ceiling once 20 ms flat,
+    assert not any(second[:7]) and sum(second) == 3  # and the rest of this top is clipped
+    assert c.ceiling[0] == pytest.approx(9.0, rel=0.005)
+    assert sum(top(9.0)) == 8  # from now on a sample at the ceiling is clipped
+    assert not any(top(9.0 * 1.2)) and c.ceiling[0] is None  # 20 % above: refuted
