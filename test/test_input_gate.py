@@ -6,6 +6,11 @@
 - sample rules: NaN/inf -> ``non_finite``; a time not after the last accepted one ->
   ``time_not_increasing``; an axis beyond the hard limit -> ``beyond_hard_limit``; an axis at or
   beyond the full scale is accepted and counted as clipped on that axis;
+- a gyro ceiling is learnt without the range: one flat top (>= 20 ms within 0.5 %, above
+  200 deg/s, entered from below) is a level seen once, a second at that level makes it the
+  ceiling, samples at it are clipped from then on, a rate 5 % beyond it refutes it; on a real
+  run (Koroglu 53) the ceiling is found near 502 deg/s on y; six real walks (smooth peaks up to
+  600-700 deg/s, steady-rate plateaus) get no gyro clip flag;
 - every rejected sample is counted once under its reason; accepted + rejected = offered;
 - the batch path (`check_headers`, `check_batch`) gives the decisions, counters and clip flags
   of the sample-by-sample path (`check_header`, `check`), in any chunking;
