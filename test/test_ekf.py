@@ -12,7 +12,8 @@ Specification:
   estimate; the standard EKF's ZUPT does, and its heading sigma shrinks on a walk while the
   invariant filter's never decreases from one stance to the next;
 - clipped gyro samples add rotation noise about the clipped body axis, growing with the length
-  of the clipped run as (2k - 1) dt^2 W^2 / 3.
+  of the clipped run as (2k - 1) dt^2 W^2 / 3 (the per-sample model; the navigator now rebuilds
+  clipped peaks instead and adds one noise per clip: body-axis variances rotated into NED).
 """
 
 import math
@@ -320,3 +321,18 @@ def test_each_stance_adds_heading_noise_for_the_steps_turn():
         e.zero_velocity_update()
         e.kick = e.cov[2, 2] - before
     assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
+
+
+def test_body_rotation_noise_is_the_body_variances_rotated_into_ned():
+    """`add_body_rotation_noise` (a rebuilt clipped peak, `clip_repair`): the attitude block
+    gets C_bn diag(v) C_bn^T, nothing else changes."""
+    ekf = _ekf(15, "invariant")
+    c = euler_to_dcm(0.3, -0.4, 1.1)
+    ekf.initialize(dcm_to_quaternion(c), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    before = ekf.cov.copy()
+    ekf.add_body_rotation_noise((0.0, 0.04, 0.01))
+    added = ekf.cov - before
+    c_bn = ekf.c_bn
+    assert np.allclose(added[ATT, ATT], c_bn @ np.diag([0.0, 0.04, 0.01]) @ c_bn.T, atol=1e-15)
+    added[ATT, ATT] = 0.0
+    assert not added.any()
