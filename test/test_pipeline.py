@@ -495,6 +495,11 @@ def test_a_clipped_jog_gives_the_same_numbers_pushed_run_and_in_chunks():
     assert np.abs(np.array([s.position_m for s in states]) - whole.position).max() < 1e-9
     assert np.abs(np.array([s.position_covariance for s in states])
                   - whole.position_covariance).max() < 1e-12
+    assert np.array_equal(np.array([s.stance for s in states]), whole.stance)
+    for name in ("sigma_par", "sigma_perp", "sigma_par_analytic", "sigma_perp_analytic"):
+        b = np.array([getattr(s, name + "_m") for s in states])
+        assert np.array_equal(np.isnan(whole.__dict__[name]), np.isnan(b)), name
+        assert np.nanmax(np.abs(whole.__dict__[name] - b)) < 1e-9, name
     cut = int(np.flatnonzero(whole.clipped_gyro.any(axis=1))[-20]) + 1  # inside a clip
     chunked = Navigator(NavConfig())
     parts = [chunked.run(w.t_s[a:b], w.gyro_rad_s[a:b], w.accel_m_s2[a:b])

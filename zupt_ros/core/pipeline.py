@@ -329,6 +329,7 @@ class Navigator:
             clip_list[k] = tuple(clip_gyro[k].tolist())
         ekf, step, repair = self.ekf, self._step, self.repair
         history = repair.history
+        lagging = []  # (row, time, stance) of the last navigated sample while samples are held
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
         gc_was_enabled = gc.isenabled()
@@ -348,6 +349,8 @@ class Navigator:
                     if gait.version != self._gait_version_seen:
                         self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
+                if repair.held:  # the row's state is the last navigated sample's
+                    lagging.append((len(pos_rows), self._t_last, self._stance))
                 if self._aligned:
                     pos_rows.append(ekf.pos)
                     vel_rows.append(ekf.vel)
@@ -379,6 +382,9 @@ class Navigator:
         t_eval = np.where(last_ok >= 0, t[np.maximum(last_ok, 0)],
                           np.nan if t_last_before is None else t_last_before)
         out_stance = np.where(last_ok >= 0, decisions[np.maximum(last_ok, 0)], stance_before)
+        for k, t_nav, stance_nav in lagging:
+            t_eval[k] = np.nan if t_nav is None else t_nav
+            out_stance[k] = stance_nav
         out_pcov = out_cov9[:, POS, POS]
         # A rejected row repeats the last state: its sigmas are those at the last accepted time.
         sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
