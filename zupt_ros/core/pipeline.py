@@ -15,6 +15,10 @@ Conversion to ENU (REP-103) happens only in the ROS adapters (`frames`).
 `push` (one sample) and `run` (arrays) share the per-sample step; `run` only vectorises the
 detector, whose decisions are identical to the streaming one's. So both give the same numbers.
 `run` continues from the current state, so a long recording can be fed in chunks.
+
+Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
+has ended, then navigated with the rebuilt peak. While samples are held, the output for a new
+sample (`push`'s state, a `run` row) is that of the last navigated sample.
 """
 
 from __future__ import annotations
