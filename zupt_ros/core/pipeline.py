@@ -23,6 +23,10 @@ detector, whose decisions are identical to the streaming one's. So both give the
 Time jumps (`zupt_ros.core.input_gate`): a confirmed backward jump re-initialises the
 navigation at that sample (as `reset`, counted in ``jump_resets``; the gate, its counters and
 the sample rate are kept); a forward one is a gap.
+
+Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
+has ended, then navigated with the rebuilt peak. While samples are held, the output for a new
+sample (`push`'s state, a `run` row) is that of the last navigated sample.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 
 from zupt_ros.core import analytic, analytic_bridge
 from zupt_ros.core.alignment import Aligner
+from zupt_ros.core.clip_repair import PeakRepair
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
 from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
@@ -155,6 +160,8 @@ class Navigator:
             gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s,
             zupt_correlation_s=c.zupt.correlation_s,
             gyro_scale_sigma=c.filter.gyro_scale_sigma)
+        self.repair = PeakRepair(c.filter.clip_repair_max_s, c.filter.clip_excess_rate_rad_s,
+                                 c.filter.clip_fit_sigma)
         self.gait = GaitEstimator()
         self.path_bound = PathBound()  # started at the first alignment
         self._footfalls_seen = 0
@@ -227,7 +234,8 @@ class Navigator:
         reason = self.feed(t_s, gyro_rad_s, accel_m_s2, stance_velocity_mps, stance)
         if reason is not None:
             return self._rejected_state(float(t_s), reason)
-        return self._state(self._t_last)
+        # A sample held by `PeakRepair` comes out later: this is the last navigated one's state.
+        return self._state(self._t_last if self._t_last is not None else float(t_s))
 
     def feed(self, t_s: float, gyro_rad_s, accel_m_s2, stance_velocity_mps=None,
              stance: bool | None = None) -> str | None:
@@ -268,7 +276,14 @@ class Navigator:
             decision = bool(stance)
         if stance_velocity_mps is not None:
             stance_velocity_mps = [float(c) for c in stance_velocity_mps]
-        self._step(t, gyro, accel, decision, stance_velocity_mps, clipped_gyro_axes)
+        repair = self.repair
+        if clipped_gyro_axes is None and not repair.held:
+            repair.history.append((t, gyro, None))
+            self._step(t, gyro, accel, decision, stance_velocity_mps, None)
+        else:
+            for sample in repair.add(t, gyro, accel, decision, stance_velocity_mps,
+                                     clipped_gyro_axes):
+                self._step(*sample)
         if self.gait.version != self._gait_version_seen:
             self._note_gait()
 
@@ -399,7 +414,9 @@ class Navigator:
         clip_list = [None] * n
         for k in np.flatnonzero(clip_gyro.any(axis=1)).tolist():
             clip_list[k] = tuple(clip_gyro[k].tolist())
-        ekf, step = self.ekf, self._step
+        ekf, step, repair = self.ekf, self._step, self.repair
+        history = repair.history
+        lagging = []  # (row, time, stance) of the last navigated sample while samples are held
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
         gc_was_enabled = gc.isenabled()
@@ -409,10 +426,18 @@ class Navigator:
                     ok.tolist(), t.tolist(), gyro.tolist(), accel.tolist(), decisions.tolist(),
                     svel_list, clip_list, strict=True):
                 if ok_k:
-                    step(t_k, gyro_k, accel_k, stance_k, svel_k, clip_k)
+                    if clip_k is None and not repair.held:
+                        history.append((t_k, gyro_k, None))
+                        step(t_k, gyro_k, accel_k, stance_k, svel_k, None)
+                    else:
+                        for sample in repair.add(t_k, gyro_k, accel_k, stance_k, svel_k,
+                                                 clip_k):
+                            step(*sample)
                     if gait.version != self._gait_version_seen:
                         self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
+                if repair.held:  # the row's state is the last navigated sample's
+                    lagging.append((len(pos_rows), self._t_last, self._stance))
                 if self._aligned:
                     pos_rows.append(ekf.pos)
                     vel_rows.append(ekf.vel)
@@ -445,6 +470,9 @@ class Navigator:
         t_eval = np.where(last_ok >= 0, t[np.maximum(last_ok, 0)],
                           np.nan if t_last_before is None else t_last_before)
         out_stance = np.where(last_ok >= 0, decisions[np.maximum(last_ok, 0)], stance_before)
+        for k, t_nav, stance_nav in lagging:
+            t_eval[k] = np.nan if t_nav is None else t_nav
+            out_stance[k] = stance_nav
         out_pcov = out_cov9[:, POS, POS]
         # A rejected row repeats the last state: its sigmas are those at the last accepted time.
         sig, direction = self._sigmas_batch(t_eval, ok, out_pcov, out_nav_t, out_gait,
@@ -496,8 +524,10 @@ class Navigator:
         self.__init__(self.cfg, self._rate_hint_user, gate)
 
     # -- internals ----------------------------------------------------------------------------
-    def _step(self, t, gyro, accel, stance, stance_velocity, clipped_gyro_axes) -> None:
-        """One accepted sample. ``clipped_gyro_axes``: the gate's per-axis clip flags or None."""
+    def _step(self, t, gyro, accel, stance, stance_velocity, rotation_noise) -> None:
+        """One sample to navigate (accepted, and released by `PeakRepair`).
+        ``rotation_noise``: None or the variances (rad^2) about the body axes of a rebuilt
+        clipped peak, added after the propagation."""
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
         self._steps += 1
@@ -527,7 +557,9 @@ class Navigator:
             elif self._degraded_swing:
                 self.degraded = False
         ekf = self.ekf
-        ekf.propagate(dt, gyro, accel, clipped_gyro_axes=clipped_gyro_axes)
+        ekf.propagate(dt, gyro, accel)
+        if rotation_noise is not None:
+            ekf.add_body_rotation_noise(rotation_noise)
         if stance:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:
