@@ -441,7 +441,8 @@ def test_koroglu_running_foot_prints_are_at_their_imu_samples(data_dir, recordin
 
 def test_umn_feet_at_60_hz_with_a_reference_position_per_sample(data_dir, recordings):
     """imuMeas{Left,Right}.csv (excerpt: the first 1800 samples, 30 s, at 60 Hz);
-    positionGt.csv one reference position per sample, m, feet 0.15-0.6 m apart."""
+    positionGt.csv one reference position per sample, m, feet 0.15-0.6 m apart, read from the
+    file's north-east-down frame into east, north, up."""
     left, right = recordings['umn_left'], recordings['umn_right']
     assert len(left) == len(right) == 1800
     assert left.rate_hz == pytest.approx(60.0)
@@ -451,5 +452,16 @@ def test_umn_feet_at_60_hz_with_a_reference_position_per_sample(data_dir, record
     np.testing.assert_allclose(pl.t_s, left.t_s, atol=1e-12)
     gap = np.linalg.norm(pl.position_m[:, :2] - pr.position_m[:, :2], axis=1)
     assert 0.15 < gap.min() and gap.max() < 0.6
+    # The file is north-east-down; the reference is returned z up (east, north, up): the
+    # foot's height rises during each swing, and the left foot stands to the left of the
+    # right one (positive cross product with the direction of walking).
+    height = pr.position_m[:, 2]
+    assert height.max() - height[:60].mean() > 0.05 > height[:60].mean() - height.min()
+    heading = pr.position_m[900, :2] - pr.position_m[0, :2]
+    left_of = pl.position_m[0, :2] - pr.position_m[0, :2]
+    cross = heading[0] * left_of[1] - heading[1] * left_of[0]
+    assert cross > 0.1 * np.linalg.norm(heading)
+    raw = np.loadtxt(gt, delimiter=',', skiprows=1, max_rows=5)
+    np.testing.assert_array_equal(pr.position_m[:5], raw[:, [5, 4, 6]] * [1, 1, -1])
     with pytest.raises(ValueError, match="'left' or 'right'"):
         load_umn_mocap(gt, 'both')

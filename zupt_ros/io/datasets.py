@@ -824,7 +824,8 @@ class MocapTruth:
 
     Attributes:
         t_s: (M,) time, s, on the IMU clock (both start at sample 0; mocap at 100 Hz).
-        position_m: (M, 3) marker position, m, mocap frame (x along the walkway, z up);
+        position_m: (M, 3) marker position, m, in a right-handed z-up frame of the reference
+            (gaitmap: x along the walkway; UMN: east, north, up);
             NaN where the marker was not seen.
         foot, marker: e.g. 'left', 'FCC' (heel).
     """
@@ -868,7 +869,13 @@ def load_koroglu_running_gcp(path: str | Path) -> GcpTruth:
 
 def load_umn_mocap(path: str | Path, foot: str) -> MocapTruth:
     """UMN reference foot positions (``positionGt.csv``: time_index at 60 Hz, pos_left_x..z,
-    pos_right_x..z in m, one row per IMU sample of ``imuMeas<Foot>.csv``)."""
+    pos_right_x..z in m, one row per IMU sample of ``imuMeas<Foot>.csv``).
+
+    The file's frame is north-east-down: z is negative and falls further during every swing
+    (the foot rises), and at the start the left foot is at -y of the right one while both
+    walk towards +x (left of +x is -y only with z down). ``position_m`` is returned z up, as
+    every `MocapTruth`: (file y, file x, -file z), i.e. east, north, up, so it relates to the
+    ENU track by a proper rotation (compared as read, the tracks are mirror images)."""
     if foot not in ('left', 'right'):
         raise ValueError(f"foot must be 'left' or 'right', got {foot!r}")
     path = Path(path)
@@ -877,7 +884,9 @@ def load_umn_mocap(path: str | Path, foot: str) -> MocapTruth:
     index = data[:, _resolve_column('time_index', names, data.shape[1], path)]
     if not np.isfinite(index).all() or not (np.diff(index) > 0).all():
         raise ValueError(f'{path.name}: the time_index column must be finite and increasing')
-    return MocapTruth(t_s=index / UMN_RATE_HZ, position_m=data[:, cols], foot=foot,
+    ned = data[:, cols]
+    enu = np.column_stack([ned[:, 1], ned[:, 0], -ned[:, 2]])
+    return MocapTruth(t_s=index / UMN_RATE_HZ, position_m=enu, foot=foot,
                       marker='foot', rate_hz=UMN_RATE_HZ, source=str(path))
 
 
