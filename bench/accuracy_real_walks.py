@@ -25,6 +25,14 @@ Metrics (horizontal = 2-D; all positions ENU, m):
   i.e. Mahalanobis distance d <= 3 with the horizontal position covariance rotated by the fit
   (for 2 dof, P(d <= 3) = 1 - exp(-4.5) = 0.9889: the same test as chi-square 2-dof at
   p = 0.9889). For loops the only truth point is the end (true end = start);
+- containment (consistency fit): the same test after the rigid 2-D transform that makes the
+  track most consistent with its own covariance (minimum sum of d^2, `consistency_fit`), with a
+  reference error of REFERENCE_SIGMA_M added to the covariance. The whole-track least-squares
+  fit is unfair to a covariance: the navigation starts at a known pose (covariance ~0), but the
+  Euclidean fit spreads the end's drift over the whole track, so the start is moved off by up to
+  the track's RMSE and almost every point of the first seconds lands outside its (tiny)
+  ellipse. The consistency fit keeps the start where the covariance says it is, and still
+  frees the three unknowns (heading, origin) that no IMU observes;
 - the ratio of filter sigma to analytic sigma (eqs. 11, 12) at the end, along and across;
 - by gait class (walk / fast walk / run, `gait_class`): mean and worst RMSE (loops: closure) and
   the containment of all the class's truth points pooled, next to issue 10's targets.
@@ -72,6 +80,10 @@ TARGET_MAX_M = {"koroglu_31": 0.32, "koroglu_32": 0.35, "koroglu_33": 0.41, "kor
                 "xio_long_walk": 0.079, "gaitmap_walk_left": 0.25, "gaitmap_walk_right": 0.25}
 KOROGLU_MEAN_TARGET_M = 0.5
 CONTAINMENT_TARGET = 0.90
+#: Error of the reference point itself, m (1 sigma per horizontal axis): the mocap marker
+#: (gaitmap heel, UMN foot) and the surveyed footprint are not the IMU, and their offset turns
+#: with the foot (heading, and pitch in swing), which no rigid fit removes.
+REFERENCE_SIGMA_M = 0.02
 
 
 # ---------------------------------------------------------------------------------------------
@@ -118,6 +130,44 @@ def _at_times(arrays, times_s):
                        np.stack([p[:, 0, 1], p[:, 0, 0]], -1)], -2)
     aligned = arrays["aligned"][idx] & (times_s >= t[0]) & (times_s <= t[-1])
     return np.column_stack([east, north]), cov_en, aligned
+
+
+def consistency_fit(est, truth, cov, reference_sigma_m=REFERENCE_SIGMA_M):
+    """The rigid 2-D transform (R, t) minimising sum d_k^2, d_k the Mahalanobis distance of
+    R est_k + t - truth_k under C_k = R P_k R^T + s^2 I (s = ``reference_sigma_m``): the
+    placement of the track that agrees best with its own covariance. For a given R, t is
+    the weighted least-squares solution; R by a scan and a bounded 1-D search about the
+    Euclidean fit's rotation. Returns the errors (N,) m, the distances d and (R, t)."""
+    from scipy.optimize import minimize_scalar
+
+    r0, _ = rigid_fit_2d(est, truth)
+    theta0 = math.atan2(r0[1, 0], r0[0, 0])
+    floor = max(reference_sigma_m**2, 1e-12) * np.eye(2)
+
+    def solve(theta):
+        c, s = math.cos(theta), math.sin(theta)
+        r = np.array([[c, -s], [s, c]])
+        w = np.linalg.inv(r @ cov @ r.T + floor)
+        t = np.linalg.solve(w.sum(axis=0), np.einsum("nij,nj->i", w, truth - est @ r.T))
+        err = est @ r.T + t - truth
+        return float(np.einsum("ni,nij,nj->", err, w, err)), r, t, err, w
+
+    scan = theta0 + np.radians(np.linspace(-20.0, 20.0, 161))
+    best = scan[int(np.argmin([solve(th)[0] for th in scan]))]
+    step = math.radians(0.25)
+    theta = minimize_scalar(lambda th: solve(th)[0], bounds=(best - step, best + step),
+                            method="bounded").x
+    _, r, t, err, w = solve(theta)
+    d = np.sqrt(np.einsum("ni,nij,nj->n", err, w, err))
+    return np.hypot(err[:, 0], err[:, 1]), d, (r, t)
+
+
+def _consistency(row, est, ref, cov):
+    """Containment and median d after the consistency fit, into ``row``."""
+    _, d, _ = consistency_fit(est, ref, cov)
+    row.update({"truth_inside_cfit": int(np.sum(d <= D_MAX)),
+                "containment_cfit": float(np.mean(d <= D_MAX)),
+                "median_d_cfit": float(np.median(d))})
 
 
 def fit_errors(est, truth, cov, **fit_kw):
@@ -173,7 +223,8 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
         d = mahalanobis(err, cov)
         row.update({"truth_points": 1, "truth_inside": int(d[0] <= D_MAX),
                     "containment": float(d[0] <= D_MAX),
-                    "end_mahalanobis": float(d[0])})
+                    "end_mahalanobis": float(d[0]), "truth_inside_cfit": int(d[0] <= D_MAX),
+                    "containment_cfit": float(d[0] <= D_MAX), "median_d_cfit": float(d[0])})
     elif entry.truth in ("mocap", "umn_mocap"):
         _mocap(entry, data_root, arrays, row, out)
     elif entry.truth in ("gcp", "gcp_wcf"):
@@ -193,6 +244,7 @@ def _mocap(entry, data_root, arrays, row, out):
                 "rmse_m": _rms(err),
                 "max_err_m": float(err.max()), "end_err_m": float(err[-1]),
                 "containment": float(np.mean(d <= D_MAX)), "median_d": float(np.median(d))})
+    _consistency(row, est, ref, cov)
     # Start fit: translation at the first point, rotation from the first seconds of walking.
     moving = arrays["t_s"][np.argmax(arrays["aligned"] & ~arrays["stance"])]
     early = times <= moving + START_FIT_WALK_S
@@ -234,6 +286,7 @@ def _gcp(entry, data_root, arrays, row, out):
         "footsteps_with_stance": float(np.mean(seen)),
         "stride_period_truth_s": float(np.median(np.diff(gcp.t_s[1:]))),
     })
+    _consistency(row, est, ref, cov)
     _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "surveyed footsteps (GCP)",
               cov)
 
@@ -280,7 +333,8 @@ CSV_COLUMNS = (
     "closure_3d_m", "closure_h_pct", "closure_3d_pct", "net_vertical_m", "truth_points",
     "gcp_points", "rmse_m", "max_err_m", "end_err_m", "rmse_start_fit_m", "max_err_start_fit_m",
     "rmse_reflected_fit_m", "published_rmse_m", "containment", "containment_start_fit",
-    "end_mahalanobis", "median_d", "footsteps_with_stance", "stride_period_truth_s",
+    "end_mahalanobis", "median_d", "containment_cfit", "median_d_cfit",
+    "footsteps_with_stance", "stride_period_truth_s",
     "sigma_par_m", "sigma_perp_m", "sigma_par_analytic_m",
     "sigma_perp_analytic_m", "ratio_par", "ratio_perp", "stride_period_s", "stance_s",
     "clipped", "samples_per_s", "truth_inside", "gait_class", "error",
@@ -343,11 +397,13 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
             f"{_f(r['ratio_par'], '{:.2f}')} / "
             f"{_f(r['ratio_perp'], '{:.2f}')} | "
             f"{'x-io tracker ' + _f(pub) + ' m (3-D)' if pub else '—'} |")
-    lines += ["", "## gaitmap walk (mocap heel marker, 2 x 20 m with a turn)", "",
+    lines += ["", "## Motion capture (gaitmap heel marker, 2 x 20 m with a turn; UMN foot, "
+              "60 Hz, 120 s with turns)", "",
               "| foot | mocap points | RMSE (whole-track fit) | max | end | inside 3-sigma | "
-              "median d | RMSE (start fit) | max (start fit) | inside 3-sigma (start fit) | ratio "
-              "along / across |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for key in ("gaitmap_walk_left", "gaitmap_walk_right"):
+              "median d | RMSE (start fit) | max (start fit) | inside 3-sigma (start fit) | "
+              "inside (consistency fit) | median d (consistency fit) | ratio along / across |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in ("gaitmap_walk_left", "gaitmap_walk_right", "umn_left", "umn_right"):
         r = by.get(key, {})
         if "rmse_m" not in r:
             lines.append(f"| {key} | {r.get('error', 'missing')} |")
@@ -357,12 +413,14 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
             f"{_f(r['end_err_m'])} m | {_pct(r['containment'])} | {_f(r['median_d'], '{:.1f}')} | "
             f"{_f(r['rmse_start_fit_m'])} m "
             f"| {_f(r['max_err_start_fit_m'])} m | {_pct(r['containment_start_fit'])} | "
+            f"{_pct(r['containment_cfit'])} | {_f(r['median_d_cfit'], '{:.1f}')} | "
             f"{_f(r['ratio_par'], '{:.2f}')} / {_f(r['ratio_perp'], '{:.2f}')} |")
     lines += ["", "## Koroglu hallway walks (surveyed footsteps, `.mat` GCP_meters)", "",
               "| walk | footsteps | stride period | footsteps with a stance | strides detected | "
               "distance | RMSE (rigid fit) | max | published | RMSE (reflected fit) | RMSE (start "
-              "pinned) | inside 3-sigma | inside (start pinned) | median d | ratio along / "
-              "across |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "pinned) | inside 3-sigma | inside (start pinned) | median d | inside "
+              "(consistency fit) | median d (consistency fit) | ratio along / across |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     kor = [by[k] for k in sorted(by) if k.startswith("koroglu_") and "running" not in k]
     for r in kor:
         if "rmse_m" not in r:
@@ -375,6 +433,7 @@ def write_tables(rows, out_root: Path, cfg: NavConfig, elapsed_s: float) -> str:
             f"{_f(r['published_rmse_m'], '{:.2f} m')} | {_f(r['rmse_reflected_fit_m'])} m | "
             f"{_f(r['rmse_start_fit_m'])} m | {_pct(r['containment'])} | "
             f"{_pct(r['containment_start_fit'])} | {_f(r['median_d'], '{:.1f}')} | "
+            f"{_pct(r['containment_cfit'])} | {_f(r['median_d_cfit'], '{:.1f}')} | "
             f"{_f(r['ratio_par'], '{:.2f}')} / {_f(r['ratio_perp'], '{:.2f}')} |")
     rmse_all = [r["rmse_m"] for r in kor if "rmse_m" in r]
     rmse_pub = [by[k]["rmse_m"] for k in PUBLISHED_RMSE_M if "rmse_m" in by.get(k, {})]
@@ -443,8 +502,11 @@ def gait_class_lines(rows) -> list[str]:
            "RMSE: per recording at its truth points after the whole-track rigid 2-D fit (loops: "
            "horizontal end - start). Containment: all truth points of the class pooled (loops: "
            "the end point).", "",
-           "| class | recordings | mean RMSE | worst | containment | targets (issue 10) |",
-           "|---|---|---|---|---|---|"]
+           "Consistency fit: the same after the rigid fit most consistent with the covariance "
+           "(module docstring); per recording: the mean of the recordings' containments.", "",
+           "| class | recordings | mean RMSE | worst | containment | containment (consistency "
+           "fit) | per recording (consistency fit) | targets (issue 10) |",
+           "|---|---|---|---|---|---|---|---|"]
     targets = {"walk": "containment >= 90 %", "fast walk": "Koroglu 31-36 mean <= 0.5 m",
                "run": "mean <= 2.0 m, worst <= 5.0 m, containment >= 80 %"}
     for cls in ("walk", "fast walk", "run"):
@@ -454,10 +516,14 @@ def gait_class_lines(rows) -> list[str]:
         errs = [e for e, _ in pairs]
         n_pts = sum(r["truth_points"] for r in rs)
         n_in = sum(r.get("truth_inside", 0) for r in rs)
+        n_in_c = sum(r.get("truth_inside_cfit", 0) for r in rs)
+        per = [r["containment_cfit"] for r in rs if r.get("containment_cfit") is not None]
         worst = max(pairs, default=(math.nan, ""))
         out.append(f"| {cls} | {len(rs)} | {_f(float(np.mean(errs)) if errs else math.nan)} m | "
                    f"{_f(worst[0])} m ({worst[1]}) | "
-                   f"{_pct(n_in / n_pts if n_pts else None)} of {n_pts} | {targets[cls]} |")
+                   f"{_pct(n_in / n_pts if n_pts else None)} of {n_pts} | "
+                   f"{_pct(n_in_c / n_pts if n_pts else None)} | "
+                   f"{_pct(float(np.mean(per)) if per else None)} | {targets[cls]} |")
     kor = [by[f"koroglu_{n}"]["rmse_m"] for n in range(31, 37)
            if "rmse_m" in by.get(f"koroglu_{n}", {})]
     run = [r["rmse_m"] for r in rows if r.get("gait_class") == "run" and "rmse_m" in r]

@@ -55,6 +55,8 @@ zupt_node:
       sigma_mps: 0.05
       # correlation time of the foot's residual stance velocity: one ZUPT per this interval of a stance (decimated, variance sigma_mps^2), so a stance's information does not grow with the sample rate; 0 = a ZUPT at every sample (the paper) [s]
       correlation_s: 0.02
+      # sigma per axis of the foot's residual velocity common to a whole stance (slow roll, slip): no ZUPT of that stance can remove it, so each stride of length T (stance start to stance start, at most 2 s) adds (this * T)^2 to the position variance (15-state filter only; 9 states are the paper's model); 0 = off [m/s]
+      stance_velocity_sigma_mps: 0.03
       # also apply a zero-angular-rate update during stance (needs filter.states = 15)
       zaru: false
       # ZARU angular rate noise (foot micro-motion included) [deg/s]

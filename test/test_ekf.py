@@ -13,6 +13,8 @@ Specification:
   invariant filter's never decreases from one stance to the next;
 - clipped gyro samples add rotation noise about the clipped body axis, growing with the length
   of the clipped run as (2k - 1) dt^2 W^2 / 3.
+- the stance velocity common to a stance (sigma s) adds s^2 T^2 per axis to the position
+  covariance at the next stance, T the stride (at most 2 s), and changes nothing else.
 """
 
 import math
@@ -320,3 +322,28 @@ def test_each_stance_adds_heading_noise_for_the_steps_turn():
         e.zero_velocity_update()
         e.kick = e.cov[2, 2] - before
     assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
+
+
+@pytest.mark.parametrize("swing_samples, stride_s", [(70, 1.0), (270, 2.0)])
+def test_each_stride_adds_the_stance_common_velocity_to_the_position_only(swing_samples,
+                                                                          stride_s):
+    """At the first ZUPT of a stance the position covariance gets s^2 T^2 per NED axis, T the
+    time since the previous stance began (at most 2 s); nothing else changes: the estimates
+    and every other covariance entry equal those of the filter without the term."""
+    s, dt = 0.03, 0.01
+    ekf = _ekf(15, "invariant", stance_velocity_sigma_mps=s, zupt_correlation_s=0.02,
+               zupt_sigma_mps=0.05)
+    ref = _ekf(15, "invariant", zupt_correlation_s=0.02, zupt_sigma_mps=0.05)
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+        _stance_zupts(e, 30, dt)  # the first stance: no previous stride, nothing added
+        for k in range(swing_samples):
+            e.propagate(dt, [0.3, -0.2, 0.1], [1.0 * math.sin(k / 10), 0.2, -G + 0.5])
+        _stance_zupts(e, 1, dt)
+    diff = ekf.cov - ref.cov
+    np.testing.assert_allclose(diff[POS, POS], (s * stride_s) ** 2 * np.eye(3), rtol=1e-9,
+                               atol=1e-12)
+    diff[POS, POS] = 0.0
+    assert np.abs(diff).max() < 1e-12
+    for name in ("q", "vel", "pos", "bg", "ba"):
+        np.testing.assert_allclose(getattr(ekf, name), getattr(ref, name), rtol=0, atol=1e-12)

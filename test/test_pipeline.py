@@ -6,6 +6,8 @@ Specification:
 - noise-free walk with the true stance: horizontal drift < 0.1 % of distance at 400 Hz;
 - Monte-Carlo consistency: over 50 seeded noisy walks the normalised estimation error squared
   (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
+- on a real walk (UMN right foot, motion capture) the default covariance holds >= 90 % of the
+  reference points inside 3 sigma;
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
 - bad samples (NaN/inf, time going backwards or repeating, values beyond the hard limits) are
   rejected by the input gate, counted, and never change the state; a sample at full scale is
@@ -172,7 +174,8 @@ def test_horizontal_nees_is_chi_square_consistent_over_50_walks():
 def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
     """The default filter (invariant, 15 states) on walks drawn from its own model: biases from
     the configured prior, bias random walks, ARW / VRW, and a stance velocity of sigma w held
-    for the correlation time (the filter's correlated-ZUPT model). The simulator has no gyro
+    for the correlation time (the filter's correlated-ZUPT model) plus one of sigma
+    `zupt.stance_velocity_sigma_mps` common to each stance. The simulator has no gyro
     scale-factor error, so that model term is off. Horizontal position NEES after 30 s."""
     cfg = NavConfig().replace(**{"filter.gyro_scale_sigma": 0.0})
     imu, runs, rate = cfg.imu, 50, 100.0
@@ -190,6 +193,9 @@ def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
         n = len(walk.t_s)
         blocks = rng.normal(0.0, cfg.zupt.sigma_mps, (n // hold + 1, 3))
         zupt_noise = np.repeat(blocks, hold, axis=0)[:n]
+        stance_index = np.cumsum(np.diff(walk.stance.astype(int), prepend=0) == 1)
+        common = rng.normal(0.0, cfg.zupt.stance_velocity_sigma_mps, (n, 3))
+        zupt_noise += common[stance_index]
         res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
                                  stance=walk.stance, stance_velocity_mps=zupt_noise)
         e = res.position[-1, :2] - walk.position_m[-1, :2]
@@ -481,3 +487,34 @@ def test_the_rate_of_jittery_stamps_is_the_true_rate():
     nav = Navigator(NavConfig())
     nav.run(t, w.gyro_rad_s, w.accel_m_s2)
     assert nav._rate_hint == pytest.approx(200.0, rel=0.01)
+
+
+def test_default_covariance_holds_the_real_umn_walk_inside_3_sigma(data_dir):
+    """A real walk (test/data: UMN right foot, 60 Hz, 120 s of laps with a turn every few
+    metres; motion-capture foot position at 10 Hz, read east-north-up): with the default
+    configuration, after the best rigid 2-D fit of the track onto the reference, at least 90 %
+    of the reference points lie inside the filter's 3-sigma ellipse (Mahalanobis d <= 3), and
+    the RMSE is below the recording authors' own EKF-ZUPT (mean error 1.31 m)."""
+    from zupt_ros.io.bagio import read_imu_bag
+    from zupt_ros.io.datasets import load_umn_mocap
+
+    folder = data_dir / "umn-dual-foot-mocap"
+    rec = read_imu_bag(folder / "imuMeasRight_bag")
+    truth = load_umn_mocap(folder / "positionGtRight_10hz.csv", "right")
+    t = rec.t_s - rec.t_s[0]
+    res = Navigator(NavConfig(), rate_hz=rec.rate_hz).run(t, rec.gyro_rad_s, rec.accel_m_s2)
+    idx = np.searchsorted(t, truth.t_s - 1e-6)
+    ok = res.aligned[idx]
+    assert ok.mean() > 0.95
+    est = res.position[idx[ok]][:, [1, 0]]  # NED -> (east, north)
+    cov = res.position_covariance[idx[ok]][:, [1, 0]][:, :, [1, 0]]
+    ref = truth.position_m[ok, :2]
+    # best rigid 2-D fit (Kabsch: rotation + translation, no scale, no reflection)
+    a, b = est - est.mean(axis=0), ref - ref.mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    r = vt.T @ np.diag([1.0, np.sign(np.linalg.det(vt.T @ u.T))]) @ u.T
+    err = est @ r.T + (ref.mean(axis=0) - r @ est.mean(axis=0)) - ref
+    cov_fit = np.einsum("ij,njk,lk->nil", r, cov, r) + 1e-12 * np.eye(2)  # (1 um)^2: P0 = 0
+    d = np.sqrt(np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov_fit), err))
+    assert np.mean(d <= 3.0) >= 0.90, (np.mean(d <= 3.0), np.median(d))
+    assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 1.31

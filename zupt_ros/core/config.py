@@ -160,6 +160,12 @@ class ZuptConfig:
         0.02, "correlation time of the foot's residual stance velocity: one ZUPT per this "
         "interval of a stance (decimated, variance sigma_mps^2), so a stance's information does "
         "not grow with the sample rate; 0 = a ZUPT at every sample (the paper)", "s", 0.0, 1.0)
+    stance_velocity_sigma_mps: float = _p(
+        0.03, "sigma per axis of the foot's residual velocity common to a whole stance (slow "
+        "roll, slip): no ZUPT of that stance can remove it, so each stride of length T "
+        "(stance start to stance start, at most 2 s) adds (this * T)^2 to the position "
+        "variance (15-state filter only; 9 states are the paper's model); 0 = off", "m/s",
+        0.0, 10.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
     zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)",

@@ -37,6 +37,9 @@ import numpy as np
 from zupt_ros.core import kalman
 
 _dot, _array = np.dot, np.array  # less per-call overhead than @ on small arrays
+#: The longest stride period of human gait, s (`config.FOOTFALL_MAX_PERIOD_S`): the stride
+#: length T of the common stance-velocity noise is capped there (`zero_velocity_update`).
+MAX_STRIDE_S = 2.0
 
 
 def _rotated_quaternion(q, rx: float, ry: float, rz: float, on_the_left: bool):
@@ -135,12 +138,15 @@ class ZuptEkf:
                  zupt_sigma_mps: float, gyro_bias_rw_rad_s_per_sqrt_s: float = 0.0,
                  accel_bias_rw_m_s2_per_sqrt_s: float = 0.0, zaru_sigma_rad_s: float = 0.0,
                  formulation: str = "standard", gyro_clip_excess_rad_s: float = 0.0,
-                 zupt_correlation_s: float = 0.0, gyro_scale_sigma: float = 0.0):
+                 zupt_correlation_s: float = 0.0, gyro_scale_sigma: float = 0.0,
+                 stance_velocity_sigma_mps: float = 0.0):
         """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
         W: how far above a clipped reading the true rate may be (see `propagate`).
         ``zupt_correlation_s``: correlation time of the foot's stance velocity (see
         `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's scale-factor and
-        misalignment error (fraction), applied once per step to the step's heading change."""
+        misalignment error (fraction), applied once per step to the step's heading change.
+        ``stance_velocity_sigma_mps``: sigma of the part of the foot's residual stance velocity
+        that is common to the whole stance (see `zero_velocity_update`)."""
         if n_states not in (9, 15):
             raise ValueError("n_states must be 9 or 15")
         if formulation not in kalman.FORMULATIONS:
@@ -153,8 +159,10 @@ class ZuptEkf:
         self.zupt_correlation_s = zupt_correlation_s
         self._zupt_var_dt = (None, self.zupt_var, 1)  # (dt, variance, decimation) last used
         self.gyro_scale_var = gyro_scale_sigma**2
+        self.stance_velocity_var = stance_velocity_sigma_mps**2
         self._zupts_in_stance = 0  # ZUPTs since the stance began (0: the last step had none)
         self._zupted = False
+        self._stride_s = None  # time since the last stance began (None before a first one)
         self._last_dt_s = 0.0
         self._yaw_at_last_stance = None
         self.zaru_var = zaru_sigma_rad_s**2
@@ -217,7 +225,7 @@ class ZuptEkf:
             self.bg = tuple(float(c) for c in gyro_bias_rad_s)
         self.cov = np.array(cov0, dtype=float)
         self._clip_run = [0, 0, 0]
-        self._zupts_in_stance, self._zupted = 0, False
+        self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
         self._yaw_at_last_stance = self.yaw_rad
         self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
         self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
@@ -261,6 +269,8 @@ class ZuptEkf:
         self._last_dt_s = dt_s
         if not self._zupted:
             self._zupts_in_stance = 0  # a step without a ZUPT ends the stance
+        if self._stride_s is not None:
+            self._stride_s += dt_s
         self._zupted = False
         phi = self._phi
         if dt_s != self._q_dt:
@@ -301,6 +311,13 @@ class ZuptEkf:
         cov[kalman.ATT, kalman.ATT] += variance_rad2 * np.outer(a, a)
         self.cov = cov
 
+    def add_position_noise(self, variance_m2: float) -> None:
+        """Add position noise of ``variance_m2`` (m^2) per NED axis (the same in xi: J leaves
+        the position block alone)."""
+        cov = self.cov.copy()  # a new array: callers may hold the previous one
+        cov[kalman.POS, kalman.POS] += variance_m2 * np.eye(3)
+        self.cov = cov
+
     def add_heading_noise(self, variance_rad2: float) -> None:
         """Rotation noise about the NED vertical (a heading kick), variance in rad^2."""
         self.add_rotation_noise((0.0, 0.0, 1.0), variance_rad2)
@@ -322,6 +339,16 @@ class ZuptEkf:
         1 / (w^2 tau), does not grow with the sample rate (tau = 0: the paper's independent
         ZUPTs at every sample).
 
+        Stance velocity common to a stance: besides its fast part (sigma w, correlated over
+        tau), the foot's residual stance velocity has a part b common to the whole stance (slow
+        heel-to-toe roll, slip; sigma s per axis). Every ZUPT of the stance measures b as zero,
+        so the estimate moves by b through the stance (the foot did not, or the other way
+        round) and leaves the ground with a velocity error b that no ZUPT of that stance could
+        remove: the position drifts by about b T over the stride of length T. At the first ZUPT
+        of the next stance the position covariance gets s^2 T^2 per NED axis, T the time since
+        the previous stance began, at most MAX_STRIDE_S (a stand is not a footfall). Position
+        only: the estimates are unchanged, since no ZUPT gain reads the position block.
+
         Heading kicks: at the first ZUPT of a stance, heading noise of variance
         (s * dpsi)^2 is added, dpsi the heading change since the previous stance began and s
         the gyro scale-factor / misalignment error: a turn of dpsi is measured as (1 + s) dpsi.
@@ -336,6 +363,12 @@ class ZuptEkf:
         _, var, every = self._zupt_var_dt
         if every > 1 and (k - 1) % every:
             return math.nan
+        if k == 1:
+            stride = self._stride_s
+            if stride is not None and self.stance_velocity_var > 0.0:
+                stride = min(stride, MAX_STRIDE_S)
+                self.add_position_noise(self.stance_velocity_var * stride * stride)
+            self._stride_s = 0.0
         if k == 1 and self.gyro_scale_var > 0.0:
             yaw = self.yaw_rad
             if self._yaw_at_last_stance is not None:

@@ -134,7 +134,9 @@ class Navigator:
             formulation=c.filter.formulation_used,
             gyro_clip_excess_rad_s=c.filter.clip_excess_rate_rad_s,
             zupt_correlation_s=c.zupt.correlation_s,
-            gyro_scale_sigma=c.filter.gyro_scale_sigma)
+            gyro_scale_sigma=c.filter.gyro_scale_sigma,
+            stance_velocity_sigma_mps=(  # 9 states: the paper's model, without it
+                c.zupt.stance_velocity_sigma_mps if c.filter.states == 15 else 0.0))
         self.gait = GaitEstimator()
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
         self._detector = None  # built at the first samples, once the rate is known
