@@ -562,19 +562,22 @@ def _notes(by, kor) -> list[str]:
         "reflected fit is several times worse on every usable walk); the stride CSV copy of "
         "the footsteps is the mirrored one and is not used.")
     out.append(
-        "- Containment: the filter's 3-sigma ellipse holds the truth far less often than 90 % "
-        "except at the end of the x-io loops. The covariance models only the IMU noise (ARW, "
-        "VRW, bias random walks) and a ZUPT of sigma w; it leaves out the errors of the "
-        "reference itself (footsteps read from floor tiles; the mocap heel marker is a few "
-        "centimetres from the laterally mounted IMU, a lever arm that changes sign at the "
-        "turn), heading errors of heel strikes and turns, and stances where the foot is not "
-        "quite still. Loops constrain only the end point; the OpenShoe figure-eight ends "
+        "- Containment: the covariance models the IMU noise (ARW, VRW, bias random walks), "
+        "correlated ZUPTs of sigma w, the stance velocity common to each stance (position "
+        "noise per stride) and heading kicks in turns; it leaves out the reference's own "
+        "errors (the mocap marker and the footprints are not the IMU; the consistency fit "
+        f"allows {REFERENCE_SIGMA_M} m for them) and gyro clipping beyond its model (runs). "
+        "Loops constrain only the end point; the OpenShoe figure-eight ends "
         + _f(by.get("openshoe_figure8", {}).get("end_mahalanobis"), "{:.1f}")
-        + " sigma out (0.4 m where the filter expects a few cm).")
+        + " sigma out. UMN: `positionGt.csv` is north-east-down, read east-north-up "
+        "(`datasets.load_umn_mocap`); compared as read, the tracks were mirror images.")
     out.append(
         "- Fits: 'whole-track' is the best rigid 2-D fit (rotation + translation) over all truth"
-        " points, optimistic; 'start fit' / 'start pinned' only removes the unknown initial "
-        "heading (and position), so its errors show the drift the filter has to cover.")
+        " points, optimistic for the RMSE but unfair to a covariance that starts at zero (the "
+        "fit moves the start off by up to the RMSE); 'start fit' / 'start pinned' only removes "
+        "the unknown initial heading (and position), so its errors show the drift the filter "
+        "has to cover; 'consistency fit' is the rigid transform most consistent with the "
+        "covariance (the fairest containment test; module docstring).")
     out.append(
         "- Ratio filter / analytic sigma: eqs. (11)-(12) assume a straight walk, every stance "
         "informative and a perfectly known initial heading; the real walks turn and their "
