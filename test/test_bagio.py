@@ -452,3 +452,24 @@ def test_block_iteration_yields_exactly_the_streamed_messages(tmp_path):
     assert np.array_equal(np.concatenate([p[3] for p in parts]), np.array([r[2] for r in rows]))
     assert blocks.dropped_duplicates == one.dropped_duplicates == 1
     assert blocks.n_yielded == one.n_yielded == n - 1
+
+
+def test_imu_blocks_written_one_by_one_equal_one_write_and_keep_late_custom_data(tmp_path):
+    """write_imu_block appends to an open BagWriter (how zupt_import streams a CSV): three
+    blocks give the bag write_imu_bag writes in one go, and custom data set after the last
+    block (a count known only at the end) is in the metadata."""
+    import yaml
+
+    walk = simulate_walk(6.0, rate_hz=200.0, seed=3)
+    one = write_imu_bag(tmp_path / 'one', walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    with bagio.BagWriter(tmp_path / 'blocks', custom_data={'a': '1'}) as bag:
+        for part in np.array_split(np.arange(len(walk.t_s)), 3):
+            bagio.write_imu_block(bag, walk.t_s[part], walk.gyro_rad_s[part],
+                                  walk.accel_m_s2[part])
+        bag.set_custom_data('late', '42')
+    a, b = read_imu_bag(one), read_imu_bag(tmp_path / 'blocks')
+    np.testing.assert_array_equal(a.t_s, b.t_s)
+    np.testing.assert_array_equal(a.gyro_rad_s, b.gyro_rad_s)
+    np.testing.assert_array_equal(a.accel_m_s2, b.accel_m_s2)
+    meta = yaml.safe_load((tmp_path / 'blocks' / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['custom_data'] == {'a': '1', 'late': '42'}
