@@ -4,7 +4,8 @@
 #   make venv    create .venv (if missing) and install requirements-dev.txt + `pip install -e .`
 #   make test    run the whole test-suite with a per-run ROS_DOMAIN_ID
 #   make demo    run the demo (zupt_demo)
-#   make bench   run every bench/*.py script in turn (one that exits 2, e.g. without
+#   make bench   run every bench/*.py script in turn, with its defaults (bench_node 300 s,
+#                soak_node 60 min; one that exits 2, e.g. without
 #                ../shared/data, is reported as skipped)
 #   make clean   remove build products (keeps .venv; `make distclean` removes it too)
 
