@@ -26,7 +26,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from zupt_ros.core.config import ConfigError, parameter_schema
-from zupt_ros.core.input_gate import relative_time_s
+from zupt_ros.core.input_gate import JUMP_CONFIRM_SAMPLES, relative_time_s
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import simulate_walk
 from zupt_ros.core.so3 import quaternion_to_dcm
@@ -1128,8 +1128,11 @@ def test_after_a_gap_the_node_is_degraded_until_the_next_stance(context, walk_no
         shifted = [imu_msg(s + 5 * 10**9, g, a) for s, g, a in zip(
             stamps[k_gap:], walk_north.gyro_rad_s[k_gap:], walk_north.accel_m_s2[k_gap:],
             strict=True)]
-        nav, k = h.node.navigator, 1
-        h.publish(shifted[:1])
+        # Stamps 5 s ahead are a forward time jump: the gate confirms it with
+        # JUMP_CONFIRM_SAMPLES consecutive samples (the first ones are rejected as
+        # time_outlier), then the navigator sees the gap.
+        nav, k = h.node.navigator, JUMP_CONFIRM_SAMPLES
+        h.publish(shifted[:k])
         assert nav.gaps == 1 and not nav.aligned and nav.degraded
         while not nav.aligned and k < 200:  # until the re-alignment at the next rest
             h.publish(shifted[k:k + 2])

@@ -42,7 +42,7 @@ from zupt_ros.core.alignment import Aligner
 from zupt_ros.core.clip_repair import PeakRepair
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.detectors import StreamingDetector
-from zupt_ros.core.ekf import ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
+from zupt_ros.core.ekf import MAX_STRIDE_S, ZuptEkf, quaternion_to_dcm_tuple, relevel_quaternion
 from zupt_ros.core.gait import GaitEstimator
 from zupt_ros.core.input_gate import (
     RATE_ESTIMATE_SAMPLES,
@@ -639,17 +639,23 @@ class Navigator:
         self._gait_rate_hz = self._rate_hint or math.nan
 
     def _zupt_rate(self, gait_tuple) -> float:
-        """The eq. (11) rate k (m^2/s) for a gait snapshot; NaN while the gait is not known (or
-        the equations cannot take it, see `analytic.analytic_bounds`)."""
+        """The position variance rate k (m^2/s, on both axes) for a gait snapshot: eq. (11)'s
+        ZUPT term, plus, for the 15-state filter, the stance-common velocity s
+        (`zupt.stance_velocity_sigma_mps`), which adds (s T)^2 per stride of period T (at most
+        `ekf.MAX_STRIDE_S`), i.e. s^2 T per second. NaN while the gait is not known (or the
+        equations cannot take it, see `analytic.analytic_bounds`)."""
         stride, stance, speed, _, _, rate = gait_tuple
         if not (math.isfinite(stride) and stride > stance > 0 and speed >= 0
                 and math.isfinite(speed) and rate > 0 and stance * rate >= 1.0):
             return math.nan  # eqs. (11)/(12) need >= 1 ZUPT sample per stance
         try:
-            return analytic.along_track_variance_rate_m2_per_s(stride, stance, rate,
-                                                               self.cfg.zupt.sigma_mps)
+            k = analytic.along_track_variance_rate_m2_per_s(stride, stance, rate,
+                                                            self.cfg.zupt.sigma_mps)
         except ValueError:
             return math.nan
+        if self.cfg.filter.states == 15:
+            k += self.cfg.zupt.stance_velocity_sigma_mps**2 * min(stride, MAX_STRIDE_S)
+        return k
 
     def _path_sigmas(self, t, north, east, dir_n, dir_e, moments, k):
         """Path-aware analytic (sigma_par, sigma_perp), m (`path_bound.path_sigmas_m`): ARW,
