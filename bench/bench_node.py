@@ -77,6 +77,22 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def stop_node(proc, bench) -> str:
+    """SIGINT the node (kill it after 20 s), shut the bench's ROS side down; the node's
+    stderr."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    bench.executor.shutdown()
+    bench.node.destroy_node()
+    rclpy.try_shutdown()
+    return err
+
+
 def diag_values(arr):
     return {kv.key: kv.value for kv in arr.status[0].values}
 
@@ -253,16 +269,7 @@ def main(argv=None) -> int:
         final = diag_values(bench.diags[-1])
     finally:
         stop.set()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        bench.executor.shutdown()
-        bench.node.destroy_node()
-        rclpy.try_shutdown()
+        err = stop_node(proc, bench)
 
     node_received = int(final['messages_received']) - probes
     dropped = sent - node_received

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -33,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from bench_node import REPO_ROOT, Bench, cpu_seconds, diag_values, node_command
+from bench_node import REPO_ROOT, Bench, cpu_seconds, diag_values, node_command, stop_node
 from sensor_msgs.msg import Imu
 
 from zupt_ros.core.config import NavConfig
@@ -197,16 +196,7 @@ def main(argv=None) -> int:
         bench.spin_for(2.0)
     finally:
         stop.set()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        bench.executor.shutdown()
-        bench.node.destroy_node()
-        rclpy.try_shutdown()
+        err = stop_node(proc, bench)
     print(f"injected: {stream.injected}")
     load = os.getloadavg()
     print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
