@@ -8,7 +8,8 @@
   (15-state invariant default, 15-state standard, the paper's 9 states, with ZARU), a simulated
   clipped run (Python repairs the peaks, the kernel navigates between them), a jog whose ZUPTs
   exceed the innovation gate (the kernel hands each such sample to Python, which books it, and
-  carries the booked heading kicks on), a walk with a gap (re-alignment in Python), real
+  carries the booked heading kicks on), a run whose swings hold stance samples the tilt test
+  refuses (`zupt.max_tilt_change_deg`), a walk with a gap (re-alignment in Python), real
   recordings from test/data, a run in chunks;
 - the footfall detector's batch decisions in the kernel (`kernel.footfall_decide`) are those of
   the Python loop, and leave the detector in the same state, whatever the chunking;
@@ -125,6 +126,24 @@ def test_both_backends_agree_on_a_clipped_run(monkeypatch, gait, clip_deg_s):
     assert c[0].clipped_gyro.any(axis=1).mean() > 0.02  # Python repaired peaks ...
     assert nav.repair.rebuilt > 10
     assert nav.kernel_samples > 0.5 * len(w.t_s)  # ... and the kernel navigated between
+
+
+@needs_c
+def test_both_backends_agree_when_the_tilt_test_refuses_zupts(monkeypatch):
+    """A run given a stance sample in the middle of every swing (the foot pitched ~60 deg from
+    its last footfall): both backends refuse the same ZUPTs (`Navigator.tilt_rejections`)."""
+    w = simulate_walk(20.0, rate_hz=200.0, gait="run", noise=NOISE, seed=2)
+    down = w.attitude_dcm[:, 2, :]
+    mask = w.stance.copy()
+    ends = np.flatnonzero(w.stance[:-1] & ~w.stance[1:])
+    for e in ends[:-1]:
+        k = e + 1 + int(np.argmin(down[e + 1:e + 100] @ down[e]))
+        mask[k] = True
+    py, c, nav = _both(monkeypatch, NavConfig(), w.t_s, w.gyro_rad_s, w.accel_m_s2,
+                       stance=mask)
+    _assert_same(py, c)
+    assert nav.tilt_rejections >= len(ends) - 2
+    assert nav.kernel_samples > 0.9 * len(w.t_s)
 
 
 @needs_c

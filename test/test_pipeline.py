@@ -886,3 +886,67 @@ def test_queued_batches_give_the_states_of_feeding_one_by_one():
         np.testing.assert_allclose(sig, (want.sigma_par_m, want.sigma_perp_m,
                                          want.sigma_par_analytic_m, want.sigma_perp_analytic_m),
                                    rtol=0, atol=1e-9)
+
+
+def _with_swing_dips(w, samples=3):
+    """The true stance plus, in every swing, ``samples`` stance samples at the instant the body
+    vertical is farthest from the stance before it (a quiet instant a detector can take for a
+    footfall), and the angles there (deg)."""
+    down = w.attitude_dcm[:, 2, :]  # C_bn^T e_down: row 3 of C_bn
+    st = w.stance.copy()
+    edges = np.flatnonzero(np.diff(w.stance.astype(int)))
+    angles = []
+    for end, start in zip(edges[::2], edges[1::2], strict=False):
+        if w.stance[end + 1]:
+            continue  # a swing runs from a stance's end + 1 to the next stance
+        ref = down[end]
+        cos = np.clip(down[end + 1:start + 1] @ ref, -1.0, 1.0)
+        k = end + 1 + int(np.argmin(cos))
+        st[k:k + samples] = True
+        angles.append(math.degrees(math.acos(cos.min())))
+    return st, np.array(angles)
+
+
+def test_a_stance_tilted_from_the_last_footfall_gets_no_zupt():
+    """zupt.max_tilt_change_deg: stance samples in the middle of a run's swings (the foot
+    pitched 60 deg, moving at metres per second) get no ZUPT; the navigation is then exactly
+    the one with the true stance. With the test off they are ZUPTed and the run ends far off."""
+    w = simulate_walk(n_strides=30, rate_hz=200.0, gait="run", noise=GAIT_NOISE, seed=3)
+    dips, angles = _with_swing_dips(w)
+    assert angles.size >= 29 and angles.min() > 50.0
+    cfg = NavConfig()
+    assert cfg.zupt.max_tilt_change_deg == 45.0
+    true_nav, nav = Navigator(cfg, rate_hz=w.rate_hz), Navigator(cfg, rate_hz=w.rate_hz)
+    want = true_nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2, stance=w.stance)
+    got = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2, stance=dips)
+    assert true_nav.tilt_rejections == 0
+    assert nav.tilt_rejections == 3 * angles.size
+    np.testing.assert_array_equal(got.position, want.position)
+    np.testing.assert_array_equal(got.position_covariance, want.position_covariance)
+    off = Navigator(cfg.replace(**{"zupt.max_tilt_change_deg": 0.0}), rate_hz=w.rate_hz)
+    bad = off.run(w.t_s, w.gyro_rad_s, w.accel_m_s2, stance=dips)
+    assert off.tilt_rejections == 0
+    err_good = np.hypot(*(want.position[-1, :2] - w.position_m[-1, :2]))
+    err_bad = np.hypot(*(bad.position[-1, :2] - w.position_m[-1, :2]))
+    assert err_good < 0.005 * w.distance_m() < 0.5 * err_bad
+
+
+def test_the_tilt_reference_expires_after_tilt_reference_max_s():
+    """The last ZUPT's vertical is the reference for zupt.tilt_reference_max_s only (a wrong
+    reference cannot lock the ZUPTs out): with two footfalls missed (1.4 s without a ZUPT) a
+    swing dip is ZUPTed; with a reference kept for 100 s it is not."""
+    w = simulate_walk(n_strides=20, rate_hz=200.0, gait="run", noise=GAIT_NOISE, seed=4)
+    dips, _ = _with_swing_dips(w, samples=1)
+    onsets = np.flatnonzero(np.diff(w.stance.astype(int)) == 1) + 1
+    a, b = onsets[10], onsets[12]  # strides 10 and 11: their stances missed
+    mask = w.stance.copy()
+    mask[a:b] = False
+    dip = a + np.flatnonzero(dips[a:b] & ~w.stance[a:b])[-1]
+    assert w.t_s[dip] - w.t_s[a - 1] > 1.0
+    mask[dip] = True
+    end = dip + 1  # (the dip then becomes the reference: the next stance may be rejected)
+    for keep_s, rejected in ((NavConfig().zupt.tilt_reference_max_s, 0), (100.0, 1)):
+        nav = Navigator(NavConfig().replace(**{"zupt.tilt_reference_max_s": keep_s}),
+                        rate_hz=w.rate_hz)
+        nav.run(w.t_s[:end], w.gyro_rad_s[:end], w.accel_m_s2[:end], stance=mask[:end])
+        assert nav.tilt_rejections == rejected, keep_s

@@ -33,19 +33,21 @@ enum {
     S_Q = 0, S_V = 4, S_P = 7, S_BG = 10, S_BA = 13, S_WPREV = 16, S_FBPREV = 19,
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
-    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_LEN = 49
+    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TREF = 49,
+    S_TREFT = 52, S_TREJ = 53, S_LEN = 54
 };
 /* parameters (float64) */
 enum {
     P_N = 0, P_INVARIANT = 1, P_ZUPT_VAR = 2, P_ZUPT_CORR = 3, P_SCALE_VAR = 4,
     P_STANCE_VEL_VAR = 5, P_ZARU = 6, P_ZARU_VAR = 7, P_MAX_GAP = 8, P_QRATE = 9,
-    P_GATE = 24, P_LEN = 25
+    P_GATE = 24, P_TILT_COS = 25, P_TILT_MAX_S = 26, P_LEN = 27
 };
 
 typedef struct {
     int n;
     int invariant;
     double zupt_var, zupt_corr, scale_var, stance_vel_var, zaru_var, max_gap, gate;
+    double tilt_cos, tilt_max_s; /* Navigator._step's tilt test */
     int zaru;
     double q_rate[NMAX];
 } params_t;
@@ -614,6 +616,8 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     pr.zaru_var = pv[P_ZARU_VAR];
     pr.max_gap = pv[P_MAX_GAP];
     pr.gate = pv[P_GATE];
+    pr.tilt_cos = pv[P_TILT_COS];
+    pr.tilt_max_s = pv[P_TILT_MAX_S];
     for (int k = 0; k < NMAX; k++)
         pr.q_rate[k] = k < pr.n ? pv[P_QRATE + k] : 0.0;
     int n = pr.n;
@@ -674,7 +678,26 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
             state[S_STEPS] += 1.0;
             state[S_STANCE] = stance[k] ? 1.0 : 0.0;
             propagate(&F, dt, gyro + 3 * k, accel + 3 * k);
-            if (stance[k]) {
+            int st = stance[k];
+            if (st && pr.tilt_cos > -1.0) {
+                /* the tilt test of Navigator._step: body vertical against the last ZUPT's */
+                const double w = state[S_Q], x = state[S_Q + 1], y = state[S_Q + 2],
+                             z = state[S_Q + 3];
+                double dx = 2.0 * (x * z - w * y), dy = 2.0 * (y * z + w * x),
+                       dz = 1.0 - 2.0 * (x * x + y * y);
+                if (t[k] - state[S_TREFT] <= pr.tilt_max_s
+                    && dx * state[S_TREF] + dy * state[S_TREF + 1] + dz * state[S_TREF + 2]
+                           < pr.tilt_cos) {
+                    st = 0;
+                    state[S_TREJ] += 1.0;
+                } else {
+                    state[S_TREF] = dx;
+                    state[S_TREF + 1] = dy;
+                    state[S_TREF + 2] = dz;
+                    state[S_TREFT] = t[k];
+                }
+            }
+            if (st) {
                 if (zupt(&F)) {
                     memcpy(state, keep_state, sizeof keep_state);
                     memcpy(cov, keep_cov, sizeof(double) * n * n);

@@ -219,6 +219,21 @@ class ZuptConfig:
         "3 dof; 16.27 = p 0.001): the update is still made in full; the unexplained velocity "
         "adds position variance over the swing and a heading kick carried in the position "
         "covariance only (15-state filter only; 0 = off)", "", 0.0, 1.0e9)
+    # A foot at rest stands on the ground, whose slope changes little between footfalls; a
+    # shoe on a surface tilted by more than 45 deg would slip (friction coefficient <= 1). The
+    # walks of the accuracy bench change tilt by at most 21 deg (median 2 deg) from one stance
+    # to the next; the quiet instant in a running swing, which the detector can take for a
+    # footfall, is 45-160 deg from the stance before it (foot plantar-flexed).
+    max_tilt_change_deg: float = _p(
+        45.0, "a stance sample whose body vertical (filter attitude) is more than this from "
+        "the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall); "
+        "0 = off", "deg", 0.0, 180.0)
+    # 1 s: a running stride (stance to stance) lasts 0.6-0.9 s; a reference older than about
+    # one stride no longer says how the foot stands (missed footfalls, a tilt error grown in
+    # free inertial navigation), so the next stance is taken as it comes.
+    tilt_reference_max_s: float = _p(
+        1.0, "the last ZUPT's body vertical is the reference of max_tilt_change_deg for this "
+        "long; after it the next stance is taken whatever its tilt", "s", 0.0, 100.0)
     zaru: bool = _p(False, "also apply a zero-angular-rate update during stance "
                     "(needs filter.states = 15)", "")
     zaru_sigma_deg_s: float = _p(1.0, "ZARU angular rate noise (foot micro-motion included)",

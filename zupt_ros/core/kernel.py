@@ -47,8 +47,8 @@ __all__ = ["BACKEND", "FOOTFALL_BACKEND", "REASON", "available", "footfall_decid
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _STATE_LEN = 39, 40, 46, 49
-_PARAMS_LEN, _P_GATE = 25, 24
+_SINCEZ, _KICKS, _KICKCOV, _TREF, _TREFT, _TREJ, _STATE_LEN = 39, 40, 46, 49, 52, 53, 54
+_PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
 #: `Navigator`, the filter and its building blocks.
@@ -70,7 +70,7 @@ MIRRORED_FOOTFALL = tuple(("detectors.py", name) for name in (
     "DurationFilter.__init__"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "5b0492659fbad208"
+REFERENCE_FINGERPRINT = "9badbb0bdcc4f429"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 
 
@@ -168,18 +168,21 @@ def available() -> bool:
     return BACKEND == "c"
 
 
-def params(ekf, max_gap_s: float, zaru: bool) -> np.ndarray:
-    """The kernel's parameter vector for a `ZuptEkf` (layout P_* of _kernel.c)."""
+def params(ekf, max_gap_s: float, zaru: bool, tilt_cos_min: float = -2.0,
+           tilt_ref_max_s: float = 0.0) -> np.ndarray:
+    """The kernel's parameter vector for a `ZuptEkf` (layout P_* of _kernel.c); the tilt test
+    of `Navigator._step` (cos of its largest angle, -2 = off; the reference's lifetime, s)."""
     out = np.zeros(_PARAMS_LEN)
     out[0:9] = (ekf.n, 1.0 if ekf._invariant else 0.0, ekf.zupt_var, ekf.zupt_correlation_s,
                 ekf.gyro_scale_var, ekf.stance_velocity_var, 1.0 if zaru else 0.0,
                 ekf.zaru_var, max_gap_s)
     out[9:9 + ekf.n] = ekf._q_rate
     out[_P_GATE] = ekf.innovation_gate
+    out[_P_TILT_COS], out[_P_TILT_MAX_S] = tilt_cos_min, tilt_ref_max_s
     return out
 
 
-def _pack(ekf, t_last: float, stance: bool) -> np.ndarray:
+def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s = np.empty(_STATE_LEN)
     s[_Q:_Q + 4] = ekf.q
     s[_V:_V + 3] = ekf.vel
@@ -201,6 +204,7 @@ def _pack(ekf, t_last: float, stance: bool) -> np.ndarray:
     s[_SINCEZ] = ekf._since_zupt_s
     s[_KICKS:_KICKS + 6] = ekf._kicks
     s[_KICKCOV:_KICKCOV + 3] = ekf._kick_cov
+    s[_TREF:_TREF + 3], s[_TREFT], s[_TREJ] = tilt[0], tilt[1], 0.0
     return s
 
 
@@ -221,7 +225,8 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
-def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs):
+def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs, tilt=((0.0, 0.0, 1.0),
+                                                                       -np.inf)):
     """Navigate rows ``start`` .. ``stop - 1`` of ``arrays`` (t (N,), gyro (N, 3),
     accel (N, 3) float64; ok, stance decisions, gyro-clipped-any (N,) bool) with the kernel,
     writing each row's position, velocity, quaternion, gyro bias, the (N, 3, 3) attitude,
@@ -230,16 +235,19 @@ def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs):
     last state. Stops before the first accepted row that is clipped, follows a gap or has a
     ZUPT above the innovation gate (``ekf.innovation_gate``; state as before that row).
 
-    ``t_last``, ``stance``: the time and the stance decision of the last navigated sample.
-    Updates ``ekf`` in place; returns (first row not done, t_last, stance, samples navigated).
+    ``t_last``, ``stance``: the time and the stance decision of the last navigated sample;
+    ``tilt``: the tilt reference of `Navigator._step` (body vertical, its time s).
+    Updates ``ekf`` in place; returns (first row not done, t_last, stance, samples navigated,
+    (tilt reference, its time), stance samples the tilt test gave no ZUPT).
     """
-    state = _pack(ekf, t_last, stance)
+    state = _pack(ekf, t_last, stance, tilt)
     cov = np.array(ekf.cov, dtype=float, order="C")
     end = _kernel.run(state, cov, par, *arrays, start, stop, *outs)
     _unpack(ekf, state, cov)
     steps = int(state[_STEPS])
     t_out = float(state[_TLAST])
-    return end, t_out, bool(state[_STANCE]), steps
+    tilt_out = (tuple(state[_TREF:_TREF + 3].tolist()), float(state[_TREFT]))
+    return end, t_out, bool(state[_STANCE]), steps, tilt_out, int(state[_TREJ])
 
 
 

@@ -188,6 +188,14 @@ class Navigator:
         self.path_bound = PathBound()  # started at the first alignment
         self._footfalls_seen = 0
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
+        # The tilt test of a stance sample (`_step`): cos of zupt.max_tilt_change_deg (-2: off),
+        # the body vertical (C_bn^T e_down) at the last ZUPT and its time (-inf: none yet).
+        tilt = c.zupt.max_tilt_change_deg
+        self._tilt_cos_min = math.cos(math.radians(tilt)) if tilt > 0.0 else -2.0
+        self._tilt_ref_max_s = c.zupt.tilt_reference_max_s
+        self._tilt_ref = (0.0, 0.0, 1.0)
+        self._tilt_ref_t = -math.inf
+        self.tilt_rejections = 0  # stance samples given no ZUPT by the tilt test
         self._gap_from_t = None  # time of the last navigated sample before a pending gap
         self.degraded = False  # a gap's unknown motion, until the next stance after it
         self._degraded_swing = False  # a swing seen since the re-alignment after the gap
@@ -523,7 +531,8 @@ class Navigator:
                 c_rows = (np.ascontiguousarray(t), np.ascontiguousarray(gyro),
                           np.ascontiguousarray(accel), np.ascontiguousarray(ok),
                           np.ascontiguousarray(decisions), clip_gyro.any(axis=1))
-                par = kernel.params(self.ekf, self._max_gap_s, self._zaru)
+                par = kernel.params(self.ekf, self._max_gap_s, self._zaru, self._tilt_cos_min,
+                                    self._tilt_ref_max_s)
             k = 0
             while k < n:
                 k = self._python_rows(k, t, gyro, accel, ok, decisions, svel, clip_gyro, out,
@@ -610,10 +619,13 @@ class Navigator:
         take it)."""
         t, gyro, _, ok, decisions, _ = c_rows
         n = t.shape[0]
-        end, t_last, stance, steps = kernel.run_rows(
-            self.ekf, par, self._t_last, self._stance, c_rows, k0, n, out.kernel_outputs())
+        end, t_last, stance, steps, tilt, tilt_rejected = kernel.run_rows(
+            self.ekf, par, self._t_last, self._stance, c_rows, k0, n, out.kernel_outputs(),
+            (self._tilt_ref, self._tilt_ref_t))
         if end == k0:
             return k0
+        (self._tilt_ref, self._tilt_ref_t), self.tilt_rejections = (
+            tilt, self.tilt_rejections + tilt_rejected)
         self._t_last, self._stance = t_last, stance
         self._steps += steps
         self.kernel_samples += steps
@@ -698,7 +710,23 @@ class Navigator:
         ekf.propagate(dt, gyro, accel)
         if rotation_noise is not None:
             ekf.add_body_rotation_noise(rotation_noise)
-        if stance:
+        zupt = stance
+        if stance and self._tilt_cos_min > -1.0:
+            # A footfall puts the foot back on the ground: its body vertical is within
+            # zupt.max_tilt_change_deg of the last ZUPT's (while that is recent), else this is
+            # a quiet instant of the swing and gets no ZUPT (the gait estimate still sees the
+            # detector's decision, as the compiled kernel's rows do).
+            w, x, y, z = ekf.q
+            dx, dy, dz = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+            rx, ry, rz = self._tilt_ref
+            if (t - self._tilt_ref_t <= self._tilt_ref_max_s
+                    and dx * rx + dy * ry + dz * rz < self._tilt_cos_min):
+                zupt = False
+                self.tilt_rejections += 1
+            else:
+                self._tilt_ref = (dx, dy, dz)
+                self._tilt_ref_t = t
+        if zupt:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:
                 ekf.zero_angular_rate_update(gyro)
@@ -764,6 +792,7 @@ class Navigator:
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
                             gyro_bias_rad_s=bias)
         self._aligned = True
+        self._tilt_ref_t = -math.inf  # the first stance after an alignment sets the reference
         if first:
             self._nav_start_t = t
             self.path_bound.start(t, float(self._position_keep[0]),
