@@ -67,7 +67,7 @@
       stance_velocity_sigma_mps: 0.03
       # ZUPT NIS beyond which an innovation is impossible under the model (chi-square, 3 dof; 16.27 = p 0.001): the update is still made in full; the unexplained velocity adds position variance over the swing and a heading kick carried in the position covariance only (15-state filter only; 0 = off)
       innovation_gate: 16.27
-      # a stance sample whose body vertical (filter attitude) is more than this from the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall); 0 = off [deg]
+      # a stance sample whose body vertical (filter attitude) is more than this from the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall), unless its stance has lasted longer than the one that set that reference; 0 = off [deg]
       max_tilt_change_deg: 45.0
       # the last ZUPT's body vertical is the reference of max_tilt_change_deg for this long; after it the next stance is taken whatever its tilt [s]
       tilt_reference_max_s: 1.0

@@ -909,8 +909,9 @@ def _with_swing_dips(w, samples=3):
 
 def test_a_stance_tilted_from_the_last_footfall_gets_no_zupt():
     """zupt.max_tilt_change_deg: stance samples in the middle of a run's swings (the foot
-    pitched 60 deg, moving at metres per second) get no ZUPT; the navigation is then exactly
-    the one with the true stance. With the test off they are ZUPTed and the run ends far off."""
+    pitched 60 deg, moving at metres per second; shorter than the footfalls) get no ZUPT; the
+    navigation is then exactly the one with the true stance. With the test off they are ZUPTed
+    and the run ends far off."""
     w = simulate_walk(n_strides=30, rate_hz=200.0, gait="run", noise=GAIT_NOISE, seed=3)
     dips, angles = _with_swing_dips(w)
     assert angles.size >= 29 and angles.min() > 50.0
@@ -931,10 +932,12 @@ def test_a_stance_tilted_from_the_last_footfall_gets_no_zupt():
     assert err_good < 0.005 * w.distance_m() < 0.5 * err_bad
 
 
-def test_the_tilt_reference_expires_after_tilt_reference_max_s():
-    """The last ZUPT's vertical is the reference for zupt.tilt_reference_max_s only (a wrong
-    reference cannot lock the ZUPTs out): with two footfalls missed (1.4 s without a ZUPT) a
-    swing dip is ZUPTed; with a reference kept for 100 s it is not."""
+def test_the_tilt_reference_expires_and_a_longer_stance_replaces_it():
+    """The last ZUPT's vertical is the reference for zupt.tilt_reference_max_s only: with two
+    footfalls missed (1.8 s without a ZUPT) a swing dip is ZUPTed; with a reference kept for
+    100 s it is not. A reference so set by a one-sample dip is replaced by the next footfall
+    as soon as that has lasted longer (one sample refused), so a wrong reference cannot lock
+    the ZUPTs out."""
     w = simulate_walk(n_strides=20, rate_hz=200.0, gait="run", noise=GAIT_NOISE, seed=4)
     dips, _ = _with_swing_dips(w, samples=1)
     onsets = np.flatnonzero(np.diff(w.stance.astype(int)) == 1) + 1
@@ -942,11 +945,27 @@ def test_the_tilt_reference_expires_after_tilt_reference_max_s():
     mask = w.stance.copy()
     mask[a:b] = False
     dip = a + np.flatnonzero(dips[a:b] & ~w.stance[a:b])[-1]
-    assert w.t_s[dip] - w.t_s[a - 1] > 1.0
+    last_zupt = np.flatnonzero(mask[:a])[-1]
+    assert w.t_s[dip] - w.t_s[last_zupt] > 1.0
     mask[dip] = True
-    end = dip + 1  # (the dip then becomes the reference: the next stance may be rejected)
+    end = dip + 1
     for keep_s, rejected in ((NavConfig().zupt.tilt_reference_max_s, 0), (100.0, 1)):
         nav = Navigator(NavConfig().replace(**{"zupt.tilt_reference_max_s": keep_s}),
                         rate_hz=w.rate_hz)
         nav.run(w.t_s[:end], w.gyro_rad_s[:end], w.accel_m_s2[:end], stance=mask[:end])
         assert nav.tilt_rejections == rejected, keep_s
+    # dips in every swing: all refused but those of the two swings without a footfall (the
+    # first after the expiry, the second matching it), and one sample of the footfall after
+    # them; the run ends far closer than with every dip ZUPTed
+    mask |= dips
+    mask[a:b] &= ~w.stance[a:b]
+    n_dips, n_missed = int((mask & ~w.stance).sum()), int(mask[a:b].sum())
+    assert n_missed == 2
+    errs = []
+    for tilt_deg, rejected in ((45.0, n_dips - n_missed + 1), (0.0, 0)):
+        nav = Navigator(NavConfig().replace(**{"zupt.max_tilt_change_deg": tilt_deg}),
+                        rate_hz=w.rate_hz)
+        res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2, stance=mask)
+        assert nav.tilt_rejections == rejected
+        errs.append(np.hypot(*(res.position[-1, :2] - w.position_m[-1, :2])))
+    assert errs[0] < 0.2 * errs[1]

@@ -94,7 +94,8 @@ SUMMARY_KEYS = (
     "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
     "timings_s", "rejections", "clipped", "saturated_samples", "time_jumps", "time_jump_resets",
-    "interleaving_detections", "gaps", "realignments", "alignment_refusals", "publish_rate_hz",
+    "interleaving_detections", "gaps", "realignments", "alignment_refusals", "tilt_rejections",
+    "publish_rate_hz",
     "output_messages", "exact_predictor", "walk_start_s", "frame", "config", "monitor",
     "kernel",
 )
@@ -625,6 +626,7 @@ def _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s, walk_start
         "gaps": nav.gaps,
         "realignments": nav.realignments,
         "alignment_refusals": dict(nav.aligner.refusals),
+        "tilt_rejections": nav.tilt_rejections,  # stance samples refused a ZUPT (tilt test)
         "publish_rate_hz": rate_pub,
         "output_messages": dict(counts),
         "exact_predictor": exact_status,

@@ -33,8 +33,8 @@ enum {
     S_Q = 0, S_V = 4, S_P = 7, S_BG = 10, S_BA = 13, S_WPREV = 16, S_FBPREV = 19,
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
-    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TREF = 49,
-    S_TREFT = 52, S_TREJ = 53, S_LEN = 54
+    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
+    S_TREJ = 56, S_LEN = 57
 };
 /* parameters (float64) */
 enum {
@@ -676,25 +676,41 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
             }
             state[S_TLAST] = t[k];
             state[S_STEPS] += 1.0;
+            int previous = state[S_STANCE] != 0.0;
             state[S_STANCE] = stance[k] ? 1.0 : 0.0;
             propagate(&F, dt, gyro + 3 * k, accel + 3 * k);
             int st = stance[k];
             if (st && pr.tilt_cos > -1.0) {
-                /* the tilt test of Navigator._step: body vertical against the last ZUPT's */
+                /* the tilt test of Navigator._step: body vertical against the last ZUPT's;
+                 * S_TILT + 0..6: reference vertical, its time, the samples of the stance that
+                 * set it, samples refused in this stance, whether this stance set it */
+                double *tl = state + S_TILT;
                 const double w = state[S_Q], x = state[S_Q + 1], y = state[S_Q + 2],
                              z = state[S_Q + 3];
                 double dx = 2.0 * (x * z - w * y), dy = 2.0 * (y * z + w * x),
                        dz = 1.0 - 2.0 * (x * x + y * y);
-                if (t[k] - state[S_TREFT] <= pr.tilt_max_s
-                    && dx * state[S_TREF] + dy * state[S_TREF + 1] + dz * state[S_TREF + 2]
-                           < pr.tilt_cos) {
-                    st = 0;
-                    state[S_TREJ] += 1.0;
+                if (!previous)
+                    tl[5] = tl[6] = 0.0;
+                int keep = 0;
+                if (t[k] - tl[3] <= pr.tilt_max_s
+                    && dx * tl[0] + dy * tl[1] + dz * tl[2] < pr.tilt_cos) {
+                    tl[5] += 1.0;
+                    if (tl[5] <= tl[4]) {
+                        st = 0;
+                        state[S_TREJ] += 1.0;
+                        keep = 1;
+                    } else {
+                        tl[4] = tl[5];
+                    }
                 } else {
-                    state[S_TREF] = dx;
-                    state[S_TREF + 1] = dy;
-                    state[S_TREF + 2] = dz;
-                    state[S_TREFT] = t[k];
+                    tl[4] = tl[6] != 0.0 ? tl[4] + 1.0 : 1.0;
+                }
+                if (!keep) {
+                    tl[0] = dx;
+                    tl[1] = dy;
+                    tl[2] = dz;
+                    tl[3] = t[k];
+                    tl[6] = 1.0;
                 }
             }
             if (st) {

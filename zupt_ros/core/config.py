@@ -226,11 +226,13 @@ class ZuptConfig:
     # footfall, is 45-160 deg from the stance before it (foot plantar-flexed).
     max_tilt_change_deg: float = _p(
         45.0, "a stance sample whose body vertical (filter attitude) is more than this from "
-        "the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall); "
-        "0 = off", "deg", 0.0, 180.0)
+        "the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall), "
+        "unless its stance has lasted longer than the one that set that reference; 0 = off",
+        "deg", 0.0, 180.0)
     # 1 s: a running stride (stance to stance) lasts 0.6-0.9 s; a reference older than about
     # one stride no longer says how the foot stands (missed footfalls, a tilt error grown in
-    # free inertial navigation), so the next stance is taken as it comes.
+    # free inertial navigation), so the next stance is taken as it comes. A backstop: a stance
+    # lasting longer than the reference's already replaces a wrong reference.
     tilt_reference_max_s: float = _p(
         1.0, "the last ZUPT's body vertical is the reference of max_tilt_change_deg for this "
         "long; after it the next stance is taken whatever its tilt", "s", 0.0, 100.0)

@@ -47,7 +47,7 @@ __all__ = ["BACKEND", "FOOTFALL_BACKEND", "REASON", "available", "footfall_decid
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _TREF, _TREFT, _TREJ, _STATE_LEN = 39, 40, 46, 49, 52, 53, 54
+_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _STATE_LEN = 39, 40, 46, 49, 56, 57
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
@@ -70,7 +70,7 @@ MIRRORED_FOOTFALL = tuple(("detectors.py", name) for name in (
     "DurationFilter.__init__"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "9badbb0bdcc4f429"
+REFERENCE_FINGERPRINT = "c3f6d1314ec46a4c"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 
 
@@ -204,7 +204,7 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_SINCEZ] = ekf._since_zupt_s
     s[_KICKS:_KICKS + 6] = ekf._kicks
     s[_KICKCOV:_KICKCOV + 3] = ekf._kick_cov
-    s[_TREF:_TREF + 3], s[_TREFT], s[_TREJ] = tilt[0], tilt[1], 0.0
+    s[_TILT:_TILT + 7], s[_TREJ] = tilt, 0.0
     return s
 
 
@@ -225,8 +225,8 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
-def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs, tilt=((0.0, 0.0, 1.0),
-                                                                       -np.inf)):
+def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs,
+             tilt=(0.0, 0.0, 1.0, -np.inf, 0.0, 0.0, 0.0)):
     """Navigate rows ``start`` .. ``stop - 1`` of ``arrays`` (t (N,), gyro (N, 3),
     accel (N, 3) float64; ok, stance decisions, gyro-clipped-any (N,) bool) with the kernel,
     writing each row's position, velocity, quaternion, gyro bias, the (N, 3, 3) attitude,
@@ -236,9 +236,9 @@ def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs, tilt=((0.0, 0.
     ZUPT above the innovation gate (``ekf.innovation_gate``; state as before that row).
 
     ``t_last``, ``stance``: the time and the stance decision of the last navigated sample;
-    ``tilt``: the tilt reference of `Navigator._step` (body vertical, its time s).
+    ``tilt``: the tilt test's state of `Navigator._step` (`Navigator._tilt`, 7 floats).
     Updates ``ekf`` in place; returns (first row not done, t_last, stance, samples navigated,
-    (tilt reference, its time), stance samples the tilt test gave no ZUPT).
+    the tilt test's state, stance samples it gave no ZUPT).
     """
     state = _pack(ekf, t_last, stance, tilt)
     cov = np.array(ekf.cov, dtype=float, order="C")
@@ -246,7 +246,7 @@ def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs, tilt=((0.0, 0.
     _unpack(ekf, state, cov)
     steps = int(state[_STEPS])
     t_out = float(state[_TLAST])
-    tilt_out = (tuple(state[_TREF:_TREF + 3].tolist()), float(state[_TREFT]))
+    tilt_out = tuple(state[_TILT:_TILT + 7].tolist())
     return end, t_out, bool(state[_STANCE]), steps, tilt_out, int(state[_TREJ])
 
 

@@ -188,13 +188,14 @@ class Navigator:
         self.path_bound = PathBound()  # started at the first alignment
         self._footfalls_seen = 0
         self._max_gap_s, self._zaru = c.input.max_gap_s, c.zupt.zaru  # read once per sample
-        # The tilt test of a stance sample (`_step`): cos of zupt.max_tilt_change_deg (-2: off),
-        # the body vertical (C_bn^T e_down) at the last ZUPT and its time (-inf: none yet).
+        # The tilt test of a stance sample (`_step`): cos of zupt.max_tilt_change_deg (-2: off)
+        # and its state: the body vertical (C_bn^T e_down) at the last ZUPT, its time (-inf:
+        # none yet), the stance samples of the footfall that set it, the samples refused in the
+        # current stance, and whether the current stance set it (1.0) or not (0.0).
         tilt = c.zupt.max_tilt_change_deg
         self._tilt_cos_min = math.cos(math.radians(tilt)) if tilt > 0.0 else -2.0
         self._tilt_ref_max_s = c.zupt.tilt_reference_max_s
-        self._tilt_ref = (0.0, 0.0, 1.0)
-        self._tilt_ref_t = -math.inf
+        self._tilt = (0.0, 0.0, 1.0, -math.inf, 0.0, 0.0, 0.0)
         self.tilt_rejections = 0  # stance samples given no ZUPT by the tilt test
         self._gap_from_t = None  # time of the last navigated sample before a pending gap
         self.degraded = False  # a gap's unknown motion, until the next stance after it
@@ -621,11 +622,10 @@ class Navigator:
         n = t.shape[0]
         end, t_last, stance, steps, tilt, tilt_rejected = kernel.run_rows(
             self.ekf, par, self._t_last, self._stance, c_rows, k0, n, out.kernel_outputs(),
-            (self._tilt_ref, self._tilt_ref_t))
+            self._tilt)
         if end == k0:
             return k0
-        (self._tilt_ref, self._tilt_ref_t), self.tilt_rejections = (
-            tilt, self.tilt_rejections + tilt_rejected)
+        self._tilt, self.tilt_rejections = tilt, self.tilt_rejections + tilt_rejected
         self._t_last, self._stance = t_last, stance
         self._steps += steps
         self.kernel_samples += steps
@@ -681,7 +681,7 @@ class Navigator:
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
         self._steps += 1
-        self._stance = stance
+        previous, self._stance = self._stance, stance
         if self._aligned and dt is not None and dt > self._max_gap_s:
             # A gap: the motion across it is unknown. Pause and re-align at the next rest,
             # keeping position and heading (their covariance is kept too).
@@ -714,18 +714,26 @@ class Navigator:
         if stance and self._tilt_cos_min > -1.0:
             # A footfall puts the foot back on the ground: its body vertical is within
             # zupt.max_tilt_change_deg of the last ZUPT's (while that is recent), else this is
-            # a quiet instant of the swing and gets no ZUPT (the gait estimate still sees the
-            # detector's decision, as the compiled kernel's rows do).
+            # a quiet instant of the swing and gets no ZUPT, unless this stance has by now
+            # lasted longer than the one that set the reference (then that one was the swing's
+            # and this vertical becomes the reference). The gait estimate still sees the
+            # detector's decision, as the compiled kernel's rows do.
             w, x, y, z = ekf.q
             dx, dy, dz = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
-            rx, ry, rz = self._tilt_ref
-            if (t - self._tilt_ref_t <= self._tilt_ref_max_s
+            rx, ry, rz, ref_t, ref_n, refused, own = self._tilt
+            if not previous:  # a new stance
+                refused = own = 0.0
+            if (t - ref_t <= self._tilt_ref_max_s
                     and dx * rx + dy * ry + dz * rz < self._tilt_cos_min):
-                zupt = False
-                self.tilt_rejections += 1
+                refused += 1.0
+                if refused <= ref_n:
+                    zupt = False
+                    self.tilt_rejections += 1
+                    self._tilt = (rx, ry, rz, ref_t, ref_n, refused, own)
+                else:
+                    self._tilt = (dx, dy, dz, t, refused, refused, 1.0)
             else:
-                self._tilt_ref = (dx, dy, dz)
-                self._tilt_ref_t = t
+                self._tilt = (dx, dy, dz, t, ref_n + 1.0 if own else 1.0, refused, 1.0)
         if zupt:
             ekf.zero_velocity_update(stance_velocity)
             if self._zaru:
@@ -792,7 +800,7 @@ class Navigator:
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
                             gyro_bias_rad_s=bias)
         self._aligned = True
-        self._tilt_ref_t = -math.inf  # the first stance after an alignment sets the reference
+        self._tilt = (*self._tilt[:3], -math.inf, 0.0, 0.0, 0.0)  # the next stance sets it
         if first:
             self._nav_start_t = t
             self.path_bound.start(t, float(self._position_keep[0]),
