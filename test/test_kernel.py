@@ -12,6 +12,10 @@
   recordings from test/data, a run in chunks;
 - the footfall detector's batch decisions in the kernel (`kernel.footfall_decide`) are those of
   the Python loop, and leave the detector in the same state, whatever the chunking;
+- the input gate's gyro clip flags from the learnt ceilings in the kernel (`kernel.ceiling_flags`)
+  are those of the Python loop and leave the ceilings in the same state: real flat tops, clipped
+  simulated runs, a refuted ceiling, with and without the shared full scale, in any chunking,
+  mixed with single samples (`InputGate.check`);
 - with the kernel most samples of a walk are navigated by it (`Navigator.kernel_samples`);
 - the kernel follows the Python filter: a change to the code it mirrors (`kernel.MIRRORED`,
   comments and docstrings aside) turns it off (`kernel.REASON`) and fails a test here;
@@ -47,6 +51,7 @@ def _both(monkeypatch, cfg, t, gyro, accel, chunks=1, **kw):
     for backend in ("python", "c"):
         monkeypatch.setattr(kernel, "BACKEND", backend)
         monkeypatch.setattr(kernel, "FOOTFALL_BACKEND", backend)
+        monkeypatch.setattr(kernel, "CEILING_BACKEND", backend)
         nav = Navigator(cfg)
         parts = [nav.run(t[a:b], gyro[a:b], accel[a:b], **kw)
                  for a, b in _edges(len(t), chunks)]
@@ -190,6 +195,8 @@ def test_the_kernel_mirrors_the_current_python_filter():
     assert kernel.reference_fingerprint() == kernel.REFERENCE_FINGERPRINT, kernel.REASON
     assert (kernel.reference_fingerprint(kernel.MIRRORED_FOOTFALL)
             == kernel.FOOTFALL_FINGERPRINT), "detectors.py changed: _kernel.c must follow"
+    assert (kernel.reference_fingerprint(kernel.MIRRORED_CEILING)
+            == kernel.CEILING_FINGERPRINT), "input_gate.py changed: _kernel.c must follow"
 
 
 def test_the_fingerprint_ignores_comments_docstrings_and_layout_but_not_code():
@@ -239,3 +246,58 @@ def test_footfall_decisions_in_the_kernel_equal_the_python_loop(monkeypatch, dat
     stance = out["c"][0]
     onsets = np.flatnonzero(stance[1:] & ~stance[:-1])
     assert 0.05 < stance.mean() < 0.95 and len(onsets) >= 5  # a gait, not a trivial one
+
+
+def _ceiling_state(gate):
+    return ([(c.ceiling, c.levels, c.sign, list(c.window), c.before, c.done, c.candidate)
+             for c in gate.ceilings], gate._prev_abs_gyro, gate.clipped, gate.saturated)
+
+
+def _clipped_inputs(data_dir):
+    """(t, gyro, accel) with flat tops: Koroglu run 53 (pitch near 500 deg/s), simulated
+    jog / run clipped at 500 deg/s, and a run whose rate later exceeds its ceiling by 6 %."""
+    from zupt_ros.io.datasets import load_preset
+
+    rec = load_preset("koroglu_running",
+                      data_dir / "koroglu-running" / "SensorConnectData_53_GDLBIO.mat")
+    out = [(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)]
+    for gait, seed, rate_hz in (("jog", 1, 200.0), ("run", 3, 400.0)):
+        w = simulate_walk(30.0, rate_hz=rate_hz, gait=gait, seed=seed,
+                          gyro_range_rad_s=math.radians(500.0),
+                          mounting_rpy_rad=(0.05, -0.1, 0.0))
+        out.append((w.t_s, w.gyro_rad_s, w.accel_m_s2))
+    t, gyro, accel = out[-1]
+    gyro = gyro.copy()
+    late = np.abs(gyro[:, 1]) >= math.radians(499.0)
+    late[: len(t) // 2] = False
+    gyro[np.flatnonzero(late)[:3], 1] *= 1.06  # refutes the learnt ceiling
+    out.append((t, gyro, accel))
+    return out
+
+
+@needs_c
+@pytest.mark.parametrize("band", [0.0, 0.02])
+def test_gyro_clip_flags_in_the_kernel_equal_the_python_loop(monkeypatch, data_dir, band):
+    import dataclasses
+
+    from zupt_ros.core.input_gate import InputGate
+
+    assert kernel.CEILING_BACKEND == "c", "the ceiling code changed: _kernel.c must follow"
+    imu = dataclasses.replace(NavConfig().imu, gyro_clip_shared_band=band)
+    for t, gyro, accel in _clipped_inputs(data_dir):
+        n = len(t)
+        cuts = [0, 3, 40, 41, 60, n // 3, n // 3 + 7, n // 2, n]
+        out = {}
+        for backend in ("python", "c"):
+            monkeypatch.setattr(kernel, "CEILING_BACKEND", backend)
+            gate, flags = InputGate(imu), []
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+                if b - a == 1:  # one sample through `check`
+                    assert gate.check(t[a], gyro[a], accel[a]) is None
+                    flags.append(np.array([gate.last_clip_gyro or (False,) * 3]))
+                else:
+                    flags.append(gate.check_batch(t[a:b], gyro[a:b], accel[a:b])[2])
+            out[backend] = np.concatenate(flags), _ceiling_state(gate)
+        assert np.array_equal(out["python"][0], out["c"][0])
+        assert out["python"][1] == out["c"][1]
+        assert out["c"][0].any(axis=1).sum() > 100  # flat tops were learnt and flagged

@@ -885,6 +885,206 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------ learnt gyro ceilings ----- */
+/* input_gate.InputGate._ceiling_flags: for each given accepted sample, InputGate._gyro_clip
+ * with its three GyroCeiling.update (and _end_excursion) and shared_clip_level_rad_s,
+ * operation by operation. Per axis: int state CI_* (int64), float state CF_* (float64), the
+ * flat-top levels per sign (2 x CL_MAX) and the window (t, |rate|) in [head, head + len) of a
+ * linear buffer of capacity cap (>= len + rows: the window grows by one sample at most per
+ * row). Global floats CG_* after the three axes' float states. */
+enum { CI_SIGN = 0, CI_DONE, CI_CAND_OK, CI_CEIL_OK0, CI_CEIL_OK1, CI_NLEV0, CI_NLEV1,
+       CI_WHEAD, CI_WLEN, CI_LEN };
+enum { CF_MIN = 0, CF_TOL, CF_FLAT, CF_CEIL0, CF_CEIL1, CF_BEFORE, CF_CAND, CF_LEN };
+enum { CG_RANGE = 0, CG_BAND, CG_REFUTED, CG_SLACK, CG_LEN };
+#define CL_MAX 8
+
+typedef struct {
+    int64_t *si;
+    double *sf, *lev, *wt, *wv;
+} ceil_t;
+
+/* GyroCeiling._end_excursion */
+static void ceiling_end_excursion(ceil_t *c)
+{
+    int64_t *si = c->si;
+    double *sf = c->sf;
+    double level = sf[CF_CAND];
+    int has = (int)si[CI_CAND_OK];
+    int64_t s = si[CI_SIGN];
+    si[CI_CAND_OK] = 0;
+    si[CI_SIGN] = -1;
+    if (!has)
+        return;
+    double *seen = c->lev + s * CL_MAX;
+    int64_t *nseen = si + CI_NLEV0 + s;
+    double tol = sf[CF_TOL];
+    for (int64_t j = 0; j < *nseen; j++)
+        if (fabs(level - seen[j]) <= tol * seen[j]) {
+            sf[CF_CEIL0 + s] = level;
+            si[CI_CEIL_OK0 + s] = 1;
+            return;
+        }
+    if (*nseen == CL_MAX) { /* del seen[:-8] after the append */
+        memmove(seen, seen + 1, sizeof(double) * (CL_MAX - 1));
+        *nseen = CL_MAX - 1;
+    }
+    seen[(*nseen)++] = level;
+}
+
+/* GyroCeiling.update: 1 if this sample is clipped at the learnt ceiling of its sign */
+static int ceiling_update(ceil_t *c, double v, double prev_abs, double t, const double *g)
+{
+    int64_t *si = c->si;
+    double *sf = c->sf;
+    double av = fabs(v);
+    double min_rad_s = sf[CF_MIN];
+    if (av < min_rad_s) {
+        if (si[CI_SIGN] >= 0)
+            ceiling_end_excursion(c);
+        return 0;
+    }
+    int64_t s = v >= 0.0 ? 0 : 1;
+    if (si[CI_CEIL_OK0 + s]) {
+        double ceiling = sf[CF_CEIL0 + s];
+        if (av <= ceiling * g[CG_REFUTED])
+            return av >= ceiling * (1.0 - sf[CF_TOL]);
+        si[CI_CEIL_OK0 + s] = 0;
+        si[CI_NLEV0 + s] = 0;
+    }
+    if (si[CI_SIGN] != s || prev_abs < min_rad_s) {
+        if (si[CI_SIGN] >= 0)
+            ceiling_end_excursion(c);
+        si[CI_SIGN] = s;
+        si[CI_DONE] = 0;
+        sf[CF_BEFORE] = prev_abs;
+        si[CI_WHEAD] += si[CI_WLEN];
+        si[CI_WLEN] = 0;
+    }
+    double tol = sf[CF_TOL];
+    if (si[CI_CAND_OK] && av > sf[CF_CAND] * (1.0 + tol))
+        si[CI_CAND_OK] = 0;
+    int64_t head = si[CI_WHEAD];
+    c->wt[head + si[CI_WLEN]] = t;
+    c->wv[head + si[CI_WLEN]] = av;
+    si[CI_WLEN] += 1;
+    double lo, hi;
+    for (;;) {
+        const double *w = c->wv + si[CI_WHEAD];
+        lo = hi = w[0];
+        for (int64_t j = 1; j < si[CI_WLEN]; j++) {
+            if (w[j] < lo)
+                lo = w[j];
+            if (w[j] > hi)
+                hi = w[j];
+        }
+        if (!(hi - lo > tol * av))
+            break;
+        sf[CF_BEFORE] = w[0];
+        si[CI_WHEAD] += 1;
+        si[CI_WLEN] -= 1;
+        si[CI_DONE] = 0;
+    }
+    head = si[CI_WHEAD];
+    if (!si[CI_DONE] && sf[CF_BEFORE] < c->wv[head]
+        && t - c->wt[head] >= sf[CF_FLAT] * (1.0 - g[CG_SLACK])) {
+        si[CI_DONE] = 1;
+        si[CI_CAND_OK] = 1;
+        sf[CF_CAND] = 0.5 * (lo + hi);
+    }
+    return 0;
+}
+
+/* InputGate.shared_clip_level_rad_s */
+static double ceiling_shared_level(ceil_t *c, const double *g, double rate_abs)
+{
+    if (g[CG_BAND] <= 0.0)
+        return INFINITY;
+    double lowest = INFINITY;
+    for (int a = 0; a < 3; a++)
+        for (int s = 0; s < 2; s++) {
+            if (!c[a].si[CI_CEIL_OK0 + s])
+                continue;
+            double level = c[a].sf[CF_CEIL0 + s];
+            if (rate_abs > g[CG_REFUTED] * level) {
+                c[a].si[CI_CEIL_OK0 + s] = 0;
+                c[a].si[CI_NLEV0 + s] = 0;
+            } else if (level < lowest) {
+                lowest = level;
+            }
+        }
+    return lowest * (1.0 - g[CG_BAND]);
+}
+
+static PyObject *kernel_ceilings(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[9];
+    Py_ssize_t cap;
+    if (!PyArg_ParseTuple(args, "OOOOOnOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &cap, &o[5],
+                          &o[6], &o[7], &o[8]))
+        return NULL;
+    /* int state, float state, levels, window t, window |rate|, cap | gyro, t, prev, out */
+    buf_t b[9];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    if (PyObject_GetBuffer(o[6], &b[6].view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto done;
+    Py_ssize_t m = b[6].view.len / 8;
+    PyBuffer_Release(&b[6].view);
+    static const char *names[9] = {"int state", "float state", "levels", "window t",
+                                   "window rate", "gyro", "t", "prev", "out"};
+    const Py_ssize_t counts[9] = {3 * CI_LEN, 3 * CF_LEN + CG_LEN, 3 * 2 * CL_MAX, 3 * cap,
+                                  3 * cap, 3 * m, m, 3 * m, 3 * m};
+    static const char kinds[9] = {'i', 'd', 'd', 'd', 'd', 'd', 'd', 'd', 'b'};
+    for (int j = 0; j < 9; j++)
+        if (get_buf_kind(o[j], &b[j], j <= 4 || j == 8, kinds[j], counts[j], names[j]) < 0)
+            goto done;
+    int64_t *si = (int64_t *)b[0].view.buf;
+    double *sf = (double *)b[1].view.buf;
+    const double *glob = sf + 3 * CF_LEN;
+    ceil_t c[3];
+    for (int a = 0; a < 3; a++) {
+        c[a] = (ceil_t){si + a * CI_LEN, sf + a * CF_LEN, (double *)b[2].view.buf + a * 2 * CL_MAX,
+                        (double *)b[3].view.buf + a * cap, (double *)b[4].view.buf + a * cap};
+        if (c[a].si[CI_WHEAD] < 0 || c[a].si[CI_WHEAD] + c[a].si[CI_WLEN] + m > cap
+            || c[a].si[CI_NLEV0] > CL_MAX || c[a].si[CI_NLEV1] > CL_MAX) {
+            PyErr_SetString(PyExc_ValueError, "_kernel.ceilings: window or levels too small");
+            goto done;
+        }
+    }
+    const double *gyro = (const double *)b[5].view.buf, *t = (const double *)b[6].view.buf;
+    const double *prev = (const double *)b[7].view.buf;
+    unsigned char *out = (unsigned char *)b[8].view.buf;
+    double gr = glob[CG_RANGE];
+    for (Py_ssize_t k = 0; k < m; k++) {
+        const double *gk = gyro + 3 * k;
+        double a0 = fabs(gk[0]), a1 = fabs(gk[1]), a2 = fabs(gk[2]);
+        int own[3];
+        for (int a = 0; a < 3; a++)
+            own[a] = ceiling_update(&c[a], gk[a], prev[3 * k + a], t[k], glob);
+        double mx = a0; /* max(a0, a1, a2): the first of equal ones, as Python's */
+        if (a1 > mx)
+            mx = a1;
+        if (a2 > mx)
+            mx = a2;
+        double shared = ceiling_shared_level(c, glob, mx);
+        if (shared != INFINITY)
+            for (int a = 0; a < 3; a++)
+                own[a] = own[a] || (fabs(gk[a]) >= shared
+                                    && !c[a].si[CI_CEIL_OK0 + (gk[a] >= 0.0 ? 0 : 1)]);
+        out[3 * k] = (unsigned char)(a0 >= gr || own[0]);
+        out[3 * k + 1] = (unsigned char)(a1 >= gr || own[1]);
+        out[3 * k + 2] = (unsigned char)(a2 >= gr || own[2]);
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int j = 0; j < 9; j++)
+        if (b[j].held)
+            PyBuffer_Release(&b[j].view);
+    return result;
+}
+
 static PyMethodDef kernel_methods[] = {
     {"run", kernel_run, METH_VARARGS,
      "run(state, cov, params, t, gyro, accel, ok, stance, clip, start, stop, out_pos, out_vel, "
@@ -894,6 +1094,9 @@ static PyMethodDef kernel_methods[] = {
     {"footfall", kernel_footfall, METH_VARARGS,
      "footfall(int_state, float_state, low_i, low_v, high_i, high_v, stats, w2s, out): the "
      "footfall detector's stance decisions (see kernel.py)."},
+    {"ceilings", kernel_ceilings, METH_VARARGS,
+     "ceilings(int_state, float_state, levels, window_t, window_rate, cap, gyro, t, prev, out): "
+     "the gyro clip flags of accepted samples with the learnt ceilings (see kernel.py)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef kernel_module = {PyModuleDef_HEAD_INIT, "_kernel",
@@ -908,7 +1111,9 @@ PyMODINIT_FUNC PyInit__kernel(void)
     if (PyModule_AddIntConstant(m, "STATE_LEN", S_LEN) < 0
         || PyModule_AddIntConstant(m, "PARAMS_LEN", P_LEN) < 0
         || PyModule_AddIntConstant(m, "FOOTFALL_INT_LEN", FI_LEN) < 0
-        || PyModule_AddIntConstant(m, "FOOTFALL_FLOAT_LEN", FF_LEN) < 0) {
+        || PyModule_AddIntConstant(m, "FOOTFALL_FLOAT_LEN", FF_LEN) < 0
+        || PyModule_AddIntConstant(m, "CEILING_INT_LEN", CI_LEN) < 0
+        || PyModule_AddIntConstant(m, "CEILING_FLOAT_LEN", CF_LEN) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -93,6 +93,8 @@ from collections import deque
 
 import numpy as np
 
+from zupt_ros.core import kernel
+
 #: Every rejection reason, in the order the rules are applied.
 REJECTION_REASONS = ("invalid_stamp", "frame_id_changed", "non_finite", "time_not_increasing",
                      "time_outlier", "time_jump_start", "beyond_hard_limit", "rate_unknown")
@@ -118,6 +120,7 @@ INTERLEAVE_BACK_FRACTION = 0.1
 INTERLEAVE_RATE_RATIO = 1.5
 
 _NS_PER_S = 1_000_000_000
+_KERNEL_MIN_ROWS = 16  # high-rate rows from which `_ceiling_flags` calls the kernel
 _ZERO3 = (0.0, 0.0, 0.0)
 _CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
 
@@ -603,6 +606,26 @@ class InputGate:
         flags = (a0 >= gr or own[0], a1 >= gr or own[1], a2 >= gr or own[2])
         return flags if (flags[0] or flags[1] or flags[2]) else None
 
+    def _ceiling_flags(self, gyro, t, prev) -> np.ndarray:
+        """`_gyro_clip` of M accepted samples in order (gyro (M, 3) rad/s, t (M,) s, prev
+        (M, 3) the |gyro| of the accepted sample before each, zeros below the minimum rate):
+        clip flags (M, 3) bool. In the compiled kernel where built (`kernel.ceiling_flags`,
+        the same flags and ceilings), else `_ceiling_flags_python`."""
+        if kernel.CEILING_BACKEND == "c" and t.shape[0] >= _KERNEL_MIN_ROWS:
+            return kernel.ceiling_flags(self, gyro, t, prev, CEILING_REFUTED, FLAT_SLACK)
+        return self._ceiling_flags_python(gyro, t, prev)
+
+    def _ceiling_flags_python(self, gyro, t, prev) -> np.ndarray:
+        """`_ceiling_flags` one sample at a time (the reference)."""
+        out = np.zeros((t.shape[0], 3), dtype=bool)
+        for k, (gk, tk, pk) in enumerate(zip(gyro.tolist(), t.tolist(), prev.tolist(),
+                                             strict=True)):
+            self._prev_abs_gyro = tuple(pk)
+            flags = self._gyro_clip(gk, tk)
+            if flags is not None:
+                out[k] = flags
+        return out
+
     def shared_clip_level_rad_s(self, rate_abs: float = 0.0) -> float:
         """The level (rad/s) at or above which a sample on any axis and sign is clipped: the
         lowest learnt ceiling x (1 - ``imu.gyro_clip_shared_band``), one full scale for the
@@ -743,18 +766,15 @@ class InputGate:
             prev_high = np.concatenate(([self._prev_abs_gyro != _ZERO3], high[:-1]))
             rows = np.flatnonzero(high | prev_high)
             if rows.size:
-                prev = self._prev_abs_gyro
+                # |gyro| of the accepted sample before each row (zeros below the minimum)
                 ag = abs_g[idx]
-                g_rows, t_rows = gyro[idx[rows]].tolist(), t[idx[rows]].tolist()
-                for j, r, gk, tk in zip(rows.tolist(), high[rows].tolist(), g_rows, t_rows,
-                                        strict=True):
-                    if j > 0:
-                        prev = tuple(ag[j - 1].tolist()) if prev_high[j] else _ZERO3
-                    self._prev_abs_gyro = prev
-                    flags = self._gyro_clip(gk, tk)
-                    if flags is not None:
-                        clip_g[idx[j]] = flags
-                    prev = tuple(ag[j].tolist()) if r else _ZERO3
+                prev = np.zeros((rows.size, 3))
+                after = prev_high[rows] & (rows > 0)
+                prev[after] = ag[rows[after] - 1]
+                if rows[0] == 0:
+                    prev[0] = self._prev_abs_gyro
+                sel = idx[rows]
+                clip_g[sel] = self._ceiling_flags(gyro[sel], t[sel], prev)
                 self._prev_abs_gyro = tuple(ag[-1].tolist()) if high[-1] else _ZERO3
             clip_g = clip_g & ok[:, None]
             clip_a = clip_a & ok[:, None]

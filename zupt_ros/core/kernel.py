@@ -15,7 +15,8 @@ the caller does that row in Python. A `run` given ``stance_velocity_mps`` (a non
 measurement) takes the Python step throughout. The Python step (`Navigator._step` with
 `ekf.ZuptEkf`) is the reference: both give the same numbers to rounding
 (test/test_kernel.py). ``FOOTFALL_BACKEND``: the same for the footfall detector's batch
-decisions (`footfall_decide`, bit-identical).
+decisions (`footfall_decide`, bit-identical); ``CEILING_BACKEND``: the same for the gyro clip
+flags of the input gate's learnt ceilings (`ceiling_flags`, identical flags and state).
 
 Each compiled part checks at import that the Python code it mirrors (`MIRRORED`,
 `MIRRORED_FOOTFALL`) is the code it was written against (a hash of its tokens, comments and
@@ -41,7 +42,8 @@ except ImportError as exc:  # not built (no compiler at install): the Python loo
 else:
     _IMPORT_ERROR = None
 
-__all__ = ["BACKEND", "FOOTFALL_BACKEND", "REASON", "available", "footfall_decide", "run_rows"]
+__all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "available",
+           "ceiling_flags", "footfall_decide", "run_rows"]
 
 # State vector layout, as in _kernel.c (S_*).
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
@@ -49,6 +51,8 @@ _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 2
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
 _SINCEZ, _KICKS, _KICKCOV, _STATE_LEN = 39, 40, 46, 49
 _PARAMS_LEN, _P_GATE = 25, 24
+# Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
+_CI_LEN, _CF_LEN, _CL_MAX = 9, 7, 8
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
 #: `Navigator`, the filter and its building blocks.
@@ -68,10 +72,17 @@ MIRRORED = (
 MIRRORED_FOOTFALL = tuple(("detectors.py", name) for name in (
     "FootfallThreshold.__init__", "FootfallThreshold._onset", "FootfallThreshold.decide",
     "DurationFilter.__init__"))
+#: The Python code the gyro clip flags of `ceiling_flags` mirror: `InputGate._ceiling_flags`'s
+#: loop with the learnt ceilings (`input_gate.GyroCeiling`) and the shared full scale.
+MIRRORED_CEILING = tuple(("input_gate.py", name) for name in (
+    "GyroCeiling.__init__", "GyroCeiling.update", "GyroCeiling._end_excursion",
+    "InputGate._gyro_clip", "InputGate.shared_clip_level_rad_s",
+    "InputGate._ceiling_flags_python"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
 REFERENCE_FINGERPRINT = "5b0492659fbad208"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
+CEILING_FINGERPRINT = "029a71c440732b59"  # the same for `MIRRORED_CEILING`
 
 
 def reference_fingerprint(mirrored=MIRRORED) -> str:
@@ -161,6 +172,16 @@ elif (reference_fingerprint(MIRRORED_FOOTFALL) != FOOTFALL_FINGERPRINT
     FOOTFALL_BACKEND = "python"
 else:
     FOOTFALL_BACKEND = "c"
+#: The gyro clip flags of the input gate's learnt ceilings (`ceiling_flags`): "c" or "python",
+#: with its own check of the code it mirrors (`MIRRORED_CEILING`).
+if (_kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension"))
+        or not hasattr(_kernel, "ceilings")):
+    CEILING_BACKEND = "python"
+elif (reference_fingerprint(MIRRORED_CEILING) != CEILING_FINGERPRINT
+      or (_kernel.CEILING_INT_LEN, _kernel.CEILING_FLOAT_LEN) != (_CI_LEN, _CF_LEN)):
+    CEILING_BACKEND = "python"
+else:
+    CEILING_BACKEND = "c"
 
 
 def available() -> bool:
@@ -286,4 +307,52 @@ def footfall_decide(ft, stats, w2s) -> np.ndarray:
         dq_v.clear()
         dq_v.extend(rv[pos].tolist())
     ft.last_threshold = float(sf[6])
+    return out
+
+
+def ceiling_flags(gate, gyro, t, prev, refuted: float, slack: float) -> np.ndarray:
+    """`input_gate.InputGate._ceiling_flags_python` in the kernel: the gyro clip flags (M, 3)
+    bool of M accepted samples (gyro (M, 3) rad/s, t (M,) s, prev (M, 3) the |gyro| rad/s of
+    the sample before each, zeros below the minimum rate), advancing ``gate.ceilings`` exactly
+    as the Python loop does. ``refuted``, ``slack``: `input_gate.CEILING_REFUTED`,
+    `input_gate.FLAT_SLACK`."""
+    t = np.ascontiguousarray(t, dtype=float)
+    m = t.shape[0]
+    ceils = gate.ceilings
+    cap = max(len(c.window) for c in ceils) + m
+    si = np.zeros((3, _CI_LEN), dtype=np.int64)
+    sf = np.zeros(3 * _CF_LEN + 4)
+    lev = np.zeros((3, 2, _CL_MAX))
+    wt, wv = np.zeros((3, cap)), np.zeros((3, cap))
+    for a, c in enumerate(ceils):
+        c0, c1 = c.ceiling
+        si[a] = (-1 if c.sign is None else c.sign, c.done, c.candidate is not None,
+                 c0 is not None, c1 is not None, len(c.levels[0]), len(c.levels[1]), 0,
+                 len(c.window))
+        sf[a * _CF_LEN:(a + 1) * _CF_LEN] = (
+            c.min_rad_s, c.tol, c.flat_s, 0.0 if c0 is None else c0, 0.0 if c1 is None else c1,
+            c.before, 0.0 if c.candidate is None else c.candidate)
+        for s in (0, 1):
+            lev[a, s, :len(c.levels[s])] = c.levels[s]
+        if c.window:
+            wt[a, :len(c.window)], wv[a, :len(c.window)] = zip(*c.window, strict=True)
+    sf[3 * _CF_LEN:] = (gate.gyro_range_rad_s, gate.gyro_clip_shared_band, refuted, slack)
+    out = np.empty((m, 3), dtype=bool)
+    _kernel.ceilings(si, sf, lev, wt, wv, cap, np.ascontiguousarray(gyro, dtype=float), t,
+                     np.ascontiguousarray(prev, dtype=float), out)
+    v, f = si.tolist(), sf.tolist()
+    for a, c in enumerate(ceils):
+        sa, fa = v[a], f[a * _CF_LEN:(a + 1) * _CF_LEN]
+        c.sign = None if sa[0] < 0 else sa[0]
+        c.done = bool(sa[1])
+        c.candidate = fa[6] if sa[2] else None
+        c.ceiling[0] = fa[3] if sa[3] else None
+        c.ceiling[1] = fa[4] if sa[4] else None
+        for s in (0, 1):
+            c.levels[s][:] = lev[a, s, :sa[5 + s]].tolist()
+        c.before = fa[5]
+        head, size = sa[7], sa[8]
+        c.window.clear()
+        c.window.extend(zip(wt[a, head:head + size].tolist(), wv[a, head:head + size].tolist(),
+                            strict=True))
     return out
