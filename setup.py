@@ -54,7 +54,7 @@ def _kernel_extension():
     numpy headers. ``optional``: without a compiler the package installs and runs on the Python
     reference loop. ``-ffp-contract=off`` keeps a*b+c as two roundings (no fused multiply-add),
     the arithmetic of the Python reference."""
-    args = [] if os.name == 'nt' else ['-std=c99', '-O2', '-ffp-contract=off']
+    args = [] if os.name == 'nt' else ['-std=c99', '-O3', '-ffp-contract=off']
     return Extension('zupt_ros.core._kernel', sources=['zupt_ros/core/_kernel.c'],
                      extra_compile_args=args, optional=True)
 

@@ -135,8 +135,10 @@ static void left_jacobian_apply(double rx, double ry, double rz, double *u)
 
 /* -------------------------------------------------------------- matrix helpers ---------- */
 
-/* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major */
-static void sandwich(double *p, int n, const entry_t *e, int ne)
+/* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major. The
+ * second product runs row by row (each element still takes its entries in their order: the
+ * same sums), and n is a constant in the two instances (`sandwich`), so loops unroll. */
+static inline void sandwich_n(double *p, const int n, const entry_t *e, int ne)
 {
     double a[NMAX * NMAX];
     memcpy(a, p, sizeof(double) * n * n);
@@ -148,12 +150,20 @@ static void sandwich(double *p, int n, const entry_t *e, int ne)
             dst[c] += v * src[c];
     }
     memcpy(p, a, sizeof(double) * n * n);
-    for (int k = 0; k < ne; k++) { /* P = A + A E^T: column i += v * column j */
-        int i = e[k].i, j = e[k].j;
-        double v = e[k].v;
-        for (int r = 0; r < n; r++)
-            p[r * n + i] += v * a[r * n + j];
+    for (int r = 0; r < n; r++) { /* P = A + A E^T: column i += v * column j */
+        double *pr = p + r * n;
+        const double *ar = a + r * n;
+        for (int k = 0; k < ne; k++)
+            pr[e[k].i] += e[k].v * ar[e[k].j];
     }
+}
+
+static void sandwich(double *p, int n, const entry_t *e, int ne)
+{
+    if (n == 15)
+        sandwich_n(p, 15, e, ne);
+    else
+        sandwich_n(p, 9, e, ne);
 }
 
 /* J^-1 (sign = +1) or J (sign = -1) of kalman's module docstring at (v, p): [v x], [p x]
