@@ -107,6 +107,25 @@ _NS_PER_S = 1_000_000_000
 # ---------------------------------------------------------------------------------------------
 
 
+#: ASCII of 0000 .. 9999 as one uint32 each (the bytes of 4 decimal digits).
+_QUADS = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint32)
+
+
+def _padded_digits(values, width: int) -> np.ndarray:
+    """(N, width) uint8: the ASCII digits of ``values`` (int64 >= 0, < 10**width), zero
+    padded, four at a time. Up to 15 digits in float64 (integers below 2**53: each quotient
+    floor(x / 10**4) and remainder exact, and several times faster than int64 division)."""
+    n = values.shape[0]
+    groups = (width + 3) // 4
+    quads = np.empty((n, groups), dtype=np.uint32)
+    q = values.astype(np.float64) if width <= 15 else values
+    for g in range(groups - 1, -1, -1):
+        r = q
+        q = np.floor(r / 10000.0) if width <= 15 else r // 10000
+        quads[:, g] = _QUADS[(r - q * 10000).astype(np.intp)]
+    return quads.view(np.uint8)[:, 4 * groups - width:]
+
+
 def _digits_field(int_part, frac_part, negative, decimals: int) -> np.ndarray:
     """(N, W) uint8: optional '-', the integer digits, '.', ``decimals`` fraction digits; unused
     leading cells are 0 (dropped when the rows are joined)."""
@@ -120,16 +139,14 @@ def _digits_field(int_part, frac_part, negative, decimals: int) -> np.ndarray:
     width_int = int(n_digits.max()) if n else 1
     out = np.zeros((n, 1 + width_int + (1 + decimals if decimals else 0)), dtype=np.uint8)
     out[:, 0] = np.where(negative, 45, 0)
-    q = int_part.copy()
-    for k in range(width_int):
-        q, d = np.divmod(q, 10)
-        out[:, width_int - k] = np.where(k < n_digits, 48 + d, 0)
+    digits = _padded_digits(int_part, width_int)
+    if width_int > 1:  # no leading zeros
+        lead = np.arange(width_int) < (width_int - n_digits)[:, None]
+        digits = np.where(lead, np.uint8(0), digits)
+    out[:, 1:1 + width_int] = digits
     if decimals:
         out[:, 1 + width_int] = 46
-        q = frac_part.copy()
-        for j in range(decimals):
-            q, d = np.divmod(q, 10)
-            out[:, 1 + width_int + decimals - j] = 48 + d
+        out[:, 2 + width_int:] = _padded_digits(frac_part, decimals)
     return out
 
 
@@ -150,7 +167,8 @@ def _fixed_field(values: np.ndarray, decimals: int) -> np.ndarray:
     if mag.size and mag.max() * scale >= 9.0e18:
         return _python_field(v, decimals)
     m = np.rint(mag * scale).astype(np.int64)
-    out = _digits_field(m // scale, m % scale, finite & (v < 0) & (m > 0), decimals)
+    whole = m // scale
+    out = _digits_field(whole, m - whole * scale, finite & (v < 0) & (m > 0), decimals)
     if not finite.all():
         if out.shape[1] < 4:
             out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out],
@@ -167,7 +185,9 @@ def _fixed_field(values: np.ndarray, decimals: int) -> np.ndarray:
 def _stamp_field(stamps_ns: np.ndarray) -> np.ndarray:
     """Integer ns stamps as exact decimal seconds with 9 decimals."""
     s = np.asarray(stamps_ns, dtype=np.int64)
-    return _digits_field(np.abs(s) // _NS_PER_S, np.abs(s) % _NS_PER_S, s < 0, 9)
+    mag = np.abs(s)
+    whole = mag // _NS_PER_S
+    return _digits_field(whole, mag - whole * _NS_PER_S, s < 0, 9)
 
 
 def format_csv_rows(fields) -> bytes:
