@@ -3,7 +3,8 @@
 All bags are real files written with rosbags into tmp_path and read back with rosbags'
 AnyReader (mcap, sqlite3, zstd-compressed, ROS 1 .bag). Round trips are exact: header stamps
 to the nanosecond, values to the last float64 bit. Damaged or unsuitable bags raise BagError
-(a ValueError) with a message saying what is wrong.
+(a ValueError) with a message saying what is wrong. Indexed mcap bags are read straight
+from their chunks (vectorised): exactly what rosbags' reader yields, in its order.
 """
 
 import shutil
@@ -496,3 +497,88 @@ def test_imu_blocks_written_one_by_one_equal_one_write_and_keep_late_custom_data
     np.testing.assert_array_equal(a.accel_m_s2, b.accel_m_s2)
     meta = yaml.safe_load((tmp_path / 'blocks' / 'metadata.yaml').read_text())
     assert meta['rosbag2_bagfile_information']['custom_data'] == {'a': '1', 'late': '42'}
+
+
+def _blocks_both_ways(monkeypatch, path, topic=None, **kw):
+    """The stream's blocks concatenated, read directly from the mcap chunks and through
+    rosbags' message reader (``_mcap_sources`` off), and whether the direct path applied."""
+    out = []
+    for direct in (True, False):
+        if not direct:
+            monkeypatch.setattr(bagio, '_mcap_sources', lambda *a: None)
+        stream = bagio.iter_imu_messages(path, topic, **kw)
+        cols = list(zip(*stream.iter_blocks(), strict=True))
+        out.append(([np.concatenate(c) for c in cols], stream.dropped_duplicates,
+                     stream.dropped_nonfinite))
+    monkeypatch.undo()
+    reader = bagio._open_reader(bagio._bag_path(path))
+    try:
+        used = bagio._mcap_sources(reader, bagio.iter_imu_messages(path, topic).topic) is not None
+    finally:
+        reader.close()
+    return out[0], out[1], used
+
+
+def _same_blocks(a, b):
+    cols_a, cols_b = a[0], b[0]
+    assert len(cols_a) == len(cols_b) == 5
+    for x, y in zip(cols_a, cols_b, strict=True):
+        assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == 'f')
+    assert a[1:] == b[1:]
+
+
+@pytest.mark.parametrize('compress', [False, True])
+def test_mcap_chunks_read_directly_equal_the_rosbags_reader(tmp_path, monkeypatch, data_dir,
+                                                           compress):
+    """Real bags (test/data), a long walk over many chunks (uncompressed and zstd), a bag with a
+    second Imu topic and another type interleaved, messages received out of stamp order,
+    repeats and NaN, mixed encodings and frame ids: the same blocks, in recorded and in stamp
+    order, as rosbags' reader gives, through the direct path."""
+    bags = [data_dir / 'koroglu-running' / 'SensorConnectData_51_bag',
+            data_dir / 'umn-dual-foot-mocap' / 'imuMeasRight_bag']
+    walk = simulate_walk(40.0, rate_hz=200.0, seed=2)
+    bags.append(write_imu_bag(tmp_path / 'long', walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                              compress=compress))
+    two = tmp_path / 'two'
+    store = ros2_typestore()
+    stamps_ns, t_s, gyro, accel = _random_imu(6000, seed=5)
+    with BagWriter(two, compress=compress) as bag:
+        bag.add_topic('/imu/data_raw', IMU_MSGTYPE)
+        bag.add_topic('/other/imu', IMU_MSGTYPE)
+        bag.add_topic('/flag', 'std_msgs/msg/Bool')
+        for i in range(6000):
+            raw = store.serialize_cdr(_imu_msg(stamps_ns[i], gyro[i], accel[i]), IMU_MSGTYPE)
+            bag.write_serialized('/imu/data_raw', IMU_MSGTYPE, raw, int(stamps_ns[i]))
+            if i % 3 == 0:
+                bag.write_serialized('/other/imu', IMU_MSGTYPE, raw, int(stamps_ns[i]) + 1)
+            if i % 7 == 0:
+                bag.write('/flag', 'std_msgs/msg/Bool', make_bool(i % 2 == 0), int(stamps_ns[i]))
+    messy = _write_messy_bag(tmp_path / 'messy')[2]
+    mixed = tmp_path / 'mixed'
+    with BagWriter(mixed) as bag:
+        for i in range(3000):
+            msg = _imu_msg(stamps_ns[i], gyro[i], accel[i], 'imu' if i % 3 else 'imu_link_2')
+            data = store.serialize_cdr(msg, IMU_MSGTYPE, little_endian=bool(i % 5))
+            swapped = i ^ 1 if i % 10 < 2 else i  # received out of order now and then
+            bag.write_serialized('/imu', IMU_MSGTYPE, data, int(stamps_ns[swapped]))
+    for path in [*bags, two, messy, mixed]:
+        kw = {'topic': '/imu/data_raw'} if path == two else {}
+        for order in ({'recorded_order': True, 'with_stamp_ns': True}, {}):
+            direct, rosbags, used = _blocks_both_ways(monkeypatch, path, **kw, **order)
+            assert used, path
+            _same_blocks(direct, rosbags)
+            assert direct[0][0].size > 2000
+
+
+def test_overlapping_mcap_chunks_are_left_to_the_rosbags_reader(tmp_path, monkeypatch):
+    """Bag times that go back by more than a chunk (a recorder's clock reset): rosbags merges
+    the overlapping chunks by time; the direct path steps aside and the result is the same."""
+    stamps_ns, _, gyro, accel = _random_imu(8000, seed=6)
+    log = np.concatenate([np.arange(4000) * 2_000_000 + NS, np.arange(4000) * 2_000_000 + NS
+                          + 1_000_000])
+    path = bagio.write_imu_messages(tmp_path / 'back', stamps_ns, gyro, accel, log_times_ns=log)
+    direct, rosbags, used = _blocks_both_ways(monkeypatch, path, recorded_order=True,
+                                              with_stamp_ns=True)
+    assert not used
+    _same_blocks(direct, rosbags)
+    assert not np.all(np.diff(direct[0][0]) > 0)  # merged by bag time, not stored order

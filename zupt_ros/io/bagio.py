@@ -15,13 +15,17 @@ Every failure to read a bag raises :class:`BagError` (a ValueError) with a one-l
 
 Speed: Imu messages are encoded and decoded with numpy on their fixed CDR / ROS 1 layout (the
 rosbags serializer is the fallback for anything unusual, e.g. big-endian CDR); tests check the
-fast path byte-for-byte against the rosbags serializer.
+fast path byte-for-byte against the rosbags serializer. Indexed ROS 2 mcap bags are read
+straight from their chunks (`_mcap_sources`: rosbags' index, decompression and checks, the
+records parsed with numpy), in the order rosbags' reader yields them; anything else (sqlite3,
+ROS 1, unindexed or time-overlapping chunks, per-message compression) goes through that reader.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections.abc import Iterator, Mapping, Sequence
 from functools import cache
 from pathlib import Path
@@ -33,6 +37,8 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
 from rosbags.typesys import Stores, get_typestore
 
 from zupt_ros.io.cdr import N_IMU_DOUBLES as _N_IMU_DOUBLES
@@ -215,18 +221,25 @@ class _Decoded(NamedTuple):
     frame_ids: np.ndarray  # (n,) object (str)
 
 
-def _decode_fixed(raws: Sequence[bytes], ros1: bool, fallback) -> _Decoded:
+def _decode_fixed(raws: Sequence[bytes] | np.ndarray, ros1: bool, fallback) -> _Decoded:
     """Decode Imu messages with numpy where the layout is the plain one, else via ``fallback``
-    (a callable raw -> (stamp_ns, doubles(37,), frame_id))."""
+    (a callable raw -> (stamp_ns, doubles(37,), frame_id)). ``raws``: the messages, or an
+    (n, L) uint8 array of n messages of L bytes each."""
+    rows = raws if isinstance(raws, np.ndarray) else None
     n = len(raws)
     stamps_ns = np.empty(n, dtype=np.int64)
     doubles = np.empty((n, _N_IMU_DOUBLES))
     frame_ids = np.empty(n, dtype=object)
-    lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+    if rows is not None:
+        lengths = np.full(n, rows.shape[1], dtype=np.int64)
+    else:
+        lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
     short = lengths < 16
     heads = np.zeros((n, 16), dtype=np.uint8)
     ok_idx = np.flatnonzero(~short)
-    if ok_idx.size:
+    if ok_idx.size and rows is not None:
+        heads[ok_idx] = rows[ok_idx, :16]
+    elif ok_idx.size:
         heads[ok_idx] = np.frombuffer(
             b''.join(bytes(raws[i][:16]) for i in ok_idx), np.uint8
         ).reshape(-1, 16)
@@ -244,7 +257,10 @@ def _decode_fixed(raws: Sequence[bytes], ros1: bool, fallback) -> _Decoded:
         str_len = strlen - 1  # drop the NUL
     for length in np.unique(strlen[plain]):
         idx = np.flatnonzero(plain & (strlen == length))
-        arr = np.frombuffer(b''.join(raws[i] for i in idx), np.uint8).reshape(idx.size, -1)
+        if rows is not None:
+            arr = rows if idx.size == n else rows[idx]
+        else:
+            arr = np.frombuffer(b''.join(raws[i] for i in idx), np.uint8).reshape(idx.size, -1)
         sec_dtype = '<u4' if ros1 else '<i4'
         sec = arr[:, 4:8].copy().view(sec_dtype).ravel().astype(np.int64)
         nsec = arr[:, 8:12].copy().view('<u4').ravel().astype(np.int64)
@@ -258,7 +274,8 @@ def _decode_fixed(raws: Sequence[bytes], ros1: bool, fallback) -> _Decoded:
         else:
             frame_ids[idx] = [bytes(row).decode('utf-8', 'replace') for row in names]
     for i in np.flatnonzero(~plain):
-        stamps_ns[i], doubles[i], frame_ids[i] = fallback(raws[i])
+        stamps_ns[i], doubles[i], frame_ids[i] = fallback(
+            raws[i] if rows is None else rows[i].tobytes())
     return _Decoded(stamps_ns, doubles, frame_ids)
 
 
@@ -727,7 +744,7 @@ def _decoded_batches(reader: AnyReader, bag: Path, topic: str, conns) -> Iterato
 
     def fallback(raw):
         try:
-            msg = reader.deserialize(raw, IMU_MSGTYPE)
+            msg = reader.deserialize(bytes(raw), IMU_MSGTYPE)
         except Exception as err:
             raise BagError(
                 f'cannot decode a message on {topic} in {bag}: {_describe(err)}'
@@ -737,25 +754,166 @@ def _decoded_batches(reader: AnyReader, bag: Path, topic: str, conns) -> Iterato
     raws: list[bytes] = []
     n_read = 0
     try:
-        for _conn, _t, raw in reader.messages(connections=conns):
-            raws.append(raw)
-            if len(raws) >= _BATCH:
-                n_read += len(raws)
-                yield _decode_fixed(raws, ros1, fallback)
-                raws = []
+        sources = _mcap_sources(reader, topic)
+        if sources is not None:
+            for batch in _rebatched(_mcap_decoded(sources, bag, ros1, fallback)):
+                n_read += batch.stamps_ns.size
+                if batch.stamps_ns.size < _BATCH:  # the last: after the count check
+                    raws = batch
+                    break
+                yield batch
+        else:
+            for _conn, _t, raw in reader.messages(connections=conns):
+                raws.append(raw)
+                if len(raws) >= _BATCH:
+                    n_read += len(raws)
+                    yield _decode_fixed(raws, ros1, fallback)
+                    raws = []
+            n_read += len(raws)
     except BagError:
         raise
     except Exception as err:
         raise BagError(f'cannot read bag {bag}: corrupt or truncated ({_describe(err)})') from None
-    n_read += len(raws)
     # A damaged record can be skipped silently by the storage reader: the index's count of the
     # topic's messages (when the bag has one) must match what was read.
     expected = sum(int(getattr(c, 'msgcount', 0) or 0) for c in conns)
     if expected and n_read != expected:
         raise BagError(f'bag {bag} is corrupt: its index lists {expected} messages on {topic}, '
                        f'{n_read} could be read')
-    if raws:
+    if isinstance(raws, _Decoded):
+        if raws.stamps_ns.size:
+            yield raws
+    elif raws:
         yield _decode_fixed(raws, ros1, fallback)
+
+
+def _rebatched(parts: Iterator[_Decoded]) -> Iterator[_Decoded]:
+    """The rows of ``parts`` in batches of `_BATCH` (the last one shorter, possibly empty), as
+    the rosbags path makes them (the stamp-order stream sorts batch by batch)."""
+    held, rows = [], 0
+    for part in parts:
+        held.append(part)
+        rows += part.stamps_ns.size
+        while rows >= _BATCH:
+            joined = _Decoded(*(np.concatenate(col) for col in zip(*held, strict=True)))
+            yield _Decoded(*(col[:_BATCH] for col in joined))
+            held = [_Decoded(*(col[_BATCH:] for col in joined))]
+            rows -= _BATCH
+    if held:
+        yield _Decoded(*(np.concatenate(col) for col in zip(*held, strict=True)))
+    else:
+        yield _Decoded(np.empty(0, np.int64), np.empty((0, _N_IMU_DOUBLES)),
+                       np.empty(0, object))
+
+
+_MCAP_RECORD = struct.Struct('<BQ')  # opcode, record length
+
+
+def _mcap_sources(reader: AnyReader, topic: str):
+    """[(mcap storage, channel ids of ``topic``), ...] when the topic's messages can be read
+    straight from indexed mcap chunks in the order ``reader.messages`` yields them; else None
+    (the rosbags reader is used). That order: storage files one after the other, each in log
+    time (rosbags merges its chunks by (log time, chunk offset), a chunk's messages sorted
+    stably by log time, keeping only those within the chunk's indexed time range). Read
+    directly here, the chunks must not overlap in time (file order is then that order)."""
+    if not reader.is2 or len(reader.readers) != 1:
+        return None
+    storage = getattr(reader.readers[0], 'storage', None)
+    storages = getattr(storage, 'storages', None)
+    if storages is None or storage.metadata.compression_mode == 'message':
+        return None
+    out = []
+    for st in storages:
+        if not isinstance(st, McapReader) or not st.chunks:
+            return None
+        ids = {c.id for c in st.connections if c.topic == topic and c.msgtype == IMU_MSGTYPE}
+        chunks = sorted((c for c in st.chunks if any(c.channel_count.get(i, 0) for i in ids)),
+                        key=lambda c: c.chunk_start_offset)
+        if any(a.message_end_time > b.message_start_time
+               for a, b in zip(chunks[:-1], chunks[1:], strict=False)):
+            return None  # overlapping chunks: rosbags merges them
+        out.append((st, ids, chunks))
+    return out
+
+
+def _mcap_decoded(sources, bag: Path, ros1: bool, fallback) -> Iterator[_Decoded]:
+    """The messages of `_mcap_sources`, decoded chunk by chunk, in that order."""
+    for st, ids, chunks in sources:
+        with open(st.path, 'rb') as bio:
+            for chunk in chunks:
+                groups = _chunk_messages(_read_chunk(bio, chunk, bag), ids, chunk, bag)
+                if not groups:
+                    continue
+                times = np.concatenate([g[0] for g in groups])
+                if (len({g[1].shape[1] for g in groups}) == 1
+                        and bool((times[1:] >= times[:-1]).all())):
+                    rows = groups[0][1] if len(groups) == 1 else np.concatenate(
+                        [g[1] for g in groups])
+                    yield _decode_fixed(rows, ros1, fallback)
+                else:  # out of log-time order, or of several lengths: one by one
+                    msgs = [row for g in groups for row in g[1]]
+                    order = np.argsort(times, kind='stable')  # ties in record order
+                    yield _decode_fixed([msgs[i].tobytes() for i in order.tolist()], ros1,
+                                        fallback)
+
+
+def _read_chunk(bio, chunk, bag: Path) -> bytes:
+    """The decompressed records of an mcap chunk (its index entry ``chunk``)."""
+    bio.seek(chunk.chunk_start_offset + 9 + 24)
+    head = bio.read(4)
+    bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+    data = bio.read(chunk.compressed_size)
+    if len(head) != 4 or len(data) != chunk.compressed_size:
+        raise BagError(f'cannot read bag {bag}: corrupt or truncated (chunk at offset '
+                       f'{chunk.chunk_start_offset} cut short)')
+    (crc,) = struct.unpack('<I', head)
+    try:
+        return mcap_decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+    except Exception as err:  # rosbags raises ReaderError and the codecs' own errors
+        raise BagError(f'cannot read bag {bag}: corrupt or truncated '
+                       f'({_describe(err)})') from None
+
+
+def _chunk_messages(buf: bytes, ids, chunk, bag: Path) -> list:
+    """[(log times (m,) uint64, messages (m, L) uint8), ...] of the channels ``ids`` in an
+    mcap chunk's records ``buf``, in record order, within the chunk's indexed time range (as
+    rosbags keeps them). Runs of message records of one length are read as one array."""
+    arr = np.frombuffer(buf, np.uint8)
+    size, pos, window = len(buf), 0, 64
+    ids_arr = np.array(sorted(ids), dtype=np.uint16)
+    lo, hi = chunk.message_start_time, chunk.message_end_time
+    groups = []
+    while pos < size:
+        if pos + 9 > size:
+            raise BagError(f'cannot read bag {bag}: corrupt or truncated (record cut short '
+                           f'in the chunk at offset {chunk.chunk_start_offset})')
+        op, length = _MCAP_RECORD.unpack_from(buf, pos)
+        step = 9 + length
+        if pos + step > size:
+            raise BagError(f'cannot read bag {bag}: corrupt or truncated (record overruns '
+                           f'the chunk at offset {chunk.chunk_start_offset})')
+        if op != 0x05:
+            pos += step
+            continue
+        if length < 22:
+            raise BagError(f'cannot read bag {bag}: corrupt or truncated (message record of '
+                           f'{length} bytes)')
+        # the following records of this length: one block (checked, the window doubling)
+        m = min((size - pos) // step, window)
+        block = arr[pos:pos + m * step].reshape(m, step)
+        good = (block[:, 0] == 0x05) & (block[:, 1:9].copy().view('<u8').ravel() == length)
+        run = m if good.all() else int(np.argmin(good))
+        window = 2 * window if run == m else 64
+        block = block[:run]
+        channel = block[:, 9:11].copy().view('<u2').ravel()
+        log_time = block[:, 15:23].copy().view('<u8').ravel()
+        keep = np.isin(channel, ids_arr) & (log_time >= lo) & (log_time <= hi)
+        if keep.all():
+            groups.append((log_time, block[:, 31:]))
+        elif keep.any():
+            groups.append((log_time[keep], block[keep, 31:]))
+        pos += run * step
+    return groups
 
 
 def _bag_storage(reader: AnyReader) -> str:
