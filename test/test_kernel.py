@@ -9,7 +9,9 @@
   clipped run (Python repairs the peaks, the kernel navigates between them), a jog whose ZUPTs
   exceed the innovation gate (the kernel hands each such sample to Python, which books it, and
   carries the booked heading kicks on), a walk with a gap (re-alignment in Python), real
-  recordings from test/data, a run in chunks;
+  recordings from test/data, a run in chunks, a run given the stance velocity the ZUPT
+  measures (``stance_velocity_mps``: in the kernel for the standard formulation, handed to the
+  Python step for the invariant one);
 - the footfall detector's batch decisions in the kernel (`kernel.footfall_decide`) are those of
   the Python loop, and leave the detector in the same state, whatever the chunking;
 - the input gate's gyro clip flags from the learnt ceilings in the kernel (`kernel.ceiling_flags`)
@@ -150,6 +152,26 @@ def test_both_backends_agree_when_the_innovation_gate_fires(monkeypatch, formula
     assert nav.ekf.gated_zupts > 10
     assert nav.ekf.heading_kick_variance_rad2 > 0.0
     assert nav.kernel_samples > 0.9 * len(w.t_s)
+
+
+@needs_c
+@pytest.mark.parametrize(("states", "formulation"), [
+    (9, "standard"), (15, "standard"), (15, "invariant")])
+def test_both_backends_agree_given_the_stance_velocity(monkeypatch, states, formulation):
+    """The paper sweep's runs (bench/paper_figures.py): true stance, the foot velocity the ZUPT
+    sees as white noise, every 7th row exactly zero (the plain ZUPT)."""
+    w = _walk(40.0)
+    rng = np.random.default_rng(4)
+    svel = rng.standard_normal((len(w.t_s), 3)) * 0.01
+    svel[::7] = 0.0
+    cfg = NavConfig().replace(**{"filter.states": states, "filter.formulation": formulation,
+                                 "zupt.correlation_s": 0.0})
+    py, c, nav = _both(monkeypatch, cfg, w.t_s, w.gyro_rad_s, w.accel_m_s2, stance=w.stance,
+                       stance_velocity_mps=svel)
+    _assert_same(py, c)
+    assert c[0].aligned.mean() > 0.9
+    if formulation == "standard":
+        assert nav.kernel_samples > 0.9 * len(w.t_s)
 
 
 @needs_c

@@ -485,10 +485,12 @@ static void grow_kick_cov(filt_t *F)
     cov[7 * n + 7] += d2;
 }
 
-/* ZuptEkf.zero_velocity_update with z = 0. Returns 1, the state and covariance left half
- * updated, when the NIS exceeds the innovation gate (the caller restores them and hands the
- * sample to Python, which books the unexplained part: ZuptEkf._book_unexplained); else 0. */
-static int zupt(filt_t *F)
+/* ZuptEkf.zero_velocity_update with the measurement z (NULL or all zero: a ZUPT; else the
+ * standard formulation only: the caller hands an invariant one to Python). Returns 1, the
+ * state and covariance left half updated, when the NIS exceeds the innovation gate (the caller
+ * restores them and hands the sample to Python, which books the unexplained part:
+ * ZuptEkf._book_unexplained); else 0. */
+static int zupt(filt_t *F, const double *z)
 {
     double *s = F->s, *cov = F->cov;
     const params_t *pr = F->pr;
@@ -526,6 +528,11 @@ static int zupt(filt_t *F)
         s[S_YAW_OK] = 1.0;
     }
     double innov[3] = {-s[S_V], -s[S_V + 1], -s[S_V + 2]};
+    if (z) {
+        innov[0] = z[0] - s[S_V];
+        innov[1] = z[1] - s[S_V + 1];
+        innov[2] = z[2] - s[S_V + 2];
+    }
     double dx[NMAX];
     if (pr->invariant)
         to_invariant(F, 1.0);
@@ -597,13 +604,14 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     (void)self;
     PyObject *o[19];
     Py_ssize_t start, stop;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOnnOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4],
+    o[17] = Py_None;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOnnOOOOOOOO|O", &o[0], &o[1], &o[2], &o[3], &o[4],
                           &o[5], &o[6], &o[7], &o[8], &start, &stop, &o[9], &o[10], &o[11],
-                          &o[12], &o[13], &o[14], &o[15], &o[16]))
+                          &o[12], &o[13], &o[14], &o[15], &o[16], &o[17]))
         return NULL;
     /* o: state, cov, params, t, gyro, accel, ok, stance, clip | out_pos, out_vel, out_q,
-     * out_bg, out_acov, out_vcov, out_pcov, out_cov (or None) */
-    buf_t b[17];
+     * out_bg, out_acov, out_vcov, out_pcov, out_cov (or None) | stance velocity (or None) */
+    buf_t b[18];
     memset(b, 0, sizeof b);
     PyObject *result = NULL;
     if (get_buf(o[2], &b[2], 0, 8, P_LEN, "params") < 0)
@@ -635,21 +643,23 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "_kernel.run: bad row range");
         goto done;
     }
-    static const char *names[17] = {"state", "cov", "params", "t", "gyro", "accel", "ok",
+    static const char *names[18] = {"state", "cov", "params", "t", "gyro", "accel", "ok",
                                     "stance", "clip", "out_pos", "out_vel", "out_q", "out_bg",
-                                    "out_acov", "out_vcov", "out_pcov", "out_cov"};
-    const Py_ssize_t size[17] = {8, 8, 8, 8, 8, 8, 1, 1, 1, 8, 8, 8, 8, 8, 8, 8, 8};
-    const Py_ssize_t count[17] = {S_LEN, n * n, P_LEN, rows, rows * 3, rows * 3, rows, rows,
+                                    "out_acov", "out_vcov", "out_pcov", "out_cov",
+                                    "stance_velocity"};
+    const Py_ssize_t size[18] = {8, 8, 8, 8, 8, 8, 1, 1, 1, 8, 8, 8, 8, 8, 8, 8, 8, 8};
+    const Py_ssize_t count[18] = {S_LEN, n * n, P_LEN, rows, rows * 3, rows * 3, rows, rows,
                                   rows, rows * 3, rows * 3, rows * 4, rows * 3, rows * 9,
-                                  rows * 9, rows * 9, rows * n * n};
-    for (int k = 0; k < 17; k++) {
+                                  rows * 9, rows * 9, rows * n * n, rows * 3};
+    for (int k = 0; k < 18; k++) {
         if (k == 2)
             continue;
         if (k < 16 && o[k] == Py_None) {
             PyErr_Format(PyExc_TypeError, "_kernel.run: %s must not be None", names[k]);
             goto done;
         }
-        if (get_buf(o[k], &b[k], k == 0 || k == 1 || k >= 9, size[k], count[k], names[k]) < 0)
+        if (get_buf(o[k], &b[k], k == 0 || k == 1 || (k >= 9 && k < 17), size[k], count[k],
+                    names[k]) < 0)
             goto done;
     }
     double *state = (double *)b[0].view.buf, *cov = (double *)b[1].view.buf;
@@ -663,6 +673,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     double *o_acov = (double *)b[13].view.buf, *o_vcov = (double *)b[14].view.buf;
     double *o_pcov = (double *)b[15].view.buf;
     double *o_cov = b[16].held ? (double *)b[16].view.buf : NULL;
+    const double *svel = b[17].held ? (const double *)b[17].view.buf : NULL;
     filt_t F = {state, cov, &pr};
     Py_ssize_t k = start;
     /* the state before a stance sample, restored if its ZUPT is gated (Python does it) */
@@ -676,6 +687,13 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
             double dt = t[k] - state[S_TLAST];
             if (dt > pr.max_gap)
                 break;
+            const double *z = NULL;
+            if (svel && stance[k] && (svel[3 * k] != 0.0 || svel[3 * k + 1] != 0.0
+                                      || svel[3 * k + 2] != 0.0)) {
+                if (pr.invariant)
+                    break; /* H = [-[z x] I 0]: the Python step */
+                z = svel + 3 * k;
+            }
             if (gate && stance[k]) {
                 memcpy(keep_state, state, sizeof keep_state);
                 memcpy(keep_cov, cov, sizeof(double) * n * n);
@@ -685,7 +703,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
             state[S_STANCE] = stance[k] ? 1.0 : 0.0;
             propagate(&F, dt, gyro + 3 * k, accel + 3 * k);
             if (stance[k]) {
-                if (zupt(&F)) {
+                if (zupt(&F, z)) {
                     memcpy(state, keep_state, sizeof keep_state);
                     memcpy(cov, keep_cov, sizeof(double) * n * n);
                     break;
@@ -713,7 +731,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(k);
 done:
-    for (int j = 0; j < 17; j++)
+    for (int j = 0; j < 18; j++)
         if (b[j].held)
             PyBuffer_Release(&b[j].view);
     return result;
@@ -1098,7 +1116,8 @@ done:
 static PyMethodDef kernel_methods[] = {
     {"run", kernel_run, METH_VARARGS,
      "run(state, cov, params, t, gyro, accel, ok, stance, clip, start, stop, out_pos, out_vel, "
-     "out_q, out_bg, out_acov, out_vcov, out_pcov, out_cov) -> the first row not processed.\n"
+     "out_q, out_bg, out_acov, out_vcov, out_pcov, out_cov[, stance_velocity]) -> the first "
+     "row not processed.\n"
      "Navigates rows start..stop-1 until a clipped accepted row, a gap or a gated ZUPT (see "
      "kernel.py)."},
     {"footfall", kernel_footfall, METH_VARARGS,

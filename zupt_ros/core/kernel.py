@@ -12,7 +12,8 @@ at the first accepted row that is gyro-clipped (`clip_repair` holds it), follows
 (> ``input.max_gap_s``) or has a ZUPT whose NIS exceeds ``zupt.innovation_gate`` (state and
 covariance restored to before that row: the booking, `ZuptEkf._book_unexplained`, is Python's);
 the caller does that row in Python. A `run` given ``stance_velocity_mps`` (a non-zero ZUPT
-measurement) takes the Python step throughout. The Python step (`Navigator._step` with
+measurement z) has it in the kernel for the standard formulation; the invariant one's
+(H = [-[z x] I 0]) stops the kernel, as above. The Python step (`Navigator._step` with
 `ekf.ZuptEkf`) is the reference: both give the same numbers to rounding
 (test/test_kernel.py). ``FOOTFALL_BACKEND``: the same for the footfall detector's batch
 decisions (`footfall_decide`, bit-identical); ``CEILING_BACKEND``: the same for the gyro clip
@@ -242,21 +243,23 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
-def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs):
+def run_rows(ekf, par, t_last, stance, arrays, start, stop, outs, stance_velocity=None):
     """Navigate rows ``start`` .. ``stop - 1`` of ``arrays`` (t (N,), gyro (N, 3),
     accel (N, 3) float64; ok, stance decisions, gyro-clipped-any (N,) bool) with the kernel,
     writing each row's position, velocity, quaternion, gyro bias, the (N, 3, 3) attitude,
     velocity and position covariance blocks and, if ``outs[7]`` is not None, the full
     covariance into ``outs`` (preallocated, C-contiguous float64). Rejected rows repeat the
     last state. Stops before the first accepted row that is clipped, follows a gap or has a
-    ZUPT above the innovation gate (``ekf.innovation_gate``; state as before that row).
+    ZUPT above the innovation gate (``ekf.innovation_gate``; state as before that row), or,
+    invariant, a stance row with a non-zero ``stance_velocity`` ((N, 3) float64 m/s, the ZUPT's
+    measurement; None: zero).
 
     ``t_last``, ``stance``: the time and the stance decision of the last navigated sample.
     Updates ``ekf`` in place; returns (first row not done, t_last, stance, samples navigated).
     """
     state = _pack(ekf, t_last, stance)
     cov = np.array(ekf.cov, dtype=float, order="C")
-    end = _kernel.run(state, cov, par, *arrays, start, stop, *outs)
+    end = _kernel.run(state, cov, par, *arrays, start, stop, *outs, stance_velocity)
     _unpack(ekf, state, cov)
     steps = int(state[_STEPS])
     t_out = float(state[_TLAST])

@@ -512,7 +512,7 @@ class Navigator:
         out = _RunOutputs(n, self.cfg.filter.states, keep_full_covariance)
         gait = self.gait
         snapshots = {gait.version: self._gait_tuple()}
-        use_kernel = kernel.BACKEND == "c" and svel is None
+        use_kernel = kernel.BACKEND == "c"
         lagging = []  # (row, time, stance) of the last navigated sample while samples are held
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
@@ -523,13 +523,14 @@ class Navigator:
                 c_rows = (np.ascontiguousarray(t), np.ascontiguousarray(gyro),
                           np.ascontiguousarray(accel), np.ascontiguousarray(ok),
                           np.ascontiguousarray(decisions), clip_gyro.any(axis=1))
+                c_svel = None if svel is None else np.ascontiguousarray(svel)
                 par = kernel.params(self.ekf, self._max_gap_s, self._zaru)
             k = 0
             while k < n:
                 k = self._python_rows(k, t, gyro, accel, ok, decisions, svel, clip_gyro, out,
                                       snapshots, lagging, use_kernel)
                 if use_kernel and k < n:
-                    k = self._kernel_rows(k, c_rows, par, out, snapshots)
+                    k = self._kernel_rows(k, c_rows, par, out, snapshots, c_svel)
         finally:
             if gc_was_enabled:
                 gc.enable()
@@ -602,16 +603,18 @@ class Navigator:
         out.flush()
         return n
 
-    def _kernel_rows(self, k0, c_rows, par, out, snapshots) -> int:
+    def _kernel_rows(self, k0, c_rows, par, out, snapshots, svel=None) -> int:
         """Rows from ``k0`` through the compiled kernel (`kernel.run_rows`) until a clipped
-        accepted row, a gap, a ZUPT above the innovation gate or the end; then the gait
+        accepted row, a gap, a ZUPT above the innovation gate (or one with a non-zero stance
+        velocity ``svel`` in the invariant formulation) or the end; then the gait
         estimate and the path bound follow the navigated rows (`GaitEstimator.update_run`, the
         same calls as `_step` makes). Returns the next row to do (``k0`` if the kernel could not
         take it)."""
         t, gyro, _, ok, decisions, _ = c_rows
         n = t.shape[0]
         end, t_last, stance, steps = kernel.run_rows(
-            self.ekf, par, self._t_last, self._stance, c_rows, k0, n, out.kernel_outputs())
+            self.ekf, par, self._t_last, self._stance, c_rows, k0, n, out.kernel_outputs(),
+            svel)
         if end == k0:
             return k0
         self._t_last, self._stance = t_last, stance
