@@ -582,3 +582,50 @@ def test_overlapping_mcap_chunks_are_left_to_the_rosbags_reader(tmp_path, monkey
     assert not used
     _same_blocks(direct, rosbags)
     assert not np.all(np.diff(direct[0][0]) > 0)  # merged by bag time, not stored order
+
+
+@pytest.mark.parametrize(('name', 'kw'), [
+    ('bag', {}), ('bag', {'compress': True}), ('bag', {'storage': 'sqlite3'}), ('walk.bag', {}),
+])
+def test_many_messages_written_at_once_give_the_same_bag_byte_for_byte(tmp_path, name, kw):
+    """BagWriter.write_serialized_many (the replay's output bag) writes what write_serialized
+    one message at a time writes: every file of the bag identical, chunk boundaries (more than
+    a 1 MiB chunk of data), three topics interleaved and their counts and times included."""
+    stamps_ns, _, gyro, accel = _random_imu(4000, seed=8)
+    ros1 = name.endswith('.bag')
+    store = ros1_typestore() if ros1 else ros2_typestore()
+    items = []
+    for i in range(4000):
+        msg = _imu_msg(stamps_ns[i], gyro[i], accel[i]) if not ros1 else None
+        if msg is None:
+            data = bytes(np.random.default_rng(i).bytes(300))
+        else:
+            data = store.serialize_cdr(msg, IMU_MSGTYPE)
+        items.append(('/imu', IMU_MSGTYPE, data, int(stamps_ns[i])))
+        if i % 4 == 0:
+            flag = make_bool(i % 8 == 0, typestore=store)
+            raw = store.serialize_ros1(flag, 'std_msgs/msg/Bool') if ros1 else (
+                store.serialize_cdr(flag, 'std_msgs/msg/Bool'))
+            items.append(('/flag', 'std_msgs/msg/Bool', raw, int(stamps_ns[i]) + 5))
+    items.append(('/late', 'std_msgs/msg/Bool', items[1][2], 1))  # earliest time, last
+    paths = {}
+    for way in ('one', 'many'):
+        (tmp_path / way).mkdir()
+        path = tmp_path / way / name
+        with BagWriter(path, **kw) as bag:
+            if way == 'one':
+                for item in items:
+                    bag.write_serialized(*item)
+            else:
+                bag.write_serialized_many(iter(items))
+            assert bag.message_count == len(items)
+        paths[way] = path
+    files = {way: sorted(p.relative_to(path) for p in ([path] if path.is_file()
+                                                       else path.iterdir()))
+             for way, path in paths.items()}
+    assert files['one'] == files['many']
+    for rel in files['one']:
+        one = (paths['one'] / rel) if paths['one'].is_dir() else paths['one']
+        many = (paths['many'] / rel) if paths['many'].is_dir() else paths['many']
+        assert one.read_bytes() == many.read_bytes(), rel
+    assert _bag_bytes(paths['many']) > 2**20 or kw.get('compress')  # more than one chunk

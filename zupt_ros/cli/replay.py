@@ -554,8 +554,9 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, w
     with the records of `navigation_records` (what the node publishes)."""
     if stance_idx.size:
         raws = cdr.encode_bool_cdr(res.stance[stance_idx].tolist())
-        for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True):
-            writer.write_serialized("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
+        writer.write_serialized_many(
+            ("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
+            for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True))
         counts["/zupt_node/stance"] += stance_idx.size
     sel = nav_idx
     if sel.size == 0:
@@ -576,14 +577,15 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, w
         rec.stamp_ns[known], world, rec.position_m[known], rec.orientation_xyzw[known],
         rec.analytic_covariance[known]) if known.any() else ())
     # per stamp in the node's order (output_policy.NAVIGATION_ORDER): the pose last
+    items = []
     for raw_dir, has_bound, raw_odom, raw_pose, stamp in zip(
             directions, known.tolist(), odoms, poses, rec.stamp_ns.tolist(), strict=True):
-        writer.write_serialized("/zupt_node/walking_direction", VECTOR_MSGTYPE, raw_dir, stamp)
+        items.append(("/zupt_node/walking_direction", VECTOR_MSGTYPE, raw_dir, stamp))
         if has_bound:
-            writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, next(analytic),
-                                    stamp)
-        writer.write_serialized("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp)
-        writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
+            items.append(("/zupt_node/analytic_pose", POSE_MSGTYPE, next(analytic), stamp))
+        items.append(("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp))
+        items.append(("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp))
+    writer.write_serialized_many(items)
     counts["/zupt_node/pose"] += sel.size
     counts["/zupt_node/odom"] += sel.size
     counts["/zupt_node/walking_direction"] += sel.size

@@ -37,7 +37,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.rosbag2.storage_mcap import McapReader, McapWriter
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
 from rosbags.typesys import Stores, get_typestore
 
@@ -392,6 +392,40 @@ class BagWriter:
         conn = self._connection(topic, msgtype_name)
         self._writer.write(conn, int(t_ns), data)
         self.message_count += 1
+
+    def write_serialized_many(self, items) -> None:
+        """`write_serialized` for each (topic, msgtype_name, data, t_ns) of ``items``, in order:
+        the same bag byte for byte. Into mcap, each message is one record appended to the open
+        chunk (what rosbags' `McapWriter.write` does, without its per-record buffers)."""
+        writer = self._writer
+        storage = getattr(writer, 'storage', None)
+        if (not isinstance(storage, McapWriter)
+                or writer.compression_mode == CompressionMode.MESSAGE):
+            for topic, msgtype_name, data, t_ns in items:
+                self.write_serialized(topic, msgtype_name, data, t_ns)
+            return
+        head, counts, stats = _MCAP_MESSAGE_HEAD, writer.counts, storage.channel_stats
+        limit, written = 2**20, 0
+        for topic, msgtype_name, data, t_ns in items:
+            cid = self._connection(topic, msgtype_name).id
+            t = int(t_ns)
+            chunk = storage.chunk
+            storage.message_start_time = min(t, storage.message_start_time)
+            storage.message_end_time = max(t, storage.message_end_time)
+            stats[cid] += 1
+            chunk.message_start_time = min(t, chunk.message_start_time)
+            chunk.message_end_time = max(t, chunk.message_end_time)
+            bio = chunk.bio
+            chunk.msgs[cid].append((t, bio.tell()))
+            bio.write(head.pack(0x05, 22 + len(data), cid, 0, t, t))
+            bio.write(data)
+            if bio.tell() > limit:
+                storage.close_chunk()
+            counts[cid] += 1
+            writer.min_timestamp = min(t, writer.min_timestamp)
+            writer.max_timestamp = max(t, writer.max_timestamp)
+            written += 1
+        self.message_count += written
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A metadata key of a ROS 2 bag (written at `close`; ROS 1 bags have none)."""
@@ -807,6 +841,8 @@ def _rebatched(parts: Iterator[_Decoded]) -> Iterator[_Decoded]:
 
 
 _MCAP_RECORD = struct.Struct('<BQ')  # opcode, record length
+# a message record's head: opcode, length, channel id, sequence, log time, publish time
+_MCAP_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
 
 
 def _mcap_sources(reader: AnyReader, topic: str):
