@@ -666,11 +666,11 @@ class InputGate:
         self.rebased_t = None
         codes = np.zeros(n, dtype=np.int8) if codes is None else np.array(codes, np.int8)
         pre = codes != 0
-        finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        finite = np.isfinite(t) & _all3(np.isfinite(gyro)) & _all3(np.isfinite(accel))
         with np.errstate(invalid="ignore"):
             abs_g, abs_a = np.abs(gyro), np.abs(accel)
-            beyond = ((abs_g > self.gyro_hard_limit_rad_s).any(axis=1)
-                      | (abs_a > self.accel_hard_limit_m_s2).any(axis=1))
+            beyond = (_any3(abs_g > self.gyro_hard_limit_rad_s)
+                      | _any3(abs_a > self.accel_hard_limit_m_s2))
             clip_g = abs_g >= self.gyro_range_rad_s
             clip_a = abs_a >= self.accel_range_m_s2
         codes[~pre & ~finite] = _CODE["non_finite"]
@@ -762,7 +762,7 @@ class InputGate:
         if idx.size:
             # The learnt ceilings: sequential over the accepted samples at a high rate (and
             # the one after each, which ends a flat-top run), as `check` does one by one.
-            high = (abs_g[idx] >= self.gyro_clip_min_rad_s).any(axis=1)
+            high = _any3(abs_g[idx] >= self.gyro_clip_min_rad_s)
             prev_high = np.concatenate(([self._prev_abs_gyro != _ZERO3], high[:-1]))
             rows = np.flatnonzero(high | prev_high)
             if rows.size:
@@ -781,7 +781,7 @@ class InputGate:
             sums = np.concatenate([clip_g.sum(axis=0), clip_a.sum(axis=0)])
             for key, count in zip(CLIP_KEYS, sums.tolist(), strict=True):
                 self.clipped[key] += int(count)
-            self.saturated += int((clip_g.any(axis=1) | clip_a.any(axis=1)).sum())
+            self.saturated += int((_any3(clip_g) | _any3(clip_a)).sum())
             self.last_clip_gyro = _clip_tuple(clip_g[idx[-1]])
             self._blocks_of_batch(t, codes, ok, start, accepted_before, back_before)
         else:
@@ -828,6 +828,17 @@ class InputGate:
         for j in range(first, rows.size, INTERLEAVE_BLOCK):
             k = int(rows[j])
             self._end_block(int(acc_cum[k]), int(back_cum[k]), float(t[k]))
+
+
+def _any3(flags) -> np.ndarray:
+    """``flags.any(axis=1)`` of an (N, 3) bool array (an or of its columns: several times
+    faster than numpy's reduction along a short axis)."""
+    return flags[:, 0] | flags[:, 1] | flags[:, 2]
+
+
+def _all3(flags) -> np.ndarray:
+    """``flags.all(axis=1)`` of an (N, 3) bool array, as `_any3`."""
+    return flags[:, 0] & flags[:, 1] & flags[:, 2]
 
 
 def _clip_tuple(row) -> tuple | None:

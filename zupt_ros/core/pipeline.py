@@ -522,7 +522,8 @@ class Navigator:
             if use_kernel:
                 c_rows = (np.ascontiguousarray(t), np.ascontiguousarray(gyro),
                           np.ascontiguousarray(accel), np.ascontiguousarray(ok),
-                          np.ascontiguousarray(decisions), clip_gyro.any(axis=1))
+                          np.ascontiguousarray(decisions),
+                          clip_gyro[:, 0] | clip_gyro[:, 1] | clip_gyro[:, 2])
                 c_svel = None if svel is None else np.ascontiguousarray(svel)
                 par = kernel.params(self.ekf, self._max_gap_s, self._zaru)
             k = 0
