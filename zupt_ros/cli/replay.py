@@ -108,6 +108,25 @@ _NS_PER_S = 1_000_000_000
 # ---------------------------------------------------------------------------------------------
 
 
+#: ASCII of 0000 .. 9999 as one uint32 each (the bytes of 4 decimal digits).
+_QUADS = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint32)
+
+
+def _padded_digits(values, width: int) -> np.ndarray:
+    """(N, width) uint8: the ASCII digits of ``values`` (int64 >= 0, < 10**width), zero
+    padded, four at a time. Up to 15 digits in float64 (integers below 2**53: each quotient
+    floor(x / 10**4) and remainder exact, and several times faster than int64 division)."""
+    n = values.shape[0]
+    groups = (width + 3) // 4
+    quads = np.empty((n, groups), dtype=np.uint32)
+    q = values.astype(np.float64) if width <= 15 else values
+    for g in range(groups - 1, -1, -1):
+        r = q
+        q = np.floor(r / 10000.0) if width <= 15 else r // 10000
+        quads[:, g] = _QUADS[(r - q * 10000).astype(np.intp)]
+    return quads.view(np.uint8)[:, 4 * groups - width:]
+
+
 def _digits_field(int_part, frac_part, negative, decimals: int) -> np.ndarray:
     """(N, W) uint8: optional '-', the integer digits, '.', ``decimals`` fraction digits; unused
     leading cells are 0 (dropped when the rows are joined)."""
@@ -121,16 +140,14 @@ def _digits_field(int_part, frac_part, negative, decimals: int) -> np.ndarray:
     width_int = int(n_digits.max()) if n else 1
     out = np.zeros((n, 1 + width_int + (1 + decimals if decimals else 0)), dtype=np.uint8)
     out[:, 0] = np.where(negative, 45, 0)
-    q = int_part.copy()
-    for k in range(width_int):
-        q, d = np.divmod(q, 10)
-        out[:, width_int - k] = np.where(k < n_digits, 48 + d, 0)
+    digits = _padded_digits(int_part, width_int)
+    if width_int > 1:  # no leading zeros
+        lead = np.arange(width_int) < (width_int - n_digits)[:, None]
+        digits = np.where(lead, np.uint8(0), digits)
+    out[:, 1:1 + width_int] = digits
     if decimals:
         out[:, 1 + width_int] = 46
-        q = frac_part.copy()
-        for j in range(decimals):
-            q, d = np.divmod(q, 10)
-            out[:, 1 + width_int + decimals - j] = 48 + d
+        out[:, 2 + width_int:] = _padded_digits(frac_part, decimals)
     return out
 
 
@@ -151,7 +168,8 @@ def _fixed_field(values: np.ndarray, decimals: int) -> np.ndarray:
     if mag.size and mag.max() * scale >= 9.0e18:
         return _python_field(v, decimals)
     m = np.rint(mag * scale).astype(np.int64)
-    out = _digits_field(m // scale, m % scale, finite & (v < 0) & (m > 0), decimals)
+    whole = m // scale
+    out = _digits_field(whole, m - whole * scale, finite & (v < 0) & (m > 0), decimals)
     if not finite.all():
         if out.shape[1] < 4:
             out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out],
@@ -168,7 +186,9 @@ def _fixed_field(values: np.ndarray, decimals: int) -> np.ndarray:
 def _stamp_field(stamps_ns: np.ndarray) -> np.ndarray:
     """Integer ns stamps as exact decimal seconds with 9 decimals."""
     s = np.asarray(stamps_ns, dtype=np.int64)
-    return _digits_field(np.abs(s) // _NS_PER_S, np.abs(s) % _NS_PER_S, s < 0, 9)
+    mag = np.abs(s)
+    whole = mag // _NS_PER_S
+    return _digits_field(whole, mag - whole * _NS_PER_S, s < 0, 9)
 
 
 def format_csv_rows(fields) -> bytes:
@@ -535,8 +555,9 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, w
     with the records of `navigation_records` (what the node publishes)."""
     if stance_idx.size:
         raws = cdr.encode_bool_cdr(res.stance[stance_idx].tolist())
-        for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True):
-            writer.write_serialized("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
+        writer.write_serialized_many(
+            ("/zupt_node/stance", BOOL_MSGTYPE, raw, stamp)
+            for raw, stamp in zip(raws, stamps[stance_idx].tolist(), strict=True))
         counts["/zupt_node/stance"] += stance_idx.size
     sel = nav_idx
     if sel.size == 0:
@@ -557,14 +578,15 @@ def _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var, w
         rec.stamp_ns[known], world, rec.position_m[known], rec.orientation_xyzw[known],
         rec.analytic_covariance[known]) if known.any() else ())
     # per stamp in the node's order (output_policy.NAVIGATION_ORDER): the pose last
+    items = []
     for raw_dir, has_bound, raw_odom, raw_pose, stamp in zip(
             directions, known.tolist(), odoms, poses, rec.stamp_ns.tolist(), strict=True):
-        writer.write_serialized("/zupt_node/walking_direction", VECTOR_MSGTYPE, raw_dir, stamp)
+        items.append(("/zupt_node/walking_direction", VECTOR_MSGTYPE, raw_dir, stamp))
         if has_bound:
-            writer.write_serialized("/zupt_node/analytic_pose", POSE_MSGTYPE, next(analytic),
-                                    stamp)
-        writer.write_serialized("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp)
-        writer.write_serialized("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp)
+            items.append(("/zupt_node/analytic_pose", POSE_MSGTYPE, next(analytic), stamp))
+        items.append(("/zupt_node/odom", ODOM_MSGTYPE, raw_odom, stamp))
+        items.append(("/zupt_node/pose", POSE_MSGTYPE, raw_pose, stamp))
+    writer.write_serialized_many(items)
     counts["/zupt_node/pose"] += sel.size
     counts["/zupt_node/odom"] += sel.size
     counts["/zupt_node/walking_direction"] += sel.size

@@ -137,8 +137,10 @@ static void left_jacobian_apply(double rx, double ry, double rz, double *u)
 
 /* -------------------------------------------------------------- matrix helpers ---------- */
 
-/* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major */
-static void sandwich(double *p, int n, const entry_t *e, int ne)
+/* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major. The
+ * second product runs row by row (each element still takes its entries in their order: the
+ * same sums), and n is a constant in the two instances (`sandwich`), so loops unroll. */
+static inline void sandwich_n(double *p, const int n, const entry_t *e, int ne)
 {
     double a[NMAX * NMAX];
     memcpy(a, p, sizeof(double) * n * n);
@@ -150,12 +152,20 @@ static void sandwich(double *p, int n, const entry_t *e, int ne)
             dst[c] += v * src[c];
     }
     memcpy(p, a, sizeof(double) * n * n);
-    for (int k = 0; k < ne; k++) { /* P = A + A E^T: column i += v * column j */
-        int i = e[k].i, j = e[k].j;
-        double v = e[k].v;
-        for (int r = 0; r < n; r++)
-            p[r * n + i] += v * a[r * n + j];
+    for (int r = 0; r < n; r++) { /* P = A + A E^T: column i += v * column j */
+        double *pr = p + r * n;
+        const double *ar = a + r * n;
+        for (int k = 0; k < ne; k++)
+            pr[e[k].i] += e[k].v * ar[e[k].j];
     }
+}
+
+static void sandwich(double *p, int n, const entry_t *e, int ne)
+{
+    if (n == 15)
+        sandwich_n(p, 15, e, ne);
+    else
+        sandwich_n(p, 9, e, ne);
 }
 
 /* J^-1 (sign = +1) or J (sign = -1) of kalman's module docstring at (v, p): [v x], [p x]
@@ -477,10 +487,12 @@ static void grow_kick_cov(filt_t *F)
     cov[7 * n + 7] += d2;
 }
 
-/* ZuptEkf.zero_velocity_update with z = 0. Returns 1, the state and covariance left half
- * updated, when the NIS exceeds the innovation gate (the caller restores them and hands the
- * sample to Python, which books the unexplained part: ZuptEkf._book_unexplained); else 0. */
-static int zupt(filt_t *F)
+/* ZuptEkf.zero_velocity_update with the measurement z (NULL or all zero: a ZUPT; else the
+ * standard formulation only: the caller hands an invariant one to Python). Returns 1, the
+ * state and covariance left half updated, when the NIS exceeds the innovation gate (the caller
+ * restores them and hands the sample to Python, which books the unexplained part:
+ * ZuptEkf._book_unexplained); else 0. */
+static int zupt(filt_t *F, const double *z)
 {
     double *s = F->s, *cov = F->cov;
     const params_t *pr = F->pr;
@@ -518,6 +530,11 @@ static int zupt(filt_t *F)
         s[S_YAW_OK] = 1.0;
     }
     double innov[3] = {-s[S_V], -s[S_V + 1], -s[S_V + 2]};
+    if (z) {
+        innov[0] = z[0] - s[S_V];
+        innov[1] = z[1] - s[S_V + 1];
+        innov[2] = z[2] - s[S_V + 2];
+    }
     double dx[NMAX];
     if (pr->invariant)
         to_invariant(F, 1.0);
@@ -589,13 +606,14 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     (void)self;
     PyObject *o[19];
     Py_ssize_t start, stop;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOnnOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4],
+    o[17] = Py_None;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOnnOOOOOOOO|O", &o[0], &o[1], &o[2], &o[3], &o[4],
                           &o[5], &o[6], &o[7], &o[8], &start, &stop, &o[9], &o[10], &o[11],
-                          &o[12], &o[13], &o[14], &o[15], &o[16]))
+                          &o[12], &o[13], &o[14], &o[15], &o[16], &o[17]))
         return NULL;
     /* o: state, cov, params, t, gyro, accel, ok, stance, clip | out_pos, out_vel, out_q,
-     * out_bg, out_acov, out_vcov, out_pcov, out_cov (or None) */
-    buf_t b[17];
+     * out_bg, out_acov, out_vcov, out_pcov, out_cov (or None) | stance velocity (or None) */
+    buf_t b[18];
     memset(b, 0, sizeof b);
     PyObject *result = NULL;
     if (get_buf(o[2], &b[2], 0, 8, P_LEN, "params") < 0)
@@ -629,21 +647,23 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "_kernel.run: bad row range");
         goto done;
     }
-    static const char *names[17] = {"state", "cov", "params", "t", "gyro", "accel", "ok",
+    static const char *names[18] = {"state", "cov", "params", "t", "gyro", "accel", "ok",
                                     "stance", "clip", "out_pos", "out_vel", "out_q", "out_bg",
-                                    "out_acov", "out_vcov", "out_pcov", "out_cov"};
-    const Py_ssize_t size[17] = {8, 8, 8, 8, 8, 8, 1, 1, 1, 8, 8, 8, 8, 8, 8, 8, 8};
-    const Py_ssize_t count[17] = {S_LEN, n * n, P_LEN, rows, rows * 3, rows * 3, rows, rows,
+                                    "out_acov", "out_vcov", "out_pcov", "out_cov",
+                                    "stance_velocity"};
+    const Py_ssize_t size[18] = {8, 8, 8, 8, 8, 8, 1, 1, 1, 8, 8, 8, 8, 8, 8, 8, 8, 8};
+    const Py_ssize_t count[18] = {S_LEN, n * n, P_LEN, rows, rows * 3, rows * 3, rows, rows,
                                   rows, rows * 3, rows * 3, rows * 4, rows * 3, rows * 9,
-                                  rows * 9, rows * 9, rows * n * n};
-    for (int k = 0; k < 17; k++) {
+                                  rows * 9, rows * 9, rows * n * n, rows * 3};
+    for (int k = 0; k < 18; k++) {
         if (k == 2)
             continue;
         if (k < 16 && o[k] == Py_None) {
             PyErr_Format(PyExc_TypeError, "_kernel.run: %s must not be None", names[k]);
             goto done;
         }
-        if (get_buf(o[k], &b[k], k == 0 || k == 1 || k >= 9, size[k], count[k], names[k]) < 0)
+        if (get_buf(o[k], &b[k], k == 0 || k == 1 || (k >= 9 && k < 17), size[k], count[k],
+                    names[k]) < 0)
             goto done;
     }
     double *state = (double *)b[0].view.buf, *cov = (double *)b[1].view.buf;
@@ -657,6 +677,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     double *o_acov = (double *)b[13].view.buf, *o_vcov = (double *)b[14].view.buf;
     double *o_pcov = (double *)b[15].view.buf;
     double *o_cov = b[16].held ? (double *)b[16].view.buf : NULL;
+    const double *svel = b[17].held ? (const double *)b[17].view.buf : NULL;
     filt_t F = {state, cov, &pr};
     Py_ssize_t k = start;
     /* the state before a stance sample, restored if its ZUPT is gated (Python does it) */
@@ -670,6 +691,13 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
             double dt = t[k] - state[S_TLAST];
             if (dt > pr.max_gap)
                 break;
+            const double *z = NULL;
+            if (svel && stance[k] && (svel[3 * k] != 0.0 || svel[3 * k + 1] != 0.0
+                                      || svel[3 * k + 2] != 0.0)) {
+                if (pr.invariant)
+                    break; /* H = [-[z x] I 0]: the Python step */
+                z = svel + 3 * k;
+            }
             if (gate && stance[k]) {
                 memcpy(keep_state, state, sizeof keep_state);
                 memcpy(keep_cov, cov, sizeof(double) * n * n);
@@ -714,7 +742,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
                 }
             }
             if (st) {
-                if (zupt(&F)) {
+                if (zupt(&F, z)) {
                     memcpy(state, keep_state, sizeof keep_state);
                     memcpy(cov, keep_cov, sizeof(double) * n * n);
                     break;
@@ -742,7 +770,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(k);
 done:
-    for (int j = 0; j < 17; j++)
+    for (int j = 0; j < 18; j++)
         if (b[j].held)
             PyBuffer_Release(&b[j].view);
     return result;
@@ -924,15 +952,219 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------ learnt gyro ceilings ----- */
+/* input_gate.InputGate._ceiling_flags: for each given accepted sample, InputGate._gyro_clip
+ * with its three GyroCeiling.update (and _end_excursion) and shared_clip_level_rad_s,
+ * operation by operation. Per axis: int state CI_* (int64), float state CF_* (float64), the
+ * flat-top levels per sign (2 x CL_MAX) and the window (t, |rate|) in [head, head + len) of a
+ * linear buffer of capacity cap (>= len + rows: the window grows by one sample at most per
+ * row). Global floats CG_* after the three axes' float states. */
+enum { CI_SIGN = 0, CI_DONE, CI_CAND_OK, CI_CEIL_OK0, CI_CEIL_OK1, CI_NLEV0, CI_NLEV1,
+       CI_WHEAD, CI_WLEN, CI_LEN };
+enum { CF_MIN = 0, CF_TOL, CF_FLAT, CF_CEIL0, CF_CEIL1, CF_BEFORE, CF_CAND, CF_LEN };
+enum { CG_RANGE = 0, CG_BAND, CG_REFUTED, CG_SLACK, CG_LEN };
+#define CL_MAX 8
+
+typedef struct {
+    int64_t *si;
+    double *sf, *lev, *wt, *wv;
+} ceil_t;
+
+/* GyroCeiling._end_excursion */
+static void ceiling_end_excursion(ceil_t *c)
+{
+    int64_t *si = c->si;
+    double *sf = c->sf;
+    double level = sf[CF_CAND];
+    int has = (int)si[CI_CAND_OK];
+    int64_t s = si[CI_SIGN];
+    si[CI_CAND_OK] = 0;
+    si[CI_SIGN] = -1;
+    if (!has)
+        return;
+    double *seen = c->lev + s * CL_MAX;
+    int64_t *nseen = si + CI_NLEV0 + s;
+    double tol = sf[CF_TOL];
+    for (int64_t j = 0; j < *nseen; j++)
+        if (fabs(level - seen[j]) <= tol * seen[j]) {
+            sf[CF_CEIL0 + s] = level;
+            si[CI_CEIL_OK0 + s] = 1;
+            return;
+        }
+    if (*nseen == CL_MAX) { /* del seen[:-8] after the append */
+        memmove(seen, seen + 1, sizeof(double) * (CL_MAX - 1));
+        *nseen = CL_MAX - 1;
+    }
+    seen[(*nseen)++] = level;
+}
+
+/* GyroCeiling.update: 1 if this sample is clipped at the learnt ceiling of its sign */
+static int ceiling_update(ceil_t *c, double v, double prev_abs, double t, const double *g)
+{
+    int64_t *si = c->si;
+    double *sf = c->sf;
+    double av = fabs(v);
+    double min_rad_s = sf[CF_MIN];
+    if (av < min_rad_s) {
+        if (si[CI_SIGN] >= 0)
+            ceiling_end_excursion(c);
+        return 0;
+    }
+    int64_t s = v >= 0.0 ? 0 : 1;
+    if (si[CI_CEIL_OK0 + s]) {
+        double ceiling = sf[CF_CEIL0 + s];
+        if (av <= ceiling * g[CG_REFUTED])
+            return av >= ceiling * (1.0 - sf[CF_TOL]);
+        si[CI_CEIL_OK0 + s] = 0;
+        si[CI_NLEV0 + s] = 0;
+    }
+    if (si[CI_SIGN] != s || prev_abs < min_rad_s) {
+        if (si[CI_SIGN] >= 0)
+            ceiling_end_excursion(c);
+        si[CI_SIGN] = s;
+        si[CI_DONE] = 0;
+        sf[CF_BEFORE] = prev_abs;
+        si[CI_WHEAD] += si[CI_WLEN];
+        si[CI_WLEN] = 0;
+    }
+    double tol = sf[CF_TOL];
+    if (si[CI_CAND_OK] && av > sf[CF_CAND] * (1.0 + tol))
+        si[CI_CAND_OK] = 0;
+    int64_t head = si[CI_WHEAD];
+    c->wt[head + si[CI_WLEN]] = t;
+    c->wv[head + si[CI_WLEN]] = av;
+    si[CI_WLEN] += 1;
+    double lo, hi;
+    for (;;) {
+        const double *w = c->wv + si[CI_WHEAD];
+        lo = hi = w[0];
+        for (int64_t j = 1; j < si[CI_WLEN]; j++) {
+            if (w[j] < lo)
+                lo = w[j];
+            if (w[j] > hi)
+                hi = w[j];
+        }
+        if (!(hi - lo > tol * av))
+            break;
+        sf[CF_BEFORE] = w[0];
+        si[CI_WHEAD] += 1;
+        si[CI_WLEN] -= 1;
+        si[CI_DONE] = 0;
+    }
+    head = si[CI_WHEAD];
+    if (!si[CI_DONE] && sf[CF_BEFORE] < c->wv[head]
+        && t - c->wt[head] >= sf[CF_FLAT] * (1.0 - g[CG_SLACK])) {
+        si[CI_DONE] = 1;
+        si[CI_CAND_OK] = 1;
+        sf[CF_CAND] = 0.5 * (lo + hi);
+    }
+    return 0;
+}
+
+/* InputGate.shared_clip_level_rad_s */
+static double ceiling_shared_level(ceil_t *c, const double *g, double rate_abs)
+{
+    if (g[CG_BAND] <= 0.0)
+        return INFINITY;
+    double lowest = INFINITY;
+    for (int a = 0; a < 3; a++)
+        for (int s = 0; s < 2; s++) {
+            if (!c[a].si[CI_CEIL_OK0 + s])
+                continue;
+            double level = c[a].sf[CF_CEIL0 + s];
+            if (rate_abs > g[CG_REFUTED] * level) {
+                c[a].si[CI_CEIL_OK0 + s] = 0;
+                c[a].si[CI_NLEV0 + s] = 0;
+            } else if (level < lowest) {
+                lowest = level;
+            }
+        }
+    return lowest * (1.0 - g[CG_BAND]);
+}
+
+static PyObject *kernel_ceilings(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[9];
+    Py_ssize_t cap;
+    if (!PyArg_ParseTuple(args, "OOOOOnOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &cap, &o[5],
+                          &o[6], &o[7], &o[8]))
+        return NULL;
+    /* int state, float state, levels, window t, window |rate|, cap | gyro, t, prev, out */
+    buf_t b[9];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    if (PyObject_GetBuffer(o[6], &b[6].view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto done;
+    Py_ssize_t m = b[6].view.len / 8;
+    PyBuffer_Release(&b[6].view);
+    static const char *names[9] = {"int state", "float state", "levels", "window t",
+                                   "window rate", "gyro", "t", "prev", "out"};
+    const Py_ssize_t counts[9] = {3 * CI_LEN, 3 * CF_LEN + CG_LEN, 3 * 2 * CL_MAX, 3 * cap,
+                                  3 * cap, 3 * m, m, 3 * m, 3 * m};
+    static const char kinds[9] = {'i', 'd', 'd', 'd', 'd', 'd', 'd', 'd', 'b'};
+    for (int j = 0; j < 9; j++)
+        if (get_buf_kind(o[j], &b[j], j <= 4 || j == 8, kinds[j], counts[j], names[j]) < 0)
+            goto done;
+    int64_t *si = (int64_t *)b[0].view.buf;
+    double *sf = (double *)b[1].view.buf;
+    const double *glob = sf + 3 * CF_LEN;
+    ceil_t c[3];
+    for (int a = 0; a < 3; a++) {
+        c[a] = (ceil_t){si + a * CI_LEN, sf + a * CF_LEN, (double *)b[2].view.buf + a * 2 * CL_MAX,
+                        (double *)b[3].view.buf + a * cap, (double *)b[4].view.buf + a * cap};
+        if (c[a].si[CI_WHEAD] < 0 || c[a].si[CI_WHEAD] + c[a].si[CI_WLEN] + m > cap
+            || c[a].si[CI_NLEV0] > CL_MAX || c[a].si[CI_NLEV1] > CL_MAX) {
+            PyErr_SetString(PyExc_ValueError, "_kernel.ceilings: window or levels too small");
+            goto done;
+        }
+    }
+    const double *gyro = (const double *)b[5].view.buf, *t = (const double *)b[6].view.buf;
+    const double *prev = (const double *)b[7].view.buf;
+    unsigned char *out = (unsigned char *)b[8].view.buf;
+    double gr = glob[CG_RANGE];
+    for (Py_ssize_t k = 0; k < m; k++) {
+        const double *gk = gyro + 3 * k;
+        double a0 = fabs(gk[0]), a1 = fabs(gk[1]), a2 = fabs(gk[2]);
+        int own[3];
+        for (int a = 0; a < 3; a++)
+            own[a] = ceiling_update(&c[a], gk[a], prev[3 * k + a], t[k], glob);
+        double mx = a0; /* max(a0, a1, a2): the first of equal ones, as Python's */
+        if (a1 > mx)
+            mx = a1;
+        if (a2 > mx)
+            mx = a2;
+        double shared = ceiling_shared_level(c, glob, mx);
+        if (shared != INFINITY)
+            for (int a = 0; a < 3; a++)
+                own[a] = own[a] || (fabs(gk[a]) >= shared
+                                    && !c[a].si[CI_CEIL_OK0 + (gk[a] >= 0.0 ? 0 : 1)]);
+        out[3 * k] = (unsigned char)(a0 >= gr || own[0]);
+        out[3 * k + 1] = (unsigned char)(a1 >= gr || own[1]);
+        out[3 * k + 2] = (unsigned char)(a2 >= gr || own[2]);
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int j = 0; j < 9; j++)
+        if (b[j].held)
+            PyBuffer_Release(&b[j].view);
+    return result;
+}
+
 static PyMethodDef kernel_methods[] = {
     {"run", kernel_run, METH_VARARGS,
      "run(state, cov, params, t, gyro, accel, ok, stance, clip, start, stop, out_pos, out_vel, "
-     "out_q, out_bg, out_acov, out_vcov, out_pcov, out_cov) -> the first row not processed.\n"
+     "out_q, out_bg, out_acov, out_vcov, out_pcov, out_cov[, stance_velocity]) -> the first "
+     "row not processed.\n"
      "Navigates rows start..stop-1 until a clipped accepted row, a gap or a gated ZUPT (see "
      "kernel.py)."},
     {"footfall", kernel_footfall, METH_VARARGS,
      "footfall(int_state, float_state, low_i, low_v, high_i, high_v, stats, w2s, out): the "
      "footfall detector's stance decisions (see kernel.py)."},
+    {"ceilings", kernel_ceilings, METH_VARARGS,
+     "ceilings(int_state, float_state, levels, window_t, window_rate, cap, gyro, t, prev, out): "
+     "the gyro clip flags of accepted samples with the learnt ceilings (see kernel.py)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef kernel_module = {PyModuleDef_HEAD_INIT, "_kernel",
@@ -947,7 +1179,9 @@ PyMODINIT_FUNC PyInit__kernel(void)
     if (PyModule_AddIntConstant(m, "STATE_LEN", S_LEN) < 0
         || PyModule_AddIntConstant(m, "PARAMS_LEN", P_LEN) < 0
         || PyModule_AddIntConstant(m, "FOOTFALL_INT_LEN", FI_LEN) < 0
-        || PyModule_AddIntConstant(m, "FOOTFALL_FLOAT_LEN", FF_LEN) < 0) {
+        || PyModule_AddIntConstant(m, "FOOTFALL_FLOAT_LEN", FF_LEN) < 0
+        || PyModule_AddIntConstant(m, "CEILING_INT_LEN", CI_LEN) < 0
+        || PyModule_AddIntConstant(m, "CEILING_FLOAT_LEN", CF_LEN) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -93,6 +93,8 @@ from collections import deque
 
 import numpy as np
 
+from zupt_ros.core import kernel
+
 #: Every rejection reason, in the order the rules are applied.
 REJECTION_REASONS = ("invalid_stamp", "frame_id_changed", "non_finite", "time_not_increasing",
                      "time_outlier", "time_jump_start", "beyond_hard_limit", "rate_unknown")
@@ -118,6 +120,7 @@ INTERLEAVE_BACK_FRACTION = 0.1
 INTERLEAVE_RATE_RATIO = 1.5
 
 _NS_PER_S = 1_000_000_000
+_KERNEL_MIN_ROWS = 16  # high-rate rows from which `_ceiling_flags` calls the kernel
 _ZERO3 = (0.0, 0.0, 0.0)
 _CODE = {name: i + 1 for i, name in enumerate(REJECTION_REASONS)}  # 0 = accepted
 
@@ -603,6 +606,26 @@ class InputGate:
         flags = (a0 >= gr or own[0], a1 >= gr or own[1], a2 >= gr or own[2])
         return flags if (flags[0] or flags[1] or flags[2]) else None
 
+    def _ceiling_flags(self, gyro, t, prev) -> np.ndarray:
+        """`_gyro_clip` of M accepted samples in order (gyro (M, 3) rad/s, t (M,) s, prev
+        (M, 3) the |gyro| of the accepted sample before each, zeros below the minimum rate):
+        clip flags (M, 3) bool. In the compiled kernel where built (`kernel.ceiling_flags`,
+        the same flags and ceilings), else `_ceiling_flags_python`."""
+        if kernel.CEILING_BACKEND == "c" and t.shape[0] >= _KERNEL_MIN_ROWS:
+            return kernel.ceiling_flags(self, gyro, t, prev, CEILING_REFUTED, FLAT_SLACK)
+        return self._ceiling_flags_python(gyro, t, prev)
+
+    def _ceiling_flags_python(self, gyro, t, prev) -> np.ndarray:
+        """`_ceiling_flags` one sample at a time (the reference)."""
+        out = np.zeros((t.shape[0], 3), dtype=bool)
+        for k, (gk, tk, pk) in enumerate(zip(gyro.tolist(), t.tolist(), prev.tolist(),
+                                             strict=True)):
+            self._prev_abs_gyro = tuple(pk)
+            flags = self._gyro_clip(gk, tk)
+            if flags is not None:
+                out[k] = flags
+        return out
+
     def shared_clip_level_rad_s(self, rate_abs: float = 0.0) -> float:
         """The level (rad/s) at or above which a sample on any axis and sign is clipped: the
         lowest learnt ceiling x (1 - ``imu.gyro_clip_shared_band``), one full scale for the
@@ -643,11 +666,11 @@ class InputGate:
         self.rebased_t = None
         codes = np.zeros(n, dtype=np.int8) if codes is None else np.array(codes, np.int8)
         pre = codes != 0
-        finite = np.isfinite(t) & np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        finite = np.isfinite(t) & _all3(np.isfinite(gyro)) & _all3(np.isfinite(accel))
         with np.errstate(invalid="ignore"):
             abs_g, abs_a = np.abs(gyro), np.abs(accel)
-            beyond = ((abs_g > self.gyro_hard_limit_rad_s).any(axis=1)
-                      | (abs_a > self.accel_hard_limit_m_s2).any(axis=1))
+            beyond = (_any3(abs_g > self.gyro_hard_limit_rad_s)
+                      | _any3(abs_a > self.accel_hard_limit_m_s2))
             clip_g = abs_g >= self.gyro_range_rad_s
             clip_a = abs_a >= self.accel_range_m_s2
         codes[~pre & ~finite] = _CODE["non_finite"]
@@ -739,29 +762,26 @@ class InputGate:
         if idx.size:
             # The learnt ceilings: sequential over the accepted samples at a high rate (and
             # the one after each, which ends a flat-top run), as `check` does one by one.
-            high = (abs_g[idx] >= self.gyro_clip_min_rad_s).any(axis=1)
+            high = _any3(abs_g[idx] >= self.gyro_clip_min_rad_s)
             prev_high = np.concatenate(([self._prev_abs_gyro != _ZERO3], high[:-1]))
             rows = np.flatnonzero(high | prev_high)
             if rows.size:
-                prev = self._prev_abs_gyro
+                # |gyro| of the accepted sample before each row (zeros below the minimum)
                 ag = abs_g[idx]
-                g_rows, t_rows = gyro[idx[rows]].tolist(), t[idx[rows]].tolist()
-                for j, r, gk, tk in zip(rows.tolist(), high[rows].tolist(), g_rows, t_rows,
-                                        strict=True):
-                    if j > 0:
-                        prev = tuple(ag[j - 1].tolist()) if prev_high[j] else _ZERO3
-                    self._prev_abs_gyro = prev
-                    flags = self._gyro_clip(gk, tk)
-                    if flags is not None:
-                        clip_g[idx[j]] = flags
-                    prev = tuple(ag[j].tolist()) if r else _ZERO3
+                prev = np.zeros((rows.size, 3))
+                after = prev_high[rows] & (rows > 0)
+                prev[after] = ag[rows[after] - 1]
+                if rows[0] == 0:
+                    prev[0] = self._prev_abs_gyro
+                sel = idx[rows]
+                clip_g[sel] = self._ceiling_flags(gyro[sel], t[sel], prev)
                 self._prev_abs_gyro = tuple(ag[-1].tolist()) if high[-1] else _ZERO3
             clip_g = clip_g & ok[:, None]
             clip_a = clip_a & ok[:, None]
             sums = np.concatenate([clip_g.sum(axis=0), clip_a.sum(axis=0)])
             for key, count in zip(CLIP_KEYS, sums.tolist(), strict=True):
                 self.clipped[key] += int(count)
-            self.saturated += int((clip_g.any(axis=1) | clip_a.any(axis=1)).sum())
+            self.saturated += int((_any3(clip_g) | _any3(clip_a)).sum())
             self.last_clip_gyro = _clip_tuple(clip_g[idx[-1]])
             self._blocks_of_batch(t, codes, ok, start, accepted_before, back_before)
         else:
@@ -808,6 +828,17 @@ class InputGate:
         for j in range(first, rows.size, INTERLEAVE_BLOCK):
             k = int(rows[j])
             self._end_block(int(acc_cum[k]), int(back_cum[k]), float(t[k]))
+
+
+def _any3(flags) -> np.ndarray:
+    """``flags.any(axis=1)`` of an (N, 3) bool array (an or of its columns: several times
+    faster than numpy's reduction along a short axis)."""
+    return flags[:, 0] | flags[:, 1] | flags[:, 2]
+
+
+def _all3(flags) -> np.ndarray:
+    """``flags.all(axis=1)`` of an (N, 3) bool array, as `_any3`."""
+    return flags[:, 0] & flags[:, 1] & flags[:, 2]
 
 
 def _clip_tuple(row) -> tuple | None:
