@@ -577,8 +577,8 @@ def test_time_rules_are_the_input_gate_s_in_memory_and_streamed_alike(tmp_path):
     """load_csv and CsvStream (blocks of 300 rows) apply the input gate's time rules: a
     future stamp mid-file is dropped alone (the old rule, every row after it not exceeding it
     dropped, refused the file); a jump forward is kept and counted, with the 9 rows before the
-    confirming one (held, then kept); a bogus first stamp in the future is dropped, and the 9
-    rows that confirm the real time line after it, not the file."""
+    confirming one (held, then kept); a bogus first stamp in the future is dropped alone (the
+    rows that confirm the real time line after it are kept), not the file."""
     gyro, accel = _walk_like(2000)
     t0 = np.arange(2000) * 0.005 + 1.0
     kw = dict(time_column=0, gyro_columns=[1, 2, 3], accel_columns=[4, 5, 6],
@@ -586,7 +586,7 @@ def test_time_rules_are_the_input_gate_s_in_memory_and_streamed_alike(tmp_path):
     cases = {'future': (lambda t: t.__setitem__(1000, t[1000] + 1000.0), [1000], 1, 0, 0),
              'forward': (lambda t: t.__setitem__(slice(1000, None), t[1000:] + 50.0),
                          [], 0, 0, 1),
-             'first_future': (lambda t: t.__setitem__(0, 1e6), list(range(0, 10)), 1, 9, 1)}
+             'first_future': (lambda t: t.__setitem__(0, 1e6), [0], 1, 0, 1)}
     for name, (edit, dropped, outliers, start, jumps) in cases.items():
         t = t0.copy()
         edit(t)

@@ -401,7 +401,8 @@ def test_time_stamps_follow_the_input_gate_an_outlier_alone_a_jump_counted(repo_
     1000 s in the future mid-file is dropped alone (the file is not refused); a jump forward
     that stays (a gap) is kept and counted, with the 9 samples before its confirming one;
     a jump back (a restarted logger) is counted and its rows dropped until the time passes
-    the old line; a bogus first stamp (an hour early) is dropped. Counted in the summary line
+    the old line; a bogus first stamp (an hour early) is dropped alone, as a mid-file outlier
+    (the rows after it, which confirm the real time line, are kept). Counted in the summary line
     and the bag's custom data; the bag holds exactly the rows kept, in order."""
     n = 4000
 
@@ -421,14 +422,11 @@ def test_time_stamps_follow_the_input_gate_an_outlier_alone_a_jump_counted(repo_
         'future': (future, [2000], 0, 1, 0, 0),
         'forward': (forward, [], 0, 0, 0, 1),
         'back': (back, list(range(3000, 3600)), 201, 399, 0, 1),  # 1 s behind: late
-        'first_early': (first_early, [0], 0, 1, 9, 1),
+        'first_early': (first_early, [0], 0, 1, 0, 1),
     }
     for name, (edit, dropped, dup, outliers, start, jumps) in cases.items():
         src = tmp_path / f'{name}.csv'
         data = _shifted_log(src, n, edit)
-        if name == 'first_early':
-            dropped = [0, *range(1, 10)]  # the bogus line, then the jump's first 9
-            start, outliers = 9, 1
         out = tmp_path / f'{name}_bag'
         line = _ok(_run(repo_root, src, '--out', out, *GENERIC, '--stamp-offset-s', '10'))
         assert (f'dropped {dup} duplicate/non-increasing stamps, {outliers} outlier stamps '

@@ -165,28 +165,27 @@ def test_an_outlier_stamp_either_way_is_rejected_alone():
 
 
 def test_a_time_jump_is_confirmed_by_consecutive_samples_and_starts_a_new_time_line():
-    """Backward: the samples before the confirming one are ``time_jump_start``. Forward: they
-    were held, and are accepted with it (`InputGate.replayed`, in time order, before it):
-    nothing is lost. In batches (`check_batch`) alike: the rows of the confirming call are
-    accepted, those held in an earlier call (returned as outliers there) are in `replayed`."""
+    """Either way the samples before the confirming one were held, and are accepted with it
+    (`InputGate.replayed`, in time order, before it): they start the new time line, nothing is
+    lost. In batches (`check_batch`) alike: the rows of the confirming call are accepted, those
+    held in an earlier call (returned as outliers there) are in `replayed`."""
     t = np.arange(1000) / 400.0
+    held = JUMP_CONFIRM_SAMPLES - 1
     for shift, direction in ((-3600.0, "back"), (+50.0, "forward"), (-1.5, "back")):
         times = np.concatenate([t, t[-1] + shift + t[1:]])
         gate = InputGate(IMU)
         k = 1000 + JUMP_CONFIRM_SAMPLES - 1  # the sample that confirms the jump
         reasons = _feed(gate, times[:k])
-        assert reasons[1000:] == ["time_outlier"] * (JUMP_CONFIRM_SAMPLES - 1)
+        assert reasons[1000:] == ["time_outlier"] * held
         assert gate.check(float(times[k]), *REST) is None
         assert gate.jump == direction and gate.time_jumps == 1
         assert gate.t_last_s == times[k]
-        held = JUMP_CONFIRM_SAMPLES - 1 if direction == "forward" else 0
         assert [r[0] for r in gate.replayed] == times[k - held:k].tolist()
         assert all(r is None for r in _feed(gate, times[k + 1:]))
         assert gate.jump is None and gate.time_jumps == 1 and gate.replayed == []
-        # The samples that led to the confirmation are no outliers: the jump's, or accepted.
-        assert gate.rejections["time_outlier"] == 0
-        assert gate.rejections["time_jump_start"] == JUMP_CONFIRM_SAMPLES - 1 - held
-        assert gate.accepted == times.size - (JUMP_CONFIRM_SAMPLES - 1 - held)
+        # The samples that led to the confirmation are no outliers: they are accepted.
+        assert gate.rejections["time_outlier"] == 0 and gate.rejected == 0
+        assert gate.accepted == times.size
         assert gate.rate_hz == pytest.approx(400.0)
         # The batch path, the run cut anywhere, even between its samples: the same counters.
         for cut in (1000, 1003, k, k + 1):
@@ -200,12 +199,10 @@ def test_a_time_jump_is_confirmed_by_consecutive_samples_and_starts_a_new_time_l
             assert batch.rejections == gate.rejections and batch.accepted == gate.accepted
             assert batch.time_jumps == 1 and batch.t_last_s == gate.t_last_s
             first = max(cut, 1000) if cut <= k else 1000  # rows of the confirming call
-            new_line = k if direction == "back" else first  # its first row of the new line
             assert codes[1000:first] == ["time_outlier"] * (first - 1000)  # returned at once
-            assert codes[first:new_line] == ["time_jump_start"] * (new_line - first)
-            assert codes[new_line:] == [None] * (len(times) - new_line)
-            assert batch.jump_rows == ([] if cut > k else [(new_line - cut, direction)])
-            earlier = times[1000:first] if direction == "forward" and cut <= k else []
+            assert codes[first:] == [None] * (len(times) - first)
+            assert batch.jump_rows == ([] if cut > k else [(first - cut, direction)])
+            earlier = times[1000:first] if cut <= k else []
             assert [r[0] for r in batch.replayed] == list(earlier)
 
 
@@ -241,8 +238,10 @@ def test_a_backward_jump_is_refused_but_counted_without_reset_on_time_jump():
 def test_a_bogus_first_stamp_is_left_behind_and_the_epoch_moves_to_the_real_time_line(
         first_ns):
     """One message stamped 1 ns (or an hour early), then 400 Hz epoch stamps: the jump to
-    the real time line, confirmed by its 10th sample, moves the epoch to that sample's stamp
-    (its time 0, the next ones counted from it), sample by sample and in any chunking."""
+    the real time line, confirmed by its 10th sample, moves the epoch to the real line's first
+    stamp (its time 0, the next ones counted from it; the 9 held before the confirming one are
+    accepted with it, `replayed`): only the bogus sample is lost, sample by sample and in any
+    chunking."""
     base = 1_700_000_000 * 10**9
     stamps = np.concatenate([[first_ns], base + np.arange(2000, dtype=np.int64) * 2_500_000])
     k = JUMP_CONFIRM_SAMPLES  # the row that confirms the jump (the real line's 10th sample)
@@ -253,10 +252,10 @@ def test_a_bogus_first_stamp_is_left_behind_and_the_epoch_moves_to_the_real_time
         r = one.check(one.time_s(s_), *REST)
         assert r == (None if i == 0 or i >= k else "time_outlier")  # until confirmed
         assert one.rebased == (i == k)
-        times.append(one.t_last_s)
-    assert one.epoch_ns == stamps[k] and one.time_jumps == 1
-    assert one.rejections["time_jump_start"] == k - 1 and one.rejected == k - 1
-    assert times[k:] == ((stamps[k:] - stamps[k]) / 1e9).tolist()
+        times += [x[0] for x in one.replayed] + ([one.t_last_s] if r is None and i else [])
+    assert one.epoch_ns == stamps[1] and one.time_jumps == 1
+    assert one.rejected == 0 and one.accepted == len(stamps)
+    assert times == ((stamps[1:] - stamps[1]) / 1e9).tolist()
     assert one.t_first_s == 0.0 and one.rate_hz == pytest.approx(400.0)
     for cut in (1, 5, k, k + 1, 700):
         batch = InputGate(IMU)
@@ -265,11 +264,13 @@ def test_a_bogus_first_stamp_is_left_behind_and_the_epoch_moves_to_the_real_time
             codes, t = batch.check_headers(stamps[a:b], np.full(b - a, "imu", dtype=object))
             ok, codes, _ = batch.check_batch(t, np.tile(REST[0], (b - a, 1)),
                                              np.tile(REST[1], (b - a, 1)), codes)
-            assert batch.rebase_rows == ([k - a] if a <= k < b else [])
+            start = cut if 1 < cut <= k else 1  # the new line's first row in the confirming call
+            assert batch.rebase_rows == ([start - a] if a <= start < b else [])
             rebased = t if batch.rebased_t is None else batch.rebased_t
-            got += rebased[ok].tolist()
+            got += [x[0] for x in batch.replayed] + rebased[ok].tolist()
         assert batch.epoch_ns == one.epoch_ns and batch.rejections == one.rejections
-        assert got[1:] == times[k:] and batch.t_last_s == one.t_last_s
+        assert got[1:] == times and batch.t_last_s == one.t_last_s
+        assert batch.accepted == one.accepted
     # A jump after a long time line does not move the epoch.
     long_line = InputGate(IMU)
     for s_ in np.concatenate([stamps[1:], stamps[1:] + 100 * 10**9]).tolist():
@@ -281,8 +282,8 @@ def test_a_bogus_first_stamp_is_left_behind_and_the_epoch_moves_to_the_real_time
 
 def test_a_bogus_future_first_stamp_does_not_lock_the_stream_out_without_reset():
     """With ``reset_on_time_jump`` false a jump back from a real time line is refused; a jump
-    back from one bogus first sample (a stamp an hour ahead) is not: the real line is taken,
-    the epoch moves to it."""
+    back from one bogus first sample (a stamp an hour ahead) is not: the real line is taken
+    from its first sample, the epoch moves to it."""
     base = 1_700_000_000 * 10**9
     stamps = np.concatenate([[base + 3600 * 10**9],
                              base + np.arange(500, dtype=np.int64) * 2_500_000])
@@ -292,8 +293,8 @@ def test_a_bogus_future_first_stamp_does_not_lock_the_stream_out_without_reset()
         gate.check_header(s_ // 10**9, s_ % 10**9, "imu")
         reasons.append(gate.check(gate.time_s(s_), *REST))
     assert reasons[JUMP_CONFIRM_SAMPLES:] == [None] * (500 - JUMP_CONFIRM_SAMPLES + 1)
-    assert gate.time_jumps == 1 and gate.epoch_ns == stamps[JUMP_CONFIRM_SAMPLES]
-    assert gate.rejections["time_jump_start"] == JUMP_CONFIRM_SAMPLES - 1
+    assert gate.time_jumps == 1 and gate.epoch_ns == stamps[1]
+    assert gate.rejected == 0 and gate.accepted == len(stamps)
 
 
 def test_the_jump_threshold_is_one_second_or_a_hundred_periods():
@@ -355,6 +356,12 @@ _REST_VALUES = [0.0, 0.0, 0.0, 0.0, 0.0, 9.8]
 # a forward jump of 3 s after 12 samples, confirmed by the 10th after it; cut among those
 _FORWARD_JUMP = ([(2, "ok", _REST_VALUES)] * 12 + [(3000, "ok", _REST_VALUES)]
                  + [(2, "ok", _REST_VALUES)] * 12)
+# a backward jump of 2 s after 12 samples; one from a line of 3 samples (the epoch moves)
+_BACK_JUMP = ([(3000, "ok", _REST_VALUES)] + [(2, "ok", _REST_VALUES)] * 11
+              + [(-2000, "ok", _REST_VALUES)] + [(2, "ok", _REST_VALUES)] * 12)
+_SHORT_BACK_JUMP = _BACK_JUMP[:1] + _BACK_JUMP[10:]
+# a bogus first stamp, 1000 s before the real line
+_BOGUS_FIRST = [(2, "ok", _REST_VALUES), (1_000_000, "ok", _REST_VALUES)] + _BACK_JUMP[1:15]
 
 
 @settings(max_examples=300, deadline=None, derandomize=True, database=None)
@@ -363,19 +370,23 @@ _FORWARD_JUMP = ([(2, "ok", _REST_VALUES)] * 12 + [(3000, "ok", _REST_VALUES)]
 @example(rows=_FORWARD_JUMP, cuts=[])
 @example(rows=_FORWARD_JUMP, cuts=[15])
 @example(rows=_FORWARD_JUMP, cuts=[13, 21])
+@example(rows=_BACK_JUMP, cuts=[15])
+@example(rows=_SHORT_BACK_JUMP, cuts=[4, 8])
+@example(rows=_BOGUS_FIRST, cuts=[])
+@example(rows=_BOGUS_FIRST, cuts=[5])
 def test_batch_decisions_equal_the_sample_by_sample_ones(rows, cuts):
     """Random streams (repeats, steps back, zero stamps, foreign frames, NaN/inf, values at
     and beyond full scale and hard limits), in random chunks: the same reason per message, the
     same counters and clip flags; every message counted once. (A message returned as a
-    ``time_outlier`` before a later one confirmed its time jump is the jump's
-    ``time_jump_start`` in the counters, or at a forward jump accepted then, `replayed`; a
-    batch relabels only its own rows.)"""
+    ``time_outlier`` before a later one confirmed its time jump is accepted then, in
+    `replayed`; a batch relabels only its own rows.)"""
     stamps, frames, gyro, accel = _build(rows)
 
     def accept_replayed(gate, reasons, clips, times):
-        # the messages returned as outliers that a confirmed forward jump accepted later
-        for t_k, _, _, _, clip_k in gate.replayed:
-            k = max(i for i, r in enumerate(reasons) if r == "time_outlier" and times[i] == t_k)
+        # the messages returned as outliers that a confirmed jump accepted later (by stamp:
+        # their times are in the new base if the epoch moved)
+        for _, ns_k, _, _, clip_k in gate.replayed:
+            k = max(i for i, r in enumerate(reasons) if r == "time_outlier" and stamps[i] == ns_k)
             reasons[k], clips[k] = None, clip_k
 
     one = InputGate(IMU)

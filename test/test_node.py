@@ -467,11 +467,19 @@ def test_gap_warns_and_diagnostics_wait_for_rest_after_it(harness, walk_north):
 # Stamps: bogus first stamp, time jumps, two publishers
 
 
+def _navigated_alone(stamps, walk, rate_hz):
+    """The state a fresh navigator reaches on the walk alone (times from its first stamp)."""
+    nav = Navigator(NavConfig(), rate_hz=rate_hz)
+    nav.run(relative_time_s(np.array(stamps), stamps[0]), walk.gyro_rad_s, walk.accel_m_s2)
+    return nav.state()
+
+
 @pytest.mark.parametrize('first_ns', [1, BASE_NS - 3600 * 10**9])
 def test_a_bogus_first_stamp_does_not_stop_the_node(harness, walk_north, first_ns):
     """One message stamped 1 ns (or an hour early), then the walk: the node keeps going
     (diagnostics publish, no internal error), counts a forward time jump, and navigates, on
-    the real time line: its epoch moves to the stamp confirming it (the 10th), not 1 ns."""
+    the real time line: its epoch moves to the real line's first stamp, not 1 ns; only the
+    bogus message is lost (held for the rate estimate, then dropped: ``rate_unknown``)."""
     node = harness.node
     stamps, msgs = walk_messages(walk_north)
     g, a = walk_north.gyro_rad_s[0], walk_north.accel_m_s2[0]
@@ -484,42 +492,57 @@ def test_a_bogus_first_stamp_does_not_stop_the_node(harness, walk_north, first_n
     assert v['aligned'] is True and math.isfinite(v['sigma_parallel_analytic_m'])
     assert len(harness.out['pose']) > 100
     assert n == node.samples_accepted + sum(node.rejection_counts().values())
-    assert node.epoch_ns == stamps[JUMP_CONFIRM_SAMPLES - 1]
-    assert node.navigator.state().t_s == pytest.approx(
-        (stamps[-1] - stamps[JUMP_CONFIRM_SAMPLES - 1]) / 1e9)
-    assert v['rejected_time_jump_start'] == JUMP_CONFIRM_SAMPLES - 1
+    assert v['rejected_rate_unknown'] == 1 and v['rejected_total'] == 1
+    assert node.epoch_ns == stamps[0]
+    state, want = node.navigator.state(), _navigated_alone(stamps, walk_north, node.rate_hz)
+    assert state.t_s == want.t_s == (stamps[-1] - stamps[0]) / 1e9
+    np.testing.assert_allclose(state.position_m, want.position_m, atol=1e-9)
 
 
-def test_stamps_jumping_back_reinitialise_the_navigation_and_say_so(harness, walk_north):
+@pytest.mark.parametrize('batched', [False, True])
+def test_stamps_jumping_back_reinitialise_the_navigation_and_say_so(harness, walk_north,
+                                                                   batched):
     """A restarted driver: the same walk again with its stamps starting over. The node counts
-    the jump, re-initialises (poses restart at the origin), and diagnostics report it."""
+    the jump, re-initialises (poses restart at the origin), and diagnostics report it; the
+    samples held until the jump was confirmed start the new line (none lost: the state at the
+    end is a fresh navigator's on the walk), one by one and in batches (`_process_batch`)."""
+    from zupt_ros.core import kernel
+    from zupt_ros.ros.node import IMU_DRAIN_MAX
+
     node = harness.node
-    _, msgs = walk_messages(walk_north)
+    node.batch_min_messages = 1 if batched else IMU_DRAIN_MAX + 2
+    stamps, msgs = walk_messages(walk_north)
     harness.publish(msgs)
     poses_before = [xyz(p.pose.pose.position) for p in harness.out['pose']]
     harness.publish(msgs)
     status, v = harness.latest_diagnostics(lambda v: v['messages_received'] == 2 * len(msgs))
     assert v['time_jumps'] == 1 and v['time_jump_resets'] == 1
-    assert v['rejected_time_jump_start'] == 9 and v['rejected_total'] == 9
+    assert v['rejected_total'] == 0 and node.samples_accepted == 2 * len(msgs)
+    assert (node.batched_messages > len(msgs)) == (batched and kernel.available())
     after = [xyz(p.pose.pose.position) for p in harness.out['pose'][len(poses_before):]]
     np.testing.assert_allclose(after[0], [0.0, 0.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(after[-1], poses_before[-1], atol=0.05)  # the same walk again
+    state, want = node.navigator.state(), _navigated_alone(stamps, walk_north, node.rate_hz)
+    assert state.t_s == want.t_s
+    np.testing.assert_allclose(state.position_m, want.position_m, atol=1e-9)
     assert node.internal_errors == 0
 
 
 def test_a_jump_back_while_samples_are_held_for_the_rate_drops_them_counted(harness,
                                                                             walk_north):
     """Before the rate is known (samples held): the held samples of the time line left behind
-    are dropped as ``rate_unknown``; the new time line is navigated."""
+    are dropped as ``rate_unknown``; the new time line is navigated from its first sample."""
     node = harness.node
     _, early = walk_messages(walk_north, first_ns=BASE_NS + 100 * 10**9)
-    _, msgs = walk_messages(walk_north)
+    stamps, msgs = walk_messages(walk_north)
     harness.publish(early[:10] + msgs)
     v = node.diagnostic_values()
     assert v['time_jumps'] == 1 and v['rejected_rate_unknown'] == 10
-    assert v['rejected_time_jump_start'] == 9 and v['rejected_total'] == 19
-    assert node.samples_accepted == len(msgs) - 9 and v['aligned'] is True
+    assert v['rejected_total'] == 10
+    assert node.samples_accepted == len(msgs) and v['aligned'] is True
     assert node.rate_hz == pytest.approx(RATE_HZ)
+    state, want = node.navigator.state(), _navigated_alone(stamps, walk_north, node.rate_hz)
+    np.testing.assert_allclose(state.position_m, want.position_m, atol=1e-9)
 
 
 def test_two_publishers_interleaving_on_the_topic_is_an_error(harness, walk_north):

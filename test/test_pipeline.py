@@ -554,30 +554,51 @@ def test_a_future_or_past_stamp_mid_walk_is_rejected_alone():
         assert np.abs(res.position[-1] - clean.position[-1]).max() < 0.05
 
 
-@pytest.mark.parametrize("streaming", [False, True])
-def test_time_jumping_back_and_staying_back_reinitialises_the_navigation(streaming):
+@pytest.mark.parametrize("cut", ["push", "queue", None, 0, 3, JUMP_CONFIRM_SAMPLES - 1])
+def test_time_jumping_back_and_staying_back_reinitialises_the_navigation(cut):
+    """A looped recording (the second walk's stamps start again from 0): one time jump, one
+    re-initialisation, and no sample of the new line lost: the JUMP_CONFIRM_SAMPLES - 1
+    samples held until the jump was confirmed start it, so the output from the jump on equals
+    a fresh navigator's given the whole second walk; alike sample by sample (``push``), in
+    the node's batches (``queue``), in one `run` (None) and in chunks cut anywhere in the
+    confirming run (the held samples of an earlier chunk were returned rejected there)."""
     first = simulate_walk(8, rate_hz=100.0, noise=_noise(NOISY), seed=32)
     second = simulate_walk(8, rate_hz=100.0, noise=_noise(NOISY), seed=33)
-    # A looped recording: the second walk's stamps start again from 0.
     t = np.concatenate([first.t_s, second.t_s])
     g = np.concatenate([first.gyro_rad_s, second.gyro_rad_s])
     a = np.concatenate([first.accel_m_s2, second.accel_m_s2])
-    n1, k = first.t_s.size, first.t_s.size + JUMP_CONFIRM_SAMPLES - 1
+    n1 = first.t_s.size
     nav = Navigator(NOISY, rate_hz=100.0)
-    if streaming:
+    if cut == "push":
         states = [nav.push(t[i], g[i], a[i]) for i in range(t.size)]
         accepted = np.array([s_.accepted for s_ in states])
         position = np.array([s_.position_m for s_ in states])
+    elif cut == "queue":  # batches of 37 cut across the held samples: every sample a row
+        parts = []
+        for lo in range(0, t.size, 37):
+            for i in range(lo, min(t.size, lo + 37)):
+                nav.queue(t[i], g[i], a[i])
+            parts.append(nav.navigate_queued())
+        accepted = np.ones(t.size, dtype=bool)
+        position = np.concatenate([r.position for r in parts])
     else:
-        res = nav.run(t, g, a)
-        accepted, position = res.accepted, res.position
+        edges = (0, t.size) if cut is None else (0, n1 + cut, t.size)
+        parts = [nav.run(t[lo:hi], g[lo:hi], a[lo:hi])
+                 for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
+        accepted = np.concatenate([r.accepted for r in parts])
+        position = np.concatenate([r.position for r in parts])
+    assert position.shape == (t.size, 3)
     assert nav.time_jumps == 1 and nav.jump_resets == 1
-    assert nav.rejections["time_jump_start"] == JUMP_CONFIRM_SAMPLES - 1
-    assert nav.rejections["time_outlier"] == 0
-    assert accepted[:n1].all() and not accepted[n1:k].any() and accepted[k:].all()
-    fresh = Navigator(NOISY, rate_hz=100.0).run(second.t_s[k - n1:], second.gyro_rad_s[k - n1:],
-                                                second.accel_m_s2[k - n1:])
-    np.testing.assert_allclose(position[k:], fresh.position, atol=1e-9)
+    assert nav.gate.rejected == 0 and nav.gate.accepted == t.size
+    held = {"push": JUMP_CONFIRM_SAMPLES - 1, "queue": 0, None: 0}.get(cut, cut)
+    assert accepted[:n1].all() and not accepted[n1:n1 + held].any()
+    assert accepted[n1 + held:].all()
+    ref = Navigator(NOISY, rate_hz=100.0)
+    fresh = ref.run(second.t_s, second.gyro_rad_s, second.accel_m_s2)
+    new_line = accepted & (np.arange(t.size) >= n1)
+    np.testing.assert_allclose(position[new_line], fresh.position[new_line[n1:]], atol=1e-9)
+    np.testing.assert_allclose(nav.state().position_m, fresh.position[-1], atol=1e-9)
+    assert nav._nav_start_t == ref._nav_start_t
     assert np.abs(fresh.position[-1]).max() > 1.0  # it walked, from the origin again
 
     refused = Navigator(NOISY.replace(**{"input.reset_on_time_jump": False}), rate_hz=100.0)
@@ -659,11 +680,11 @@ def test_queued_batches_navigate_the_samples_a_forward_jump_held():
 
 @pytest.mark.parametrize("chunks", [None, (1,), (5, 300)])
 def test_a_bogus_first_header_stamp_moves_the_time_base_to_the_real_time_line(chunks):
-    """Header stamps: one message stamped 1 ns, then the walk at epoch stamps. The gate's
-    epoch moves to the sample confirming the real time line; the navigation restarts there,
-    so its times, its start and its output equal a navigator's given the walk from that sample
-    on (no anchoring at 1 ns: times of the order of the walk, not of 1.7e9 s); sample by
-    sample (``chunks`` None) and in chunks."""
+    """Header stamps: one message stamped 1 ns, then the walk at epoch stamps. Once the real
+    time line is confirmed the gate's epoch moves to its first sample; the navigation restarts
+    there (with the samples held until the confirmation), so its times, its start and its
+    output equal a navigator's given the whole walk (no anchoring at 1 ns: times of the order
+    of the walk, not of 1.7e9 s); sample by sample (``chunks`` None) and in chunks."""
     walk = simulate_walk(12, rate_hz=100.0, noise=_noise(NOISY), seed=37)
     base = 1_700_000_000 * 10**9
     stamps = np.concatenate([[1], base + np.rint(walk.t_s * 1e9).astype(np.int64)])
@@ -685,13 +706,13 @@ def test_a_bogus_first_header_stamp_moves_the_time_base_to_the_real_time_line(ch
             codes, t = nav.gate.check_headers(stamps[lo:hi], frames[lo:hi])
             parts.append(nav.run(t, g[lo:hi], a[lo:hi], header_codes=codes))
         t_out = np.concatenate([r.t_s for r in parts])
-        np.testing.assert_array_equal(t_out[k:], (stamps[k:] - stamps[k]) / 1e9)
-    assert nav.gate.epoch_ns == stamps[k]
-    assert nav.time_jumps == 1 and nav.jump_resets == 0
+        np.testing.assert_array_equal(t_out[k:], (stamps[k:] - stamps[1]) / 1e9)
+    assert nav.gate.epoch_ns == stamps[1]
+    assert nav.time_jumps == 1 and nav.jump_resets == 0 and nav.gate.rejected == 0
     ref = Navigator(NOISY, rate_hz=100.0)
-    ref.run((stamps[k:] - stamps[k]) / 1e9, g[k:], a[k:])
+    ref.run((stamps[1:] - stamps[1]) / 1e9, g[1:], a[1:])
     state, want = nav.state(), ref.state()
-    assert state.t_s == want.t_s == pytest.approx(walk.t_s[-1] - walk.t_s[k - 1])
+    assert state.t_s == want.t_s == pytest.approx(walk.t_s[-1] - walk.t_s[0])
     np.testing.assert_allclose(state.position_m, want.position_m, atol=1e-9)
     assert nav._nav_start_t == ref._nav_start_t < 5.0
 
@@ -703,11 +724,9 @@ def test_a_first_stamp_an_hour_early_is_a_gap_and_the_walk_navigates():
     nav = Navigator(NOISY)  # the rate is inferred from these stamps
     res = nav.run(t, walk.gyro_rad_s, walk.accel_m_s2)
     assert nav.sample_rate_hz == pytest.approx(100.0)
-    assert nav.time_jumps == 1 and nav.jump_resets == 0
-    assert nav.rejections["time_jump_start"] == JUMP_CONFIRM_SAMPLES - 1
-    late = Navigator(NOISY, rate_hz=100.0).run(t[JUMP_CONFIRM_SAMPLES:],
-                                               walk.gyro_rad_s[JUMP_CONFIRM_SAMPLES:],
-                                               walk.accel_m_s2[JUMP_CONFIRM_SAMPLES:])
+    assert nav.time_jumps == 1 and nav.jump_resets == 0 and nav.gate.rejected == 0
+    late = Navigator(NOISY, rate_hz=100.0).run(t[1:], walk.gyro_rad_s[1:],
+                                               walk.accel_m_s2[1:])
     assert res.aligned[-1] and np.isfinite(res.sigma_par_analytic[-1])
     assert np.abs(res.position[-1] - late.position[-1]).max() < 0.05
 
@@ -825,7 +844,8 @@ def test_queued_batches_give_the_states_of_feeding_one_by_one():
     """`queue` + `navigate_queued` (the node's drained messages, navigated in one batch) give,
     row by row, the states `push` gives one sample at a time (1e-9), mixed with single `feed`s,
     through clipped samples held by `PeakRepair`, rejected samples, a gap and a backward time
-    jump that restarts the navigation inside a batch."""
+    jump that restarts the navigation inside a batch (the samples held until it was confirmed
+    are rows of that batch, before the confirming one)."""
     w = simulate_walk(12, rate_hz=200.0, gait="jog", noise=GAIT_NOISE, seed=4,
                       gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
     t, g, a = w.t_s.copy(), w.gyro_rad_s.copy(), w.accel_m_s2.copy()
@@ -847,11 +867,14 @@ def test_queued_batches_give_the_states_of_feeding_one_by_one():
                 if nav.feed(t[j], g[j], a[j]) is None:
                     rows.append((j, nav.state()))
         else:
-            accepted = [j for j in range(k, min(t.size, k + size))
-                        if nav.queue(t[j], g[j], a[j]) is None]
+            accepted = []  # the rows: the samples a jump held (None, returned rejected by
+            # `push` in their time) and those accepted
+            for j in range(k, min(t.size, k + size)):
+                if nav.queue(t[j], g[j], a[j]) is None:
+                    accepted += [None] * len(nav.gate.replayed) + [j]
             res = nav.navigate_queued()
             assert (res is None) == (not accepted) and (res is None or len(res) == len(accepted))
-            rows += [(j, (res, r)) for r, j in enumerate(accepted)]
+            rows += [(j, (res, r)) for r, j in enumerate(accepted) if j is not None]
             batches += 1
         k += size
     assert batches > 20 and nav.repair.rebuilt > 5 and nav.jump_resets == 1 and nav.gaps == 1

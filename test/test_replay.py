@@ -423,8 +423,8 @@ def _walk_bag(tmp_path, name, stamps_ns, walk_gyro, walk_accel, **kw):
 
 def test_bags_are_read_in_recorded_order_through_the_gate(tmp_path):
     """A restarted driver (stamps start again while the recorder's times go on): the jump is
-    confirmed, navigation restarts, counted; not sorted into one interleaved stream."""
-    from zupt_ros.core.input_gate import JUMP_CONFIRM_SAMPLES
+    confirmed, navigation restarts, counted, with no sample lost (the ones held until the
+    confirmation start the new line); not sorted into one interleaved stream."""
     from zupt_ros.core.sim import simulate_walk
     walk = simulate_walk(8, rate_hz=100.0, seed=41)
     base = 1_700_000_000 * 10**9
@@ -436,17 +436,15 @@ def test_bags_are_read_in_recorded_order_through_the_gate(tmp_path):
     bag, out = _walk_bag(tmp_path, 'restart', stamps, g, a, log_times_ns=log)
     s = replay.replay_bag(bag, out, write_report=False, exact_predictor=False).summary
     assert s['time_jumps'] == 1 and s['time_jump_resets'] == 1
-    assert s['rejections']['time_jump_start'] == JUMP_CONFIRM_SAMPLES - 1
-    assert sum(s['rejections'].values()) == JUMP_CONFIRM_SAMPLES - 1
+    assert sum(s['rejections'].values()) == 0 and s['samples'] == stamps.size
     span = (one[-1] - one[0]) / 1e9
-    step = 0.01
-    assert s['duration_s'] == pytest.approx(span + span - (JUMP_CONFIRM_SAMPLES - 1) * step)
+    assert s['duration_s'] == pytest.approx(span + span)
     # The same walk twice from the origin: it ends where it ended the first time.
     single_bag, single_out = _walk_bag(tmp_path, 'single', one, walk.gyro_rad_s,
                                        walk.accel_m_s2)
     single = replay.replay_bag(single_bag, single_out, write_report=False,
                                exact_predictor=False).summary
-    assert np.allclose(s['final_position_m'], single['final_position_m'], atol=0.05)
+    np.testing.assert_allclose(s['final_position_m'], single['final_position_m'], atol=1e-9)
 
 
 def test_a_single_future_stamp_is_rejected_alone_and_duration_is_from_accepted_samples(
@@ -466,9 +464,8 @@ def test_a_single_future_stamp_is_rejected_alone_and_duration_is_from_accepted_s
 
 def test_a_bogus_first_stamp_leaves_times_and_summary_on_the_real_time_line(tmp_path):
     """The first message stamped 1 ns, then an 8 s walk: duration_s, aligned_at_s and
-    walk_start_s come from the real time line (the navigation restarts at the sample that
-    confirms it), as for the same bag without the bogus message, within that sample's lag."""
-    from zupt_ros.core.input_gate import JUMP_CONFIRM_SAMPLES
+    walk_start_s come from the real time line (the navigation restarts at its first sample
+    once it is confirmed), as for the same bag without the bogus message."""
     from zupt_ros.core.sim import simulate_walk
     walk = simulate_walk(8, rate_hz=100.0, seed=44)
     base = 1_700_000_000 * 10**9
@@ -482,14 +479,11 @@ def test_a_bogus_first_stamp_leaves_times_and_summary_on_the_real_time_line(tmp_
                                      walk.accel_m_s2)
     ref = replay.replay_bag(clean_bag, clean_out, write_report=False,
                             exact_predictor=False).summary
-    lag = (stamps[JUMP_CONFIRM_SAMPLES - 1] - stamps[0]) / 1e9
     assert s['time_jumps'] == 1 and s['time_jump_resets'] == 0
-    assert s['rejections']['time_jump_start'] == JUMP_CONFIRM_SAMPLES - 1
-    assert s['duration_s'] == pytest.approx(ref['duration_s'] - lag)
-    assert stamps[0] / 1e9 <= ref['aligned_at_s'] <= s['aligned_at_s'] <= (
-        ref['aligned_at_s'] + lag + 1e-6)
-    assert ref['walk_start_s'] <= s['walk_start_s'] <= ref['walk_start_s'] + lag + 1e-6
-    assert np.allclose(s['final_position_m'], ref['final_position_m'], atol=0.05)
+    assert sum(s['rejections'].values()) == 0
+    for key in ('duration_s', 'aligned_at_s', 'walk_start_s'):
+        assert s[key] == pytest.approx(ref[key], abs=1e-9), key
+    np.testing.assert_allclose(s['final_position_m'], ref['final_position_m'], atol=1e-9)
 
 
 def test_bags_nothing_can_be_navigated_from_are_refused_with_one_line(tmp_path):

@@ -12,13 +12,11 @@ counted under the same reasons (`REJECTION_REASONS`):
   back by at most the jump threshold: a reordered message, a second publisher);
 - ``time_outlier``: a time more than the jump threshold (`jump_threshold_s`) before or after the
   last accepted sample's: an outlier stamp, rejected alone;
-- ``time_jump_start``: the first `JUMP_CONFIRM_SAMPLES` - 1 samples of a confirmed backward
-  time jump, or of one away from a line of fewer than `JUMP_CONFIRM_SAMPLES` samples (held as
-  outliers until the jump was confirmed, then counted here instead of ``time_outlier``; not
-  navigated: the navigation restarts at the next rest anyway). At a forward jump from a
-  longer line they are accepted once it is confirmed, before the confirming sample
-  (`check`: `replayed`; `check_batch`: the rows of the call, and in `replayed` those held
-  in an earlier call, returned as outliers there): a gap loses nothing;
+- ``time_jump_start``: samples of a confirmed jump's run that were not held (none: the first
+  `JUMP_CONFIRM_SAMPLES` - 1 samples of a run are held as outliers until the jump is
+  confirmed, then accepted, before the confirming sample, either way: `check`: `replayed`;
+  `check_batch`: the rows of the call, and in `replayed` those held in an earlier call,
+  returned as outliers there; a jump loses nothing; the key is kept);
 - ``beyond_hard_limit``: an axis beyond ``imu.gyro_hard_limit_rad_s`` /
   ``imu.accel_hard_limit_m_s2`` (physically impossible for the sensor: a bus or decoding error);
 - ``rate_unknown``: samples a caller discarded because their stamps gave no plausible rate
@@ -57,18 +55,21 @@ Time base (header rules): stamps in integer ns become seconds since the epoch, t
 stamp: ``(stamp_ns - epoch_ns) / 1e9``, exact to the ns for epoch-based stamps. Rebase: when a
 time jump is confirmed while the time line it leaves holds fewer than `JUMP_CONFIRM_SAMPLES`
 accepted samples (a bogus first stamp: 1 ns, an hour early), that line was the outlier: the
-epoch moves to the confirming sample's stamp (its time becomes 0; `rebased` / `rebase_rows` and
-`rebased_t` tell the caller, whose navigation restarts there), so times, the navigation start
-and durations count on the real time line, not from the bogus stamp.
+epoch moves to the stamp of the new line's first sample (the first held one: its time
+becomes 0, the held samples and the confirming one are timed from it; `rebased` /
+`rebase_rows` (the new line's first row of the call) and `rebased_t` tell the caller, whose
+navigation restarts there), so times, the navigation start and durations count on the real
+time line, not from the bogus stamp.
 
 Time jumps: `JUMP_CONFIRM_SAMPLES` consecutive out-of-timeline samples whose times follow each
-other (steps in (0, threshold / 10]) are a jump, not outliers: the last of them is accepted as
-the start of the new time line and counted in ``time_jumps``, the ones before it move from
-``time_outlier`` to ``time_jump_start`` (forward: to the accepted, before it; `check` holds
-their values, at most `JUMP_CONFIRM_SAMPLES` - 1, for that); `jump` says which way for the
-caller, `jump_rows` gives the first row of the new line in a batch. Forward, a
+other (steps in (0, threshold / 10]) are a jump, not outliers: the last of them is accepted,
+counted in ``time_jumps``, and the ones before it (held: `check` keeps their values, at most
+`JUMP_CONFIRM_SAMPLES` - 1) move from ``time_outlier`` to the accepted, before it, as the
+start of the new time line; `jump` says which way for the caller, `jump_rows` gives the first
+row of the new line in a batch. Forward, a
 jump is a gap (the navigator's gap rules apply). Backward (a restarted
-driver, a looped bag) the navigator re-initialises, if ``reset_on_time_jump`` (the
+driver, a looped bag) the navigator re-initialises at the new line's first sample, if
+``reset_on_time_jump`` (the
 ``input.reset_on_time_jump`` parameter); if not, the samples keep being rejected (unless the
 line left holds fewer than `JUMP_CONFIRM_SAMPLES` samples: a bogus first stamp in the future
 does not lock the stream out). Threshold:
@@ -381,31 +382,32 @@ class InputGate:
             c[5].append((t, self._header_ns, *sample))
         return "outlier"
 
-    def _take_jump(self, t, codes=None, stamp_ns=None) -> bool:
-        """The sample at ``t`` confirmed a jump and is accepted: a new time line starts; the
-        samples of the run before it become ``time_jump_start`` (those of this `check_batch`
-        call by their ``codes``, counted at its end; the others here). True if the epoch moved
-        to ``stamp_ns`` (the sample's stamp, when known): the line left held fewer than
-        `JUMP_CONFIRM_SAMPLES` accepted samples."""
+    def _take_jump(self, t, first_ns=None, held=()) -> bool:
+        """The sample at ``t`` confirmed a jump and is accepted: a new time line starts with the
+        samples held before it (``held``: those of earlier `check` / `check_batch` calls, the
+        run's `_candidate` [5]), accepted now in time order (`_replay`; a `check_batch` call
+        accepts its own rows, `_held_rows`). True if the epoch moved to ``first_ns``, the stamp
+        of the new line's first sample (None: not known, no move): the line left held fewer
+        than `JUMP_CONFIRM_SAMPLES` accepted samples."""
         self.jump = "back" if t < self.t_last_s else "forward"
         self.time_jumps += 1
-        c = self._candidate
-        if c is not None:
-            rows = c[4] if codes is not None else []
-            earlier = c[3] - len(rows)
-            self.rejections["time_outlier"] -= earlier
-            self.rejections["time_jump_start"] += earlier
-            if rows:
-                codes[rows] = _CODE["time_jump_start"]
         short = self.accepted - self._line_start < JUMP_CONFIRM_SAMPLES
-        self._line_start = self.accepted - len(self.replayed)
-        rebase = short and stamp_ns is not None and self.epoch_ns is not None
+        rebase = (short and first_ns is not None and self.epoch_ns is not None
+                  and all(h[1] is not None for h in held))
         if rebase:
-            self.epoch_ns = int(stamp_ns)
+            self.epoch_ns = int(first_ns)
             self.t_first_s = None
-        self._candidate = None
+        self._line_start = self.accepted
         self._recent.clear()
         self._block_mark = None
+        c = self._candidate
+        if held:
+            self._replay(held, rebase)
+        if c is not None:  # the run's outliers that were not held (none in practice)
+            earlier = c[3] - len(c[4])
+            self.rejections["time_outlier"] -= earlier
+            self.rejections["time_jump_start"] += earlier
+        self._candidate = None
         return rebase
 
     def _back_count(self) -> int:
@@ -509,8 +511,7 @@ class InputGate:
             reason = "time_not_increasing" if verdict == "late" else "time_outlier"
             confirm = verdict == "confirm"
             if confirm:
-                held = self._replayable(t)
-                reason = self._admit(t, g0, g1, g2, a0, a1, a2, confirm, held)
+                reason = self._admit(t, g0, g1, g2, a0, a1, a2, confirm)
         elif last is not None and t <= last:
             reason = "time_not_increasing"
         else:
@@ -520,27 +521,24 @@ class InputGate:
         self.rejections[reason] += 1
         return reason
 
-    def _replayable(self, t) -> list:
-        """At a jump confirmed by the sample at ``t`` (`check`): the samples held before it
-        that go to the new time line, i.e. at a forward jump from a time line of at least
-        `JUMP_CONFIRM_SAMPLES` accepted samples (else none: a backward jump re-initialises
-        the navigation, which waits for a rest anyway; a jump away from a shorter line moves
-        the epoch to the confirming sample)."""
+    def _held(self) -> list:
+        """At a confirmed jump: the samples of its run held before the confirming one
+        (`check`, or earlier `check_batch` calls), (t, stamp_ns or None, gyro, accel)."""
         c = self._candidate
-        if (c is None or not c[5] or t < self.t_last_s
-                or self.accepted - self._line_start < JUMP_CONFIRM_SAMPLES):
-            return []
-        return c[5]
+        return [] if c is None else c[5]
 
-    def _replay(self, held) -> None:
-        """Accept the ``held`` samples of a forward jump (`_replayable`), in time order, with
-        the value rules: their ``time_outlier`` rejections become acceptances (or
-        ``beyond_hard_limit``); `replayed` lists the accepted ones for the navigator."""
+    def _replay(self, held, rebase: bool) -> None:
+        """Accept the ``held`` samples of a confirmed jump (`_held`), in time order, with the
+        value rules (their times from their stamps if the epoch moved, ``rebase``): their
+        ``time_outlier`` rejections become acceptances (or ``beyond_hard_limit``); `replayed`
+        lists the accepted ones for the navigator."""
         c = self._candidate
         self.rejections["time_outlier"] -= len(held)
         c[3] -= len(held)
         replayed = []
         for th, stamp_ns, gh, ah in held:
+            if rebase:
+                th = relative_time_s(stamp_ns, self.epoch_ns)
             if self._admit(th, *gh, *ah, False) is None:
                 replayed.append((th, stamp_ns, gh, ah, self.last_clip_gyro))
             else:
@@ -548,17 +546,21 @@ class InputGate:
         self._candidate = c  # `_admit` ended the run; the confirming sample closes it
         self.replayed = replayed  # on the new time line (`_take_jump`)
 
-    def _admit(self, t, g0, g1, g2, a0, a1, a2, jump, held=()) -> str | None:
-        """The value rules of a sample in the time line (or confirming a jump; ``held``: the
-        samples to accept before it, `_replayable`): None and the clock advances, or
+    def _admit(self, t, g0, g1, g2, a0, a1, a2, jump) -> str | None:
+        """The value rules of a sample in the time line (or confirming a jump: the samples
+        held before it are accepted first, `_take_jump`): None and the clock advances, or
         ``beyond_hard_limit`` (not counted here)."""
         gyro = (g0, g1, g2)
         g0, g1, g2, a0, a1, a2 = abs(g0), abs(g1), abs(g2), abs(a0), abs(a1), abs(a2)
         gh, ah = self.gyro_hard_limit_rad_s, self.accel_hard_limit_m_s2
         if g0 > gh or g1 > gh or g2 > gh or a0 > ah or a1 > ah or a2 > ah:
             return "beyond_hard_limit"
-        if held:
-            self._replay(held)
+        if jump:
+            stamp_ns, self._header_ns = self._header_ns, None
+            held = self._held()
+            first_ns = None if stamp_ns is None else (held[0][1] if held else stamp_ns)
+            if self._take_jump(t, first_ns, held):
+                self.rebased, t = True, relative_time_s(stamp_ns, self.epoch_ns)
         gr, ar = self.gyro_range_rad_s, self.accel_range_m_s2
         clip = None
         cmin = self.gyro_clip_min_rad_s
@@ -574,10 +576,6 @@ class InputGate:
         elif clip is not None:
             self.saturated += 1
         self.last_clip_gyro = clip
-        if jump:
-            stamp_ns, self._header_ns = self._header_ns, None
-            if self._take_jump(t, stamp_ns=stamp_ns):
-                self.rebased, t = True, 0.0
         if self.t_first_s is None:
             self.t_first_s = t
         self.t_last_s = t
@@ -700,22 +698,23 @@ class InputGate:
                         codes[k] = outlier if verdict == "outlier" else beyond_code
                         continue
                     if verdict == "confirm":
-                        earlier = self._replayable(tk)  # held in earlier calls: navigated
-                        held = self._held_rows(tk, codes, beyond, beyond_code)  # this call's
-                        if earlier:
-                            self._replay(earlier)
-                        if self._take_jump(tk, codes, None if stamps is None
-                                           else int(stamps[k])):
+                        # The new line: the samples held in earlier calls (`replayed`), this
+                        # call's rows of the run (`_held_rows`), then this row.
+                        earlier = self._held()
+                        held = self._held_rows(codes, beyond, beyond_code)
+                        start = int(held[0]) if held.size else k
+                        first_ns = (None if stamps is None else earlier[0][1] if earlier
+                                    else int(stamps[start]))
+                        if self._take_jump(tk, first_ns, earlier):
                             t = t.copy() if self.rebased_t is None else t
-                            t[k:] = np.where(np.isnan(t[k:]), np.nan, (
-                                stamps[k:] - np.int64(self.epoch_ns)) / 1e9)
+                            t[start:] = np.where(np.isnan(t[start:]), np.nan, (
+                                stamps[start:] - np.int64(self.epoch_ns)) / 1e9)
                             self.rebased_t = t
-                            self.rebase_rows.append(k)
+                            self.rebase_rows.append(start)
                             times[j:] = t[pending[j:]].tolist()
                             tk = times[j]
-                        if held.size:  # accepted before the confirming row: the new line's
+                        if held.size:  # accepted before the confirming row
                             self._flush_accepted(t, held)
-                        start = int(held[0]) if held.size else k
                         self.jump_rows.append((start, self.jump))
             if bk:
                 codes[k] = beyond_code
@@ -763,20 +762,19 @@ class InputGate:
                 self.clipped[key] += int(count)
             self.saturated += int((clip_g.any(axis=1) | clip_a.any(axis=1)).sum())
             self.last_clip_gyro = _clip_tuple(clip_g[idx[-1]])
-            self._blocks_of_batch(t, codes, ok, start, accepted_before, back_before)
+            r = len(self.replayed)  # accepted before the rows of the new line, as `check`
+            self._blocks_of_batch(t, codes, ok, start, accepted_before + r, back_before - r)
         else:
             clip_g = np.zeros((n, 3), dtype=bool)
         return ok, codes, clip_g
 
-    def _held_rows(self, t, codes, beyond, beyond_code) -> np.ndarray:
-        """`check_batch` at a jump confirmed by the sample at ``t``: the rows of this call held
-        before it that `_replayable` would accept (a forward jump from a line of at least
-        `JUMP_CONFIRM_SAMPLES`) get their codes now (0, or ``beyond_hard_limit``); returns
-        the accepted ones. (Those held in an earlier call were returned rejected: accepted
-        now, they are in `replayed`, for the navigator.)"""
+    def _held_rows(self, codes, beyond, beyond_code) -> np.ndarray:
+        """`check_batch` at a confirmed jump: the rows of this call held before the confirming
+        one (the run's, `_candidate` [4]) get their codes now (0, or ``beyond_hard_limit``);
+        returns the accepted ones. (Those held in an earlier call were returned rejected:
+        accepted now, they are in `replayed`, for the navigator.)"""
         c = self._candidate
-        if (c is None or not c[4] or t < self.t_last_s
-                or self.accepted - self._line_start < JUMP_CONFIRM_SAMPLES):
+        if c is None or not c[4]:
             return np.zeros(0, dtype=np.int64)
         rows = np.array(c[4], dtype=np.int64)
         codes[rows] = np.where(beyond[rows], beyond_code, 0)

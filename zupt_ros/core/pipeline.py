@@ -23,10 +23,13 @@ decisions are identical to the streaming one's. So both give the same numbers.
 `run` continues from the current state, so a long recording can be fed in chunks.
 
 Time jumps (`zupt_ros.core.input_gate`): a confirmed backward jump re-initialises the
-navigation at that sample (as `reset`, counted in ``jump_resets``; the gate, its counters and
-the sample rate are kept); a forward one is a gap. A jump that moves the gate's epoch (the line
-left held fewer than `JUMP_CONFIRM_SAMPLES` samples: a bogus first stamp) restarts the
-navigation there too, in the new time base (`run` returns those rows' ``t_s`` in it).
+navigation at the new time line's first sample (as `reset`, counted in ``jump_resets``; the
+gate, its counters and the sample rate are kept), then navigates the samples held until the
+confirmation and the confirming one (`InputGate.replayed`, in `feed`, `queue` and across `run`
+chunks alike); a forward one is a gap (the held samples navigated before the confirming one). A
+jump that moves the gate's epoch (the line left held fewer than `JUMP_CONFIRM_SAMPLES` samples:
+a bogus first stamp) restarts the navigation there too, in the new time base (`run` returns
+those rows' ``t_s`` in it).
 
 Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
 has ended, then navigated with the rebuilt peak. While samples are held, the output for a new
@@ -433,10 +436,6 @@ class Navigator:
         ok, _, clip_gyro = self.gate.check_batch(t, gyro, accel, header_codes)
         if self.gate.rebased_t is not None:  # the epoch moved (a bogus first stamp)
             t = self.gate.rebased_t
-        # A forward jump confirmed here: the samples an earlier chunk held (returned rejected
-        # there) are navigated first, as `feed` does (`InputGate.replayed`).
-        for t_k, _, gyro_k, accel_k, clip_k in self.gate.replayed:
-            self._navigate(float(t_k), gyro_k, accel_k, None, None, clip_k)
         if self._detector is None and self._rate_hint is None and ok.any():
             rate = estimate_rate_hz(t[ok][:RATE_ESTIMATE_SAMPLES])
             if plausible_rate_hz(rate):
@@ -447,22 +446,39 @@ class Navigator:
                 self.gate.discard_accepted("rate_unknown", int(ok.sum()))
                 ok = np.zeros(n, dtype=bool)
                 clip_gyro = np.zeros((n, 3), dtype=bool)
-        back = {k for k, way in self.gate.jump_rows if way == "back"}
+        jumps = self.gate.jump_rows
+        back = {k for k, way in jumps if way == "back"}
         resets = sorted(back | set(self.gate.rebase_rows)) if ok.any() else []
+        # A jump confirmed here: the samples an earlier chunk held (returned rejected there)
+        # start its new line (`InputGate.replayed`): navigated first, as `feed` does, or after
+        # the restart at its first row.
+        replayed = self.gate.replayed
+        replay_at = jumps[0][0] if replayed and jumps[0][0] in resets else None
+        if replay_at is None:
+            self._navigate_replayed(replayed)
         if not resets:
             return self._run_admitted(t, gyro, accel, ok, clip_gyro, stance, svel,
                                       keep_full_covariance)
         # A confirmed backward time jump, or a moved epoch: the navigation restarts at that row.
         edges = [0, *resets, n]
         parts = []
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            if a > 0:
+        for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+            if i > 0:  # (a row 0 too: the line may have started with samples held earlier)
                 self._restart_navigation(count=a in back)
+                if a == replay_at:
+                    self._navigate_replayed(replayed)
+            if b == a:
+                continue
             parts.append(self._run_admitted(
                 t[a:b], gyro[a:b], accel[a:b], ok[a:b], clip_gyro[a:b],
                 None if stance is None else np.asarray(stance, dtype=bool).reshape(n)[a:b],
                 None if svel is None else svel[a:b], keep_full_covariance))
         return _concatenate(parts)
+
+    def _navigate_replayed(self, replayed) -> None:
+        """Navigate the held samples a jump accepted (`InputGate.replayed`), in order."""
+        for t_k, _, gyro_k, accel_k, clip_k in replayed:
+            self._navigate(float(t_k), gyro_k, accel_k, None, None, clip_k)
 
     def _check_rate_inferable(self, t, gyro, accel, header_codes) -> None:
         """Before the first samples are consumed without a given rate: RateUnknownError if the

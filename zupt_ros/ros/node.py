@@ -60,9 +60,9 @@ lost).
 Input: the node's `InputGate` (`zupt_ros.core.input_gate`, the rules zupt_replay and the
 Navigator apply too) rejects and counts per reason (diagnostics ``rejected_<reason>``):
 ``invalid_stamp``, ``frame_id_changed`` (call ``~/reset`` to switch sensors), ``non_finite``,
-``time_not_increasing``, ``time_outlier``, ``time_jump_start`` (the samples that confirmed a
-backward time jump before its last; a forward jump's are navigated once it is confirmed),
-``beyond_hard_limit`` and ``rate_unknown`` (held
+``time_not_increasing``, ``time_outlier`` (the 9 samples held until a time jump is confirmed
+are navigated then, either way: they start the new line), ``time_jump_start`` (0: kept as a
+key), ``beyond_hard_limit`` and ``rate_unknown`` (held
 samples dropped because their stamps gave a rate outside `RATE_LIMITS_HZ`, or because the stamps
 jumped back while they were held), logged at most once per `REJECTION_LOG_PERIOD_S`. Time
 jumps (the gate's rule: 10 consecutive samples beyond max(1 s, 100 periods) that follow each
