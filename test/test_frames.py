@@ -230,9 +230,10 @@ def test_quaternion_of_a_stack_equals_one_by_one():
 
 
 def test_stacked_conversions_equal_one_by_one():
-    """Stacks (leading axes) give what converting each sample gives: vectors, 3x3 and pose
-    covariances (9 and 15 states), body velocity, twist covariance, analytic pose covariance
-    (per-sample sigmas and directions); the exact permutations bit for bit."""
+    """Stacks (leading axes) give what converting each sample gives (its plain-float path),
+    bit for bit: vectors, attitude matrices and quaternions, 3x3 and pose covariances (9 and
+    15 states), body velocity, twist covariance, analytic pose covariance (per-sample sigmas
+    and directions), walking directions (a zero one gives zeros)."""
     rng = np.random.default_rng(11)
     n = 40
     for n_states in (9, 15):
@@ -241,6 +242,12 @@ def test_stacked_conversions_equal_one_by_one():
         v = rng.normal(size=(n, 3))
         dirs = rng.normal(size=(n, 2))
         s_par, s_perp = rng.uniform(0.01, 2, n), rng.uniform(0.01, 2, n)
+        q = rng.normal(size=(n, 4))
+        c_q = frames.c_bn_of_quaternion(q)
+        np.testing.assert_array_equal(c_q, quaternion_to_dcm(q))
+        enu_q = frames.attitude_wxyz_to_enu_quaternion_xyzw(q)
+        d_enu = frames.walking_direction_enu(np.vstack([dirs[:-1], [0.0, 0.0]]))
+        np.testing.assert_array_equal(d_enu[-1], [0.0, 0.0, 0.0])
         pose = frames.pose_covariance_enu(cov)
         twist = frames.twist_covariance_body(cov, c_bn, v, 2.5e-5)
         ana = frames.analytic_pose_covariance_enu(pose, s_par, s_perp, dirs)
@@ -250,11 +257,17 @@ def test_stacked_conversions_equal_one_by_one():
         for k in range(n):
             np.testing.assert_array_equal(pose[k], frames.pose_covariance_enu(cov[k]))
             np.testing.assert_array_equal(p3[k], frames.ned_to_enu_covariance(cov[k, 6:9, 6:9]))
-            np.testing.assert_allclose(vb[k], frames.body_velocity(c_bn[k], v[k]), atol=1e-14)
-            np.testing.assert_allclose(twist[k], frames.twist_covariance_body(
-                cov[k], c_bn[k], v[k], 2.5e-5), atol=1e-11)
-            np.testing.assert_allclose(ana[k], frames.analytic_pose_covariance_enu(
-                pose[k], s_par[k], s_perp[k], dirs[k]), atol=1e-14)
+            np.testing.assert_array_equal(vb[k], frames.body_velocity(c_bn[k], v[k]))
+            np.testing.assert_array_equal(twist[k], frames.twist_covariance_body(
+                cov[k], c_bn[k], v[k], 2.5e-5))
+            np.testing.assert_array_equal(ana[k], frames.analytic_pose_covariance_enu(
+                pose[k], s_par[k], s_perp[k], dirs[k]))
+            np.testing.assert_array_equal(c_q[k], frames.c_bn_of_quaternion(q[k]))
+            np.testing.assert_array_equal(enu_q[k], frames.attitude_wxyz_to_enu_quaternion_xyzw(
+                q[k]))
+            if k < n - 1:
+                np.testing.assert_array_equal(d_enu[k], frames.walking_direction_enu(dirs[k]))
+                assert np.linalg.norm(d_enu[k]) == pytest.approx(1.0, rel=1e-15)
         np.testing.assert_array_equal(frames.ned_to_enu_vector(v.reshape(4, 10, 3)),
                                       [[frames.ned_to_enu_vector(x) for x in row]
                                        for row in v.reshape(4, 10, 3)])

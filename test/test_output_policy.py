@@ -14,7 +14,8 @@ When (`PublicationSchedule`), over accepted samples only:
 What (`navigation_records`): ENU via `frames`; the twist's angular rate is the gyro less the
 filter's bias at that sample; the analytic pose only where both analytic sigmas are known, with
 them as its horizontal principal sigmas; the walking direction as a unit ENU vector (z = 0) along
-the analytic pose's parallel axis; stacked rows equal one-row `state_records`.
+the analytic pose's parallel axis; stacked rows equal one-row `state_records` bit for bit
+(both through `frames`, the one NED -> ENU home: stacks, or its one-sample path).
 """
 
 import numpy as np
@@ -209,21 +210,24 @@ def test_records_are_the_navigator_state_in_enu(walk_result):
 def test_one_state_gives_the_row_of_the_stack(walk_result):
     cfg, walk, states, res = walk_result
     var = cfg.imu.arw_rad_per_sqrt_s**2 * 100.0
-    # the one-row code is separate (plain floats): every 40th row, before and after alignment
-    for k in (int(np.argmax(res.aligned)), *range(0, len(states), 40), len(states) - 1):
-        st = states[k]
+    # one row takes `frames`' plain-float path: every 40th row, before and after alignment,
+    # against the same rows as one stack
+    rows = [int(np.argmax(res.aligned)), *range(0, len(states), 40), len(states) - 1]
+    sts = [states[k] for k in rows]
+    stack = navigation_records(
+        [123 + k for k in rows], np.array([st.position_m for st in sts]),
+        np.array([st.attitude_q for st in sts]), np.array([st.velocity_mps for st in sts]),
+        np.array([st.covariance for st in sts]), walk.gyro_rad_s[rows],
+        np.array([st.gyro_bias_rad_s for st in sts]), [st.sigma_par_analytic_m for st in sts],
+        [st.sigma_perp_analytic_m for st in sts],
+        np.array([st.walking_direction_ne for st in sts]), var)
+    assert stack.has_analytic.any() and not stack.has_analytic.all()
+    for i, (k, st) in enumerate(zip(rows, sts, strict=True)):
         one = state_records(st, 123 + k, walk.gyro_rad_s[k], var)
-        stack = navigation_records(
-            [123 + k], st.position_m[None], np.array(st.attitude_q)[None],
-            st.velocity_mps[None], st.covariance[None], walk.gyro_rad_s[k][None],
-            np.array(st.gyro_bias_rad_s)[None], [st.sigma_par_analytic_m],
-            [st.sigma_perp_analytic_m], np.array(st.walking_direction_ne)[None], var)
-        for name in ("position_m", "orientation_xyzw", "pose_covariance",
+        for name in ("stamp_ns", "position_m", "orientation_xyzw", "pose_covariance",
                      "linear_velocity_m_s", "angular_velocity_rad_s", "twist_covariance",
-                     "has_analytic"):
-            np.testing.assert_array_equal(getattr(one, name), getattr(stack, name))
-        np.testing.assert_array_equal(one.analytic_covariance, stack.analytic_covariance)
-        np.testing.assert_array_equal(one.walking_direction, stack.walking_direction)
+                     "has_analytic", "analytic_covariance", "walking_direction"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(stack, name)[i:i + 1])
         # streaming and batch navigator outputs give the same records
         np.testing.assert_allclose(one.position_m[0], frames.ned_to_enu_vector(res.position[k]),
                                    atol=1e-9)

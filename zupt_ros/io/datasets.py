@@ -153,8 +153,8 @@ class _RowCleaner:
     - a time jump (`JUMP_CONFIRM_SAMPLES` consecutive rows off the line that follow each
       other; ``n_jumps``): forward, a gap, kept (with the rows before the confirming one,
       held until then; ``n_jump_start`` stays 0); backward (a restarted logger), dropped until
-      the times pass the old line again, as the gate with ``input.reset_on_time_jump`` false (an `ImuRecording` holds
-      one increasing time line);
+      the times pass the old line again, as the gate with ``input.reset_on_time_jump`` false
+      (an `ImuRecording` holds one increasing time line);
     - a jump away from a line of fewer than `JUMP_CONFIRM_SAMPLES` kept rows (a bogus first
       stamp, either way): that line's rows are the outliers, dropped alone (within the block;
       the first block holds `STREAM_BLOCK_ROWS` rows), the new line kept from its first row."""

@@ -1,7 +1,11 @@
 """NED <-> ENU at the ROS boundary: the one place the node and the replay convert frames.
 
 Every function takes one sample or a stack of them (leading axes: (..., 3) vectors, (..., 3, 3)
-matrices, (..., n, n) covariances); the stacked results equal the one-by-one ones. numpy only.
+matrices, (..., n, n) covariances); the stacked results equal the one-by-one ones, bit for bit.
+One sample takes a path of plain floats and small blocks with the same operations, in the same
+order, as the stacked one, without its set-up (the node converts one state per publication:
+about 5x cheaper); `output_policy` builds the node's and the replay's records from these
+functions alone. numpy only.
 
 The numerical core works in NED (x north, y east, z down); ROS topics are ENU (REP-103: x east,
 y north, z up). Both are right-handed, so the change of frame is the proper rotation
@@ -44,14 +48,38 @@ _SIGN = np.array([1.0, 1.0, -1.0])
 # (attitude 0:3, position 6:9; NED).
 _POSE_IDX = np.concatenate([_POS.start + _PERM, _ATT.start + _PERM])
 _POSE_SIGN = np.concatenate([_SIGN, _SIGN])
+_POSE_GRID = np.ix_(_POSE_IDX, _POSE_IDX)
+# the error-state rows of the twist: attitude and velocity
+_TWIST_ROWS = slice(min(_ATT.start, _VEL.start), max(_ATT.stop, _VEL.stop))
+_TWIST_ATT = slice(_ATT.start - _TWIST_ROWS.start, _ATT.stop - _TWIST_ROWS.start)
+_TWIST_VEL = slice(_VEL.start - _TWIST_ROWS.start, _VEL.stop - _TWIST_ROWS.start)
+_POSE_SIGN2 = np.outer(_POSE_SIGN, _POSE_SIGN)
 # Unit quaternion (w, x, y, z) of R: a half turn about (1, 1, 0) / sqrt(2).
 _Q_R_HALF = math.sqrt(0.5)
+
+
+def c_bn_of_quaternion(q_wxyz) -> np.ndarray:
+    """C_bn (body -> NED) of (..., 4) quaternions (w, x, y, z) of C_bn, normalised first
+    (`so3.quaternion_to_dcm`; one quaternion in plain floats)."""
+    q = np.asarray(q_wxyz, dtype=float)
+    if q.ndim != 1:
+        return quaternion_to_dcm(q)
+    w, x, y, z = q.tolist()
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def ned_to_enu_vector(v_ned) -> np.ndarray:
     """(north, east, down) -> (east, north, up); works on (..., 3) arrays (positions m,
     velocities m/s, rotation vectors rad)."""
-    return np.asarray(v_ned, dtype=float)[..., _PERM] * _SIGN
+    v = np.asarray(v_ned, dtype=float)
+    if v.ndim == 1:
+        n, e, d = v.tolist()
+        return np.array([e, n, -d])
+    return v[..., _PERM] * _SIGN
 
 
 def enu_to_ned_vector(v_enu) -> np.ndarray:
@@ -113,6 +141,12 @@ def attitude_wxyz_to_enu_quaternion_xyzw(q_wxyz) -> np.ndarray:
     going through the matrix."""
     q = np.asarray(q_wxyz, dtype=float)
     a = _Q_R_HALF
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        ox, oy, oz, ow = a * (w + z), a * (w - z), a * (y - x), -a * (x + y)
+        if ow < 0.0:
+            return np.array([-ox, -oy, -oz, -ow])
+        return np.array([ox, oy, oz, ow])
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     out = np.empty(q.shape)
     out[..., 3] = -a * (x + y)
@@ -135,6 +169,9 @@ def pose_covariance_enu(covariance) -> np.ndarray:
     NED, rad; 6:9 position NED, m), cross terms included: J P J^T with J the signed selection
     of those rows. Position m^2, rotation rad^2."""
     c = np.asarray(covariance, dtype=float)
+    if c.ndim == 2:
+        p = c[_POSE_GRID] * _POSE_SIGN2
+        return 0.5 * (p + p.T)
     return _symmetric(c[..., _POSE_IDX, :][..., :, _POSE_IDX] * np.outer(_POSE_SIGN, _POSE_SIGN))
 
 
@@ -143,8 +180,9 @@ def body_velocity(c_bn, velocity_ned_mps) -> np.ndarray:
     stacks give (..., 3)."""
     c = np.asarray(c_bn, dtype=float)
     v = np.asarray(velocity_ned_mps, dtype=float)
-    if c.ndim == 2:
-        return c.T @ v
+    if c.ndim == 2:  # the sum in einsum's order
+        vn, ve, vd = v.tolist()
+        return np.array([c0 * vn + c1 * ve + c2 * vd for c0, c1, c2 in c.T.tolist()])
     return np.einsum("...ji,...j->...i", c, v)
 
 
@@ -158,15 +196,27 @@ def twist_covariance_body(covariance, c_bn, velocity_ned_mps,
     (rad^2/s^2) on each axis, uncorrelated with the rest.
     """
     c = np.asarray(covariance, dtype=float)
-    ct = np.swapaxes(np.asarray(c_bn, dtype=float), -1, -2)
+    c_bn = np.asarray(c_bn, dtype=float)
     v = np.asarray(velocity_ned_mps, dtype=float)
+    var = float(angular_rate_variance_rad2_s2)
+    if c.ndim == 2:
+        ct = c_bn.T  # on the attitude and velocity rows only (the other columns of J are 0)
+        vn, ve, vd = v.tolist()
+        j = np.empty((3, _TWIST_ROWS.stop - _TWIST_ROWS.start))
+        j[:, _TWIST_VEL] = ct
+        j[:, _TWIST_ATT] = ct @ np.array([[0.0, -vd, ve], [vd, 0.0, -vn], [-ve, vn, 0.0]])
+        lin = j @ c[_TWIST_ROWS, _TWIST_ROWS] @ j.T
+        out = np.zeros((6, 6))
+        out[0:3, 0:3] = 0.5 * (lin + lin.T)
+        out[3, 3] = out[4, 4] = out[5, 5] = var
+        return out
+    ct = np.swapaxes(c_bn, -1, -2)
     lead = c.shape[:-2]
     j = np.zeros(lead + (3, c.shape[-1]))
     j[..., _VEL] = ct
     j[..., _ATT] = ct @ _skew(v)
     out = np.zeros(lead + (6, 6))
     out[..., 0:3, 0:3] = _symmetric(j @ c @ np.swapaxes(j, -1, -2))
-    var = float(angular_rate_variance_rad2_s2)
     out[..., 3, 3] = out[..., 4, 4] = out[..., 5, 5] = var
     return out
 
@@ -202,8 +252,42 @@ def analytic_pose_covariance_enu(pose_covariance_6x6, sigma_par_m, sigma_perp_m,
         out = out.reshape(6, 6)
     out[..., 0:2, :] = 0.0
     out[..., :, 0:2] = 0.0
-    out[..., 0:2, 0:2] = analytic_horizontal_covariance_enu(sigma_par_m, sigma_perp_m,
-                                                            walking_direction_ne)
+    if out.ndim == 2:
+        (out[0, 0], out[0, 1]), (out[1, 0], out[1, 1]) = _horizontal_one(
+            float(sigma_par_m), float(sigma_perp_m), walking_direction_ne)
+    else:
+        out[..., 0:2, 0:2] = analytic_horizontal_covariance_enu(sigma_par_m, sigma_perp_m,
+                                                                walking_direction_ne)
+    return out
+
+
+def _horizontal_one(s_par: float, s_perp: float, walking_direction_ne) -> list:
+    """`analytic_horizontal_covariance_enu` of one sample, in plain floats (the same
+    operations): 2x2 nested tuples."""
+    dn, de = (float(c) for c in walking_direction_ne)
+    norm = float(np.hypot(dn, de))
+    if not norm > 0.0:
+        raise ValueError(f"walking direction must be non-zero, got {walking_direction_ne}")
+    ae, an = de / norm, dn / norm  # along (east, north)
+    ce, cn = dn / norm, -de / norm  # across, to the right
+    s2, q2 = s_par * s_par, s_perp * s_perp
+    return ((s2 * ae * ae + q2 * ce * ce, s2 * ae * an + q2 * ce * cn),
+            (s2 * an * ae + q2 * cn * ce, s2 * an * an + q2 * cn * cn))
+
+
+def walking_direction_enu(walking_direction_ne) -> np.ndarray:
+    """(..., 2) horizontal walking directions (north, east) -> (..., 3) unit ENU vectors
+    (east, north, 0); a zero direction (not known yet) gives zeros."""
+    d = np.asarray(walking_direction_ne, dtype=float)
+    if d.ndim == 1:
+        dn, de = d.tolist()
+        norm = float(np.hypot(dn, de))
+        return np.array([de / norm, dn / norm, 0.0] if norm > 0 else [0.0, 0.0, 0.0])
+    out = np.zeros(d.shape[:-1] + (3,))
+    norm = np.hypot(d[..., 0], d[..., 1])
+    good = norm > 0
+    out[good, 0] = d[good, 1] / norm[good]
+    out[good, 1] = d[good, 0] / norm[good]
     return out
 
 

@@ -95,7 +95,7 @@ the node (1) creates its publishers and subscription without the default QoS-eve
 current one in the same callback (`IMU_DRAIN_MAX`, `fast_spin.MessageTaker`), which also works
 off a backlog quickly: from `BATCH_MIN_MESSAGES` messages on they are navigated as one batch in
 the compiled kernel (`ZuptNode._process_batch`; the same outputs to rounding). Outputs go out
-pre-serialized (`zupt_ros.io.cdr`), their records from one-row code
+pre-serialized (`zupt_ros.io.cdr`), their records from `frames`' one-sample path
 (`output_policy.state_records`).
 """
 

@@ -37,7 +37,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from zupt_ros.core.so3 import quaternion_to_dcm
 from zupt_ros.ros import frames
 
 __all__ = ["DEFAULT_CHILD_FRAME", "FOOTFALL_MIN_SWING_S", "NAVIGATION", "NAVIGATION_ORDER",
@@ -169,115 +168,55 @@ def navigation_records(stamps_ns, position_ned, attitude_wxyz, velocity_ned, cov
     direction (north, east). ``gyro_variance_rad2_s2``: per-sample white gyro noise
     (ARW^2 x sample rate) for the twist covariance."""
     stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-    cov = np.asarray(covariance, dtype=float)
-    q_wxyz = np.asarray(attitude_wxyz, dtype=float)
-    v_ned = np.asarray(velocity_ned, dtype=float)
-    c_bn = quaternion_to_dcm(q_wxyz)
-    pose_cov = frames.pose_covariance_enu(cov)
     a_par = np.asarray(sigma_par_analytic_m, dtype=float)
     a_perp = np.asarray(sigma_perp_analytic_m, dtype=float)
-    known = np.isfinite(a_par) & np.isfinite(a_perp)
-    analytic = np.full_like(pose_cov, np.nan)
-    if known.any():
-        analytic[known] = frames.analytic_pose_covariance_enu(
-            pose_cov[known], a_par[known], a_perp[known],
-            np.asarray(walking_direction_ne, dtype=float)[known])
-    return NavigationRecords(
-        stamp_ns=stamps,
-        position_m=frames.ned_to_enu_vector(np.asarray(position_ned, dtype=float)),
-        orientation_xyzw=frames.attitude_wxyz_to_enu_quaternion_xyzw(q_wxyz),
-        pose_covariance=pose_cov,
-        linear_velocity_m_s=frames.body_velocity(c_bn, v_ned),
-        angular_velocity_rad_s=(np.asarray(gyro_rad_s, dtype=float)
-                                - np.asarray(gyro_bias_rad_s, dtype=float)),
-        twist_covariance=frames.twist_covariance_body(cov, c_bn, v_ned, gyro_variance_rad2_s2),
-        has_analytic=known, analytic_covariance=analytic,
-        walking_direction=_direction_enu(walking_direction_ne))
-
-
-def _direction_enu(walking_direction_ne) -> np.ndarray:
-    """(N, 2) horizontal (north, east) -> (N, 3) unit ENU (east, north, 0)."""
-    d = np.asarray(walking_direction_ne, dtype=float).reshape(-1, 2)
-    out = np.zeros((d.shape[0], 3))
-    norm = np.hypot(d[:, 0], d[:, 1])
-    good = norm > 0
-    out[good, 0] = d[good, 1] / norm[good]
-    out[good, 1] = d[good, 0] / norm[good]
-    return out
+    fields = _enu_fields(position_ned, attitude_wxyz, velocity_ned, covariance, gyro_rad_s,
+                         gyro_bias_rad_s, a_par, a_perp,
+                         np.asarray(walking_direction_ne, dtype=float), gyro_variance_rad2_s2)
+    return NavigationRecords(stamps, *fields)
 
 
 def state_records(state, stamp_ns: int, gyro_rad_s,
                   gyro_variance_rad2_s2: float) -> NavigationRecords:
-    """`navigation_records` of one `NavState` (the node's path: one row), equal to it to
-    rounding: the same formulas on Python floats and 3x3 / 6x6 blocks, without the set-up of
-    the stacked array code (about 20x cheaper for one row)."""
-    w, x, y, z = (float(c) for c in state.attitude_q)
-    # orientation: q_R (x) q (`frames.attitude_wxyz_to_enu_quaternion_xyzw`), w >= 0
-    h = _Q_R_HALF
-    ox, oy, oz, ow = h * (w + z), h * (w - z), h * (y - x), -h * (x + y)
-    if ow < 0.0:
-        ox, oy, oz, ow = -ox, -oy, -oz, -ow
-    # C_bn of the normalised quaternion (`so3.quaternion_to_dcm`)
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / norm, x / norm, y / norm, z / norm
-    c_bn = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    cov = np.asarray(state.covariance, dtype=float)
-    pose = cov[_POSE_IDX_GRID] * _POSE_SIGN2
-    pose = 0.5 * (pose + pose.T)
-    v = np.asarray(state.velocity_mps, dtype=float).reshape(3)
-    vn, ve, vd = v.tolist()
-    ct = c_bn.T
-    # twist: dv_b = C^T (dv + [v x] phi) (`frames.twist_covariance_body`), on the attitude and
-    # velocity rows (0:6) of the error state
-    j = np.empty((3, 6))
-    j[:, 3:6] = ct
-    j[:, 0:3] = ct @ np.array([[0.0, -vd, ve], [vd, 0.0, -vn], [-ve, vn, 0.0]])
-    lin = j @ cov[0:6, 0:6] @ j.T
-    twist = np.zeros((6, 6))
-    twist[0:3, 0:3] = 0.5 * (lin + lin.T)
-    var = float(gyro_variance_rad2_s2)
-    twist[3, 3] = twist[4, 4] = twist[5, 5] = var
-    p = np.asarray(state.position_m, dtype=float).reshape(3)
-    gyro = np.asarray(gyro_rad_s, dtype=float).reshape(3)
-    a_par, a_perp = float(state.sigma_par_analytic_m), float(state.sigma_perp_analytic_m)
-    dn, de = (float(c) for c in state.walking_direction_ne)
-    d_norm = math.hypot(dn, de)
-    known = math.isfinite(a_par) and math.isfinite(a_perp)
-    analytic = np.full((6, 6), np.nan)
-    if known:  # `frames.analytic_pose_covariance_enu`
-        if not d_norm > 0.0:
-            raise ValueError(f"walking direction must be non-zero, got {(dn, de)}")
-        analytic[...] = pose
-        analytic[0:2, :] = 0.0
-        analytic[:, 0:2] = 0.0
-        ae, an = de / d_norm, dn / d_norm  # along (east, north)
-        ce, cn = dn / d_norm, -de / d_norm  # across, to the right
-        s2, q2 = a_par * a_par, a_perp * a_perp
-        analytic[0, 0] = s2 * ae * ae + q2 * ce * ce
-        analytic[0, 1] = s2 * ae * an + q2 * ce * cn
-        analytic[1, 0] = s2 * an * ae + q2 * cn * ce
-        analytic[1, 1] = s2 * an * an + q2 * cn * cn
-    direction = ((de / d_norm, dn / d_norm, 0.0) if d_norm > 0 else (0.0, 0.0, 0.0))
-    return NavigationRecords(
-        stamp_ns=np.array([stamp_ns], dtype=np.int64),
-        position_m=(p[_PERM] * _SIGN)[None],
-        orientation_xyzw=np.array([[ox, oy, oz, ow]]),
-        pose_covariance=pose[None],
-        linear_velocity_m_s=np.array([[c0 * vn + c1 * ve + c2 * vd  # v_b = C^T v
-                                       for c0, c1, c2 in ct.tolist()]]),
-        angular_velocity_rad_s=(gyro - np.asarray(state.gyro_bias_rad_s, dtype=float))[None],
-        twist_covariance=twist[None],
-        has_analytic=np.array([known]), analytic_covariance=analytic[None],
-        walking_direction=np.array([direction]))
+    """`navigation_records` of one `NavState` (the node's path: one row), equal to it bit for
+    bit: the same `frames` functions, on one sample (their plain-float path, about 5x cheaper
+    than a stack of one)."""
+    fields = _enu_fields(state.position_m, state.attitude_q, state.velocity_mps,
+                         state.covariance, gyro_rad_s, state.gyro_bias_rad_s,
+                         float(state.sigma_par_analytic_m), float(state.sigma_perp_analytic_m),
+                         state.walking_direction_ne, gyro_variance_rad2_s2)
+    p, q, pose, v, w, twist, known, analytic, d = fields
+    return NavigationRecords(np.array([stamp_ns], dtype=np.int64), p[None], q[None],
+                             pose[None], v[None], w[None], twist[None], np.array([known]),
+                             analytic[None], d[None])
 
 
-# `frames`' layout constants: NED -> ENU as a signed permutation, the pose rows of the states
-_PERM, _SIGN = frames._PERM, frames._SIGN
-_POSE_IDX_GRID = np.ix_(frames._POSE_IDX, frames._POSE_IDX)
-_POSE_SIGN2 = np.outer(frames._POSE_SIGN, frames._POSE_SIGN)
-_Q_R_HALF = frames._Q_R_HALF
+def _enu_fields(position_ned, attitude_wxyz, velocity_ned, covariance, gyro_rad_s,
+                gyro_bias_rad_s, a_par, a_perp, walking_direction_ne, gyro_variance_rad2_s2):
+    """The `NavigationRecords` fields after the stamps, for a stack (leading axis N) or one
+    sample, all from `frames` (the one NED -> ENU conversion)."""
+    cov = np.asarray(covariance, dtype=float)
+    q_wxyz = np.asarray(attitude_wxyz, dtype=float)
+    v_ned = np.asarray(velocity_ned, dtype=float)
+    c_bn = frames.c_bn_of_quaternion(q_wxyz)
+    pose_cov = frames.pose_covariance_enu(cov)
+    if cov.ndim == 2:  # one sample
+        known = math.isfinite(a_par) and math.isfinite(a_perp)
+        analytic = (frames.analytic_pose_covariance_enu(pose_cov, a_par, a_perp,
+                                                        walking_direction_ne)
+                    if known else np.full((6, 6), np.nan))
+    else:
+        known = np.isfinite(a_par) & np.isfinite(a_perp)
+        analytic = np.full_like(pose_cov, np.nan)
+        if known.any():
+            analytic[known] = frames.analytic_pose_covariance_enu(
+                pose_cov[known], a_par[known], a_perp[known], walking_direction_ne[known])
+    return (frames.ned_to_enu_vector(position_ned),
+            frames.attitude_wxyz_to_enu_quaternion_xyzw(q_wxyz), pose_cov,
+            frames.body_velocity(c_bn, v_ned),
+            np.asarray(gyro_rad_s, dtype=float) - np.asarray(gyro_bias_rad_s, dtype=float),
+            frames.twist_covariance_body(cov, c_bn, v_ned, gyro_variance_rad2_s2),
+            known, analytic, frames.walking_direction_enu(walking_direction_ne))
 
 
 @dataclass(frozen=True)
