@@ -39,12 +39,12 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
 from zupt_ros.core.monitor import WARN, CovarianceMonitor, MonitorConfig
+from zupt_ros.ros import console
 from zupt_ros.ros.diagnostics import format_value
 
 NODE_NAME = 'zupt_monitor'
@@ -221,38 +221,10 @@ across the walking direction; publishes /diagnostics (status 'zupt_monitor: <pos
 
 
 def main(argv=None) -> int:
-    """Console script ``zupt_monitor`` (``python -m zupt_ros.ros.monitor_node``)."""
-    args = list(sys.argv if argv is None else argv)
-    user_args = args[1:args.index('--ros-args')] if '--ros-args' in args else args[1:]
-    if '-h' in user_args or '--help' in user_args:
-        print(USAGE)
-        return 0
-    if user_args:
-        print(f'zupt_monitor: unexpected argument {user_args[0]!r} (ROS arguments go after '
-              '--ros-args; see --help)', file=sys.stderr)
-        return 2
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # rcl argument errors: one line, exit 2
-        print(f'zupt_monitor: cannot start: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = MonitorNode()
-        rclpy.spin(node)
-    except (ValueError, ParameterException) as exc:
-        print(f'zupt_monitor: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console script ``zupt_monitor`` (``python -m zupt_ros.ros.monitor_node``); returns the
+    exit code (the rules of `console.run`)."""
+    return console.run('zupt_monitor', USAGE, argv, MonitorNode, rclpy.spin,
+                       errors=(ValueError, ParameterException))
 
 
 if __name__ == '__main__':

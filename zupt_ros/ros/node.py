@@ -108,7 +108,6 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
@@ -116,7 +115,6 @@ from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -146,7 +144,7 @@ from zupt_ros.io.cdr import (
     path_cdr,
     pose_stamped_cdr_record,
 )
-from zupt_ros.ros import diagnostics, fast_spin
+from zupt_ros.ros import console, diagnostics, fast_spin
 from zupt_ros.ros.latency import CPU_SAMPLE_EVERY, LatencyStats
 from zupt_ros.ros.output_policy import (
     NAVIGATION,
@@ -933,51 +931,25 @@ def _node_identity(args) -> tuple[str, str]:
     return name, namespace
 
 
-def main(argv=None) -> int:
-    """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code."""
-    args = list(sys.argv if argv is None else argv)
-    user_args = args[1:args.index('--ros-args')] if '--ros-args' in args else args[1:]
-    if '-h' in user_args or '--help' in user_args:
-        print(USAGE)
-        return 0
-    if user_args:
-        print(f'zupt_node: unexpected argument {user_args[0]!r} (ROS arguments go after '
-              '--ros-args; see --help)', file=sys.stderr)
-        return 2
+def _check_params_files(args) -> str | None:
+    """The ``--params-file`` arguments: each exists and passes the core's file rules
+    (NavConfig.from_yaml's) before rcl reads it; None, or the refusal."""
     name, namespace = _node_identity(args)
     for path in _params_files(args):
         if not os.path.isfile(path):
-            print(f'zupt_node: parameters file {path!r} not found', file=sys.stderr)
-            return 2
-        try:  # the core's file rules (NavConfig.from_yaml's) before rcl reads the file
+            return f'parameters file {path!r} not found'
+        try:
             load_parameter_file(path, name, namespace)
         except ConfigError as exc:
-            print(f'zupt_node: {exc}', file=sys.stderr)
-            return 2
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # rcl argument errors: one line, exit 2
-        print(f'zupt_node: cannot start: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = ZuptNode()
-        spin(node)
-    except ConfigError as exc:
-        print(f'zupt_node: {exc}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # Ctrl-C / SIGINT / SIGTERM: a clean exit
-    except Exception:
-        if rclpy.ok():
-            raise  # a genuine failure: keep its traceback
-        # SIGINT / SIGTERM arrived while the node was being built: rclpy's handler shut the
-        # context down under it, which surfaces as an RCLError. Still a clean exit.
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            return str(exc)
+    return None
+
+
+def main(argv=None) -> int:
+    """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code
+    (the rules of `console.run`)."""
+    return console.run('zupt_node', USAGE, argv, ZuptNode, spin, errors=(ConfigError,),
+                       check=_check_params_files)
 
 
 if __name__ == '__main__':
