@@ -142,6 +142,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--path-length", type=int, default=NavConfig().node.path_length,
                     help="node.path_length: footfalls kept in ~/path")
+    ap.add_argument("--tracemalloc", type=Path, default=None, metavar="DIR",
+                    help="run the node under tracemalloc (traced_node.py): a snapshot a "
+                         "minute in DIR")
     args = ap.parse_args(argv)
     if not (args.minutes > 0 and args.rate > 0 and 0 <= args.fault_fraction < 0.5
             and args.event_period_s > 0 and args.path_length >= 1):
@@ -161,8 +164,10 @@ def main(argv=None) -> int:
     # once its 64 KB buffer is full (about 10 min of throttled warnings) the node blocks in
     # its next log write, and stops.
     node_log = tempfile.TemporaryFile(mode="w+")
+    command = node_command() if args.tracemalloc is None else [
+        sys.executable, str(Path(__file__).with_name("traced_node.py")), str(args.tracemalloc)]
     proc = subprocess.Popen(
-        node_command() + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
+        command + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
                           "-p", f"input.nominal_rate_hz:={float(args.rate)}",
                           "-p", "node.diagnostics_period_s:=1.0",
                           "-p", f"node.path_length:={args.path_length}"],
