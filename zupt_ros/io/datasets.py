@@ -521,41 +521,21 @@ def load_csv(
     wrong-units detection of :func:`check_units`.
     """
     path = Path(path)
-    gyro_columns = _three_columns(gyro_columns, 'gyro_columns')
-    accel_columns = _three_columns(accel_columns, 'accel_columns')
-    if time_units not in TIME_UNITS:
-        raise ValueError(f'time units must be one of {sorted(TIME_UNITS)}, got {time_units!r}')
-    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f'rate_hz must be a positive number, got {rate_hz!r}')
-    wanted = [*gyro_columns, *accel_columns, *([] if time_column is None else [time_column])]
+    gyro_columns, accel_columns, wanted = _csv_options(gyro_columns, accel_columns,
+                                                       time_column, time_units, rate_hz)
     names, data = _read_table(path, header_rows, delimiter, wanted=wanted)
     n_cols = data.shape[1]
     gyro_idx = [_resolve_column(c, names, n_cols, path) for c in gyro_columns]
     accel_idx = [_resolve_column(c, names, n_cols, path) for c in accel_columns]
+    time_idx = None if time_column is None else _resolve_column(time_column, names, n_cols, path)
     extra = dict(notes or {})
-    if time_column is None:
-        if rate_hz is None:
-            raise ValueError('a file without a time column needs rate_hz (t = i / rate_hz)')
+    extra.update(_csv_notes(names, gyro_idx, accel_idx, time_idx, time_units, rate_hz))
+    if time_idx is None:
         t_raw_s = np.arange(data.shape[0], dtype=np.float64) / rate_hz
-        extra['time_source'] = f'row index / {rate_hz:g} Hz'
+    elif time_units == 'samples':
+        t_raw_s = data[:, time_idx] / rate_hz
     else:
-        time_idx = _resolve_column(time_column, names, n_cols, path)
-        t_col = data[:, time_idx]
-        if time_units == 'samples':
-            if rate_hz is None:
-                raise ValueError("time_units='samples' needs rate_hz")
-            t_raw_s = t_col / rate_hz
-            label = names[time_idx] or time_idx
-            extra['time_source'] = f'column {label} (samples) / {rate_hz:g} Hz'
-        else:
-            t_raw_s = t_col * TIME_UNITS[time_units]
-            extra['time_source'] = f'column {names[time_idx] or time_idx} ({time_units})'
-        if rate_hz is not None:
-            extra['nominal_rate_hz'] = float(rate_hz)
-    extra['columns'] = {
-        'gyro': [names[i] or i for i in gyro_idx],
-        'accel': [names[i] or i for i in accel_idx],
-    }
+        t_raw_s = data[:, time_idx] * TIME_UNITS[time_units]
     rec = _build_recording(
         t_raw_s,
         data[:, gyro_idx],
@@ -571,6 +551,40 @@ def load_csv(
     if check and time_column is not None:
         check_rate(rec.rate_hz, time_units)
     return rec
+
+
+def _csv_options(gyro_columns, accel_columns, time_column, time_units, rate_hz):
+    """The column and time arguments of `load_csv` / `CsvStream`, checked: (gyro columns,
+    accel columns, every column wanted)."""
+    gyro_columns = _three_columns(gyro_columns, 'gyro_columns')
+    accel_columns = _three_columns(accel_columns, 'accel_columns')
+    if time_units not in TIME_UNITS:
+        raise ValueError(f'time units must be one of {sorted(TIME_UNITS)}, got {time_units!r}')
+    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f'rate_hz must be a positive number, got {rate_hz!r}')
+    if time_column is None and rate_hz is None:
+        raise ValueError('a file without a time column needs rate_hz (t = i / rate_hz)')
+    if time_units == 'samples' and time_column is not None and rate_hz is None:
+        raise ValueError("time_units='samples' needs rate_hz")
+    wanted = [*gyro_columns, *accel_columns, *([] if time_column is None else [time_column])]
+    return gyro_columns, accel_columns, wanted
+
+
+def _csv_notes(names, gyro_idx, accel_idx, time_idx, time_units, rate_hz) -> dict:
+    """The notes of a CSV read: where the time comes from, the columns used."""
+    notes = {}
+    if time_idx is None:
+        notes['time_source'] = f'row index / {rate_hz:g} Hz'
+    else:
+        label = names[time_idx] or time_idx
+        notes['time_source'] = (f'column {label} (samples) / {rate_hz:g} Hz'
+                                if time_units == 'samples' else
+                                f'column {label} ({time_units})')
+        if rate_hz is not None:
+            notes['nominal_rate_hz'] = float(rate_hz)
+    notes['columns'] = {'gyro': [names[i] or i for i in gyro_idx],
+                        'accel': [names[i] or i for i in accel_idx]}
+    return notes
 
 
 #: Rows per block of `CsvStream` and rows kept for its unit check (evenly spaced over the file).
@@ -628,17 +642,8 @@ class CsvStream:
         block_rows: int = STREAM_BLOCK_ROWS,
     ) -> None:
         self.path = path = Path(path)
-        gyro_columns = _three_columns(gyro_columns, 'gyro_columns')
-        accel_columns = _three_columns(accel_columns, 'accel_columns')
-        if time_units not in TIME_UNITS:
-            raise ValueError(f'time units must be one of {sorted(TIME_UNITS)}, got '
-                             f'{time_units!r}')
-        if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ValueError(f'rate_hz must be a positive number, got {rate_hz!r}')
-        if time_column is None and rate_hz is None:
-            raise ValueError('a file without a time column needs rate_hz (t = i / rate_hz)')
-        if time_units == 'samples' and time_column is not None and rate_hz is None:
-            raise ValueError("time_units='samples' needs rate_hz")
+        gyro_columns, accel_columns, wanted = _csv_options(gyro_columns, accel_columns,
+                                                           time_column, time_units, rate_hz)
         if header_rows is not None and header_rows < 0:
             raise ValueError(f'header_rows must be >= 0, got {header_rows}')
         self.gyro_scale = GYRO_UNITS[_norm_gyro_units(gyro_units)]
@@ -656,8 +661,6 @@ class CsvStream:
         try:
             self._lines = self._data_lines()
             peek = [line for _, line in zip(range(5), self._lines, strict=False)]
-            wanted = [*gyro_columns, *accel_columns,
-                      *([] if time_column is None else [time_column])]
             if header_rows is None:
                 header_rows = _count_header_rows(_split_lines(peek, delimiter), names=wanted)
             while len(peek) < header_rows + 1:
@@ -679,19 +682,8 @@ class CsvStream:
         except BaseException:
             self.close()
             raise
-        notes = {}
-        if self.time_idx is None:
-            notes['time_source'] = f'row index / {rate_hz:g} Hz'
-        else:
-            label = names[self.time_idx] or self.time_idx
-            notes['time_source'] = (f'column {label} (samples) / {rate_hz:g} Hz'
-                                    if time_units == 'samples' else
-                                    f'column {label} ({time_units})')
-            if rate_hz is not None:
-                notes['nominal_rate_hz'] = float(rate_hz)
-        notes['columns'] = {'gyro': [names[i] or i for i in self.gyro_idx],
-                            'accel': [names[i] or i for i in self.accel_idx]}
-        self.notes = notes
+        self.notes = _csv_notes(names, self.gyro_idx, self.accel_idx, self.time_idx,
+                                time_units, rate_hz)
         self._cleaner = _RowCleaner(time_units if check and self.time_idx is not None
                                     else None)
         self._rates_hz: list[float] = []
