@@ -21,7 +21,11 @@ design: ~/path keeps the last ``node.path_length`` footfalls (``--path-length``,
 full after about 37 min of the walk's 52-55 footfalls a minute); each footfall costs about
 0.54 kB of Python objects, and the serialized Path (88 bytes a pose) grows the rclpy / DDS
 buffers: about +3.4 MB in all at 2000 footfalls (the 1-h soak: 0.078 MB/min until minute 38,
-0.02 MB/min after, not explained).
+0.02 MB/min after). The part after: `path_bound.PathBound` keeps one row of accumulators (an
+8-tuple of floats, about 0.3 kB) per footfall for the whole navigation: `--tracemalloc DIR`
+(`traced_node.py`), 13 min at 400 Hz with ``--path-length 100``, found the traced Python heap
+flat (23.19 -> 23.45 MB) but for PathBound's rows, +12.9 kB/min throughout, and rclpy's
+publisher allocations (+64 kB until ~/path was full, then flat).
 
     .venv/bin/python bench/soak_node.py                 # 60 min, as issue 11 asks
     .venv/bin/python bench/soak_node.py --minutes 3     # a quick run
