@@ -21,7 +21,11 @@ design: ~/path keeps the last ``node.path_length`` footfalls (``--path-length``,
 full after about 37 min of the walk's 52-55 footfalls a minute); each footfall costs about
 0.54 kB of Python objects, and the serialized Path (88 bytes a pose) grows the rclpy / DDS
 buffers: about +3.4 MB in all at 2000 footfalls (the 1-h soak: 0.078 MB/min until minute 38,
-0.02 MB/min after, not explained).
+0.02 MB/min after). The part after: `path_bound.PathBound` keeps one row of accumulators (an
+8-tuple of floats, about 0.3 kB) per footfall for the whole navigation: `--tracemalloc DIR`
+(`traced_node.py`), 13 min at 400 Hz with ``--path-length 100``, found the traced Python heap
+flat (23.19 -> 23.45 MB) but for PathBound's rows, +12.9 kB/min throughout, and rclpy's
+publisher allocations (+64 kB until ~/path was full, then flat).
 
     .venv/bin/python bench/soak_node.py                 # 60 min, as issue 11 asks
     .venv/bin/python bench/soak_node.py --minutes 3     # a quick run
@@ -142,6 +146,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--path-length", type=int, default=NavConfig().node.path_length,
                     help="node.path_length: footfalls kept in ~/path")
+    ap.add_argument("--tracemalloc", type=Path, default=None, metavar="DIR",
+                    help="run the node under tracemalloc (traced_node.py): a snapshot a "
+                         "minute in DIR")
     args = ap.parse_args(argv)
     if not (args.minutes > 0 and args.rate > 0 and 0 <= args.fault_fraction < 0.5
             and args.event_period_s > 0 and args.path_length >= 1):
@@ -161,8 +168,10 @@ def main(argv=None) -> int:
     # once its 64 KB buffer is full (about 10 min of throttled warnings) the node blocks in
     # its next log write, and stops.
     node_log = tempfile.TemporaryFile(mode="w+")
+    command = node_command() if args.tracemalloc is None else [
+        sys.executable, str(Path(__file__).with_name("traced_node.py")), str(args.tracemalloc)]
     proc = subprocess.Popen(
-        node_command() + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
+        command + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
                           "-p", f"input.nominal_rate_hz:={float(args.rate)}",
                           "-p", "node.diagnostics_period_s:=1.0",
                           "-p", f"node.path_length:={args.path_length}"],

@@ -60,9 +60,9 @@ lost).
 Input: the node's `InputGate` (`zupt_ros.core.input_gate`, the rules zupt_replay and the
 Navigator apply too) rejects and counts per reason (diagnostics ``rejected_<reason>``):
 ``invalid_stamp``, ``frame_id_changed`` (call ``~/reset`` to switch sensors), ``non_finite``,
-``time_not_increasing``, ``time_outlier``, ``time_jump_start`` (the samples that confirmed a
-backward time jump before its last; a forward jump's are navigated once it is confirmed),
-``beyond_hard_limit`` and ``rate_unknown`` (held
+``time_not_increasing``, ``time_outlier`` (the 9 samples held until a time jump is confirmed
+are navigated then, either way: they start the new line), ``time_jump_start`` (0: kept as a
+key), ``beyond_hard_limit`` and ``rate_unknown`` (held
 samples dropped because their stamps gave a rate outside `RATE_LIMITS_HZ`, or because the stamps
 jumped back while they were held), logged at most once per `REJECTION_LOG_PERIOD_S`. Time
 jumps (the gate's rule: 10 consecutive samples beyond max(1 s, 100 periods) that follow each
@@ -95,7 +95,7 @@ the node (1) creates its publishers and subscription without the default QoS-eve
 current one in the same callback (`IMU_DRAIN_MAX`, `fast_spin.MessageTaker`), which also works
 off a backlog quickly: from `BATCH_MIN_MESSAGES` messages on they are navigated as one batch in
 the compiled kernel (`ZuptNode._process_batch`; the same outputs to rounding). Outputs go out
-pre-serialized (`zupt_ros.io.cdr`), their records from one-row code
+pre-serialized (`zupt_ros.io.cdr`), their records from `frames`' one-sample path
 (`output_policy.state_records`).
 """
 
@@ -108,7 +108,6 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
@@ -116,7 +115,6 @@ from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -146,7 +144,7 @@ from zupt_ros.io.cdr import (
     path_cdr,
     pose_stamped_cdr_record,
 )
-from zupt_ros.ros import diagnostics, fast_spin
+from zupt_ros.ros import console, diagnostics, fast_spin
 from zupt_ros.ros.latency import CPU_SAMPLE_EVERY, LatencyStats
 from zupt_ros.ros.output_policy import (
     NAVIGATION,
@@ -933,51 +931,25 @@ def _node_identity(args) -> tuple[str, str]:
     return name, namespace
 
 
-def main(argv=None) -> int:
-    """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code."""
-    args = list(sys.argv if argv is None else argv)
-    user_args = args[1:args.index('--ros-args')] if '--ros-args' in args else args[1:]
-    if '-h' in user_args or '--help' in user_args:
-        print(USAGE)
-        return 0
-    if user_args:
-        print(f'zupt_node: unexpected argument {user_args[0]!r} (ROS arguments go after '
-              '--ros-args; see --help)', file=sys.stderr)
-        return 2
+def _check_params_files(args) -> str | None:
+    """The ``--params-file`` arguments: each exists and passes the core's file rules
+    (NavConfig.from_yaml's) before rcl reads it; None, or the refusal."""
     name, namespace = _node_identity(args)
     for path in _params_files(args):
         if not os.path.isfile(path):
-            print(f'zupt_node: parameters file {path!r} not found', file=sys.stderr)
-            return 2
-        try:  # the core's file rules (NavConfig.from_yaml's) before rcl reads the file
+            return f'parameters file {path!r} not found'
+        try:
             load_parameter_file(path, name, namespace)
         except ConfigError as exc:
-            print(f'zupt_node: {exc}', file=sys.stderr)
-            return 2
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # rcl argument errors: one line, exit 2
-        print(f'zupt_node: cannot start: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = ZuptNode()
-        spin(node)
-    except ConfigError as exc:
-        print(f'zupt_node: {exc}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # Ctrl-C / SIGINT / SIGTERM: a clean exit
-    except Exception:
-        if rclpy.ok():
-            raise  # a genuine failure: keep its traceback
-        # SIGINT / SIGTERM arrived while the node was being built: rclpy's handler shut the
-        # context down under it, which surfaces as an RCLError. Still a clean exit.
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            return str(exc)
+    return None
+
+
+def main(argv=None) -> int:
+    """Console script ``zupt_node`` (``python -m zupt_ros.ros.node``); returns the exit code
+    (the rules of `console.run`)."""
+    return console.run('zupt_node', USAGE, argv, ZuptNode, spin, errors=(ConfigError,),
+                       check=_check_params_files)
 
 
 if __name__ == '__main__':
