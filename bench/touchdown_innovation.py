@@ -26,7 +26,9 @@ g k_g W1 T, mean g k_g W1 T / 2.
 It also splits the swings into those with and without a gyro sample near the Koroglu flat
 tops, prints the correlation of |y| with the swing's clipped samples, peak |f| and sqrt(A2),
 and the median |y| at each stance's second (non-decimated) ZUPT (the first update leaves about
-R / (HPH + R) of y, so this is not by itself foot motion). ``--book irw`` (or ``diag``) books
+R / (HPH + R) of y, so this is not by itself foot motion), and the median tilt correction the
+first update makes (deg, the NED rotation's horizontal part) and g theta T / 2 / |y|, the part
+of y that tilt would account for. ``--book irw`` (or ``diag``) books
 k_a A1 in the filter at every touch-down (`_book_motion_noise`) and the RMSE / containment it
 prints show what that does; without ``--book`` the filter is the default one.
 
@@ -41,9 +43,10 @@ Koroglu 3DM-GX5-25 output is factory-compensated, so 1 % is generous for it):
 - booked (``--book irw``, k_a 1 %): walks 0.32-0.62 m, containment +0-7 points; runs RMSE
   30/51/53/56/60/66 7.63/5.49/5.87/3.77/2.77/6.74 -> 6.20/9.64/14.09/3.18/3.12/5.43 m,
   containment 70/29/66/80/48/12 -> 67/19/66/80/29/20 %. ``diag`` (no position-velocity
-  terms) also moves the runs (53: 13.5 m): a larger velocity variance takes the innovation's
-  explanation away from the tilt (the ZUPT's attitude gain P_av (P_vv + R)^-1 shrinks), and
-  the runs' innovations are mostly the clipped strides' attitude error. The same booking made
+  terms) also moves the runs (53: 13.5 m): a larger velocity variance shrinks the ZUPT's
+  attitude gain P_av (P_vv + R)^-1, and the runs' touch-down tilt corrections are large
+  (median 0.1-20 deg; walks 0.01-0.03 deg), though as g theta T / 2 they account for only
+  2-24 % of |y| (walks 3-4 %). The same booking made
   inside `ZuptEkf.zero_velocity_update` (a local edit, not committed) gave in
   `bench/accuracy_real_walks.py`, walk / fast walk / run mean RMSE and pooled containment:
   default 0.258 m 95 % / 0.364 m 74 % / 5.38 m 50 %; irw 0.242 m 95 % / 0.353 m 78 % /
@@ -101,6 +104,23 @@ def _book_motion_noise(ekf, sigma_mps: float, swing_s: float, cross: bool) -> No
     ekf.cov = cov
 
 
+def _tilt_rad(q_before, q_after) -> float:
+    """The horizontal (tilt) part of the NED rotation the update made, q_after = exp(r) q_before
+    (rad): |(r_n, r_e)|."""
+    w0, x0, y0, z0 = q_before
+    w1, x1, y1, z1 = q_after
+    # q_after * conj(q_before)
+    w = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0
+    x = -w1 * x0 + x1 * w0 - y1 * z0 + z1 * y0
+    y = -w1 * y0 + x1 * z0 + y1 * w0 - z1 * x0
+    z = -w1 * z0 - x1 * y0 + y1 * x0 + z1 * w0
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * math.atan2(n, w)
+    return angle * math.hypot(x, y) / n if n > 0.0 else 0.0
+
+
 def _track_scores(entry, data_root, res):
     """RMSE (m) and 3-sigma containment (%) at the foot-prints after the whole-track rigid fit,
     as `running_diagnostics` computes them."""
@@ -142,6 +162,7 @@ def analyse(entry, data_root, cfg, ka, kg, book):
     def logged_zupt(*a, **k):
         first = ekf._zupts_in_stance == 0
         v = np.array(ekf.vel)
+        q_before = ekf.q
         cov = ekf.cov[kalman.VEL, kalman.VEL].copy()
         if first and book:
             _book_motion_noise(ekf, ka * acc["a1"], acc["t"], book == "irw")
@@ -150,7 +171,8 @@ def analyse(entry, data_root, cfg, ka, kg, book):
             r = ekf._zupt_var_dt[1]
             if first:
                 log.append((v, cov + r * np.eye(3), acc["a1"], acc["a2"], acc["w1"], acc["t"],
-                            ekf.gravity_m_s2, acc["clip"], acc["fpk"], np.array(ekf.pos)))
+                            ekf.gravity_m_s2, acc["clip"], acc["fpk"], np.array(ekf.pos),
+                            _tilt_rad(q_before, ekf.q)))
             elif ekf._zupts_in_stance == ekf._zupt_var_dt[2] + 1:
                 second.append(float(np.linalg.norm(v)))
             acc.update(a1=0.0, a2=0.0, w1=0.0, t=0.0, clip=0, fpk=0.0)
@@ -161,7 +183,7 @@ def analyse(entry, data_root, cfg, ka, kg, book):
     rmse_m, inside = _track_scores(entry, data_root, res)
     rows = []
     pos_prev = None
-    for v, s, a1, a2, w1, t, g, clip, fpk, pos in log:
+    for v, s, a1, a2, w1, t, g, clip, fpk, pos, tilt in log:
         # walking direction: the estimated displacement since the previous touch-down
         step, pos_prev = (None if pos_prev is None else pos - pos_prev), pos
         if t > 2.0 or t < 0.1:  # a stand or a split stance, not a swing
@@ -175,7 +197,7 @@ def analyse(entry, data_root, cfg, ka, kg, book):
         h = step[:2] / np.linalg.norm(step[:2])
         rows.append((np.linalg.norm(y), math.sqrt(np.trace(s) / 3), nis, nis2,
                      float(y[:2] @ h), np.linalg.norm(y) / a1, a1, w1, t, clip, fpk,
-                     math.sqrt(a2)))
+                     math.sqrt(a2), math.degrees(tilt), g * tilt * t / 2.0 / np.linalg.norm(y)))
     if not rows:
         print(f"{entry.key}: no swings")
         return None
@@ -199,7 +221,8 @@ def analyse(entry, data_root, cfg, ka, kg, book):
           f"{100 * np.median(m[noclip, 5]) if noclip.any() else math.nan:.2f} %; with: |y| med "
           f"{np.median(m[~noclip, 0]) if (~noclip).any() else math.nan:.3f}; corr(|y|, clipped "
           f"samples) {c(9):+.2f}, (|y|, peak |f|) {c(10):+.2f}, (|y|, sqrt A2) {c(11):+.2f}; "
-          f"2nd ZUPT |y| med {np.median(second) if second else math.nan:.3f} m/s", flush=True)
+          f"2nd ZUPT |y| med {np.median(second) if second else math.nan:.3f} m/s; tilt "
+          f"correction med {med[12]:.2f} deg, g tilt T / 2 / |y| med {med[13]:.2f}", flush=True)
     return m
 
 
