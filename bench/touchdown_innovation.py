@@ -35,11 +35,12 @@ prints show what that does; without ``--book`` the filter is the default one.
 Measured (main at fdbc11d, ``--ka 0.01``: a generic MEMS scale / cross-axis figure; the
 Koroglu 3DM-GX5-25 output is factory-compensated, so 1 % is generous for it):
 - |y| / A1 (median per recording): normal walks 31/32/33/36 0.24-0.66 %, runs 1.6-2.7 %
-  (run 53: 29 %); runs' swings without a clipped gyro sample 1.0-2.0 %. One constant k
-  cannot give both: the walks bound it to about 0.5 %, the runs would need 2-5 x that.
+  (run 53: 29 %). Whole running swings (>= 0.5 s) without a clipped gyro sample: |y|
+  0.07-0.18 m/s, |y| / A1 0.63-1.37 % (run 53: one such swing), 2-3 x the walks; with a
+  clipped sample |y| 0.2-4.8 m/s. One constant k cannot give both walks and clipped runs:
+  the walks bound it to about 0.5 %; only the unclipped running swings fit k near 1 %.
 - within a run |y| does not follow A1 (corr -0.58 to +0.58); it follows the swing's clipped
-  samples (runs 30 / 51 / 66: corr +0.87 / +0.46 / +0.45; |y| median 0.22-4.8 m/s with a
-  clipped sample, 0.11-0.31 m/s without).
+  samples (runs 30 / 51 / 66: corr +0.87 / +0.46 / +0.45).
 - booked (``--book irw``, k_a 1 %): walks 0.32-0.62 m, containment +0-7 points; runs RMSE
   30/51/53/56/60/66 7.63/5.49/5.87/3.77/2.77/6.74 -> 6.20/9.64/14.09/3.18/3.12/5.43 m,
   containment 70/29/66/80/48/12 -> 67/19/66/80/29/20 %. ``diag`` (no position-velocity
@@ -84,6 +85,8 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 #: a gyro sample this close to the Koroglu 3DM-GX5's flat tops (8.7-8.9 rad/s) counts as clipped
 CLIP_NEAR_RAD_S = 8.6
+#: a swing at least this long is a whole one (shorter: a stance the detector split), s
+FULL_SWING_S = 0.5
 
 
 def _book_motion_noise(ekf, sigma_mps: float, swing_s: float, cross: bool) -> None:
@@ -204,7 +207,7 @@ def analyse(entry, data_root, cfg, ka, kg, book):
     m = np.array(rows)
     med = np.median(m, axis=0)
     corr = float(np.corrcoef(m[:, 0], m[:, 6])[0, 1])
-    noclip = m[:, 9] == 0
+    noclip = (m[:, 9] == 0) & (m[:, 8] >= FULL_SWING_S)  # whole swings without a clip
     print(f"{entry.key:22s} swings {len(m):3d}  |y| {med[0]:.3f} m/s  sigma {med[1]:.3f}  "
           f"NIS med {med[2]:6.1f} mean {m[:, 2].mean():7.1f}  -> with k {med[3]:5.2f} "
           f"mean {m[:, 3].mean():6.2f} (<=7.81: {100 * np.mean(m[:, 3] <= 7.81):3.0f} %)  "
@@ -215,12 +218,13 @@ def analyse(entry, data_root, cfg, ka, kg, book):
     def c(j):
         return float(np.corrcoef(m[:, 0], m[:, j])[0, 1]) if m[:, j].std() > 0 else math.nan
 
-    print(f"{'':22s} along-track mean of y {np.mean(m[:, 4]):+.3f} m/s; swings without a "
-          f"clipped gyro sample {noclip.sum():3d}: |y| med "
+    print(f"{'':22s} along-track mean of y {np.mean(m[:, 4]):+.3f} m/s; swings >= "
+          f"{FULL_SWING_S} s without a clipped gyro sample {noclip.sum():3d}: |y| med "
           f"{np.median(m[noclip, 0]) if noclip.any() else math.nan:.3f}, |y|/A1 "
-          f"{100 * np.median(m[noclip, 5]) if noclip.any() else math.nan:.2f} %; with: |y| med "
-          f"{np.median(m[~noclip, 0]) if (~noclip).any() else math.nan:.3f}; corr(|y|, clipped "
-          f"samples) {c(9):+.2f}, (|y|, peak |f|) {c(10):+.2f}, (|y|, sqrt A2) {c(11):+.2f}; "
+          f"{100 * np.median(m[noclip, 5]) if noclip.any() else math.nan:.2f} %; the rest: "
+          f"|y| med {np.median(m[~noclip, 0]) if (~noclip).any() else math.nan:.3f}; "
+          f"corr(|y|, clipped samples) {c(9):+.2f}, (|y|, peak |f|) {c(10):+.2f}, "
+          f"(|y|, sqrt A2) {c(11):+.2f}; "
           f"2nd ZUPT |y| med {np.median(second) if second else math.nan:.3f} m/s; tilt "
           f"correction med {med[12]:.2f} deg, g tilt T / 2 / |y| med {med[13]:.2f}", flush=True)
     return m
