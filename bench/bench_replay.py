@@ -5,7 +5,8 @@ default config) into a ROS 2 mcap bag (`bagio.write_walk_bag`), replays it with
 ``zupt_replay BAG --out DIR --quiet`` (decoding, navigator, trajectory.csv, output bag,
 summary, exact predictor and report.png included) and prints the figures, with the split
 decode / filter / write / report from summary.json and, for comparison, `Navigator.run` alone
-on the same samples. Target: >= 30,000 messages/s on one core (a 10-minute 800 Hz bag in < 20 s).
+on the same samples. Target (issue 13): >= 100,000 messages/s end to end, with CSV, bag and
+report (a 10-minute 800 Hz bag in < 5 s).
 
     python bench/bench_replay.py [--duration-s 600] [--rate-hz 800] [--keep DIR]
 
@@ -29,7 +30,7 @@ from zupt_ros.core.config import NavConfig
 from zupt_ros.core.pipeline import Navigator
 from zupt_ros.io import bagio
 
-TARGET_MSGS_PER_S = 30_000
+TARGET_MSGS_PER_S = 100_000
 
 
 def make_bag(path: Path, duration_s: float, rate_hz: float) -> int:

@@ -3,6 +3,8 @@
 - On a straight walk it is eqs. (11)/(12) (`zupt_ros.core.analytic`), to 1e-9, in any direction
   and with an initial heading sigma.
 - The vectorised (batch) evaluation equals the streaming one.
+- Its per-footfall table is a view that later footfalls do not change, stored as one float64 row
+  per footfall (no per-footfall Python objects: a node walking for hours keeps flat memory).
 - The gyro-bias extension adds (b v t^2 / 2)^2 across a straight walk.
 - On simulated loops and figure-eights it matches the covariance of the 9-state paper-model
   filter (the paper's noise: VRW 0.14 mg/sqrt(Hz), w = 0.01 m/s, 100 Hz; ARW 2 deg/sqrt(h))
@@ -89,6 +91,29 @@ def test_batch_equals_streaming_on_a_turning_path():
                                rtol=1e-12)
     np.testing.assert_allclose(np.stack(m1, axis=1), np.array([x[1] for x in streamed]),
                                rtol=1e-12)
+
+
+def test_the_table_is_a_stable_read_only_view_of_one_float_row_per_footfall():
+    pb = PathBound()
+    assert pb.table().shape == (0, 8)
+    pb.start(10.0, 1.0, 2.0)
+    rng = np.random.default_rng(5)
+    t, tables = 10.0, []
+    for k in range(300):  # past several doublings of the buffer
+        t += 1.0
+        pb.add_footfall(t, *rng.normal(0.0, 5.0, 2))
+        if k in (0, 63, 64, 200):
+            tables.append((k, pb.table().copy(), pb.table()))
+    final = pb.table()
+    assert final.shape == (301, 8) and final.dtype == np.float64
+    for k, copied, view in tables:
+        assert view.shape == (k + 2, 8)
+        np.testing.assert_array_equal(view, copied)  # unchanged by the footfalls after it
+        np.testing.assert_array_equal(final[:k + 2], copied)
+        assert not view.flags.writeable
+    np.testing.assert_array_equal(final[0], np.zeros(8))  # the start
+    assert final[-1, 0] == pytest.approx(300.0)  # times relative to the start
+    assert pb._buf.nbytes <= 2 * 8 * 8 * 301  # the buffer: at most twice the rows, 8 floats
 
 
 def test_gyro_bias_extension_on_a_straight_walk():

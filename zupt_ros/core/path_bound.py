@@ -107,8 +107,12 @@ class PathBound:
         self.footfalls = 0
         self._t0 = 0.0
         self._p0 = (0.0, 0.0)
-        # per footfall c (0 = the start): time, position, S1 (n, e), S2 (nn, ne, ee); relative
-        self._rows = []
+        # per footfall c (0 = the start): time, position, S1 (n, e), S2 (nn, ne, ee); relative.
+        # One float64 row (64 bytes) per footfall in a buffer grown by doubling, so `table` is a
+        # view, not a copy of every row at each batch (per-batch cost independent of the walk's
+        # length; a tuple per footfall was about 0.3 kB)
+        self._buf = np.zeros((1, 8))
+        self._n = 0
 
     def start(self, t_s: float, north_m: float, east_m: float) -> None:
         """Navigation starts at time ``t_s`` at (north, east): M = 0, no footfall yet."""
@@ -116,7 +120,8 @@ class PathBound:
         self.footfalls = 0
         self._t0 = float(t_s)
         self._p0 = (float(north_m), float(east_m))
-        self._rows = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+        self._buf = np.zeros((64, 8))
+        self._n = 1  # row 0: the start, all zero
 
     def _relative(self, t_s, north_m, east_m):
         return t_s - self._t0, north_m - self._p0[0], east_m - self._p0[1]
@@ -126,20 +131,26 @@ class PathBound:
         if not self.started:
             return
         t, n, e = self._relative(float(t_s), float(north_m), float(east_m))
-        T, an, ae, s1n, s1e, s2nn, s2ne, s2ee = self._rows[-1]
+        T, an, ae, s1n, s1e, s2nn, s2ne, s2ee = self._buf[self._n - 1].tolist()
         d = t - T
-        self._rows.append((
+        if self._n == self._buf.shape[0]:
+            grown = np.zeros((2 * self._n, 8))
+            grown[:self._n] = self._buf
+            self._buf = grown  # views handed out by `table` keep the old rows
+        self._buf[self._n] = (
             t, n, e, s1n + d * (an + n) / 2.0, s1e + d * (ae + e) / 2.0,
             s2nn + d * (an * an + an * n + n * n) / 3.0,
             s2ne + d * (an * ae + (an * e + n * ae) / 2.0 + n * e) / 3.0,
-            s2ee + d * (ae * ae + ae * e + e * e) / 3.0))
+            s2ee + d * (ae * ae + ae * e + e * e) / 3.0)
+        self._n += 1
         self.footfalls += 1
 
     def moment(self, t_s: float, north_m: float, east_m: float):
         """((M_nn, M_ne, M_ee) (m^2 s), (m_n, m_e) (m s)) and the relative (t, north, east)
         now."""
         t, n, e = self._relative(t_s, north_m, east_m)
-        return heading_moment_m2_s(t, n, e, *self._rows[-1], with_first=True), (t, n, e)
+        return (heading_moment_m2_s(t, n, e, *self._buf[self._n - 1].tolist(), with_first=True),
+                (t, n, e))
 
     def sigmas(self, t_s, north_m, east_m, dir_n, dir_e, zupt_rate_m2_per_s,
                arw_rad_per_sqrt_s, initial_heading_sigma_rad=0.0, gyro_bias_sigma_rad_s=0.0):
@@ -152,8 +163,11 @@ class PathBound:
                              gyro_bias_sigma_rad_s)
 
     def table(self) -> np.ndarray:
-        """(footfalls + 1, 8): per footfall count c, (T, n, e, S1n, S1e, S2nn, S2ne, S2ee)."""
-        return np.array(self._rows, dtype=float).reshape(-1, 8)
+        """(footfalls + 1, 8): per footfall count c, (T, n, e, S1n, S1e, S2nn, S2ne, S2ee); a
+        read-only view (O(1); rows added later do not change it)."""
+        view = self._buf[:self._n]
+        view.flags.writeable = False
+        return view
 
     def moment_batch(self, t_s, north_m, east_m, footfall_count, table=None):
         """`moment` for arrays of samples, each with the footfall count it was taken at."""
