@@ -334,6 +334,33 @@ def test_each_stance_adds_heading_noise_for_the_steps_turn():
     assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
 
 
+def test_the_scale_factor_heading_noise_follows_the_net_turn():
+    """A constant scale error e turns the heading by e D after a net turn D: turns the same
+    way add up linearly (heading variance s^2 D^2, not s^2 sum dpsi^2), a turn back or a
+    stride-to-stride wobble adds nothing (the variance stays s^2 max|D|^2, never decreasing)."""
+    s, dt = 0.01, 0.01
+    ekf = _ekf(15, "invariant", gyro_scale_sigma=s)
+    ref = _ekf(15, "invariant")
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+        e.cov[BG, :] = e.cov[:, BG] = 0.0  # isolate the scale term from the bias's drift
+    quarter = math.radians(90.0)
+    added = []
+    for turn in (quarter, quarter, -quarter, math.radians(5.0), -math.radians(5.0), quarter,
+                 quarter):
+        for e in (ekf, ref):
+            for _ in range(100):  # a swing that turns by ``turn`` about the vertical
+                e.propagate(dt, [0.0, 0.0, turn], [0.0, 0.0, -G])
+            e.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+            e.zero_velocity_update()
+        added.append(ekf.cov[2, 2] - ref.cov[2, 2])
+    net = np.cumsum([1, 1, -1, 0, 0, 1, 1]) * quarter  # the wobble's +-5 deg cancel in D
+    peak = np.maximum.accumulate(np.abs(net))
+    assert np.diff(added).min() >= -1e-15  # never decreases
+    assert added == pytest.approx((s * peak) ** 2, rel=1e-3)
+    assert added[-1] == pytest.approx((s * 3 * quarter) ** 2, rel=1e-3)  # 3 x 90 deg net
+
+
 def test_body_rotation_noise_is_the_body_variances_rotated_into_ned():
     """`add_body_rotation_noise` (a rebuilt clipped peak, `clip_repair`): the attitude block
     gets C_bn diag(v) C_bn^T, nothing else changes."""

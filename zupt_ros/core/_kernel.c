@@ -33,7 +33,8 @@ enum {
     S_Q = 0, S_V = 4, S_P = 7, S_BG = 10, S_BA = 13, S_WPREV = 16, S_FBPREV = 19,
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
-    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_LEN = 49
+    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TURN = 49,
+    S_TURN_PEAK = 50, S_LEN = 51
 };
 /* parameters (float64) */
 enum {
@@ -509,8 +510,13 @@ static int zupt(filt_t *F)
         double w = q[0], x = q[1], y = q[2], z = q[3];
         double yaw = atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z));
         if (s[S_YAW_OK] != 0.0) {
-            double turn = remainder(yaw - s[S_YAW], 2.0 * M_PI);
-            cov[2 * n + 2] += pr->scale_var * turn * turn;
+            double turn = s[S_TURN] + remainder(yaw - s[S_YAW], 2.0 * M_PI);
+            double peak = s[S_TURN_PEAK];
+            s[S_TURN] = turn;
+            if (fabs(turn) > peak) {
+                cov[2 * n + 2] += pr->scale_var * (turn * turn - peak * peak);
+                s[S_TURN_PEAK] = fabs(turn);
+            }
         }
         s[S_YAW] = yaw;
         s[S_YAW_OK] = 1.0;

@@ -180,8 +180,8 @@ class ZuptEkf:
         """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
         W: how far above a clipped reading the true rate may be (see `propagate`).
         ``zupt_correlation_s``: correlation time of the foot's stance velocity (see
-        `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's scale-factor and
-        misalignment error (fraction), applied once per step to the step's heading change.
+        `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's constant scale-factor and
+        misalignment error (fraction), applied to the net turn (see `zero_velocity_update`).
         ``stance_velocity_sigma_mps``: sigma of the part of the foot's residual stance velocity
         that is common to the whole stance (see `zero_velocity_update`).
         ``innovation_gate``: the ZUPT NIS beyond which an innovation is impossible under the
@@ -204,6 +204,8 @@ class ZuptEkf:
         self._stride_s = None  # time since the last stance began (None before a first one)
         self._last_dt_s = 0.0
         self._yaw_at_last_stance = None
+        self._net_turn_rad = 0.0  # heading change since alignment, signed (rad)
+        self._peak_turn_rad = 0.0  # the largest |net turn| so far (rad)
         self.zaru_var = zaru_sigma_rad_s**2
         self.innovation_gate = float(innovation_gate)
         self.gated_zupts = 0  # ZUPTs whose NIS exceeded the gate
@@ -274,6 +276,7 @@ class ZuptEkf:
         self._clip_run = [0, 0, 0]
         self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
         self._yaw_at_last_stance = self.yaw_rad
+        self._net_turn_rad, self._peak_turn_rad = 0.0, 0.0
         self._since_zupt_s = 0.0
         self._kicks = [0.0] * 6
         self._kick_cov = (0.0, 0.0, 0.0)
@@ -410,9 +413,15 @@ class ZuptEkf:
         the previous stance began, at most MAX_STRIDE_S (a stand is not a footfall). Position
         only: the estimates are unchanged, since no ZUPT gain reads the position block.
 
-        Heading kicks: at the first ZUPT of a stance, heading noise of variance
-        (s * dpsi)^2 is added, dpsi the heading change since the previous stance began and s
-        the gyro scale-factor / misalignment error: a turn of dpsi is measured as (1 + s) dpsi.
+        Gyro scale factor: a constant scale-factor / misalignment error e about the vertical
+        (sigma s, datasheet) measures every turn by (1 + e), so after a net turn D (the signed
+        sum of the heading changes from stance to stance since alignment) the heading is off
+        by e D: one error for the whole walk, growing linearly with D (a loop of 360 deg: s *
+        6.3 rad), not sqrt(sum dpsi^2) as for independent per-step errors; a foot's
+        stride-to-stride wobble cancels in D. At the first ZUPT of a stance, when |D| exceeds
+        its largest value so far, heading noise s^2 (D^2 - max|D|^2) is added: the heading
+        variance is s^2 max|D|^2 >= s^2 D^2 (the attitude block cannot take the negative
+        increment of a turn back without a scale state), and it never decreases.
 
         Impossible innovations (NIS above ``innovation_gate``): the update is still made in
         full, and the error the model did not carry is booked (`_book_unexplained`).
@@ -436,8 +445,13 @@ class ZuptEkf:
         if k == 1 and self.gyro_scale_var > 0.0:
             yaw = self.yaw_rad
             if self._yaw_at_last_stance is not None:
-                turn = math.remainder(yaw - self._yaw_at_last_stance, 2.0 * math.pi)
-                self.add_heading_noise(self.gyro_scale_var * turn * turn)
+                turn = self._net_turn_rad + math.remainder(yaw - self._yaw_at_last_stance,
+                                                           2.0 * math.pi)
+                self._net_turn_rad = turn
+                peak = self._peak_turn_rad
+                if abs(turn) > peak:
+                    self.add_heading_noise(self.gyro_scale_var * (turn * turn - peak * peak))
+                    self._peak_turn_rad = abs(turn)
             self._yaw_at_last_stance = yaw
         v = self.vel
         if stance_velocity_mps is None or not any(stance_velocity_mps):
