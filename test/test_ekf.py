@@ -334,31 +334,42 @@ def test_each_stance_adds_heading_noise_for_the_steps_turn():
     assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
 
 
-def test_the_scale_factor_heading_noise_follows_the_net_turn():
-    """A constant scale error e turns the heading by e D after a net turn D: turns the same
-    way add up linearly (heading variance s^2 D^2, not s^2 sum dpsi^2), a turn back or a
-    stride-to-stride wobble adds nothing (the variance stays s^2 max|D|^2, never decreasing)."""
+def test_a_constant_scale_error_is_carried_as_the_net_turns_consider_term():
+    """A constant scale error e turns the heading by e D after a net turn D = sum_k dpsi_k and
+    rotates the track after each turn about the place p_k of the turn: the horizontal position
+    covariance gets s^2 u u^T, u = e_z x sum_k dpsi_k (p - p_k) (turns the same way add up,
+    a turn back cancels, a wobble cancels), on top of what the per-step kicks give; the
+    estimates and the attitude block are those of the per-step model alone."""
     s, dt = 0.01, 0.01
     ekf = _ekf(15, "invariant", gyro_scale_sigma=s)
-    ref = _ekf(15, "invariant")
+    ref = _ekf(15, "invariant", gyro_scale_sigma=s)
     for e in (ekf, ref):
         e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
-        e.cov[BG, :] = e.cov[:, BG] = 0.0  # isolate the scale term from the bias's drift
+    ref.gyro_scale_var = 0.0  # no consider term; the per-step kicks added by hand below
     quarter = math.radians(90.0)
-    added = []
-    for turn in (quarter, quarter, -quarter, math.radians(5.0), -math.radians(5.0), quarter,
-                 quarter):
+    turns, places = [], []
+    for turn in (quarter, quarter, -quarter, math.radians(5.0), -math.radians(5.0), quarter):
         for e in (ekf, ref):
-            for _ in range(100):  # a swing that turns by ``turn`` about the vertical
+            yaw0 = e.yaw_rad
+            for _ in range(100):  # a swing: 1 m forward along the heading, turning by ``turn``
+                psi = e.yaw_rad
+                e.vel = (math.cos(psi), math.sin(psi), 0.0)
                 e.propagate(dt, [0.0, 0.0, turn], [0.0, 0.0, -G])
+            e.vel = (0.0, 0.0, 0.0)
             e.propagate(dt, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+            if e is ref:
+                e.add_heading_noise((s * math.remainder(e.yaw_rad - yaw0, 2 * math.pi)) ** 2)
             e.zero_velocity_update()
-        added.append(ekf.cov[2, 2] - ref.cov[2, 2])
-    net = np.cumsum([1, 1, -1, 0, 0, 1, 1]) * quarter  # the wobble's +-5 deg cancel in D
-    peak = np.maximum.accumulate(np.abs(net))
-    assert np.diff(added).min() >= -1e-15  # never decreases
-    assert added == pytest.approx((s * peak) ** 2, rel=1e-3)
-    assert added[-1] == pytest.approx((s * 3 * quarter) ** 2, rel=1e-3)  # 3 x 90 deg net
+        turns.append(math.remainder(ekf.yaw_rad - yaw0, 2 * math.pi))
+        places.append(ekf.p[:2])
+    np.testing.assert_allclose(ekf.p, ref.p, atol=1e-12)  # estimates unchanged
+    np.testing.assert_allclose(ekf.cov[:6, :6], ref.cov[:6, :6], rtol=1e-9, atol=1e-18)
+    w = sum(t * (ekf.p[:2] - pk) for t, pk in zip(turns, places, strict=True))
+    u = np.array([-w[1], w[0]])
+    np.testing.assert_allclose(ekf.cov[6:8, 6:8] - ref.cov[6:8, 6:8], s * s * np.outer(u, u),
+                               rtol=1e-6, atol=1e-12)
+    assert sum(turns) == pytest.approx(2 * quarter, abs=1e-9)
+    assert ekf.heading_scale_variance_rad2 == pytest.approx((s * 2 * quarter) ** 2, rel=1e-6)
 
 
 def test_body_rotation_noise_is_the_body_variances_rotated_into_ned():

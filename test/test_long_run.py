@@ -2,10 +2,15 @@
 
 - A one-hour, 800 Hz run (2.9 M samples) fed in one-minute chunks, as the bag tool does with long
   bags: the covariance stays symmetric PSD and finite, memory stays bounded.
-- 30-minute loops at 100 Hz, 20 seeds, IMU noise equal to the configuration's datasheet values:
+- 30-minute loops at 100 Hz, 20 seeds, IMU noise equal to the configuration's datasheet values,
+  navigated end to end with the default configuration (default detector, no true stance):
   the final horizontal error lies inside the 3-sigma ellipse in >= 90 % of the seeds, and the
   heading sigma never decreases from one stance to the next (heading is unobservable with
   ZUPTs; the standard EKF fails both). The 2-hour figure: bench/consistency_long_walks.py.
+- with a constant gyro scale-factor / misalignment matrix M (entries N(0, s^2), s the
+  configured `filter.gyro_scale_sigma`, a datasheet's 1 %), 3-minute walking loops (one full
+  turn, where the scale error's heading error s * 2 pi is largest against the ARW's) stay inside
+  3 sigma in >= 90 % of 20 seeds: the heading noise follows the net turn (`ekf`).
 """
 
 import math
@@ -24,7 +29,7 @@ def _loop_30_min(seed: int):
     cfg = NavConfig()
     walk = simulate_walk(30 * 60.0, rate_hz=100.0, path="loop", seed=seed,
                          noise=ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s))
-    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
     e = res.position[-1, :2] - walk.position_m[-1, :2]
     d = math.sqrt(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
     sig = np.sqrt(res.attitude_covariance[:, 2, 2])
@@ -40,6 +45,26 @@ def test_30_minute_loops_stay_inside_3_sigma_and_heading_sigma_never_shrinks():
     assert np.mean(d <= 3.0) >= 0.9, d
     assert all(o[2] > 1000 for o in out)  # stance ends of a 30-min walk
     assert max(o[1] for o in out) <= 1e-12, [o[1] for o in out]
+
+
+def _loop_with_scale_error(seed: int) -> float:
+    """Mahalanobis distance of the final horizontal error of a 3-min walking loop whose gyro
+    reads (I + M) w, M constant with entries N(0, s^2)."""
+    cfg = NavConfig()
+    m = np.random.default_rng(1000 + seed).normal(0.0, cfg.filter.gyro_scale_sigma, 9)
+    noise = ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s,
+                     gyro_scale_misalignment=tuple(m))
+    walk = simulate_walk(3 * 60.0, rate_hz=100.0, path="loop", seed=seed, noise=noise,
+                         gait="walk")
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    e = res.position[-1, :2] - walk.position_m[-1, :2]
+    return math.sqrt(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+
+
+def test_loops_with_a_datasheet_gyro_scale_error_stay_inside_3_sigma():
+    with ProcessPoolExecutor(2) as pool:
+        d = np.array(list(pool.map(_loop_with_scale_error, range(20))))
+    assert np.mean(d <= 3.0) >= 0.9, d
 
 
 def test_one_hour_at_800_hz_keeps_a_proper_covariance_in_bounded_memory():

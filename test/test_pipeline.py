@@ -188,9 +188,10 @@ def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
     """The default filter (invariant, 15 states) on walks drawn from its own model: biases from
     the configured prior, bias random walks, ARW / VRW, and a stance velocity of sigma w held
     for the correlation time (the filter's correlated-ZUPT model) plus one of sigma
-    `zupt.stance_velocity_sigma_mps` common to each stance. The simulator has no gyro
-    scale-factor error, so that model term is off. Horizontal position NEES after 30 s."""
-    cfg = NavConfig().replace(**{"filter.gyro_scale_sigma": 0.0})
+    `zupt.stance_velocity_sigma_mps` common to each stance, and a constant gyro scale-factor /
+    misalignment matrix M with entries N(0, `filter.gyro_scale_sigma`^2) (the 30-s loop turns
+    by 360 deg). Horizontal position NEES after 30 s."""
+    cfg = NavConfig()
     imu, runs, rate = cfg.imu, 50, 100.0
     hold = max(1, int(round(cfg.zupt.correlation_s * rate)))
     nees = []
@@ -200,7 +201,9 @@ def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
                          gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
                          accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
                          gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
-                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s)
+                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
+                         gyro_scale_misalignment=tuple(
+                             rng.normal(0.0, cfg.filter.gyro_scale_sigma, 9)))
         walk = simulate_walk(30, rate_hz=rate, noise=noise, seed=seed,
                              mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
         n = len(walk.t_s)

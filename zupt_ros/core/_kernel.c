@@ -33,8 +33,8 @@ enum {
     S_Q = 0, S_V = 4, S_P = 7, S_BG = 10, S_BA = 13, S_WPREV = 16, S_FBPREV = 19,
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
-    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TURN = 49,
-    S_TURN_PEAK = 50, S_LEN = 51
+    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TURNS = 49,
+    S_LEN = 52
 };
 /* parameters (float64) */
 enum {
@@ -453,7 +453,8 @@ static void to_invariant(filt_t *F, double sign)
     sandwich(F->cov, F->pr->n, e, ne);
 }
 
-/* ZuptEkf._grow_kick_cov: the heading kicks' consider term brought to the current position */
+/* ZuptEkf._grow_kick_cov: the heading kicks' (and the scale error's) consider term brought to
+ * the current position */
 static void grow_kick_cov(filt_t *F)
 {
     double *s = F->s, *cov = F->cov;
@@ -464,7 +465,11 @@ static void grow_kick_cov(filt_t *F)
     double m_nn = s0 * pn * pn - 2.0 * pn * s1n + s2nn;
     double m_ee = s0 * pe * pe - 2.0 * pe * s1e + s2ee;
     double m_ne = s0 * pn * pe - pn * s1e - pe * s1n + s2ne;
-    double nw[3] = {m_ee, -m_ne, m_nn};
+    /* the scale error's rank-one term s^2 u u^T, u = e_z x (D p - sum_k dpsi_k p_k) */
+    const double *d = s + S_TURNS;
+    double s2 = F->pr->scale_var;
+    double wn = d[0] * pn - d[1], we = d[0] * pe - d[2];
+    double nw[3] = {m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn};
     double *old = s + S_KICKCOV;
     double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
     old[0] = nw[0];
@@ -510,13 +515,11 @@ static int zupt(filt_t *F)
         double w = q[0], x = q[1], y = q[2], z = q[3];
         double yaw = atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z));
         if (s[S_YAW_OK] != 0.0) {
-            double turn = s[S_TURN] + remainder(yaw - s[S_YAW], 2.0 * M_PI);
-            double peak = s[S_TURN_PEAK];
-            s[S_TURN] = turn;
-            if (fabs(turn) > peak) {
-                cov[2 * n + 2] += pr->scale_var * (turn * turn - peak * peak);
-                s[S_TURN_PEAK] = fabs(turn);
-            }
+            double turn = remainder(yaw - s[S_YAW], 2.0 * M_PI);
+            cov[2 * n + 2] += pr->scale_var * turn * turn;
+            s[S_TURNS] += turn;
+            s[S_TURNS + 1] += turn * s[S_P];
+            s[S_TURNS + 2] += turn * s[S_P + 1];
         }
         s[S_YAW] = yaw;
         s[S_YAW_OK] = 1.0;
@@ -532,7 +535,7 @@ static int zupt(filt_t *F)
     if (pr->invariant)
         to_invariant(F, -1.0);
     s[S_SINCEZ] = 0.0;
-    if (s[S_KICKS] > 0.0)
+    if (s[S_KICKS] > 0.0 || pr->scale_var > 0.0)
         grow_kick_cov(F);
     return 0;
 }

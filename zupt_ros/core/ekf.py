@@ -180,8 +180,8 @@ class ZuptEkf:
         """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
         W: how far above a clipped reading the true rate may be (see `propagate`).
         ``zupt_correlation_s``: correlation time of the foot's stance velocity (see
-        `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's constant scale-factor and
-        misalignment error (fraction), applied to the net turn (see `zero_velocity_update`).
+        `zero_velocity_update`). ``gyro_scale_sigma``: the gyro's scale-factor and
+        misalignment error (fraction), per step and constant (see `zero_velocity_update`).
         ``stance_velocity_sigma_mps``: sigma of the part of the foot's residual stance velocity
         that is common to the whole stance (see `zero_velocity_update`).
         ``innovation_gate``: the ZUPT NIS beyond which an innovation is impossible under the
@@ -204,8 +204,9 @@ class ZuptEkf:
         self._stride_s = None  # time since the last stance began (None before a first one)
         self._last_dt_s = 0.0
         self._yaw_at_last_stance = None
-        self._net_turn_rad = 0.0  # heading change since alignment, signed (rad)
-        self._peak_turn_rad = 0.0  # the largest |net turn| so far (rad)
+        # The scale error's consider term (`zero_velocity_update`): the net turn D (rad) and
+        # sum_k dpsi_k p_k (rad m, north / east) over the stances k since alignment.
+        self._turns = [0.0, 0.0, 0.0]
         self.zaru_var = zaru_sigma_rad_s**2
         self.innovation_gate = float(innovation_gate)
         self.gated_zupts = 0  # ZUPTs whose NIS exceeded the gate
@@ -276,7 +277,7 @@ class ZuptEkf:
         self._clip_run = [0, 0, 0]
         self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
         self._yaw_at_last_stance = self.yaw_rad
-        self._net_turn_rad, self._peak_turn_rad = 0.0, 0.0
+        self._turns = [0.0, 0.0, 0.0]
         self._since_zupt_s = 0.0
         self._kicks = [0.0] * 6
         self._kick_cov = (0.0, 0.0, 0.0)
@@ -413,15 +414,18 @@ class ZuptEkf:
         the previous stance began, at most MAX_STRIDE_S (a stand is not a footfall). Position
         only: the estimates are unchanged, since no ZUPT gain reads the position block.
 
-        Gyro scale factor: a constant scale-factor / misalignment error e about the vertical
-        (sigma s, datasheet) measures every turn by (1 + e), so after a net turn D (the signed
-        sum of the heading changes from stance to stance since alignment) the heading is off
-        by e D: one error for the whole walk, growing linearly with D (a loop of 360 deg: s *
-        6.3 rad), not sqrt(sum dpsi^2) as for independent per-step errors; a foot's
-        stride-to-stride wobble cancels in D. At the first ZUPT of a stance, when |D| exceeds
-        its largest value so far, heading noise s^2 (D^2 - max|D|^2) is added: the heading
-        variance is s^2 max|D|^2 >= s^2 D^2 (the attitude block cannot take the negative
-        increment of a turn back without a scale state), and it never decreases.
+        Gyro scale factor: a scale-factor / misalignment error e about the vertical (sigma s,
+        datasheet) measures a turn of dpsi as (1 + e) dpsi. Its stride-to-stride part: at the
+        first ZUPT of a stance, heading noise of variance (s * dpsi)^2, dpsi the heading change
+        since the previous stance began. Its constant part (one e for the whole walk) turns the
+        heading by e D after a net turn D = sum_k dpsi_k (signed; a foot's wobble cancels in
+        it), linear in D (a 360 deg loop: s * 6.3 rad), and each turn rotates the track after
+        it about the place p_k where it was made: the position is off by e u, u = e_z x
+        sum_k dpsi_k (p - p_k) = e_z x (D p - sum_k dpsi_k p_k). That is carried as a consider
+        term s^2 u u^T of the horizontal position covariance (`_grow_kick_cov`; the sums D and
+        sum_k dpsi_k p_k are kept), not in the attitude block: no gain reads it, the estimates
+        are those of the per-step model alone; its heading part s^2 D^2 is
+        `heading_scale_variance_rad2`.
 
         Impossible innovations (NIS above ``innovation_gate``): the update is still made in
         full, and the error the model did not carry is booked (`_book_unexplained`).
@@ -445,13 +449,12 @@ class ZuptEkf:
         if k == 1 and self.gyro_scale_var > 0.0:
             yaw = self.yaw_rad
             if self._yaw_at_last_stance is not None:
-                turn = self._net_turn_rad + math.remainder(yaw - self._yaw_at_last_stance,
-                                                           2.0 * math.pi)
-                self._net_turn_rad = turn
-                peak = self._peak_turn_rad
-                if abs(turn) > peak:
-                    self.add_heading_noise(self.gyro_scale_var * (turn * turn - peak * peak))
-                    self._peak_turn_rad = abs(turn)
+                turn = math.remainder(yaw - self._yaw_at_last_stance, 2.0 * math.pi)
+                self.add_heading_noise(self.gyro_scale_var * turn * turn)
+                d = self._turns
+                d[0] += turn
+                d[1] += turn * self.pos[0]
+                d[2] += turn * self.pos[1]
             self._yaw_at_last_stance = yaw
         v = self.vel
         if stance_velocity_mps is None or not any(stance_velocity_mps):
@@ -485,7 +488,7 @@ class ZuptEkf:
             self.gated_zupts += 1
             tilt_sq = dx[0] * dx[0] + dx[1] * dx[1] if k == 1 else 0.0
             self._book_unexplained(unexplained, swing_s, float(tilt_sq))
-        if self._kicks[0] > 0.0:
+        if self._kicks[0] > 0.0 or self.gyro_scale_var > 0.0:
             self._grow_kick_cov()
         return nis
 
@@ -545,15 +548,20 @@ class ZuptEkf:
     def _grow_kick_cov(self) -> None:
         """Bring the heading kicks' consider term of the horizontal position covariance to the
         current position: sum_k s_k^2 (e_z x d_k)(e_z x d_k)^T, d_k = p - p_k, from the six
-        moments (O(1)); the change since the last ZUPT is added (it may shrink as the track
-        comes back towards the kicks; the term itself stays positive semi-definite)."""
+        moments (O(1)), plus the gyro scale error's s^2 u u^T, u = e_z x sum_k dpsi_k d_k
+        (`zero_velocity_update`); the change since the last ZUPT is added (it may shrink as
+        the track comes back towards the kicks; the term itself stays positive semi-definite)."""
         s0, s1n, s1e, s2nn, s2ne, s2ee = self._kicks
         n, e = self.pos[0], self.pos[1]
         m_nn = s0 * n * n - 2.0 * n * s1n + s2nn
         m_ee = s0 * e * e - 2.0 * e * s1e + s2ee
         m_ne = s0 * n * e - n * s1e - e * s1n + s2ne
+        # the scale error's rank-one term: s^2 u u^T with u = e_z x (D p - sum_k dpsi_k p_k)
+        d0, d1n, d1e = self._turns
+        s2 = self.gyro_scale_var
+        wn, we = d0 * n - d1n, d0 * e - d1e
         # e_z x (d_n, d_e, 0) = (-d_e, d_n, 0)
-        new = (m_ee, -m_ne, m_nn)
+        new = (m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn)
         old = self._kick_cov
         self._kick_cov = new
         cov = self.cov.copy()
@@ -568,6 +576,13 @@ class ZuptEkf:
         """The summed variance of the heading kicks booked as consider terms (rad^2): not in
         the attitude block of `cov` (`_book_unexplained`)."""
         return self._kicks[0]
+
+    @property
+    def heading_scale_variance_rad2(self) -> float:
+        """The constant gyro scale error's heading variance s^2 D^2 (rad^2, D the net turn
+        since alignment): carried in the position covariance only, not in the attitude block
+        of `cov` (`zero_velocity_update`)."""
+        return self.gyro_scale_var * self._turns[0] ** 2
 
     def zero_angular_rate_update(self, gyro_rad_s) -> float:
         """ZARU (15 states): at rest the gyro reads its bias; y = gyro - b_g, H picks b_g (in

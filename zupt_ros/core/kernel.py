@@ -47,7 +47,7 @@ __all__ = ["BACKEND", "FOOTFALL_BACKEND", "REASON", "available", "footfall_decid
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _TURN, _TURN_PEAK, _STATE_LEN = 39, 40, 46, 49, 50, 51
+_SINCEZ, _KICKS, _KICKCOV, _TURNS, _STATE_LEN = 39, 40, 46, 49, 52
 _PARAMS_LEN, _P_GATE = 25, 24
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
@@ -70,7 +70,7 @@ MIRRORED_FOOTFALL = tuple(("detectors.py", name) for name in (
     "DurationFilter.__init__"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "32bce4a78c351066"
+REFERENCE_FINGERPRINT = "b803cde59b9c4f8a"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 
 
@@ -201,7 +201,7 @@ def _pack(ekf, t_last: float, stance: bool) -> np.ndarray:
     s[_SINCEZ] = ekf._since_zupt_s
     s[_KICKS:_KICKS + 6] = ekf._kicks
     s[_KICKCOV:_KICKCOV + 3] = ekf._kick_cov
-    s[_TURN], s[_TURN_PEAK] = ekf._net_turn_rad, ekf._peak_turn_rad
+    s[_TURNS:_TURNS + 3] = ekf._turns
     return s
 
 
@@ -219,7 +219,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf.last_specific_force_nav_m_s2 = tuple(v[_LASTSF:_LASTSF + 3])
     ekf._since_zupt_s = v[_SINCEZ]
     ekf._kick_cov = tuple(v[_KICKCOV:_KICKCOV + 3])  # the kicks themselves: booked in Python
-    ekf._net_turn_rad, ekf._peak_turn_rad = v[_TURN], v[_TURN_PEAK]
+    ekf._turns = v[_TURNS:_TURNS + 3]
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
