@@ -84,7 +84,7 @@
       clip_repair_max_ms: 200.0
       # error (1 sigma) of a reconstructed peak's rate, averaged over the clip: a clip of duration T adds rotation noise (this x T)^2 about the clipped axis, once [deg/s]
       clip_fit_rate_sigma_deg_s: 45.0
-      # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance
+      # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance, and, as one error for the whole walk, the net turn's rotation of the track (position covariance only)
       gyro_scale_sigma: 0.01
     alignment:
       # initial heading of the sensor x axis: ENU yaw (REP-103), counter-clockwise from odom +x (east); 90 = north, +y of odom [deg]

@@ -258,7 +258,9 @@ class FilterConfig:
 
     gyro_scale_sigma: float = _p(
         0.01, "gyro scale-factor and misalignment error: each step's heading change dpsi adds "
-        "heading noise of sigma this * |dpsi| at the next stance", "", 0.0, 1.0)
+        "heading noise of sigma this * |dpsi| at the next stance, and, as one error for the "
+        "whole walk, the net turn's rotation of the track (position covariance only)", "", 0.0,
+        1.0)
 
     @property
     def formulation_used(self) -> str:
