@@ -34,7 +34,7 @@ enum {
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
     S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
-    S_TREJ = 56, S_LEN = 57
+    S_TREJ = 56, S_TURNS = 57, S_LEN = 60
 };
 /* parameters (float64) */
 enum {
@@ -464,7 +464,8 @@ static void to_invariant(filt_t *F, double sign)
     sandwich(F->cov, F->pr->n, e, ne);
 }
 
-/* ZuptEkf._grow_kick_cov: the heading kicks' consider term brought to the current position */
+/* ZuptEkf._grow_kick_cov: the heading kicks' (and the scale error's) consider term brought to
+ * the current position */
 static void grow_kick_cov(filt_t *F)
 {
     double *s = F->s, *cov = F->cov;
@@ -475,7 +476,11 @@ static void grow_kick_cov(filt_t *F)
     double m_nn = s0 * pn * pn - 2.0 * pn * s1n + s2nn;
     double m_ee = s0 * pe * pe - 2.0 * pe * s1e + s2ee;
     double m_ne = s0 * pn * pe - pn * s1e - pe * s1n + s2ne;
-    double nw[3] = {m_ee, -m_ne, m_nn};
+    /* the scale error's rank-one term s^2 u u^T, u = e_z x (D p - sum_k dpsi_k p_k) */
+    const double *d = s + S_TURNS;
+    double s2 = F->pr->scale_var;
+    double wn = d[0] * pn - d[1], we = d[0] * pe - d[2];
+    double nw[3] = {m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn};
     double *old = s + S_KICKCOV;
     double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
     old[0] = nw[0];
@@ -525,6 +530,9 @@ static int zupt(filt_t *F, const double *z)
         if (s[S_YAW_OK] != 0.0) {
             double turn = remainder(yaw - s[S_YAW], 2.0 * M_PI);
             cov[2 * n + 2] += pr->scale_var * turn * turn;
+            s[S_TURNS] += turn;
+            s[S_TURNS + 1] += turn * s[S_P];
+            s[S_TURNS + 2] += turn * s[S_P + 1];
         }
         s[S_YAW] = yaw;
         s[S_YAW_OK] = 1.0;
@@ -545,7 +553,7 @@ static int zupt(filt_t *F, const double *z)
     if (pr->invariant)
         to_invariant(F, -1.0);
     s[S_SINCEZ] = 0.0;
-    if (s[S_KICKS] > 0.0)
+    if (s[S_KICKS] > 0.0 || pr->scale_var > 0.0)
         grow_kick_cov(F);
     return 0;
 }

@@ -50,7 +50,8 @@ __all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "availabl
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _STATE_LEN = 39, 40, 46, 49, 56, 57
+_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS = 39, 40, 46, 49, 56, 57
+_STATE_LEN = 60
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CL_MAX = 9, 7, 8
@@ -81,7 +82,7 @@ MIRRORED_CEILING = tuple(("input_gate.py", name) for name in (
     "InputGate._ceiling_flags_python"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "c3f6d1314ec46a4c"
+REFERENCE_FINGERPRINT = "8435171ed65b8647"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "029a71c440732b59"  # the same for `MIRRORED_CEILING`
 
@@ -227,6 +228,7 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_KICKS:_KICKS + 6] = ekf._kicks
     s[_KICKCOV:_KICKCOV + 3] = ekf._kick_cov
     s[_TILT:_TILT + 7], s[_TREJ] = tilt, 0.0
+    s[_TURNS:_TURNS + 3] = ekf._turns
     return s
 
 
@@ -244,6 +246,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf.last_specific_force_nav_m_s2 = tuple(v[_LASTSF:_LASTSF + 3])
     ekf._since_zupt_s = v[_SINCEZ]
     ekf._kick_cov = tuple(v[_KICKCOV:_KICKCOV + 3])  # the kicks themselves: booked in Python
+    ekf._turns = v[_TURNS:_TURNS + 3]
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
