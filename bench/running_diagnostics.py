@@ -197,21 +197,24 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--strides", action="store_true")
     args = ap.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
-    only = set(filter(None, args.only.split(",")))
-    for entry in datasets.DATASETS:
-        if entry.truth not in ("gcp", "gcp_wcf"):
-            continue
-        if only and entry.key not in only:
-            continue
-        if not only and entry.truth != "gcp_wcf":
-            continue
+    cfg, entries = config_and_entries(args.set, args.only)
+    for entry in entries:
         analyse(entry, args.data, cfg, args.strides)
     return 0
+
+
+def config_and_entries(sets, only_text):
+    """``NavConfig()`` with the ``--set KEY=VALUE`` overrides (values as YAML) and the
+    recordings with foot-print truth to analyse: those named in ``--only`` (comma-separated
+    keys), else the Koroglu runs."""
+    overrides = {}
+    for item in sets:
+        key, _, text = item.partition("=")
+        overrides[key] = yaml.safe_load(text)
+    only = set(filter(None, only_text.split(",")))
+    entries = [e for e in datasets.DATASETS if e.truth in ("gcp", "gcp_wcf")
+               and (e.key in only if only else e.truth == "gcp_wcf")]
+    return NavConfig().replace(**overrides), entries
 
 
 if __name__ == "__main__":

@@ -70,10 +70,8 @@ from pathlib import Path
 os.environ["ZUPT_ROS_KERNEL"] = "python"  # before zupt_ros: the NIS log needs the Python loop
 
 import numpy as np
-import yaml
 
 from zupt_ros.core import kalman  # noqa: E402 (after the kernel choice)
-from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.core.ekf import MAX_STRIDE_S  # noqa: E402
 from zupt_ros.core.pipeline import Navigator  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
@@ -241,19 +239,8 @@ def main(argv=None) -> int:
                     help="book k_a A1 in the filter at each touch-down (irw: with the "
                          "position-velocity cross terms; diag: without)")
     args = ap.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
-    only = set(filter(None, args.only.split(",")))
-    for entry in datasets.DATASETS:
-        if entry.truth not in ("gcp", "gcp_wcf"):
-            continue
-        if only and entry.key not in only:
-            continue
-        if not only and entry.truth != "gcp_wcf":
-            continue
+    cfg, entries = rd.config_and_entries(args.set, args.only)
+    for entry in entries:
         analyse(entry, args.data, cfg, args.ka, args.kg, args.book)
     return 0
 
