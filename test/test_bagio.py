@@ -617,6 +617,8 @@ def test_many_messages_written_at_once_give_the_same_bag_byte_for_byte(tmp_path,
                 for item in items:
                     bag.write_serialized(*item)
             else:
+                if name == 'bag' and kw.get('storage') != 'sqlite3':  # mcap: the direct path
+                    assert bagio._has_mcap_writer_internals(bag._writer, bag._writer.storage)
                 bag.write_serialized_many(iter(items))
             assert bag.message_count == len(items)
         paths[way] = path

@@ -400,7 +400,8 @@ class BagWriter:
         writer = self._writer
         storage = getattr(writer, 'storage', None)
         if (not isinstance(storage, McapWriter)
-                or writer.compression_mode == CompressionMode.MESSAGE):
+                or writer.compression_mode == CompressionMode.MESSAGE
+                or not _has_mcap_writer_internals(writer, storage)):
             for topic, msgtype_name, data, t_ns in items:
                 self.write_serialized(topic, msgtype_name, data, t_ns)
             return
@@ -843,6 +844,18 @@ def _rebatched(parts: Iterator[_Decoded]) -> Iterator[_Decoded]:
 _MCAP_RECORD = struct.Struct('<BQ')  # opcode, record length
 # a message record's head: opcode, length, channel id, sequence, log time, publish time
 _MCAP_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+
+
+def _has_mcap_writer_internals(writer, storage) -> bool:
+    """Whether rosbags' writer still has the internals `BagWriter.write_serialized_many`
+    appends through (checked per call, so another rosbags version falls back to its public
+    `write` instead of failing mid-bag)."""
+    chunk = getattr(storage, 'chunk', None)
+    return (all(hasattr(storage, a) for a in ('channel_stats', 'close_chunk',
+                                              'message_start_time', 'message_end_time'))
+            and all(hasattr(chunk, a) for a in ('bio', 'msgs', 'message_start_time',
+                                                'message_end_time'))
+            and all(hasattr(writer, a) for a in ('counts', 'min_timestamp', 'max_timestamp')))
 
 
 def _mcap_sources(reader: AnyReader, topic: str):
