@@ -138,25 +138,56 @@ static void left_jacobian_apply(double rx, double ry, double rz, double *u)
 /* -------------------------------------------------------------- matrix helpers ---------- */
 
 /* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major. The
- * second product runs row by row (each element still takes its entries in their order: the
- * same sums), and n is a constant in the two instances (`sandwich`), so loops unroll. */
+ * entries come grouped by row i (those of one i consecutive); each element of a product takes
+ * the entries of its i in their order, so the sums are those of the plain loops
+ * A = P + E P, P = A + A E^T entry after entry. Only the rows (then columns) named in E
+ * change: A's rows are built in a small buffer and copied in, then each row of A gets its new
+ * columns from registers (no chain through memory). n is a constant in the two instances
+ * (`sandwich`), so loops unroll. */
 static inline void sandwich_n(double *p, const int n, const entry_t *e, int ne)
 {
-    double a[NMAX * NMAX];
-    memcpy(a, p, sizeof(double) * n * n);
-    for (int k = 0; k < ne; k++) { /* A = P + E P */
-        const double *src = p + e[k].j * n;
-        double *dst = a + e[k].i * n;
-        double v = e[k].v;
-        for (int c = 0; c < n; c++)
-            dst[c] += v * src[c];
+    int gi[NMAX], g0[NMAX + 1], ng = 0;
+    for (int k = 0; k < ne; k++)
+        if (k == 0 || e[k].i != e[k - 1].i) {
+            gi[ng] = e[k].i;
+            g0[ng++] = k;
+        }
+    g0[ng] = ne;
+    double a[NMAX * NMAX]; /* the changed rows of A, in group order */
+    for (int q = 0; q < ng; q++) { /* A = P + E P */
+        double *dst = a + q * n;
+        memcpy(dst, p + gi[q] * n, sizeof(double) * n);
+        for (int k = g0[q]; k < g0[q + 1]; k++) {
+            const double *src = p + e[k].j * n;
+            double v = e[k].v;
+            for (int c = 0; c < n; c++)
+                dst[c] += v * src[c];
+        }
     }
-    memcpy(p, a, sizeof(double) * n * n);
-    for (int r = 0; r < n; r++) { /* P = A + A E^T: column i += v * column j */
-        double *pr = p + r * n;
-        const double *ar = a + r * n;
-        for (int k = 0; k < ne; k++)
-            pr[e[k].i] += e[k].v * ar[e[k].j];
+    for (int q = 0; q < ng; q++)
+        memcpy(p + gi[q] * n, a + q * n, sizeof(double) * n);
+    for (int r = 0; r < n; r += 3) { /* P = A + A E^T: column i += v * column j; 3 rows at
+                                      * a time (n = 9 or 15), independent sums side by side */
+        double *p0 = p + r * n, *p1 = p0 + n, *p2 = p1 + n, nw[3][NMAX];
+        for (int q = 0; q < ng; q++) {
+            int i = gi[q];
+            double acc0 = p0[i], acc1 = p1[i], acc2 = p2[i];
+            for (int k = g0[q]; k < g0[q + 1]; k++) {
+                double v = e[k].v;
+                int j = e[k].j;
+                acc0 += v * p0[j];
+                acc1 += v * p1[j];
+                acc2 += v * p2[j];
+            }
+            nw[0][q] = acc0;
+            nw[1][q] = acc1;
+            nw[2][q] = acc2;
+        }
+        for (int q = 0; q < ng; q++) {
+            p0[gi[q]] = nw[0][q];
+            p1[gi[q]] = nw[1][q];
+            p2[gi[q]] = nw[2][q];
+        }
     }
 }
 
@@ -420,29 +451,35 @@ static void propagate(filt_t *F, double dt, const double *gyro, const double *ac
     entry_t e[27];
     int ne = 0;
     double fx_dt = fmx * dt, fy_dt = fmy * dt, fz_dt = fmz * dt;
-    e[ne++] = (entry_t){3, 1, fz_dt};
-    e[ne++] = (entry_t){3, 2, -fy_dt};
-    e[ne++] = (entry_t){4, 0, -fz_dt};
-    e[ne++] = (entry_t){4, 2, fx_dt};
-    e[ne++] = (entry_t){5, 0, fy_dt};
-    e[ne++] = (entry_t){5, 1, -fx_dt};
-    e[ne++] = (entry_t){6, 3, dt};
-    e[ne++] = (entry_t){7, 4, dt};
-    e[ne++] = (entry_t){8, 5, dt};
-    if (n == 15) { /* -C(q) dt (ekf._dcm_entries(q, -dt)) for both bias blocks */
+    /* grouped by row (`sandwich_n`): -C(q) dt (ekf._dcm_entries(q, -dt)) in the attitude
+     * rows' gyro-bias columns and after [f dt x] in the velocity rows' accelerometer-bias
+     * columns (15 states), dt in the position rows */
+    double m[9] = {0};
+    int bias = n == 15;
+    if (bias) {
         double w = q[0], x = q[1], y = q[2], z = q[3];
         double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z;
         double ww_x = w * x, ww_y = w * y, ww_z = w * z;
         double sc = -dt, t2 = 2.0 * sc;
-        double m[9] = {sc - t2 * (yy + zz), t2 * (xy - ww_z), t2 * (xz + ww_y),
-                       t2 * (xy + ww_z), sc - t2 * (xx + zz), t2 * (yz - ww_x),
-                       t2 * (xz - ww_y), t2 * (yz + ww_x), sc - t2 * (xx + yy)};
+        double mm[9] = {sc - t2 * (yy + zz), t2 * (xy - ww_z), t2 * (xz + ww_y),
+                        t2 * (xy + ww_z), sc - t2 * (xx + zz), t2 * (yz - ww_x),
+                        t2 * (xz - ww_y), t2 * (yz + ww_x), sc - t2 * (xx + yy)};
+        memcpy(m, mm, sizeof m);
         for (int r = 0; r < 3; r++)
-            for (int col = 0; col < 3; col++) {
+            for (int col = 0; col < 3; col++)
                 e[ne++] = (entry_t){r, 9 + col, m[r * 3 + col]};
-                e[ne++] = (entry_t){3 + r, 12 + col, m[r * 3 + col]};
-            }
     }
+    const double fdt[3][2] = {{fz_dt, -fy_dt}, {-fz_dt, fx_dt}, {fy_dt, -fx_dt}};
+    const int fcol[3][2] = {{1, 2}, {0, 2}, {0, 1}};
+    for (int r = 0; r < 3; r++) {
+        e[ne++] = (entry_t){3 + r, fcol[r][0], fdt[r][0]};
+        e[ne++] = (entry_t){3 + r, fcol[r][1], fdt[r][1]};
+        if (bias)
+            for (int col = 0; col < 3; col++)
+                e[ne++] = (entry_t){3 + r, 12 + col, m[r * 3 + col]};
+    }
+    for (int r = 0; r < 3; r++)
+        e[ne++] = (entry_t){6 + r, 3 + r, dt};
     sandwich(cov, n, e, ne);
     for (int k = 0; k < n; k++)
         cov[k * n + k] += pr->q_rate[k] * dt;
