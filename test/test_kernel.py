@@ -15,6 +15,8 @@
   Python step for the invariant one);
 - the footfall detector's batch decisions in the kernel (`kernel.footfall_decide`) are those of
   the Python loop, and leave the detector in the same state, whatever the chunking;
+- the per-row filter and analytic sigmas in the kernel (`kernel.row_sigmas`) are those of the
+  numpy rows (`Navigator._sigmas_rows`) bit for bit;
 - the input gate's gyro clip flags from the learnt ceilings in the kernel (`kernel.ceiling_flags`)
   are those of the Python loop and leave the ceilings in the same state: real flat tops, clipped
   simulated runs, a refuted ceiling, with and without the shared full scale, in any chunking,
@@ -55,6 +57,7 @@ def _both(monkeypatch, cfg, t, gyro, accel, chunks=1, **kw):
         monkeypatch.setattr(kernel, "BACKEND", backend)
         monkeypatch.setattr(kernel, "FOOTFALL_BACKEND", backend)
         monkeypatch.setattr(kernel, "CEILING_BACKEND", backend)
+        monkeypatch.setattr(kernel, "SIGMAS_BACKEND", backend)
         nav = Navigator(cfg)
         parts = [nav.run(t[a:b], gyro[a:b], accel[a:b], **kw)
                  for a, b in _edges(len(t), chunks)]
@@ -238,6 +241,35 @@ def test_the_kernel_mirrors_the_current_python_filter():
             == kernel.FOOTFALL_FINGERPRINT), "detectors.py changed: _kernel.c must follow"
     assert (kernel.reference_fingerprint(kernel.MIRRORED_CEILING)
             == kernel.CEILING_FINGERPRINT), "input_gate.py changed: _kernel.c must follow"
+    assert (kernel.reference_fingerprint(kernel.MIRRORED_SIGMAS)
+            == kernel.SIGMAS_FINGERPRINT), "the row sigmas changed: _kernel.c must follow"
+
+
+@needs_c
+@pytest.mark.parametrize(("states", "zaru"), [(15, False), (15, True), (9, False)])
+def test_row_sigmas_in_the_kernel_equal_the_numpy_rows_bit_for_bit(monkeypatch, states, zaru):
+    """`kernel.row_sigmas` against `Navigator._sigmas_rows`: rows before alignment (NaN), a
+    gap (re-alignment), rejected rows, gait estimates changing along the walk, with and without
+    the vertical gyro bias term (15 states without ZARU), in chunks."""
+    assert kernel.SIGMAS_BACKEND == "c"
+    w = _walk(90.0)
+    keep = np.ones(len(w.t_s), dtype=bool)
+    keep[4000:4050] = False
+    t, gyro, accel = w.t_s[keep], w.gyro_rad_s[keep].copy(), w.accel_m_s2[keep]
+    gyro[2000:2003] = np.nan
+    cfg = NavConfig().replace(**{"filter.states": states, "zupt.zaru": zaru})
+    out = {}
+    for backend in ("python", "c"):
+        monkeypatch.setattr(kernel, "SIGMAS_BACKEND", backend)
+        nav = Navigator(cfg)
+        out[backend] = [nav.run(t[a:b], gyro[a:b], accel[a:b]) for a, b in _edges(len(t), 3)]
+    for py, c in zip(out["python"], out["c"], strict=True):
+        for name in ("sigma_par", "sigma_perp", "sigma_par_analytic", "sigma_perp_analytic",
+                     "walking_direction_ne"):
+            assert np.array_equal(getattr(py, name), getattr(c, name), equal_nan=True), name
+    first = out["c"][0]
+    assert np.isnan(first.sigma_par[~first.aligned]).all() and (~first.aligned).any()
+    assert np.isfinite(out["c"][-1].sigma_perp_analytic[-100:]).all()
 
 
 def test_the_fingerprint_ignores_comments_docstrings_and_layout_but_not_code():

@@ -137,66 +137,61 @@ static void left_jacobian_apply(double rx, double ry, double rz, double *u)
 
 /* -------------------------------------------------------------- matrix helpers ---------- */
 
-/* P <- (I + E) P (I + E)^T for a sparse E (off-diagonal entries), P n x n row-major. The
- * entries come grouped by row i (those of one i consecutive); each element of a product takes
- * the entries of its i in their order, so the sums are those of the plain loops
- * A = P + E P, P = A + A E^T entry after entry. Only the rows (then columns) named in E
- * change: A's rows are built in a small buffer and copied in, then each row of A gets its new
- * columns from registers (no chain through memory). n is a constant in the two instances
- * (`sandwich`), so loops unroll. */
-static inline void sandwich_n(double *p, const int n, const entry_t *e, int ne)
+/* Covariance sandwiches P <- (I + E) P (I + E)^T for the two sparse E of the filter, in place:
+ * A = P + E P column by column, then P = A + A E^T row by row, each new entry summed as
+ * x_i + v_1 x_j1 + v_2 x_j2 + .. over the entries of E in row i, left to right (fixed order,
+ * so the numbers do not depend on how the loops are arranged). Only rows / columns 0..8 change;
+ * the rest of the matrix is neither read twice nor copied. */
+
+/* The propagation's Phi = I + E (kalman.transition_matrix / write_transition_15) applied to
+ * the n values x[0], x[s], .. x[(n-1) s] (a column of P, s = n, or a row, s = 1): the changed
+ * entries 0..8 into y. Row i of E: [f dt x] then (15 states) the bias block m = -C(q) dt in
+ * the velocity rows; m in the attitude rows; dt in the position rows. */
+static inline void phi_apply(const double *x, const int s, const int bias, const double *m,
+                             const double *f, double dt, double *y)
 {
-    int gi[NMAX], g0[NMAX + 1], ng = 0;
-    for (int k = 0; k < ne; k++)
-        if (k == 0 || e[k].i != e[k - 1].i) {
-            gi[ng] = e[k].i;
-            g0[ng++] = k;
-        }
-    g0[ng] = ne;
-    double a[NMAX * NMAX]; /* the changed rows of A, in group order */
-    for (int q = 0; q < ng; q++) { /* A = P + E P */
-        double *dst = a + q * n;
-        memcpy(dst, p + gi[q] * n, sizeof(double) * n);
-        for (int k = g0[q]; k < g0[q + 1]; k++) {
-            const double *src = p + e[k].j * n;
-            double v = e[k].v;
-            for (int c = 0; c < n; c++)
-                dst[c] += v * src[c];
-        }
+    double x0 = x[0], x1 = x[s], x2 = x[2 * s];
+    if (bias) {
+        double x9 = x[9 * s], x10 = x[10 * s], x11 = x[11 * s];
+        double x12 = x[12 * s], x13 = x[13 * s], x14 = x[14 * s];
+        y[0] = x0 + m[0] * x9 + m[1] * x10 + m[2] * x11;
+        y[1] = x1 + m[3] * x9 + m[4] * x10 + m[5] * x11;
+        y[2] = x2 + m[6] * x9 + m[7] * x10 + m[8] * x11;
+        y[3] = x[3 * s] + f[0] * x1 + f[1] * x2 + m[0] * x12 + m[1] * x13 + m[2] * x14;
+        y[4] = x[4 * s] + f[2] * x0 + f[3] * x2 + m[3] * x12 + m[4] * x13 + m[5] * x14;
+        y[5] = x[5 * s] + f[4] * x0 + f[5] * x1 + m[6] * x12 + m[7] * x13 + m[8] * x14;
+    } else {
+        y[0] = x0;
+        y[1] = x1;
+        y[2] = x2;
+        y[3] = x[3 * s] + f[0] * x1 + f[1] * x2;
+        y[4] = x[4 * s] + f[2] * x0 + f[3] * x2;
+        y[5] = x[5 * s] + f[4] * x0 + f[5] * x1;
     }
-    for (int q = 0; q < ng; q++)
-        memcpy(p + gi[q] * n, a + q * n, sizeof(double) * n);
-    for (int r = 0; r < n; r += 3) { /* P = A + A E^T: column i += v * column j; 3 rows at
-                                      * a time (n = 9 or 15), independent sums side by side */
-        double *p0 = p + r * n, *p1 = p0 + n, *p2 = p1 + n, nw[3][NMAX];
-        for (int q = 0; q < ng; q++) {
-            int i = gi[q];
-            double acc0 = p0[i], acc1 = p1[i], acc2 = p2[i];
-            for (int k = g0[q]; k < g0[q + 1]; k++) {
-                double v = e[k].v;
-                int j = e[k].j;
-                acc0 += v * p0[j];
-                acc1 += v * p1[j];
-                acc2 += v * p2[j];
-            }
-            nw[0][q] = acc0;
-            nw[1][q] = acc1;
-            nw[2][q] = acc2;
-        }
-        for (int q = 0; q < ng; q++) {
-            p0[gi[q]] = nw[0][q];
-            p1[gi[q]] = nw[1][q];
-            p2[gi[q]] = nw[2][q];
-        }
-    }
+    y[6] = x[6 * s] + dt * x[3 * s];
+    y[7] = x[7 * s] + dt * x[4 * s];
+    y[8] = x[8 * s] + dt * x[5 * s];
 }
 
-static void sandwich(double *p, int n, const entry_t *e, int ne)
+/* P <- Phi P Phi^T (n = 9: no bias blocks; 15: with them). f: the entries (3, 1), (3, 2),
+ * (4, 0), (4, 2), (5, 0), (5, 1) of E, m: the 3 x 3 bias block (row-major). */
+static inline void phi_sandwich_n(double *p, const int n, const double *m, const double *f,
+                                  double dt)
 {
-    if (n == 15)
-        sandwich_n(p, 15, e, ne);
-    else
-        sandwich_n(p, 9, e, ne);
+    const int bias = n == 15;
+    const int first = bias ? 0 : 3; /* rows/columns 0..2 change only with the bias blocks */
+    for (int c = 0; c < n; c++) {
+        double y[9];
+        phi_apply(p + c, n, bias, m, f, dt, y);
+        for (int i = first; i < 9; i++)
+            p[i * n + c] = y[i];
+    }
+    for (int r = 0; r < n; r++) {
+        double y[9], *pr = p + r * n;
+        phi_apply(pr, 1, bias, m, f, dt, y);
+        for (int i = first; i < 9; i++)
+            pr[i] = y[i];
+    }
 }
 
 /* J^-1 (sign = +1) or J (sign = -1) of kalman's module docstring at (v, p): [v x], [p x]
@@ -447,40 +442,24 @@ static void propagate(filt_t *F, double dt, const double *gyro, const double *ac
         s[S_STRIDE] += dt;
     s[S_SINCEZ] += dt;
     s[S_ZUPTED] = 0.0;
-    /* Phi = I + E (kalman.transition_matrix / write_transition_15) */
-    entry_t e[27];
-    int ne = 0;
+    /* Phi = I + E (kalman.transition_matrix / write_transition_15): [f dt x] in the velocity
+     * rows' attitude columns, dt in the position rows' velocity columns and (15 states)
+     * -C(q) dt (ekf._dcm_entries(q, -dt)) in the attitude rows' gyro-bias and the velocity
+     * rows' accelerometer-bias columns */
     double fx_dt = fmx * dt, fy_dt = fmy * dt, fz_dt = fmz * dt;
-    /* grouped by row (`sandwich_n`): -C(q) dt (ekf._dcm_entries(q, -dt)) in the attitude
-     * rows' gyro-bias columns and after [f dt x] in the velocity rows' accelerometer-bias
-     * columns (15 states), dt in the position rows */
-    double m[9] = {0};
-    int bias = n == 15;
-    if (bias) {
+    const double f[6] = {fz_dt, -fy_dt, -fz_dt, fx_dt, fy_dt, -fx_dt};
+    if (n == 15) {
         double w = q[0], x = q[1], y = q[2], z = q[3];
         double xx = x * x, yy = y * y, zz = z * z, xy = x * y, xz = x * z, yz = y * z;
         double ww_x = w * x, ww_y = w * y, ww_z = w * z;
         double sc = -dt, t2 = 2.0 * sc;
-        double mm[9] = {sc - t2 * (yy + zz), t2 * (xy - ww_z), t2 * (xz + ww_y),
-                        t2 * (xy + ww_z), sc - t2 * (xx + zz), t2 * (yz - ww_x),
-                        t2 * (xz - ww_y), t2 * (yz + ww_x), sc - t2 * (xx + yy)};
-        memcpy(m, mm, sizeof m);
-        for (int r = 0; r < 3; r++)
-            for (int col = 0; col < 3; col++)
-                e[ne++] = (entry_t){r, 9 + col, m[r * 3 + col]};
+        const double m[9] = {sc - t2 * (yy + zz), t2 * (xy - ww_z), t2 * (xz + ww_y),
+                             t2 * (xy + ww_z), sc - t2 * (xx + zz), t2 * (yz - ww_x),
+                             t2 * (xz - ww_y), t2 * (yz + ww_x), sc - t2 * (xx + yy)};
+        phi_sandwich_n(cov, 15, m, f, dt);
+    } else {
+        phi_sandwich_n(cov, 9, NULL, f, dt);
     }
-    const double fdt[3][2] = {{fz_dt, -fy_dt}, {-fz_dt, fx_dt}, {fy_dt, -fx_dt}};
-    const int fcol[3][2] = {{1, 2}, {0, 2}, {0, 1}};
-    for (int r = 0; r < 3; r++) {
-        e[ne++] = (entry_t){3 + r, fcol[r][0], fdt[r][0]};
-        e[ne++] = (entry_t){3 + r, fcol[r][1], fdt[r][1]};
-        if (bias)
-            for (int col = 0; col < 3; col++)
-                e[ne++] = (entry_t){3 + r, 12 + col, m[r * 3 + col]};
-    }
-    for (int r = 0; r < 3; r++)
-        e[ne++] = (entry_t){6 + r, 3 + r, dt};
-    sandwich(cov, n, e, ne);
     for (int k = 0; k < n; k++)
         cov[k * n + k] += pr->q_rate[k] * dt;
     s[S_WPREV] = wx;
@@ -494,11 +473,47 @@ static void propagate(filt_t *F, double dt, const double *gyro, const double *ac
     s[S_FNPREV + 2] = fn[2];
 }
 
+/* `readout_entries`' I + E applied to x[0], x[s], .. (a column of P, s = n, or a row, s = 1):
+ * the changed entries 3..8 into y[3..8], each sum over its row's two entries in their order */
+static inline void readout_apply(const double *x, const int s, const double *e, double *y)
+{
+    double x0 = x[0], x1 = x[s], x2 = x[2 * s];
+    y[3] = x[3 * s] + e[0] * x1 + e[1] * x2;
+    y[4] = x[4 * s] + e[2] * x0 + e[3] * x2;
+    y[5] = x[5 * s] + e[4] * x0 + e[5] * x1;
+    y[6] = x[6 * s] + e[6] * x1 + e[7] * x2;
+    y[7] = x[7 * s] + e[8] * x0 + e[9] * x2;
+    y[8] = x[8 * s] + e[10] * x0 + e[11] * x1;
+}
+
+static inline void readout_sandwich_n(double *p, const int n, const double *e)
+{
+    for (int c = 0; c < n; c++) {
+        double y[9];
+        readout_apply(p + c, n, e, y);
+        for (int i = 3; i < 9; i++)
+            p[i * n + c] = y[i];
+    }
+    for (int r = 0; r < n; r++) {
+        double y[9], *pr = p + r * n;
+        readout_apply(pr, 1, e, y);
+        for (int i = 3; i < 9; i++)
+            pr[i] = y[i];
+    }
+}
+
+/* P <- (I + E) P (I + E)^T with E = `readout_entries` (to / from the invariant error) */
 static void to_invariant(filt_t *F, double sign)
 {
     entry_t e[12];
-    int ne = readout_entries(F->s + S_V, F->s + S_P, sign, e);
-    sandwich(F->cov, F->pr->n, e, ne);
+    readout_entries(F->s + S_V, F->s + S_P, sign, e);
+    double v[12];
+    for (int k = 0; k < 12; k++)
+        v[k] = e[k].v;
+    if (F->pr->n == 15)
+        readout_sandwich_n(F->cov, 15, v);
+    else
+        readout_sandwich_n(F->cov, 9, v);
 }
 
 /* ZuptEkf._grow_kick_cov: the heading kicks' (and the scale error's) consider term brought to
@@ -997,6 +1012,126 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------------- row sigmas -------- */
+/* pipeline.Navigator._sigmas_rows in one pass over the rows of a `run` call, operation by
+ * operation (the same sums in the same order as its numpy expressions): the row's walking
+ * direction and ZUPT rate k from its gait estimate, analytic_bridge.directional_sigmas of the
+ * position covariance block and, for aligned rows with k not NaN and a footfall table,
+ * PathBound.moment_batch (heading_moment_m2_s) and path_sigmas_m. Constants SG_*. */
+enum { SG_START = 0, SG_T0, SG_P0N, SG_P0E, SG_ARW, SG_PSI0, SG_BIAS, SG_TABLE, SG_LEN };
+
+/* np.sqrt(np.maximum(v, 0.0)) (NaN stays NaN) */
+static inline double sqrt_clamped(double v) { return sqrt(v < 0.0 ? 0.0 : v); }
+
+static PyObject *kernel_sigmas(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[15];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14]))
+        return NULL;
+    /* consts, t (N), aligned (N) bool, pcov (N, 3, 3), pos (N, 3), row (N) int64 into the V
+     * estimates' dirs (V, 2) and rates (V), footfall count (N) int64 into table (F, 8) |
+     * out: par, perp, a_par, a_perp (N), direction (N, 2) */
+    buf_t b[15];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    Py_ssize_t len[3];
+    const int sized[3] = {1, 7, 9};
+    for (int j = 0; j < 3; j++) {
+        if (PyObject_GetBuffer(o[sized[j]], &b[sized[j]].view, PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        len[j] = b[sized[j]].view.len / 8;
+        PyBuffer_Release(&b[sized[j]].view);
+    }
+    Py_ssize_t n = len[0], nv = len[1], nf = len[2] / 8;
+    static const char *names[15] = {"consts", "t", "aligned", "pcov", "pos", "row", "dirs",
+                                    "rates", "foot", "table", "par", "perp", "a_par", "a_perp",
+                                    "direction"};
+    const Py_ssize_t counts[15] = {SG_LEN, n, n, 9 * n, 3 * n, n, 2 * nv, nv, n, 8 * nf, n, n,
+                                   n, n, 2 * n};
+    static const char kinds[15] = {'d', 'd', 'b', 'd', 'd', 'i', 'd', 'd', 'i', 'd', 'd', 'd',
+                                   'd', 'd', 'd'};
+    for (int j = 0; j < 15; j++)
+        if (get_buf_kind(o[j], &b[j], j >= 10, kinds[j], counts[j], names[j]) < 0)
+            goto done;
+    const double *c = (const double *)b[0].view.buf, *t = (const double *)b[1].view.buf;
+    const unsigned char *aligned = (const unsigned char *)b[2].view.buf;
+    const double *pcov = (const double *)b[3].view.buf, *pos = (const double *)b[4].view.buf;
+    const int64_t *row = (const int64_t *)b[5].view.buf, *foot = (const int64_t *)b[8].view.buf;
+    const double *dirs = (const double *)b[6].view.buf, *rates = (const double *)b[7].view.buf;
+    const double *table = (const double *)b[9].view.buf;
+    double *o_par = (double *)b[10].view.buf, *o_perp = (double *)b[11].view.buf;
+    double *o_apar = (double *)b[12].view.buf, *o_aperp = (double *)b[13].view.buf;
+    double *o_dir = (double *)b[14].view.buf;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (row[i] < 0 || row[i] >= nv || (c[SG_TABLE] != 0.0 && (foot[i] < 0 || foot[i] >= nf))) {
+            PyErr_SetString(PyExc_ValueError, "_kernel.sigmas: row or footfall out of range");
+            goto done;
+        }
+    const double start = c[SG_START], t0 = c[SG_T0], p0n = c[SG_P0N], p0e = c[SG_P0E];
+    const double arw = c[SG_ARW], psi0 = c[SG_PSI0], bias = c[SG_BIAS];
+    const int has_table = c[SG_TABLE] != 0.0;
+    const double a2 = arw * arw, p2 = psi0 * psi0, b2 = bias * bias;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double dn = dirs[2 * row[i]], de = dirs[2 * row[i] + 1];
+        o_dir[2 * i] = dn;
+        o_dir[2 * i + 1] = de;
+        const double *pc = pcov + 9 * i;
+        const double nn = dn * dn, ee = de * de, ne2 = 2.0 * dn * de;
+        double var_par = nn * pc[0] + ne2 * pc[1] + ee * pc[4];
+        double var_perp = ee * pc[0] - ne2 * pc[1] + nn * pc[4];
+        if (aligned[i]) {
+            o_par[i] = sqrt_clamped(var_par);
+            o_perp[i] = sqrt_clamped(var_perp);
+        } else {
+            o_par[i] = o_perp[i] = NAN;
+        }
+        const double k = rates[row[i]];
+        o_apar[i] = o_aperp[i] = NAN;
+        if (!has_table || !aligned[i] || isnan(k))
+            continue;
+        /* PathBound.moment_batch: np.maximum(t, start) (NaN if either is), relative */
+        const double ti = t[i];
+        const double tt = (isnan(ti) || isnan(start)) ? NAN : (ti >= start ? ti : start);
+        const double tr = tt - t0, pn = pos[3 * i] - p0n, pe = pos[3 * i + 1] - p0e;
+        /* heading_moment_m2_s(with_first=True) from the footfall's accumulators */
+        const double *r = table + 8 * foot[i];
+        const double seg_t = r[0], an = r[1], ae = r[2];
+        const double d = tr - seg_t;
+        const double s1n = r[3] + d * (an + pn) / 2.0;
+        const double s1e = r[4] + d * (ae + pe) / 2.0;
+        const double s2nn = r[5] + d * (an * an + an * pn + pn * pn) / 3.0;
+        const double s2ee = r[7] + d * (ae * ae + ae * pe + pe * pe) / 3.0;
+        const double s2ne = r[6] + d * (an * ae + (an * pe + pn * ae) / 2.0 + pn * pe) / 3.0;
+        const double m_nn = tr * pn * pn - 2.0 * pn * s1n + s2nn;
+        const double m_ee = tr * pe * pe - 2.0 * pe * s1e + s2ee;
+        const double m_ne = tr * pn * pe - pn * s1e - pe * s1n + s2ne;
+        const double mn = tr * pn - s1n, me = tr * pe - s1e;
+        /* path_sigmas_m */
+        const double kt = k * tr;
+        const double across = nn * m_nn + ne2 * m_ne + ee * m_ee;
+        const double along = ee * m_nn - ne2 * m_ne + nn * m_ee;
+        const double r_u = dn * pn + de * pe, r_q = -de * pn + dn * pe;
+        double vp = kt + a2 * along + p2 * r_q * r_q;
+        double vq = kt + a2 * across + p2 * r_u * r_u;
+        if (bias != 0.0) {
+            const double m_u = dn * mn + de * me, m_q = -de * mn + dn * me;
+            vp = vp + b2 * m_q * m_q;
+            vq = vq + b2 * m_u * m_u;
+        }
+        o_apar[i] = sqrt_clamped(vp);
+        o_aperp[i] = sqrt_clamped(vq);
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int j = 0; j < 15; j++)
+        if (b[j].held)
+            PyBuffer_Release(&b[j].view);
+    return result;
+}
+
 /* ------------------------------------------------------------ learnt gyro ceilings ----- */
 /* input_gate.InputGate._ceiling_flags: for each given accepted sample, InputGate._gyro_clip
  * with its three GyroCeiling.update (and _end_excursion) and shared_clip_level_rad_s,
@@ -1207,6 +1342,9 @@ static PyMethodDef kernel_methods[] = {
     {"footfall", kernel_footfall, METH_VARARGS,
      "footfall(int_state, float_state, low_i, low_v, high_i, high_v, stats, w2s, out): the "
      "footfall detector's stance decisions (see kernel.py)."},
+    {"sigmas", kernel_sigmas, METH_VARARGS,
+     "sigmas(consts, t, aligned, pcov, pos, row, dirs, rates, foot, table, par, perp, a_par, "
+     "a_perp, direction): the filter and analytic sigmas of every row (see kernel.py)."},
     {"ceilings", kernel_ceilings, METH_VARARGS,
      "ceilings(int_state, float_state, levels, window_t, window_rate, cap, gyro, t, prev, out): "
      "the gyro clip flags of accepted samples with the learnt ceilings (see kernel.py)."},
@@ -1226,7 +1364,8 @@ PyMODINIT_FUNC PyInit__kernel(void)
         || PyModule_AddIntConstant(m, "FOOTFALL_INT_LEN", FI_LEN) < 0
         || PyModule_AddIntConstant(m, "FOOTFALL_FLOAT_LEN", FF_LEN) < 0
         || PyModule_AddIntConstant(m, "CEILING_INT_LEN", CI_LEN) < 0
-        || PyModule_AddIntConstant(m, "CEILING_FLOAT_LEN", CF_LEN) < 0) {
+        || PyModule_AddIntConstant(m, "CEILING_FLOAT_LEN", CF_LEN) < 0
+        || PyModule_AddIntConstant(m, "SIGMAS_LEN", SG_LEN) < 0) {
         Py_DECREF(m);
         return NULL;
     }

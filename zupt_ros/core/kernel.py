@@ -17,12 +17,15 @@ measurement z) has it in the kernel for the standard formulation; the invariant 
 `ekf.ZuptEkf`) is the reference: both give the same numbers to rounding
 (test/test_kernel.py). ``FOOTFALL_BACKEND``: the same for the footfall detector's batch
 decisions (`footfall_decide`, bit-identical); ``CEILING_BACKEND``: the same for the gyro clip
-flags of the input gate's learnt ceilings (`ceiling_flags`, identical flags and state).
+flags of the input gate's learnt ceilings (`ceiling_flags`, identical flags and state);
+``SIGMAS_BACKEND``: the same for the per-row sigmas of a `run` (`row_sigmas`, bit-identical to
+`pipeline.Navigator._sigmas_rows`).
 
 Each compiled part checks at import that the Python code it mirrors (`MIRRORED`,
-`MIRRORED_FOOTFALL`) is the code it was written against (a hash of its tokens, comments and
-docstrings aside); after a change there the Python loop runs until _kernel.c follows and the
-stored fingerprint is updated (``kernel.reference_fingerprint()``).
+`MIRRORED_FOOTFALL`, `MIRRORED_CEILING`, `MIRRORED_SIGMAS`) is the code it was written
+against (a hash of its tokens, comments and docstrings aside); after a change there the
+Python loop runs until _kernel.c follows and the stored fingerprint is updated
+(``kernel.reference_fingerprint()``).
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ except ImportError as exc:  # not built (no compiler at install): the Python loo
 else:
     _IMPORT_ERROR = None
 
-__all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "available",
-           "ceiling_flags", "footfall_decide", "run_rows"]
+__all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "SIGMAS_BACKEND",
+           "available", "ceiling_flags", "footfall_decide", "row_sigmas", "run_rows"]
 
 # State vector layout, as in _kernel.c (S_*).
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
@@ -55,6 +58,8 @@ _STATE_LEN = 60
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CL_MAX = 9, 7, 8
+# Row sigmas constants, as in _kernel.c (SG_*).
+_SG_LEN = 8
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
 #: `Navigator`, the filter and its building blocks.
@@ -80,11 +85,19 @@ MIRRORED_CEILING = tuple(("input_gate.py", name) for name in (
     "GyroCeiling.__init__", "GyroCeiling.update", "GyroCeiling._end_excursion",
     "InputGate._gyro_clip", "InputGate.shared_clip_level_rad_s",
     "InputGate._ceiling_flags_python"))
+#: The Python code the row sigmas of `row_sigmas` mirror: `Navigator._sigmas_rows` and what it
+#: calls (the filter's sigmas along the walking direction, the path-aware analytic bound).
+MIRRORED_SIGMAS = (
+    ("pipeline.py", "Navigator._sigmas_rows"), ("pipeline.py", "Navigator._path_sigmas"),
+    ("analytic_bridge.py", "directional_sigmas"), ("path_bound.py", "heading_moment_m2_s"),
+    ("path_bound.py", "path_sigmas_m"), ("path_bound.py", "PathBound._relative"),
+    ("path_bound.py", "PathBound.moment_batch"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
 REFERENCE_FINGERPRINT = "8435171ed65b8647"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "029a71c440732b59"  # the same for `MIRRORED_CEILING`
+SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
 
 
 def reference_fingerprint(mirrored=MIRRORED) -> str:
@@ -184,6 +197,17 @@ elif (reference_fingerprint(MIRRORED_CEILING) != CEILING_FINGERPRINT
     CEILING_BACKEND = "python"
 else:
     CEILING_BACKEND = "c"
+
+#: The per-row sigmas of a `run` (`row_sigmas`): "c" or "python", with its own check of the
+#: code it mirrors (`MIRRORED_SIGMAS`).
+if (_kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension"))
+        or not hasattr(_kernel, "sigmas")):
+    SIGMAS_BACKEND = "python"
+elif (reference_fingerprint(MIRRORED_SIGMAS) != SIGMAS_FINGERPRINT
+      or _kernel.SIGMAS_LEN != _SG_LEN):
+    SIGMAS_BACKEND = "python"
+else:
+    SIGMAS_BACKEND = "c"
 
 
 def available() -> bool:
@@ -370,3 +394,28 @@ def ceiling_flags(gate, gyro, t, prev, refuted: float, slack: float) -> np.ndarr
         c.window.extend(zip(wt[a, head:head + size].tolist(), wv[a, head:head + size].tolist(),
                             strict=True))
     return out
+
+
+def row_sigmas(t, aligned, pcov, pos, row, dirs, rates, footfalls, table, nav_start_t,
+               path_bound, arw_rad_per_sqrt_s, initial_heading_sigma_rad,
+               gyro_bias_sigma_rad_s):
+    """`pipeline.Navigator._sigmas_rows` in the kernel, one pass over the N rows: t (N,) s,
+    aligned (N,) bool, pcov (N, 3, 3) m^2, pos (N, 3) m NED, row (N,) the index of each row's
+    gait estimate in dirs (V, 2) (walking direction, north and east) and rates (V,) (the ZUPT
+    rate k, m^2/s), footfalls (N,) the row into ``table`` (`PathBound.table`, or None before
+    navigation starts) of ``path_bound``; the bound's ARW (rad/sqrt(s)), initial heading sigma
+    (rad) and vertical gyro bias sigma (rad/s). Returns ((par, perp, a_par, a_perp), direction
+    (N, 2)), the same numbers as the numpy rows."""
+    n = t.shape[0]
+    consts = np.array([nav_start_t, path_bound._t0, path_bound._p0[0], path_bound._p0[1],
+                       arw_rad_per_sqrt_s, initial_heading_sigma_rad, gyro_bias_sigma_rad_s,
+                       0.0 if table is None else 1.0], dtype=float)
+    tab = np.zeros((0, 8)) if table is None else np.ascontiguousarray(table, dtype=float)
+    out = [np.empty(n) for _ in range(4)]
+    direction = np.empty((n, 2))
+    f8 = (np.ascontiguousarray(a, dtype=float) for a in (t, pcov, pos, dirs, rates))
+    t, pcov, pos, dirs, rates = f8
+    _kernel.sigmas(consts, t, np.ascontiguousarray(aligned, dtype=bool), pcov, pos,
+                   np.ascontiguousarray(row, dtype=np.int64), dirs, rates,
+                   np.ascontiguousarray(footfalls, dtype=np.int64), tab, *out, direction)
+    return tuple(out), direction

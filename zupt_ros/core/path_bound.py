@@ -172,7 +172,10 @@ class PathBound:
     def moment_batch(self, t_s, north_m, east_m, footfall_count, table=None):
         """`moment` for arrays of samples, each with the footfall count it was taken at."""
         tab = self.table() if table is None else table
-        r = tab[np.asarray(footfall_count, dtype=np.int64)]
+        # the 8 accumulators gathered column by column: contiguous (M,) arrays, so the
+        # arithmetic below runs on unit strides (a row gather leaves them 64 bytes apart)
+        cols = np.ascontiguousarray(tab.T).take(np.asarray(footfall_count, dtype=np.int64),
+                                                axis=1)
         t, n, e = self._relative(np.asarray(t_s, float), np.asarray(north_m, float),
                                  np.asarray(east_m, float))
-        return heading_moment_m2_s(t, n, e, *r.T, with_first=True), (t, n, e)
+        return heading_moment_m2_s(t, n, e, *cols, with_first=True), (t, n, e)

@@ -919,27 +919,44 @@ class Navigator:
                       footfalls):
         """`_sigmas` for every row of a `run` call (``pos`` (N, 3) and ``footfalls`` (N,): the
         position and the footfall count of each row; ``gait_version`` (N,) the gait estimate
-        of each row). Vectorised in chunks of rows, each row looking its estimate up in the
-        sorted table of the V estimates: O(N log V), temporaries bounded by the chunk.
-        Returns ((par, perp, a_par, a_perp), direction (N, 2))."""
-        n = t.shape[0]
-        par, perp = np.empty(n), np.empty(n)
-        a_par, a_perp = np.full(n, np.nan), np.full(n, np.nan)
-        direction = np.empty((n, 2))
+        of each row), each row looking its estimate up in the sorted table of the V estimates
+        (O(N log V)); the rows themselves in `_sigmas_rows`, or in one pass of the compiled
+        kernel (`kernel.row_sigmas`, the same numbers). Returns ((par, perp, a_par, a_perp),
+        direction (N, 2))."""
         versions = np.array(sorted(snapshots))
         snaps = [snapshots[v] for v in versions.tolist()]
         dirs = np.array([(s[3], s[4]) for s in snaps], dtype=float).reshape(-1, 2)
         rates = np.array([self._zupt_rate(s) for s in snaps], dtype=float)
         table = self.path_bound.table() if self.path_bound.started else None
+        row = np.searchsorted(versions, gait_version)
+        if kernel.SIGMAS_BACKEND == "c":
+            c = self.cfg
+            bias = (c.imu.gyro_bias_sigma_rad_s if c.filter.states == 15 and not c.zupt.zaru
+                    else 0.0)
+            return kernel.row_sigmas(
+                t, aligned, pcov, pos, row, dirs, rates, footfalls, table, nav_start_t,
+                self.path_bound, c.imu.arw_rad_per_sqrt_s,
+                math.radians(c.alignment.initial_heading_sigma_deg), bias)
+        return self._sigmas_rows(t, aligned, pcov, nav_start_t, row, dirs, rates, table, pos,
+                                 footfalls)
+
+    def _sigmas_rows(self, t, aligned, pcov, nav_start_t, row, dirs, rates, table, pos,
+                     footfalls):
+        """The rows of `_sigmas_batch` (``row`` (N,): the index of each row's estimate in
+        ``dirs`` (V, 2) and ``rates`` (V,), `_zupt_rate`; ``table``: `PathBound.table` or
+        None), vectorised in chunks of rows (temporaries bounded by the chunk)."""
+        n = t.shape[0]
+        par, perp = np.empty(n), np.empty(n)
+        a_par, a_perp = np.full(n, np.nan), np.full(n, np.nan)
+        direction = np.empty((n, 2))
         for c0 in range(0, n, _SIGMA_CHUNK_ROWS):
             rows = slice(c0, min(n, c0 + _SIGMA_CHUNK_ROWS))
-            row = np.searchsorted(versions, gait_version[rows])
-            dir_n, dir_e = dirs[row, 0], dirs[row, 1]
+            dir_n, dir_e = dirs[row[rows], 0], dirs[row[rows], 1]
             pc = pcov[rows]
             par[rows], perp[rows] = analytic_bridge.directional_sigmas(
                 pc[:, 0, 0], pc[:, 0, 1], pc[:, 1, 1], dir_n, dir_e)
             direction[rows, 0], direction[rows, 1] = dir_n, dir_e
-            k = rates[row]
+            k = rates[row[rows]]
             sel = aligned[rows] & ~np.isnan(k)
             if table is None or not sel.any():
                 continue
