@@ -522,6 +522,33 @@ def test_a_jog_navigates_through_the_real_replay_path(tmp_path):
     assert res.summary["strides"] >= 20
 
 
+@pytest.mark.parametrize(("states", "correlation_s", "sigma_mps"), [
+    (15, None, None), (9, None, None), (15, 0.0, None), (15, 0.047, None), (9, 0.03, 1e-5)])
+def test_the_zupt_rates_of_all_gait_estimates_at_once_are_those_of_each(states, correlation_s,
+                                                                        sigma_mps):
+    """`Navigator._zupt_rates` (the batch of a `run`) equals `_zupt_rate` of each snapshot,
+    bit for bit, NaN where it is NaN: unknown gait, stance >= stride, < 1 ZUPT per stance,
+    decimated ZUPTs (correlation time), strides above `ekf.MAX_STRIDE_S`, the smallest ZUPT
+    sigma."""
+    kw = {"filter.states": states}
+    if correlation_s is not None:
+        kw["zupt.correlation_s"] = correlation_s
+    if sigma_mps is not None:
+        kw["zupt.sigma_mps"] = sigma_mps
+    nav = Navigator(NavConfig().replace(**kw), rate_hz=100.0)
+    rng = np.random.default_rng(3)
+    snaps = [(float(rng.uniform(0.3, 3.0)), float(rng.uniform(0.0, 1.0)),
+              float(rng.uniform(0.0, 2.0)), 1.0, 0.0, float(rng.choice([25.0, 100.0, 800.0])))
+             for _ in range(300)]
+    snaps += [(math.nan, math.nan, math.nan, 1.0, 0.0, 100.0), (1.0, 0.5, 1.3, 1.0, 0.0, math.nan),
+              (1.0, 1.0, 1.3, 1.0, 0.0, 100.0), (1.0, 0.00999, 1.3, 1.0, 0.0, 100.0),
+              (1.0, 0.5, -1.0, 1.0, 0.0, 100.0), (4.0, 0.6, 0.4, 1.0, 0.0, 200.0),
+              (1.0, 0.5, math.inf, 1.0, 0.0, 100.0)]
+    want = np.array([nav._zupt_rate(s) for s in snaps])
+    assert np.array_equal(nav._zupt_rates(snaps), want, equal_nan=True)
+    assert np.isnan(want).any() and np.isfinite(want).sum() > 100
+
+
 def test_the_analytic_sigmas_are_nan_not_an_error_for_a_one_sample_stance():
     nav = Navigator(NavConfig(), rate_hz=100.0)
     # median stance 0.00999 s at 100 Hz: stance * rate < 1 (what eq. 11 cannot take)

@@ -862,6 +862,29 @@ class Navigator:
             k += self.cfg.zupt.stance_velocity_sigma_mps**2 * min(stride, MAX_STRIDE_S)
         return k
 
+    def _zupt_rates(self, gait_tuples) -> np.ndarray:
+        """`_zupt_rate` of each of V gait snapshots at once, (V,) m^2/s: the same operations
+        elementwise (the same numbers), NaN where `_zupt_rate` gives NaN."""
+        g = np.array(gait_tuples, dtype=float).reshape(-1, 6)
+        stride, stance, speed, rate = g[:, 0], g[:, 1], g[:, 2], g[:, 5]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            ok = (np.isfinite(stride) & (stride > stance) & (stance > 0) & (speed >= 0)
+                  & np.isfinite(speed) & np.isfinite(rate) & (rate > 0)
+                  & (stance * rate >= 1.0))
+            w2 = self.cfg.zupt.sigma_mps ** 2  # `_zupt_updates`, elementwise
+            ratio = self.cfg.zupt.correlation_s * rate
+            every = np.maximum(1.0, np.rint(ratio))
+            f = rate / every
+            frac = ratio / every
+            w = np.sqrt(w2 * np.where(frac > 1.0, frac, 1.0))
+            # `analytic.along_track_variance_rate_m2_per_s`: its checks, then eq. (11)
+            ok &= np.isfinite(f) & (f > 0) & np.isfinite(w) & (w > 0) & (stance * f >= 1.0)
+            k = (2.0 - stride / 4.0) * stride * w * w / (stance * f)
+            if self.cfg.filter.states == 15:
+                k = k + self.cfg.zupt.stance_velocity_sigma_mps**2 * np.minimum(stride,
+                                                                                 MAX_STRIDE_S)
+        return np.where(ok, k, np.nan)
+
     def _path_sigmas(self, t, north, east, dir_n, dir_e, moments, k):
         """Path-aware analytic (sigma_par, sigma_perp), m (`path_bound.path_sigmas_m`): ARW,
         the initial heading sigma and, for the 15-state filter without ZARU (where the vertical
@@ -926,7 +949,7 @@ class Navigator:
         versions = np.array(sorted(snapshots))
         snaps = [snapshots[v] for v in versions.tolist()]
         dirs = np.array([(s[3], s[4]) for s in snaps], dtype=float).reshape(-1, 2)
-        rates = np.array([self._zupt_rate(s) for s in snaps], dtype=float)
+        rates = self._zupt_rates(snaps)
         table = self.path_bound.table() if self.path_bound.started else None
         row = np.searchsorted(versions, gait_version)
         if kernel.SIGMAS_BACKEND == "c":
