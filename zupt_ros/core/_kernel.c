@@ -853,7 +853,12 @@ typedef struct {
     int64_t cap, head, len;
 } ring_t;
 
-static inline int64_t ring_pos(const ring_t *r, int64_t j) { return (r->head + j) % r->cap; }
+/* the slot of the j-th entry, 0 <= j <= len <= cap (head < cap: no division) */
+static inline int64_t ring_pos(const ring_t *r, int64_t j)
+{
+    int64_t p = r->head + j;
+    return p >= r->cap ? p - r->cap : p;
+}
 static inline void ring_push(ring_t *r, int64_t i, double v)
 {
     int64_t p = ring_pos(r, r->len);
@@ -942,11 +947,11 @@ static PyObject *kernel_footfall(PyObject *self, PyObject *args)
             high.len--;
         ring_push(&high, k, term);
         if (low.idx[low.head] <= k - max_h) {
-            low.head = (low.head + 1) % cap;
+            low.head = low.head + 1 == cap ? 0 : low.head + 1;
             low.len--;
         }
         if (high.idx[high.head] <= k - max_h) {
-            high.head = (high.head + 1) % cap;
+            high.head = high.head + 1 == cap ? 0 : high.head + 1;
             high.len--;
         }
         int64_t start = k - horizon, j = 0;
