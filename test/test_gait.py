@@ -1,11 +1,12 @@
 """gait: stride period, stance duration, stride length, speed and direction from detections."""
 
 import math
+import statistics
 
 import numpy as np
 import pytest
 
-from zupt_ros.core.gait import GaitEstimator
+from zupt_ros.core.gait import GaitEstimator, median
 from zupt_ros.core.sim import GaitSpec, simulate_walk
 
 
@@ -13,6 +14,16 @@ def _feed(est, walk, stance=None):
     stance = walk.stance if stance is None else stance
     for t, s, p in zip(walk.t_s, stance, walk.position_m, strict=True):
         est.update(float(t), bool(s), float(p[0]), float(p[1]))
+
+
+def test_the_median_is_that_of_the_statistics_module_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for size in range(1, 10):
+        for _ in range(200):
+            values = (rng.uniform(0.0, 2.0, size) * rng.choice([1.0, 1e-9, 1e6])).tolist()
+            assert median(values) == statistics.median(values)
+    with pytest.raises(IndexError):
+        median([])
 
 
 def test_estimates_match_the_simulated_gait():

@@ -14,9 +14,17 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from statistics import median
 
 import numpy as np
+
+
+def median(values) -> float:
+    """The median of a non-empty sequence: `statistics.median`'s rule (the middle value, or
+    the mean of the two middle ones, (a + b) / 2), without its generic-type overhead."""
+    data = sorted(values)
+    n = len(data)
+    i = n // 2
+    return data[i] if n % 2 else (data[i - 1] + data[i]) / 2
 
 
 class GaitEstimator:

@@ -654,7 +654,8 @@ class Navigator:
         for r in acc[-history.maxlen:].tolist():
             history.append((float(t[r]), gyro[r].tolist(), None))
         gait = self.gait
-        prev_row, version, feet = k0, gait.version, self._footfalls_seen
+        version, feet = gait.version, self._footfalls_seen
+        cuts, versions, footfalls = [], [version], [feet]  # from row acc[cut] on: new values
         for j in gait.update_run(t[acc], decisions[acc], out.pos[acc, 0], out.pos[acc, 1]):
             if gait.footfalls != self._footfalls_seen:
                 self._footfalls_seen = gait.footfalls
@@ -663,12 +664,13 @@ class Navigator:
                 self._note_gait()
                 snapshots.setdefault(gait.version, self._gait_tuple())
             if gait.version != version or self._footfalls_seen != feet:
-                r = int(acc[j])
-                out.gait[prev_row:r] = version
-                out.foot[prev_row:r] = feet
-                prev_row, version, feet = r, gait.version, self._footfalls_seen
-        out.gait[prev_row:end] = version
-        out.foot[prev_row:end] = feet
+                version, feet = gait.version, self._footfalls_seen
+                cuts.append(j)
+                versions.append(version)
+                footfalls.append(feet)
+        counts = np.diff([k0, *acc[cuts].tolist(), end])
+        out.gait[k0:end] = np.repeat(versions, counts)
+        out.foot[k0:end] = np.repeat(footfalls, counts)
         return end
 
     def _restart_navigation(self, count: bool = True) -> None:
