@@ -218,3 +218,56 @@ def test_monitor_columns_suppress_rows_where_the_model_does_not_apply():
                                     MonitorConfig(min_duration_s=0.5), model_applies=applies)
     assert level[:100].max() == ERROR and level[100:].max() == OK
     np.testing.assert_allclose(rp, 0.02 / 0.3)  # the ratios are kept
+
+
+def _rowwise_levels(stamps, sp, sq, bp, bq, applies, config):
+    """The reference: `CovarianceMonitor.evaluate` row by row (what the live node does)."""
+    mon = CovarianceMonitor(config)
+    out = []
+    for k in range(len(stamps)):
+        if bool(applies[k]) != mon.bound_model_applies:
+            mon.set_bound_model(bool(applies[k]), "" if applies[k] else "validity flags raised")
+        mon.evaluate(int(stamps[k]), float(sp[k]), float(sq[k]), float(bp[k]), float(bq[k]))
+        out.append(mon.level)
+    return np.array(out), mon
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_monitor_columns_vectorised_equal_the_row_by_row_monitor(seed):
+    """`monitor_columns` (numpy hold timers, a loop over level changes only) gives, row for row,
+    the level `evaluate` gives, and leaves the same hysteresis state, over chunks of any size:
+    random-walk ratios crossing both thresholds both ways, unknown / zero bounds, the model not
+    applying in runs, epoch stamps (t_s = ns / 1e9 as `evaluate` rounds it), hold 0 or not."""
+    rng = np.random.default_rng(seed)
+    n = 3000
+    config = MonitorConfig(min_duration_s=[0.0, 0.2, 0.37, 1.0][seed % 4],
+                           hysteresis=[0.8, 1.0, 0.5][seed % 3])
+    steps = rng.choice([1, 2, 5_000_000, 10_000_000, 2_500_000_000], n,
+                       p=[0.01, 0.01, 0.48, 0.49, 0.01])
+    stamps = 1_766_000_000_123_456_789 + np.cumsum(steps).astype(np.int64)
+    ratio = np.exp(np.cumsum(rng.normal(0.0, 0.12, n)) + rng.normal(0.0, 0.02, n))
+    ratio2 = ratio * np.exp(rng.normal(0.0, 0.3, n))
+    bp, bq = np.full(n, 0.3), np.full(n, 0.5)
+    bp[rng.random(n) < 0.02] = np.nan
+    bq[rng.random(n) < 0.01] = 0.0
+    sp, sq = 0.3 * ratio, 0.5 * ratio2
+    applies = np.ones(n, dtype=bool)
+    for start in rng.integers(0, n, 3):
+        applies[start:start + rng.integers(1, 300)] = False
+    ref, ref_mon = _rowwise_levels(stamps, sp, sq, bp, bq, applies, config)
+    mon = CovarianceMonitor(config)
+    cuts = np.sort(rng.integers(0, n, 6))
+    parts = []
+    for a, b in zip([0, *cuts], [*cuts, n]):
+        rp, rq, level = monitor_columns(stamps[a:b], sp[a:b], sq[a:b], bp[a:b], bq[a:b],
+                                        monitor=mon, model_applies=applies[a:b])
+        parts.append(level)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.testing.assert_array_equal(rp, np.where(bp[a:b] > 0, sp[a:b] / bp[a:b], np.nan))
+    level = np.concatenate(parts)
+    np.testing.assert_array_equal(level, ref)
+    assert mon.level == ref_mon.level
+    assert mon._above_since == ref_mon._above_since
+    assert mon._below_since == ref_mon._below_since
+    assert {OK, WARN, ERROR} <= set(ref.tolist())  # every level is visited
+    assert np.count_nonzero(np.diff(ref)) >= 4  # and left again

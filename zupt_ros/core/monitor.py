@@ -280,12 +280,16 @@ def monitor_columns(stamps_ns, sigma_par_m, sigma_perp_m, bound_par_m, bound_per
     the columns of zupt_replay's trajectory.csv. Rows without a finite bound keep the level and
     have NaN ratios. ``model_applies`` (N,) bool: rows where the bound's model does not apply
     (`CovarianceMonitor.set_bound_model`) keep their ratios but put the level to OK. Pass
-    ``monitor`` to continue over chunks."""
+    ``monitor`` to continue over chunks.
+
+    The same levels as `CovarianceMonitor.evaluate` row by row (and the same state left in
+    ``monitor``), vectorised: the hold timers are numpy over the rows, the level moves in a
+    loop over its changes only (`_advance_rows`)."""
     mon = monitor or CovarianceMonitor(config)
-    stamps = np.asarray(stamps_ns, dtype=np.int64).tolist()
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
     sp, sq = np.asarray(sigma_par_m, float), np.asarray(sigma_perp_m, float)
     bp, bq = np.asarray(bound_par_m, float), np.asarray(bound_perp_m, float)
-    n = len(stamps)
+    n = stamps.shape[0]
     with np.errstate(divide="ignore", invalid="ignore"):
         rp = np.where(bp > 0, sp / bp, np.nan)
         rq = np.where(bq > 0, sq / bq, np.nan)
@@ -293,22 +297,85 @@ def monitor_columns(stamps_ns, sigma_par_m, sigma_perp_m, bound_par_m, bound_per
     ok = np.isfinite(rp) & np.isfinite(rq) & (rp > 0) & (rq > 0)
     applies = (np.ones(n, dtype=bool) if model_applies is None
                else np.asarray(model_applies, dtype=bool).reshape(n))
-    adv = mon._advance
-    for i, (s, good, app, a, b) in enumerate(zip(stamps, ok.tolist(), applies.tolist(),
-                                                  rp.tolist(), rq.tolist(), strict=True)):
+    edges = [0, *(np.flatnonzero(applies[1:] != applies[:-1]) + 1).tolist(), n]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):  # runs of constant model_applies
+        app = bool(applies[a])
         if app != mon.bound_model_applies:
             mon.set_bound_model(app, "" if app else "validity flags raised")
-        if good and app:
-            adv(s / _NS_PER_S, max(a, 1.0 / a, b, 1.0 / b))
-        level[i] = mon.level
-    ok = (ok & applies).tolist()
+        if app:
+            _advance_rows(mon, stamps[a:b], ok[a:b], rp[a:b], rq[a:b], level[a:b])
+        else:
+            level[a:b] = mon.level
+    ok &= applies
     good = np.flatnonzero(ok)
     if good.size:  # the monitor's last pair: the last row with a bound
         k = int(good[-1])
         mon.pairs += int(good.size)
-        mon.last_stamp_ns = stamps[k]
+        mon.last_stamp_ns = int(stamps[k])
         mon.last = {"sigma_parallel_m": float(sp[k]), "sigma_perpendicular_m": float(sq[k]),
                     "bound_parallel_m": float(bp[k]), "bound_perpendicular_m": float(bq[k]),
                     "ratio_parallel": float(rp[k]), "ratio_perpendicular": float(rq[k]),
                     "bound_valid": True, "bound_model_applies": True}
     return rp, rq, level
+
+
+def _hold_since(cond, t_s, since0):
+    """Per row, the stamp time (s) since which ``cond`` has held without a break (NaN where it
+    does not hold), continuing ``since0`` (None: it did not hold before the first row); and the
+    value to carry on (None if it does not hold at the last row)."""
+    m = cond.shape[0]
+    starts = cond.copy()
+    starts[1:] &= ~cond[:-1]
+    first = np.maximum.accumulate(np.where(starts, np.arange(m), 0))
+    since = t_s[first]
+    if since0 is not None and cond[0]:
+        since[:m if cond.all() else int(np.argmin(cond))] = since0
+    since[~cond] = np.nan
+    return since, (float(since[-1]) if cond[-1] else None)
+
+
+def _advance_rows(mon, stamps, ok, rp, rq, level) -> None:
+    """`CovarianceMonitor._advance` over the rows ``ok`` of one run where the bound's model
+    applies, writing each row's level into ``level`` (rows not ok keep the level before them).
+    """
+    good = np.flatnonzero(ok)
+    level0 = mon.level
+    if good.size == 0:
+        level[:] = level0
+        return
+    c = mon.config
+    # stamp time exactly as `evaluate` computes it (int / int, correctly rounded)
+    t_s = np.array([s / _NS_PER_S for s in stamps[good].tolist()], dtype=np.float64)
+    a, b = rp[good], rq[good]
+    d = np.maximum(np.maximum(a, 1.0 / a), np.maximum(b, 1.0 / b))
+    hold = c.min_duration_s
+    up, down = {}, {}
+    for lvl, threshold in ((WARN, c.warn_ratio), (ERROR, c.error_ratio)):
+        since, mon._above_since[lvl] = _hold_since(d > threshold, t_s, mon._above_since[lvl])
+        up[lvl] = t_s - since >= hold  # NaN (condition not holding) compares False
+        since, mon._below_since[lvl] = _hold_since(d < c.hysteresis * threshold, t_s,
+                                                   mon._below_since[lvl])
+        down[lvl] = t_s - since >= hold
+    # rows where the level can move from OK / WARN / ERROR, and the level it moves to there
+    movers = {OK: np.flatnonzero(up[WARN] | up[ERROR]),
+              WARN: np.flatnonzero(up[ERROR] | down[WARN]), ERROR: np.flatnonzero(down[ERROR])}
+    at, to = [0], [level0]
+    lvl, pos = level0, 0
+    while True:
+        rows = movers[lvl]
+        k = int(np.searchsorted(rows, pos))
+        if k == rows.size:
+            break
+        j = int(rows[k])
+        if lvl == ERROR:
+            lvl = OK if down[WARN][j] else WARN
+        else:
+            lvl = ERROR if up[ERROR][j] else (WARN if lvl == OK else OK)
+        at.append(j)
+        to.append(lvl)
+        pos = j + 1
+    mon.level = lvl
+    per_good = np.asarray(to, dtype=np.int8)[
+        np.searchsorted(np.asarray(at), np.arange(good.size), side="right") - 1]
+    seen = np.cumsum(ok)  # good rows up to and including each row
+    level[:] = np.where(seen > 0, per_good[np.maximum(seen - 1, 0)], level0)
