@@ -17,6 +17,7 @@ import csv
 import io
 import json
 import math
+import os
 import re
 from types import SimpleNamespace
 
@@ -484,6 +485,25 @@ def test_a_bogus_first_stamp_leaves_times_and_summary_on_the_real_time_line(tmp_
     for key in ('duration_s', 'aligned_at_s', 'walk_start_s'):
         assert s[key] == pytest.approx(ref[key], abs=1e-9), key
     np.testing.assert_allclose(s['final_position_m'], ref['final_position_m'], atol=1e-9)
+
+
+def test_a_csv_write_failure_mid_replay_is_raised_and_nothing_left_running(sample, tmp_path):
+    """trajectory.csv is written in a thread (`_CsvRows`): a full disk (the file a link to
+    /dev/full) is raised by `replay_bag` as the OSError it is, whichever chunk hits it, and the
+    thread does not outlive the call."""
+    import errno
+    import threading
+
+    if not os.path.exists('/dev/full'):
+        pytest.skip('no /dev/full')
+    out = tmp_path / 'full_disk'
+    out.mkdir()
+    (out / 'trajectory.csv').symlink_to('/dev/full')
+    with pytest.raises(OSError) as err:
+        replay.replay_bag(sample['bag'], out, chunk_samples=500, write_report=False,
+                          exact_predictor=False)
+    assert err.value.errno == errno.ENOSPC
+    assert not [t for t in threading.enumerate() if t.name == 'zupt_replay_csv']
 
 
 def test_bags_nothing_can_be_navigated_from_are_refused_with_one_line(tmp_path):

@@ -5,13 +5,15 @@
 - `write_report` draws four panels (plan view with 3-sigma ellipses, sigma along / across the
   walking direction, height with its 3-sigma band, stance timeline) into a PNG, also for a
   replay that never aligned; through `replay_bag` on a real bag it gets the height and the
-  stance of every output.
+  stance of every output;
+- `ReportProcess` draws the same PNG in a child process (pixel for pixel), raises the child's
+  error (an unwritable path), and draws in the caller if the child is gone.
 """
 
 import numpy as np
 import pytest
 
-from zupt_ros.io.report import stance_intervals, write_report
+from zupt_ros.io.report import ReportProcess, stance_intervals, write_report
 
 
 def test_stance_intervals():
@@ -58,3 +60,33 @@ def test_replay_writes_the_four_panel_report(tmp_path):
     out.mkdir()
     replay_bag(bag, out, NavConfig(), exact_predictor=False)
     assert _png_size(out / "report.png") == (13 * 110, 9 * 110)
+
+
+def _pixels(path):
+    from matplotlib.image import imread
+
+    return imread(path)
+
+
+def test_report_process_draws_the_same_report(tmp_path):
+    ref = write_report(tmp_path / "ref.png", _data(), title="t")
+    got = ReportProcess().draw(tmp_path / "child.png", _data(), title="t")
+    np.testing.assert_array_equal(_pixels(got), _pixels(ref))
+
+
+def test_report_process_raises_the_childs_error(tmp_path):
+    proc = ReportProcess()
+    with pytest.raises(FileNotFoundError):
+        proc.draw(tmp_path / "missing" / "r.png", _data(), title="t")
+    proc.close()  # idempotent
+
+
+def test_report_process_draws_here_when_the_child_is_gone(tmp_path):
+    proc = ReportProcess()
+    child = proc._proc
+    assert child is not None and child.poll() is None
+    child.kill()
+    child.wait()
+    got = proc.draw(tmp_path / "here.png", _data(), title="t")
+    ref = write_report(tmp_path / "ref.png", _data(), title="t")
+    np.testing.assert_array_equal(_pixels(got), _pixels(ref))

@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import json
 import math
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -339,6 +341,29 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     rules), clipped (accepted samples at full scale, per axis) and more (`SUMMARY_KEYS`).
     """
     wall0 = time.perf_counter()
+    # report.png is drawn in a child process started now: importing matplotlib overlaps the
+    # filter (`report.ReportProcess`; the same report, drawn here if the child cannot run)
+    reporter = None
+    if write_report:
+        from zupt_ros.io.report import ReportProcess
+
+        reporter = ReportProcess()
+    try:
+        return _replay(bag, out_dir, cfg, topic=topic, publish_rate_hz=publish_rate_hz,
+                       chunk_samples=chunk_samples, progress=progress,
+                       write_report=write_report, exact_predictor=exact_predictor,
+                       keep_arrays=keep_arrays, expected_messages=expected_messages,
+                       wall0=wall0, reporter=reporter)
+    finally:
+        if reporter is not None:
+            reporter.close()
+
+
+def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progress,
+            write_report, exact_predictor, keep_arrays, expected_messages, wall0,
+            reporter) -> ReplayResult:
+    """`replay_bag` (``wall0``: its start, perf_counter s; ``reporter``: a
+    `report.ReportProcess` or None)."""
     cfg = cfg or NavConfig()
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
@@ -371,6 +396,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     with open(csv_path, "wb", buffering=1 << 20) as csv_file:
         csv_file.write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
         writer.open()
+        csv_rows = _CsvRows(csv_file, monitor, levels_seen, worst)
         try:
             for name, msgtype in OUTPUT_TOPICS.items():
                 writer.add_topic(name, msgtype)
@@ -404,10 +430,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 cov_enu = frames.ned_to_enu_covariance(res.position_covariance)
                 sigmas = (res.sigma_par, res.sigma_perp, res.sigma_par_analytic,
                           res.sigma_perp_analytic)
-                mon = monitor_columns(stamps, *sigmas, monitor=monitor)
-                _note_monitor(mon, levels_seen, worst)
-                csv_file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, res.stance,
-                                                sigmas, cov_enu, mon))
+                csv_rows.put(stamps, pos_enu, q_enu, vel_enu, res.stance, sigmas, cov_enu)
                 stance_idx, nav_idx = _select(schedule, stamps, res, jumps)
                 gyro_var = cfg.imu.arw_rad_per_sqrt_s**2 * nav.sample_rate_hz  # per sample
                 _publish(writer, counts, stance_idx, nav_idx, stamps, res, gyro, gyro_var,
@@ -444,7 +467,11 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                 timings["write"] += tick - t2
                 if progress is not None:
                     progress(n_done)
+            tick = time.perf_counter()
+            csv_rows.close()
+            timings["write"] += time.perf_counter() - tick
         finally:
+            csv_rows.stop()
             writer.close()
     if n_done == 0:  # pragma: no cover - bagio refuses a topic without messages
         raise bagio.BagError(f"no Imu messages in {bag}")
@@ -473,9 +500,7 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
                        walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
     summary["monitor"] = _monitor_summary(monitor, levels_seen, worst)
     if write_report and report_data:
-        from zupt_ros.io.report import write_report as _write_report
-
-        _write_report(out_dir / "report.png", report_data, title=_report_title(bag, summary))
+        reporter.draw(out_dir / "report.png", report_data, title=_report_title(bag, summary))
     timings["report"] = time.perf_counter() - t_rep
     wall = time.perf_counter() - wall0
     summary["wall_time_s"] = wall
@@ -487,6 +512,55 @@ def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None 
     if full is not None:
         arrays = {k: np.concatenate([c[k] for c in full]) for k in full[0]}
     return ReplayResult(summary=summary, out_dir=out_dir, arrays=arrays, report_data=report_data)
+
+
+class _CsvRows:
+    """trajectory.csv rows of each chunk, the monitor columns included, formatted and written
+    in a thread, in order: the numpy formatting (like the C kernel) releases the GIL, so the
+    CSV of one chunk is made on the second core while the next one is filtered. The monitor
+    state, ``levels_seen`` and ``worst`` are the thread's until `close`. An error of the thread
+    (an unwritable file) is raised in the caller at the next `put` or at `close`."""
+
+    def __init__(self, csv_file, monitor, levels_seen, worst):
+        self._file, self._monitor = csv_file, monitor
+        self._levels_seen, self._worst = levels_seen, worst
+        self._queue = queue.Queue(maxsize=2)  # chunks in flight: memory stays bounded
+        self._error = None
+        self._thread = threading.Thread(target=self._loop, name="zupt_replay_csv", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while (chunk := self._queue.get()) is not None:
+            if self._error is not None:
+                continue  # failed: drain until stopped
+            try:
+                stamps, pos_enu, q_enu, vel_enu, stance, sigmas, cov_enu = chunk
+                mon = monitor_columns(stamps, *sigmas, monitor=self._monitor)
+                _note_monitor(mon, self._levels_seen, self._worst)
+                self._file.write(_trajectory_rows(stamps, pos_enu, q_enu, vel_enu, stance,
+                                                  sigmas, cov_enu, mon))
+            except BaseException as err:  # re-raised in the caller
+                self._error = err
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def put(self, *chunk) -> None:
+        """Queue one chunk's rows (waits while two are in flight)."""
+        self._raise()
+        self._queue.put(chunk)
+
+    def close(self) -> None:
+        """Wait until every queued chunk is written; raise the thread's error, if any."""
+        self.stop()
+        self._raise()
+
+    def stop(self) -> None:
+        """End the thread after the queued chunks (idempotent; raises nothing)."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
 
 
 def _refuse_unusable(bag, topic, gate, n_messages) -> None:

@@ -8,12 +8,20 @@ exact covariance predictor of `zupt_ros.core.analytic` for a straight walk with 
 when available. Bottom left: height (ENU z, m) with its 3-sigma band versus time. Bottom right:
 the stance timeline (detected stance intervals, `stance_intervals`) versus time.
 
-matplotlib (Agg backend) is imported only when a report is written.
+matplotlib (Agg backend) is imported only when a report is written. `ReportProcess` draws it
+in a child Python process started early, so that importing matplotlib overlaps other work
+(replay's filter); it falls back to drawing in this process.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -157,3 +165,100 @@ def _height_and_stance(ax_up, ax_st, data, t, aligned, pos, t0) -> None:
     ax_st.set_yticks([0.5], ["stance"])
     ax_st.set_xlabel("time since alignment (s)")
     ax_st.grid(True, axis="x", alpha=0.3)
+
+
+def _import_matplotlib() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot  # noqa: F401
+    from matplotlib.patches import Ellipse  # noqa: F401
+
+
+def _serve() -> None:
+    """The child of `ReportProcess` (``python -c``): import matplotlib, read one pickled job
+    (path, data, title) from stdin (nothing: no report), draw it, and write to stdout the
+    pickled answer: (None or the error, the warnings raised while drawing)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    answer_to, sys.stdout = sys.stdout.buffer, sys.stderr  # stdout carries the answer only
+    _import_matplotlib()
+    raw = sys.stdin.buffer.read()
+    if not raw:
+        return
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            write_report(*pickle.loads(raw))
+            error = None
+        except Exception as err:  # the parent raises it
+            error = err
+    notes = [(str(w.message), w.category) for w in caught]
+    try:
+        answer = pickle.dumps((error, notes))
+    except Exception as err:  # an error that does not pickle: its text
+        answer = pickle.dumps((RuntimeError(f"{type(error).__name__}: {error} ({err})"), notes))
+    answer_to.write(answer)
+    answer_to.flush()
+
+
+class ReportProcess:
+    """`write_report` in a child Python process that imports matplotlib as soon as it starts
+    (a fresh interpreter running only this module: nothing of the caller's script is re-run);
+    `draw` sends it the data and waits. If the child cannot be started or does not answer,
+    `draw` draws in this process: the same report either way. Errors of `write_report` (e.g.
+    OSError, an unwritable path) are raised by `draw`, its warnings re-issued."""
+
+    def __init__(self):
+        root = str(Path(__file__).resolve().parents[2])  # the zupt_ros this process runs
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", "from zupt_ros.io.report import _serve; _serve()"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        except OSError:
+            self._proc = None
+
+    def draw(self, path, data: dict, title: str = "") -> Path:
+        """Draw ``data`` into ``path`` (as `write_report`) and wait until it is written."""
+        proc, self._proc = self._proc, None
+        answer = None
+        if proc is not None:
+            try:
+                out, _ = proc.communicate(pickle.dumps((Path(path), data, title)))
+                answer = pickle.loads(out) if proc.returncode == 0 and out else None
+            except (OSError, pickle.UnpicklingError, EOFError, ValueError):
+                answer = None
+            except BaseException:  # e.g. Ctrl-C: the child is not waited for
+                _stop(proc, kill=True)
+                raise
+            _stop(proc)
+        if answer is None:  # no child, or it died: draw here
+            return write_report(path, data, title=title)
+        error, notes = answer
+        for message, category in notes:
+            warnings.warn(message, category, stacklevel=2)
+        if error is not None:
+            raise error
+        return Path(path)
+
+    def close(self) -> None:
+        """End the child if it has not drawn (idempotent; it has written nothing)."""
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            _stop(proc, kill=True)
+
+
+def _stop(proc, kill: bool = False) -> None:
+    if kill and proc.poll() is None:
+        proc.kill()
+    for pipe in (proc.stdin, proc.stdout):
+        if pipe is not None and not pipe.closed:
+            try:
+                pipe.close()
+            except OSError:
+                pass
+    try:
+        proc.wait(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
