@@ -69,6 +69,54 @@ def test_select_equals_step_in_any_chunking(on_stance):
         assert got == expected
 
 
+def _state(sched):
+    return (sched.next_tick_ns, sched.stance_prev, sched.aligned_prev, sched.stance_end_ns,
+            sched._last_ns)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_select_vectorised_equals_step_on_random_streams(seed):
+    """`select`'s numpy path (non-decreasing stamps) gives `step`'s flags and leaves its state,
+    over random chunks of streams with stance flickers (swings shorter and longer than
+    FOOTFALL_MIN_SWING_S), alignment lost and regained, repeated stamps, gaps of many periods,
+    rejected samples, publish_on_stance either way, a `reset` / `configure` between chunks; a
+    chunk whose stamps go back takes `step` itself."""
+    rng = np.random.default_rng(100 + seed)
+    n = 4000
+    steps = rng.choice([0, 1_250_000, 5_000_000, 20_000_000, 700_000_000], n,
+                       p=[0.02, 0.6, 0.3, 0.07, 0.01])
+    stamps = 1_766_000_000_000_000_000 + np.cumsum(steps).astype(np.int64)
+    if seed % 3 == 0:
+        stamps[rng.integers(1, n, 3)] -= 50_000_000  # stamps going back: the loop
+    stance = np.repeat(rng.random(n // 4) < 0.5, 4)[:n] ^ (rng.random(n) < 0.03)
+    aligned = np.repeat(rng.random(n // 50) < 0.85, 50)[:n]
+    accepted = rng.random(n) > 0.03
+    on_stance = bool(seed % 2)
+    rate = [50.0, 200.0, 800.0, 7.0][seed % 4]
+    ref, fast = PublicationSchedule(rate, on_stance), PublicationSchedule(rate, on_stance)
+    cuts = np.sort(rng.integers(0, n, 8)).tolist()
+    footfalls = 0
+    for i, (a, b) in enumerate(zip([0, *cuts], [*cuts, n], strict=True)):
+        if i == 3:
+            ref.reset()
+            fast.reset()
+        if i == 5:
+            ref.configure(rate * 2, not on_stance)
+            fast.configure(rate * 2, not on_stance)
+        expected = ([], [], [])
+        for k in np.flatnonzero(accepted[a:b]).tolist():
+            flags = ref.step(int(stamps[a + k]), bool(stance[a + k]), bool(aligned[a + k]))
+            for j, bit in enumerate((STANCE, NAVIGATION, PATH)):
+                if flags & bit:
+                    expected[j].append(k)
+        got = fast.select(stamps[a:b], accepted[a:b], stance[a:b], aligned[a:b])
+        assert tuple(g.tolist() for g in got) == expected
+        assert all(g.dtype == np.int64 for g in got)
+        assert _state(fast) == _state(ref)
+        footfalls += len(expected[2])
+    assert footfalls > 10  # footfalls were decided
+
+
 def test_the_rules():
     stamps, accepted, stance, aligned = _stream()
     stance_idx, nav_idx, path_idx = PublicationSchedule(50.0).select(stamps, accepted, stance,

@@ -121,11 +121,19 @@ class PublicationSchedule:
         return flags
 
     def select(self, stamps_ns, accepted, stance, aligned):
-        """(stance, navigation, path) sample indices of one chunk (sorted int arrays)."""
+        """(stance, navigation, path) sample indices of one chunk (sorted int arrays): the
+        decisions of `step` over the accepted samples, in numpy when their stamps do not
+        decrease (`_select_sorted`), else by `step` itself."""
         idx = np.flatnonzero(accepted)
+        stamps = np.asarray(stamps_ns, dtype=np.int64)[idx]
+        if idx.size and not (stamps[1:] < stamps[:-1]).any():
+            flags = self._select_sorted(stamps, np.asarray(stance, dtype=bool)[idx],
+                                        np.asarray(aligned, dtype=bool)[idx])
+            return tuple(idx[flags & bit != 0].astype(np.int64)
+                         for bit in (STANCE, NAVIGATION, PATH))
         out = ([], [], [])
         step = self.step
-        for k, s, st, al in zip(idx.tolist(), np.asarray(stamps_ns)[idx].tolist(),
+        for k, s, st, al in zip(idx.tolist(), stamps.tolist(),
                                 np.asarray(stance)[idx].tolist(),
                                 np.asarray(aligned)[idx].tolist(), strict=True):
             flags = step(s, st, al)
@@ -137,6 +145,52 @@ class PublicationSchedule:
                 if flags & PATH:
                     out[2].append(k)
         return tuple(np.array(x, dtype=np.int64) for x in out)
+
+    def _select_sorted(self, s, st, al) -> np.ndarray:
+        """`step` flags (N,) of accepted samples with non-decreasing stamps ``s`` (ns), stance
+        ``st`` and aligned ``al``, and the state left as `step` leaves it. The grid never moves
+        once started: with next tick N0, a sample ticks iff its cell floor((s - N0) / period)
+        exceeds the previous sample's (and -1); the end of the last stance, which footfalls
+        are timed from, is the stamp before the last stance -> swing change unless a sample
+        since was not aligned."""
+        n, period = s.shape[0], self.period_ns
+        nxt = self.next_tick_ns
+        start = int(s[0]) + period if nxt is None else nxt  # N0
+        cell = (s - start) // period
+        tick = cell > np.maximum(np.concatenate([[-1], cell[:-1]]), -1)
+        if nxt is None:
+            tick[0] = True
+        self.next_tick_ns = start + (max(int(cell[-1]), -1) + 1) * period
+        prev = np.concatenate([[self.stance_prev], st[:-1]])
+        onset, changed, ends = st & ~prev, st != prev, prev & ~st
+        last_before = np.concatenate([[-1 if self._last_ns is None else self._last_ns],
+                                      s[:-1]])  # -1: none
+        no_last = np.zeros(n, dtype=bool)
+        no_last[0] = self._last_ns is None
+        # the stance end after each sample: set at a change to swing, unset where not aligned
+        event = ends | ~al
+        last_event = np.maximum.accumulate(np.where(event, np.arange(n), -1))
+        end_after = last_before[np.maximum(last_event, 0)]
+        end_none = np.where(last_event >= 0, ~al[np.maximum(last_event, 0)] | no_last[
+            np.maximum(last_event, 0)], self.stance_end_ns is None)
+        end_after = np.where(last_event >= 0, end_after,
+                             0 if self.stance_end_ns is None else self.stance_end_ns)
+        end_seen = np.concatenate([[end_after[-1]], end_after[:-1]])  # the value before each
+        none_seen = np.concatenate([[end_none[-1]], end_none[:-1]])
+        end_seen[0] = 0 if self.stance_end_ns is None else self.stance_end_ns
+        none_seen[0] = self.stance_end_ns is None
+        footfall = onset & (none_seen | (s - end_seen >= self._min_swing_ns))
+        first = al & ~np.concatenate([[self.aligned_prev], al[:-1]])
+        nav = tick | first
+        if self.publish_on_stance:
+            nav |= onset
+        flags = np.where(tick | changed, STANCE, 0)
+        flags |= np.where(al & nav, NAVIGATION, 0)
+        flags |= np.where(al & (footfall | first), PATH, 0)
+        self.stance_prev, self.aligned_prev = bool(st[-1]), bool(al[-1])
+        self.stance_end_ns = None if end_none[-1] else int(end_after[-1])
+        self._last_ns = int(s[-1])
+        return flags
 
 
 @dataclass
