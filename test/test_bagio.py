@@ -590,7 +590,8 @@ def test_overlapping_mcap_chunks_are_left_to_the_rosbags_reader(tmp_path, monkey
 def test_many_messages_written_at_once_give_the_same_bag_byte_for_byte(tmp_path, name, kw):
     """BagWriter.write_serialized_many (the replay's output bag) writes what write_serialized
     one message at a time writes: every file of the bag identical, chunk boundaries (more than
-    a 1 MiB chunk of data), three topics interleaved and their counts and times included."""
+    a 1 MiB chunk of data), three topics interleaved and their counts and times included, over
+    several calls."""
     stamps_ns, _, gyro, accel = _random_imu(4000, seed=8)
     ros1 = name.endswith('.bag')
     store = ros1_typestore() if ros1 else ros2_typestore()
@@ -619,7 +620,11 @@ def test_many_messages_written_at_once_give_the_same_bag_byte_for_byte(tmp_path,
             else:
                 if name == 'bag' and kw.get('storage') != 'sqlite3':  # mcap: the direct path
                     assert bagio._has_mcap_writer_internals(bag._writer, bag._writer.storage)
-                bag.write_serialized_many(iter(items))
+                # in three calls (state carried over), the middle one an iterator
+                third = len(items) // 3
+                bag.write_serialized_many(items[:third])
+                bag.write_serialized_many(iter(items[third:2 * third]))
+                bag.write_serialized_many(items[2 * third:])
             assert bag.message_count == len(items)
         paths[way] = path
     files = {way: sorted(p.relative_to(path) for p in ([path] if path.is_file()

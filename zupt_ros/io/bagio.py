@@ -26,8 +26,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
+from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
 from functools import cache
+from io import BytesIO
 from pathlib import Path
 from typing import NamedTuple
 
@@ -405,27 +407,61 @@ class BagWriter:
             for topic, msgtype_name, data, t_ns in items:
                 self.write_serialized(topic, msgtype_name, data, t_ns)
             return
-        head, counts, stats = _MCAP_MESSAGE_HEAD, writer.counts, storage.channel_stats
+        pack = _MCAP_MESSAGE_HEAD.pack
+        close_chunk = (_close_mcap_chunk if all(hasattr(storage, a) for a in (
+            'compressor', 'compression', 'bio', 'chunks')) else type(storage).close_chunk)
         limit, written = 2**20, 0
-        for topic, msgtype_name, data, t_ns in items:
-            cid = self._connection(topic, msgtype_name).id
-            t = int(t_ns)
-            chunk = storage.chunk
-            storage.message_start_time = min(t, storage.message_start_time)
-            storage.message_end_time = max(t, storage.message_end_time)
-            stats[cid] += 1
-            chunk.message_start_time = min(t, chunk.message_start_time)
-            chunk.message_end_time = max(t, chunk.message_end_time)
-            bio = chunk.bio
-            chunk.msgs[cid].append((t, bio.tell()))
-            bio.write(head.pack(0x05, 22 + len(data), cid, 0, t, t))
-            bio.write(data)
-            if bio.tell() > limit:
-                storage.close_chunk()
-            counts[cid] += 1
-            writer.min_timestamp = min(t, writer.min_timestamp)
-            writer.max_timestamp = max(t, writer.max_timestamp)
-            written += 1
+        cids: dict[str, tuple[str, int]] = {}  # topic -> (msgtype, channel id)
+        per_cid: dict[int, int] = {}  # messages written per channel id
+        lo, hi = storage.message_start_time, storage.message_end_time  # the bag's times
+        chunk = storage.chunk
+        c_lo, c_hi = chunk.message_start_time, chunk.message_end_time  # the open chunk's
+        parts, index = [], chunk.msgs
+        offset = chunk.bio.tell()
+
+        def flush():  # the pending records and times into rosbags' chunk
+            chunk.bio.write(b''.join(parts))
+            parts.clear()
+            chunk.message_start_time, chunk.message_end_time = c_lo, c_hi
+
+        try:
+            for topic, msgtype_name, data, t_ns in items:
+                known = cids.get(topic)
+                if known is None or known[0] != msgtype_name:
+                    flush()  # a new connection may write its records into the chunk
+                    known = cids[topic] = (msgtype_name,
+                                           self._connection(topic, msgtype_name).id)
+                    offset = chunk.bio.tell()
+                cid = known[1]
+                t = int(t_ns)
+                if t < c_lo:
+                    c_lo = t
+                if t > c_hi:
+                    c_hi = t
+                index[cid].append((t, offset))
+                parts.append(pack(0x05, 22 + len(data), cid, 0, t, t))
+                parts.append(data)
+                offset += 31 + len(data)
+                per_cid[cid] = per_cid.get(cid, 0) + 1
+                written += 1
+                if offset > limit:
+                    flush()
+                    lo, hi = min(lo, c_lo), max(hi, c_hi)
+                    close_chunk(storage)
+                    chunk = storage.chunk
+                    c_lo, c_hi = chunk.message_start_time, chunk.message_end_time
+                    index, offset = chunk.msgs, chunk.bio.tell()
+        finally:  # also after an error: what was written is in the bag's state
+            flush()
+            storage.message_start_time = min(lo, c_lo)
+            storage.message_end_time = max(hi, c_hi)
+            counts, stats = writer.counts, storage.channel_stats
+            for cid, k in per_cid.items():
+                counts[cid] += k
+                stats[cid] += k
+            if written:
+                writer.min_timestamp = min(writer.min_timestamp, storage.message_start_time)
+                writer.max_timestamp = max(writer.max_timestamp, storage.message_end_time)
         self.message_count += written
 
     def set_custom_data(self, key: str, value: str) -> None:
@@ -844,6 +880,36 @@ def _rebatched(parts: Iterator[_Decoded]) -> Iterator[_Decoded]:
 _MCAP_RECORD = struct.Struct('<BQ')  # opcode, record length
 # a message record's head: opcode, length, channel id, sequence, log time, publish time
 _MCAP_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+
+
+def _close_mcap_chunk(storage) -> None:
+    """What rosbags' `McapWriter.close_chunk` writes, byte for byte (MCAP: the Chunk record
+    0x06, one Message Index record 0x07 per channel, the Chunk Index entry kept for the
+    summary), with each channel's (log time, offset) pairs packed by numpy at once."""
+    chunk, out = storage.chunk, storage.bio
+    raw = chunk.bio.getvalue()
+    packed = storage.compressor(raw)
+    name = storage.compression.encode()
+    t0, t1 = chunk.message_start_time, chunk.message_end_time
+    body = b''.join((struct.pack('<QQQII', t0, t1, len(raw), 0, len(name)), name,
+                     struct.pack('<Q', len(packed)), packed))
+    chunk_start = out.tell()
+    out.write(struct.pack('<BQ', 0x06, len(body)))
+    out.write(body)
+    chunk_end = out.tell()
+    entry = []
+    for cid, msgs in chunk.msgs.items():
+        entry.append(struct.pack('<HQ', cid, out.tell()))
+        pairs = np.asarray(msgs, dtype='<u8').reshape(-1).tobytes()
+        out.write(struct.pack('<BQHI', 0x07, 6 + len(pairs), cid, len(pairs)))
+        out.write(pairs)
+    index = BytesIO()
+    index.write(b''.join((
+        struct.pack('<QQQQI', t0, t1, chunk_start, chunk_end - chunk_start, 10 * len(entry)),
+        *entry, struct.pack('<QI', out.tell() - chunk_end, len(name)), name,
+        struct.pack('<QQ', len(packed), len(raw)))))
+    storage.chunks.append(index)
+    storage.chunk = type(chunk)(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
 
 def _has_mcap_writer_internals(writer, storage) -> bool:
