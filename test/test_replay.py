@@ -488,9 +488,9 @@ def test_a_bogus_first_stamp_leaves_times_and_summary_on_the_real_time_line(tmp_
 
 
 def test_a_csv_write_failure_mid_replay_is_raised_and_nothing_left_running(sample, tmp_path):
-    """trajectory.csv is written in a thread (`_CsvRows`): a full disk (the file a link to
-    /dev/full) is raised by `replay_bag` as the OSError it is, whichever chunk hits it, and the
-    thread does not outlive the call."""
+    """trajectory.csv is written in a thread (`_CsvRows`), the bag decoded in another
+    (`_Prefetched`): a full disk (the file a link to /dev/full) is raised by `replay_bag` as the
+    OSError it is, whichever chunk hits it, and neither thread outlives the call."""
     import errno
     import threading
 
@@ -503,7 +503,38 @@ def test_a_csv_write_failure_mid_replay_is_raised_and_nothing_left_running(sampl
         replay.replay_bag(sample['bag'], out, chunk_samples=500, write_report=False,
                           exact_predictor=False)
     assert err.value.errno == errno.ENOSPC
-    assert not [t for t in threading.enumerate() if t.name == 'zupt_replay_csv']
+    assert not [t for t in threading.enumerate()
+                if t.name in ('zupt_replay_csv', 'zupt_replay_decode')]
+
+
+def test_prefetched_chunks_keep_order_errors_and_stop_when_abandoned():
+    """`_Prefetched` (the bag decoded in a thread): the items in order, the producer's error
+    raised after the items before it, and an abandoned iteration stops the producer, which
+    closes its source."""
+    import threading
+
+    closed = []
+
+    def source(n, fail):
+        try:
+            yield from range(n)
+            if fail:
+                raise bagio.BagError('bad chunk')
+        finally:
+            closed.append(n)
+
+    got = []
+    with pytest.raises(bagio.BagError, match='bad chunk'):
+        for item in replay._Prefetched(source(5, True)):
+            got.append(item)
+    assert got == [0, 1, 2, 3, 4] and closed == [5]
+    endless = replay._Prefetched(source(10**9, False))
+    for item in endless:
+        if item == 3:
+            break
+    endless.close()
+    assert closed == [5, 10**9]
+    assert not [t for t in threading.enumerate() if t.name == 'zupt_replay_decode']
 
 
 def test_bags_nothing_can_be_navigated_from_are_refused_with_one_line(tmp_path):

@@ -319,6 +319,64 @@ class _Chunks:
             yield tuple(np.concatenate(col) for col in zip(*parts, strict=True))
 
 
+class _Prefetched:
+    """The items of ``iterable`` made in a thread, at most ``depth`` ahead: decoding the bag
+    (zstd and numpy release the GIL) overlaps the filter. The producer's error is raised where
+    its item would have come; `close` (also when the iteration ends or is abandoned) stops the
+    producer, which closes ``iterable``'s iterator in its own thread."""
+
+    def __init__(self, iterable, depth: int = 2):
+        self._source = iterable
+        self._queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = None
+
+    def __iter__(self):
+        self._thread = threading.Thread(target=self._produce, name="zupt_replay_decode",
+                                        daemon=True)
+        self._thread.start()
+        try:
+            while True:
+                kind, item = self._queue.get()
+                if kind == "error":
+                    raise item
+                if kind == "end":
+                    return
+                yield item
+        finally:
+            self.close()
+
+    def _produce(self) -> None:
+        it = iter(self._source)
+        try:
+            for item in it:
+                if not self._put(("item", item)):
+                    return
+            self._put(("end", None))
+        except BaseException as err:  # raised in the consumer
+            self._put(("error", err))
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    def _put(self, entry) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._queue.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def close(self) -> None:
+        """Stop the producer and wait for it (idempotent)."""
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join()
+
+
 def replay_bag(bag, out_dir, cfg: NavConfig | None = None, *, topic: str | None = None,
                publish_rate_hz: float | None = None,
                chunk_samples: int = DEFAULT_CHUNK_SAMPLES, progress=None,
@@ -372,7 +430,7 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
     if not (rate_pub > 0 and math.isfinite(rate_pub)):
         raise ValueError(f"publish rate must be positive, got {publish_rate_hz!r}")
     stream = bagio.iter_imu_messages(bag, topic, with_stamp_ns=True, recorded_order=True)
-    chunks = _Chunks(stream, chunk_samples)
+    chunks = _Prefetched(_Chunks(stream, chunk_samples))  # decoded in a thread
     nav = Navigator(cfg)
     schedule = PublicationSchedule(rate_pub, cfg.node.publish_on_stance)
     world = cfg.node.world_frame
@@ -471,6 +529,7 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
             csv_rows.close()
             timings["write"] += time.perf_counter() - tick
         finally:
+            chunks.close()
             csv_rows.stop()
             writer.close()
     if n_done == 0:  # pragma: no cover - bagio refuses a topic without messages
