@@ -258,7 +258,7 @@ def test_monitor_columns_vectorised_equal_the_row_by_row_monitor(seed):
     mon = CovarianceMonitor(config)
     cuts = np.sort(rng.integers(0, n, 6))
     parts = []
-    for a, b in zip([0, *cuts], [*cuts, n]):
+    for a, b in zip([0, *cuts], [*cuts, n], strict=True):
         rp, rq, level = monitor_columns(stamps[a:b], sp[a:b], sq[a:b], bp[a:b], bq[a:b],
                                         monitor=mon, model_applies=applies[a:b])
         parts.append(level)
