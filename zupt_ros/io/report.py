@@ -180,6 +180,7 @@ def _serve() -> None:
     (path, data, title) from stdin (nothing: no report), draw it, and write to stdout the
     pickled answer: (None or the error, the warnings raised while drawing)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # (the child is in its own session too; its parent ending closes stdin: it ends)
     answer_to, sys.stdout = sys.stdout.buffer, sys.stderr  # stdout carries the answer only
     _import_matplotlib()
     raw = sys.stdin.buffer.read()
@@ -214,7 +215,8 @@ class ReportProcess:
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-c", "from zupt_ros.io.report import _serve; _serve()"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+                start_new_session=True)  # a terminal's Ctrl-C is the parent's alone
         except OSError:
             self._proc = None
 
