@@ -70,7 +70,9 @@ def _pixels(path):
 
 def test_report_process_draws_the_same_report(tmp_path):
     ref = write_report(tmp_path / "ref.png", _data(), title="t")
-    got = ReportProcess().draw(tmp_path / "child.png", _data(), title="t")
+    proc = ReportProcess()
+    got = proc.draw(tmp_path / "child.png", _data(), title="t")
+    assert proc.drawn_in_child
     np.testing.assert_array_equal(_pixels(got), _pixels(ref))
 
 
@@ -78,6 +80,7 @@ def test_report_process_raises_the_childs_error(tmp_path):
     proc = ReportProcess()
     with pytest.raises(FileNotFoundError):
         proc.draw(tmp_path / "missing" / "r.png", _data(), title="t")
+    assert proc.drawn_in_child
     proc.close()  # idempotent
 
 
@@ -88,5 +91,6 @@ def test_report_process_draws_here_when_the_child_is_gone(tmp_path):
     child.kill()
     child.wait()
     got = proc.draw(tmp_path / "here.png", _data(), title="t")
+    assert not proc.drawn_in_child
     ref = write_report(tmp_path / "ref.png", _data(), title="t")
     np.testing.assert_array_equal(_pixels(got), _pixels(ref))

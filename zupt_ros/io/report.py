@@ -16,7 +16,6 @@ in a child Python process started early, so that importing matplotlib overlaps o
 from __future__ import annotations
 
 import math
-import os
 import pickle
 import signal
 import subprocess
@@ -176,9 +175,9 @@ def _import_matplotlib() -> None:
 
 
 def _serve() -> None:
-    """The child of `ReportProcess` (``python -c``): import matplotlib, read one pickled job
-    (path, data, title) from stdin (nothing: no report), draw it, and write to stdout the
-    pickled answer: (None or the error, the warnings raised while drawing)."""
+    """The child of `ReportProcess` (this file run by ``python -c``): import matplotlib, read
+    one pickled job (path, data, title) from stdin (nothing: no report), draw it, and write to
+    stdout the pickled answer: (None or the error, the warnings raised while drawing)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     # (the child is in its own session too; its parent ending closes stdin: it ends)
     answer_to, sys.stdout = sys.stdout.buffer, sys.stderr  # stdout carries the answer only
@@ -203,19 +202,22 @@ def _serve() -> None:
 
 class ReportProcess:
     """`write_report` in a child Python process that imports matplotlib as soon as it starts
-    (a fresh interpreter running only this module: nothing of the caller's script is re-run);
+    (a fresh interpreter running this file alone: nothing of the caller's script is re-run);
     `draw` sends it the data and waits. If the child cannot be started or does not answer,
     `draw` draws in this process: the same report either way. Errors of `write_report` (e.g.
     OSError, an unwritable path) are raised by `draw`, its warnings re-issued."""
 
     def __init__(self):
-        root = str(Path(__file__).resolve().parents[2])  # the zupt_ros this process runs
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        # this file run alone (numpy and matplotlib only): not the zupt_ros package's imports
+        code = ("import importlib.util as u, sys\n"
+                f"spec = u.spec_from_file_location('_zupt_report_child', {__file__!r})\n"
+                "module = sys.modules[spec.name] = u.module_from_spec(spec)\n"
+                "spec.loader.exec_module(module)\n"
+                "module._serve()\n")
+        self.drawn_in_child = False  # whether `draw` was answered by the child
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-c", "from zupt_ros.io.report import _serve; _serve()"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+                [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                 start_new_session=True)  # a terminal's Ctrl-C is the parent's alone
         except OSError:
             self._proc = None
@@ -237,6 +239,7 @@ class ReportProcess:
         if answer is None:  # no child, or it died: draw here
             return write_report(path, data, title=title)
         error, notes = answer
+        self.drawn_in_child = True
         for message, category in notes:
             warnings.warn(message, category, stacklevel=2)
         if error is not None:
