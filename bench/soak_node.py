@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from bench_node import REPO_ROOT, Bench, cpu_seconds, diag_values, node_command, stop_node
+from memmaps import KINDS, format_kinds, rss_by_kind
 from sensor_msgs.msg import Imu
 
 from zupt_ros.core.config import NavConfig
@@ -149,6 +150,12 @@ def main(argv=None) -> int:
     ap.add_argument("--tracemalloc", type=Path, default=None, metavar="DIR",
                     help="run the node under tracemalloc (traced_node.py): a snapshot a "
                          "minute in DIR")
+    ap.add_argument("--node", choices=("zupt", "bare", "outputs", "trimmed"), default="zupt",
+                    help="what runs under the stream: zupt_node, or a control of "
+                         "soak_control.py (bare: the IMU intake only; outputs: plus the "
+                         "node's publications; trimmed: zupt_node with malloc_trim)")
+    ap.add_argument("--trim-every-s", type=float, default=10.0,
+                    help="--node trimmed: period of malloc_trim(0), s")
     args = ap.parse_args(argv)
     if not (args.minutes > 0 and args.rate > 0 and 0 <= args.fault_fraction < 0.5
             and args.event_period_s > 0 and args.path_length >= 1):
@@ -168,8 +175,13 @@ def main(argv=None) -> int:
     # once its 64 KB buffer is full (about 10 min of throttled warnings) the node blocks in
     # its next log write, and stops.
     node_log = tempfile.TemporaryFile(mode="w+")
-    command = node_command() if args.tracemalloc is None else [
-        sys.executable, str(Path(__file__).with_name("traced_node.py")), str(args.tracemalloc)]
+    control = [sys.executable, str(Path(__file__).with_name("soak_control.py")),
+               "--mode", args.node, "--rate", str(args.rate), "--path-length",
+               str(args.path_length), "--trim-every-s", str(args.trim_every_s)]
+    command = (control if args.node != "zupt" else node_command()
+               if args.tracemalloc is None else [
+                   sys.executable, str(Path(__file__).with_name("traced_node.py")),
+                   str(args.tracemalloc)])
     proc = subprocess.Popen(
         command + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
                           "-p", f"input.nominal_rate_hz:={float(args.rate)}",
@@ -214,7 +226,8 @@ def main(argv=None) -> int:
                        "p99_ms": float(np.median(window_p99)),
                        "p99_worst_ms": max(window_p99),
                        "cpu_pct": 100.0 * (cpu1 - cpu0) / (now - t0),
-                       "rss_mb": rss_mb(proc.pid), "level": bench.diags[-1].status[0].level}
+                       "rss_mb": rss_mb(proc.pid), "kinds": rss_by_kind(proc.pid),
+                       "level": bench.diags[-1].status[0].level}
                 rows.append(row)
                 print(f"min {row['minute']:5.1f}: published {row['published']}, node received "
                       f"{row['received']} (dropped {row['published'] - row['received']}), "
@@ -222,7 +235,7 @@ def main(argv=None) -> int:
                       f"{row['gaps']}, time jumps {row['time_jumps']}, receive-to-publish p99 "
                       f"{row['p99_ms']:.2f} ms (median of {len(window_p99)} windows; worst "
                       f"{row['p99_worst_ms']:.2f} ms), CPU {row['cpu_pct']:.1f} %, RSS "
-                      f"{row['rss_mb']:.1f} MB", flush=True)
+                      f"{row['rss_mb']:.1f} MB ({format_kinds(row['kinds'])})", flush=True)
                 next_report += 60.0
         bench.spin_for(2.0)
     finally:
@@ -251,6 +264,19 @@ def main(argv=None) -> int:
             print(f"RSS once ~/path is full (after minute {full_min:.0f}): {base:.1f} MB at "
                   f"minute {after[0]['minute']:.1f} -> {last:.1f} MB at minute "
                   f"{after[-1]['minute']:.1f} ({100.0 * (last - base) / base:+.1f} %)")
+        # the creep: least-squares slope from minute 10 (from minute 2 in a shorter run), of
+        # the RSS and of each kind of mapping (memmaps.py), to see which one grows
+        tail = [r for r in rows if r["minute"] >= 10.0]
+        tail = tail if len(tail) >= 3 else rows[1:]
+        minutes = [r["minute"] for r in tail]
+        slopes = {k: np.polyfit(minutes, [r["kinds"][k] / 1024.0 for r in tail], 1)[0]
+                  for k in KINDS}
+        rss_slope = np.polyfit(minutes, [r["rss_mb"] for r in tail], 1)[0]
+        print(f"RSS slope from minute {minutes[0]:.1f} to {minutes[-1]:.1f}: "
+              f"{1e3 * rss_slope:+.1f} kB/min; by mapping: "
+              + ", ".join(f"{k} {1e3 * v:+.1f}" for k, v in slopes.items())
+              + f" kB/min; anonymous mappings {tail[0]['kinds']['anon_maps']} -> "
+              f"{tail[-1]['kinds']['anon_maps']}")
     if len(rows) >= 3:
         p99 = [r["p99_ms"] for r in rows[1:]]
         print(f"receive-to-publish p99 (median window) from minute 2: first {p99[0]:.2f} ms, "
