@@ -156,6 +156,8 @@ def main(argv=None) -> int:
                          "node's publications; trimmed: zupt_node with malloc_trim)")
     ap.add_argument("--trim-every-s", type=float, default=10.0,
                     help="--node trimmed: period of malloc_trim(0), s")
+    ap.add_argument("--slope-from-min", type=float, default=10.0,
+                    help="the RSS slope is fitted from this minute on (default 10)")
     args = ap.parse_args(argv)
     if not (args.minutes > 0 and args.rate > 0 and 0 <= args.fault_fraction < 0.5
             and args.event_period_s > 0 and args.path_length >= 1):
@@ -264,9 +266,9 @@ def main(argv=None) -> int:
             print(f"RSS once ~/path is full (after minute {full_min:.0f}): {base:.1f} MB at "
                   f"minute {after[0]['minute']:.1f} -> {last:.1f} MB at minute "
                   f"{after[-1]['minute']:.1f} ({100.0 * (last - base) / base:+.1f} %)")
-        # the creep: least-squares slope from minute 10 (from minute 2 in a shorter run), of
-        # the RSS and of each kind of mapping (memmaps.py), to see which one grows
-        tail = [r for r in rows if r["minute"] >= 10.0]
+        # the creep: least-squares slope from --slope-from-min (from minute 2 in a shorter
+        # run), of the RSS and of each kind of mapping (memmaps.py), to see which one grows
+        tail = [r for r in rows if r["minute"] >= args.slope_from_min - 0.01]
         tail = tail if len(tail) >= 3 else rows[1:]
         minutes = [r["minute"] for r in tail]
         slopes = {k: np.polyfit(minutes, [r["kinds"][k] / 1024.0 for r in tail], 1)[0]
