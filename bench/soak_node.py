@@ -16,19 +16,27 @@ time jumps, the receive-to-publish p99 of the minute's 1 s diagnostics windows (
 and the worst one: a single window says little on a shared machine), the node's CPU (% of one
 core) and RSS (MB).
 At the end: the RSS growth from the second minute to the last (flat: < 5 %), the same from the
-minute ``~/path`` is full, and whether the node printed a traceback. RSS rises until then by
-design: ~/path keeps the last ``node.path_length`` footfalls (``--path-length``, default 2000:
-full after about 37 min of the walk's 52-55 footfalls a minute); each footfall costs about
-0.54 kB of Python objects, and the serialized Path (88 bytes a pose) grows the rclpy / DDS
-buffers: about +3.4 MB in all at 2000 footfalls (the 1-h soak: 0.078 MB/min until minute 38,
-0.02 MB/min after). The part after: `path_bound.PathBound` keeps one row of accumulators (an
-8-tuple of floats, about 0.3 kB) per footfall for the whole navigation: `--tracemalloc DIR`
-(`traced_node.py`), 13 min at 400 Hz with ``--path-length 100``, found the traced Python heap
-flat (23.19 -> 23.45 MB) but for PathBound's rows, +12.9 kB/min throughout, and rclpy's
-publisher allocations (+64 kB until ~/path was full, then flat).
+minute ``~/path`` is full, the least-squares RSS slope from ``--slope-from-min`` (default 10) in
+all and per kind of mapping (`memmaps.py`: heap, anon, shm, file; each minute's row shows them
+too), and whether the node printed a traceback. RSS rises until ~/path is full by design: it
+keeps the last ``node.path_length`` footfalls (``--path-length``, default 2000: full after about
+37 min of the walk's 52-55 footfalls a minute), about 0.54 kB of Python objects each, and the
+serialized Path (88 bytes a pose, 10 kept by the publisher) grows the rclpy / DDS buffers: about
++3.4 MB in all at 2000 footfalls. After that, the 1-h soak of 2026-12-18 (load 12-14 on 2 CPUs):
++12 kB/min from minute 39 to 60 and 84.1 MB from minute 49 to 60, the heap flat, one anonymous
+1 MiB region +8 kB/min. The same order as the IMU intake's own (rclpy / Fast DDS), measured by
+controls of `soak_control.py` under the same stream (12 min each, ``--path-length 100``, RSS slope
+over minutes 7-12): ``--node bare`` (the node's subscription alone, same QoS and spin) +26
+kB/min, ``--node outputs`` (plus the node's publications, constant content) 0, the real node
+0 - +23 (shm: one step of 0.06-0.09 MB, in the controls too); the real node's first 7 min add
+about 0.5 MB (high-water marks), the controls' not. ``--node trimmed`` (malloc_trim every 10 s)
+and ``MALLOC_ARENA_MAX=2`` change only the heap's ups and downs, not the anonymous regions.
+Ours and by design: `path_bound.PathBound` keeps one 64-byte row per
+footfall for the whole navigation (3.4 kB/min), restarted by ``~/reset``.
 
     .venv/bin/python bench/soak_node.py                 # 60 min, as issue 11 asks
     .venv/bin/python bench/soak_node.py --minutes 3     # a quick run
+    .venv/bin/python bench/soak_node.py --node bare --minutes 12 --path-length 100  # control
 """
 
 from __future__ import annotations
