@@ -203,7 +203,8 @@ def main(argv=None) -> int:
     stop = threading.Event()
     rows = []
     try:
-        probes = bench.probe(proc)
+        # tracemalloc slows the imports: the node takes far longer to come up
+        probes = bench.probe(proc, timeout_s=30.0 if args.tracemalloc is None else 180.0)
         stream = FaultStream(bench, walk, args.rate, args.fault_fraction, args.event_period_s,
                              args.seed)
         publisher = threading.Thread(target=stream.run,
