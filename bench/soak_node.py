@@ -31,6 +31,10 @@ kB/min, ``--node outputs`` (plus the node's publications, constant content) 0, t
 0 - +23 (shm: one step of 0.06-0.09 MB, in the controls too); the real node's first 7 min add
 about 0.5 MB (high-water marks), the controls' not. ``--node trimmed`` (malloc_trim every 10 s)
 and ``MALLOC_ARENA_MAX=2`` change only the heap's ups and downs, not the anonymous regions.
+Open: ``--tracemalloc`` (9 min, ``--path-length 100``, overloaded: 60 % dropped) saw the traced
+heap +23 kB/min from minute 2 to 7, of it +9 kB/min of ~200-byte blocks allocated in the
+`kernel.run_rows` call of `_kernel.run` and still alive (steady), and +6.5 kB/min in rclpy's
+publish; a clean in-process loop of 3000 queued batches keeps none: a fault path, not found yet.
 Ours and by design: `path_bound.PathBound` keeps one 64-byte row per
 footfall for the whole navigation (3.4 kB/min), restarted by ``~/reset``.
 
