@@ -28,8 +28,8 @@ serialized Path (88 bytes a pose, 10 kept by the publisher) grows the rclpy / DD
 controls of `soak_control.py` under the same stream (12 min each, ``--path-length 100``, RSS slope
 over minutes 7-12): ``--node bare`` (the node's subscription alone, same QoS and spin) +26
 kB/min, ``--node outputs`` (plus the node's publications, constant content) 0, the real node
-0 - +23 (shm: one step of 0.06-0.09 MB, in the controls too); the real node's first 7 min add
-about 0.5 MB (high-water marks), the controls' not. ``--node trimmed`` (malloc_trim every 10 s)
++23 - +46 (shm: one step of 0.06-0.09 MB, in the controls too); the real node's first 7 min add
+about 0.5 MB, the controls' about 0.1 MB. ``--node trimmed`` (malloc_trim every 10 s)
 and ``MALLOC_ARENA_MAX=2`` change only the heap's ups and downs, not the anonymous regions.
 Open: ``--tracemalloc`` (9 min, ``--path-length 100``, overloaded: 60 % dropped) saw the traced
 heap +23 kB/min from minute 2 to 7, of it +9 kB/min of ~200-byte blocks allocated in the
