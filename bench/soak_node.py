@@ -16,19 +16,31 @@ time jumps, the receive-to-publish p99 of the minute's 1 s diagnostics windows (
 and the worst one: a single window says little on a shared machine), the node's CPU (% of one
 core) and RSS (MB).
 At the end: the RSS growth from the second minute to the last (flat: < 5 %), the same from the
-minute ``~/path`` is full, and whether the node printed a traceback. RSS rises until then by
-design: ~/path keeps the last ``node.path_length`` footfalls (``--path-length``, default 2000:
-full after about 37 min of the walk's 52-55 footfalls a minute); each footfall costs about
-0.54 kB of Python objects, and the serialized Path (88 bytes a pose) grows the rclpy / DDS
-buffers: about +3.4 MB in all at 2000 footfalls (the 1-h soak: 0.078 MB/min until minute 38,
-0.02 MB/min after). The part after: `path_bound.PathBound` keeps one row of accumulators (an
-8-tuple of floats, about 0.3 kB) per footfall for the whole navigation: `--tracemalloc DIR`
-(`traced_node.py`), 13 min at 400 Hz with ``--path-length 100``, found the traced Python heap
-flat (23.19 -> 23.45 MB) but for PathBound's rows, +12.9 kB/min throughout, and rclpy's
-publisher allocations (+64 kB until ~/path was full, then flat).
+minute ``~/path`` is full, the least-squares RSS slope from ``--slope-from-min`` (default 10) in
+all and per kind of mapping (`memmaps.py`: heap, anon, shm, file; each minute's row shows them
+too), and whether the node printed a traceback. RSS rises until ~/path is full by design: it
+keeps the last ``node.path_length`` footfalls (``--path-length``, default 2000: full after about
+37 min of the walk's 52-55 footfalls a minute), about 0.54 kB of Python objects each, and the
+serialized Path (88 bytes a pose, 10 kept by the publisher) grows the rclpy / DDS buffers: about
++3.4 MB in all at 2000 footfalls. After that, the 1-h soak of 2026-12-18 (load 12-14 on 2 CPUs):
++12 kB/min from minute 39 to 60 and 84.1 MB from minute 49 to 60, the heap flat, one anonymous
+1 MiB region +8 kB/min. The same order as the IMU intake's own (rclpy / Fast DDS), measured by
+controls of `soak_control.py` under the same stream (12 min each, ``--path-length 100``, RSS slope
+over minutes 7-12): ``--node bare`` (the node's subscription alone, same QoS and spin) +26
+kB/min, ``--node outputs`` (plus the node's publications, constant content) 0, the real node
++23 - +46 (shm: one step of 0.06-0.09 MB, in the controls too); the real node's first 7 min add
+about 0.5 MB, the controls' about 0.1 MB. ``--node trimmed`` (malloc_trim every 10 s)
+and ``MALLOC_ARENA_MAX=2`` change only the heap's ups and downs, not the anonymous regions.
+Open: ``--tracemalloc`` (9 min, ``--path-length 100``, overloaded: 60 % dropped) saw the traced
+heap +23 kB/min from minute 2 to 7, of it +9 kB/min of ~200-byte blocks allocated in the
+`kernel.run_rows` call of `_kernel.run` and still alive (steady), and +6.5 kB/min in rclpy's
+publish; a clean in-process loop of 3000 queued batches keeps none: a fault path, not found yet.
+Ours and by design: `path_bound.PathBound` keeps one 64-byte row per
+footfall for the whole navigation (3.4 kB/min), restarted by ``~/reset``.
 
     .venv/bin/python bench/soak_node.py                 # 60 min, as issue 11 asks
     .venv/bin/python bench/soak_node.py --minutes 3     # a quick run
+    .venv/bin/python bench/soak_node.py --node bare --minutes 12 --path-length 100  # control
 """
 
 from __future__ import annotations
@@ -45,6 +57,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from bench_node import REPO_ROOT, Bench, cpu_seconds, diag_values, node_command, stop_node
+from memmaps import KINDS, format_kinds, rss_by_kind
 from sensor_msgs.msg import Imu
 
 from zupt_ros.core.config import NavConfig
@@ -149,6 +162,14 @@ def main(argv=None) -> int:
     ap.add_argument("--tracemalloc", type=Path, default=None, metavar="DIR",
                     help="run the node under tracemalloc (traced_node.py): a snapshot a "
                          "minute in DIR")
+    ap.add_argument("--node", choices=("zupt", "bare", "outputs", "trimmed"), default="zupt",
+                    help="what runs under the stream: zupt_node, or a control of "
+                         "soak_control.py (bare: the IMU intake only; outputs: plus the "
+                         "node's publications; trimmed: zupt_node with malloc_trim)")
+    ap.add_argument("--trim-every-s", type=float, default=10.0,
+                    help="--node trimmed: period of malloc_trim(0), s")
+    ap.add_argument("--slope-from-min", type=float, default=10.0,
+                    help="the RSS slope is fitted from this minute on (default 10)")
     args = ap.parse_args(argv)
     if not (args.minutes > 0 and args.rate > 0 and 0 <= args.fault_fraction < 0.5
             and args.event_period_s > 0 and args.path_length >= 1):
@@ -168,8 +189,13 @@ def main(argv=None) -> int:
     # once its 64 KB buffer is full (about 10 min of throttled warnings) the node blocks in
     # its next log write, and stops.
     node_log = tempfile.TemporaryFile(mode="w+")
-    command = node_command() if args.tracemalloc is None else [
-        sys.executable, str(Path(__file__).with_name("traced_node.py")), str(args.tracemalloc)]
+    control = [sys.executable, str(Path(__file__).with_name("soak_control.py")),
+               "--mode", args.node, "--rate", str(args.rate), "--path-length",
+               str(args.path_length), "--trim-every-s", str(args.trim_every_s)]
+    command = (control if args.node != "zupt" else node_command()
+               if args.tracemalloc is None else [
+                   sys.executable, str(Path(__file__).with_name("traced_node.py")),
+                   str(args.tracemalloc)])
     proc = subprocess.Popen(
         command + ["--ros-args", "--params-file", str(REPO_ROOT / "config/zupt.yaml"),
                           "-p", f"input.nominal_rate_hz:={float(args.rate)}",
@@ -181,7 +207,8 @@ def main(argv=None) -> int:
     stop = threading.Event()
     rows = []
     try:
-        probes = bench.probe(proc)
+        # tracemalloc slows the imports: the node takes far longer to come up
+        probes = bench.probe(proc, timeout_s=30.0 if args.tracemalloc is None else 180.0)
         stream = FaultStream(bench, walk, args.rate, args.fault_fraction, args.event_period_s,
                              args.seed)
         publisher = threading.Thread(target=stream.run,
@@ -214,7 +241,8 @@ def main(argv=None) -> int:
                        "p99_ms": float(np.median(window_p99)),
                        "p99_worst_ms": max(window_p99),
                        "cpu_pct": 100.0 * (cpu1 - cpu0) / (now - t0),
-                       "rss_mb": rss_mb(proc.pid), "level": bench.diags[-1].status[0].level}
+                       "rss_mb": rss_mb(proc.pid), "kinds": rss_by_kind(proc.pid),
+                       "level": bench.diags[-1].status[0].level}
                 rows.append(row)
                 print(f"min {row['minute']:5.1f}: published {row['published']}, node received "
                       f"{row['received']} (dropped {row['published'] - row['received']}), "
@@ -222,7 +250,7 @@ def main(argv=None) -> int:
                       f"{row['gaps']}, time jumps {row['time_jumps']}, receive-to-publish p99 "
                       f"{row['p99_ms']:.2f} ms (median of {len(window_p99)} windows; worst "
                       f"{row['p99_worst_ms']:.2f} ms), CPU {row['cpu_pct']:.1f} %, RSS "
-                      f"{row['rss_mb']:.1f} MB", flush=True)
+                      f"{row['rss_mb']:.1f} MB ({format_kinds(row['kinds'])})", flush=True)
                 next_report += 60.0
         bench.spin_for(2.0)
     finally:
@@ -251,6 +279,19 @@ def main(argv=None) -> int:
             print(f"RSS once ~/path is full (after minute {full_min:.0f}): {base:.1f} MB at "
                   f"minute {after[0]['minute']:.1f} -> {last:.1f} MB at minute "
                   f"{after[-1]['minute']:.1f} ({100.0 * (last - base) / base:+.1f} %)")
+        # the creep: least-squares slope from --slope-from-min (from minute 2 in a shorter
+        # run), of the RSS and of each kind of mapping (memmaps.py), to see which one grows
+        tail = [r for r in rows if r["minute"] >= args.slope_from_min - 0.01]
+        tail = tail if len(tail) >= 3 else rows[1:]
+        minutes = [r["minute"] for r in tail]
+        slopes = {k: np.polyfit(minutes, [r["kinds"][k] / 1024.0 for r in tail], 1)[0]
+                  for k in KINDS}
+        rss_slope = np.polyfit(minutes, [r["rss_mb"] for r in tail], 1)[0]
+        print(f"RSS slope from minute {minutes[0]:.1f} to {minutes[-1]:.1f}: "
+              f"{1e3 * rss_slope:+.1f} kB/min; by mapping: "
+              + ", ".join(f"{k} {1e3 * v:+.1f}" for k, v in slopes.items())
+              + f" kB/min; anonymous mappings {tail[0]['kinds']['anon_maps']} -> "
+              f"{tail[-1]['kinds']['anon_maps']}")
     if len(rows) >= 3:
         p99 = [r["p99_ms"] for r in rows[1:]]
         print(f"receive-to-publish p99 (median window) from minute 2: first {p99[0]:.2f} ms, "
