@@ -19,10 +19,12 @@
       accel_range_m_s2: 156.9
       # auto-detected gyro saturation: only flat tops above this rate count [deg/s]
       gyro_clip_min_deg_s: 200.0
-      # auto-detected gyro saturation: largest spread of a flat top, and the band below a learnt ceiling, as a fraction of the rate
+      # auto-detected gyro saturation: largest spread of a flat top, as a fraction of the rate
       gyro_clip_tolerance: 0.005
       # auto-detected gyro saturation: shortest flat top; two at one level (within the tolerance) make it the axis's ceiling, and samples at it are clipped [ms]
       gyro_clip_flat_ms: 20.0
+      # auto-detected gyro saturation: band below a learnt ceiling within which a sample of that axis and sign is clipped, as a fraction of the ceiling
+      gyro_clip_band: 0.005
       # auto-detected gyro saturation: band below the lowest learnt ceiling within which a sample on any axis is clipped (one full scale per device; 0 = off)
       gyro_clip_shared_band: 0.0
       # gyro magnitude per axis beyond which a sample is physically impossible and rejected (beyond_hard_limit) [rad/s]

@@ -437,14 +437,16 @@ def _gate_on(preset, path, **kw):
 
 def test_a_running_recording_s_flat_tops_teach_the_ceiling_and_are_flagged(data_dir):
     """Koroglu run 53 (3DM-GX5, pitch gyro flat-topping near 500 deg/s; default range 2000):
-    the ceiling is learnt on y; only samples near it are flagged (on y at its own ceiling, on
-    x and z within the shared band below it); streaming agrees."""
+    the ceiling is learnt on y; only samples near it are flagged (on y within
+    ``imu.gyro_clip_band`` below its own ceiling, on x and z within the shared band below it);
+    streaming agrees."""
     rec, gate, ok, clip = _gate_on("koroglu_running", data_dir / "koroglu-running"
                                    / "SensorConnectData_53_GDLBIO.mat")
     assert clip[:, 1].sum() > 100
     level = [c for c in gate.ceilings[1].ceiling if c is not None]
     assert level and all(abs(math.degrees(c) - 502.0) < 5.0 for c in level)
-    assert (np.abs(np.degrees(rec.gyro_rad_s[clip[:, 1], 1])) > 490.0).all()
+    floor_y = min(level) * (1.0 - NavConfig().imu.gyro_clip_band) - 1e-12
+    assert (np.abs(rec.gyro_rad_s[clip[:, 1], 1]) >= floor_y).all()
     floor = min(level) * (1.0 - NavConfig().imu.gyro_clip_shared_band) - 1e-12
     assert (np.abs(rec.gyro_rad_s[clip[:, 0], 0]) >= floor).all()
     assert (np.abs(rec.gyro_rad_s[clip[:, 2], 2]) >= floor).all()
@@ -527,6 +529,43 @@ def test_a_flat_top_that_wanders_is_found_on_its_flattest_20_ms_with_jittered_st
     assert flags == [bool(v >= c.ceiling[0] * 0.995) for v in top] and sum(flags) == 6
 
 
+def test_a_learnt_ceiling_flags_the_whole_flat_top_of_a_compensated_output():
+    """The Koroglu run 30 pitch top at 33.67 s (deg/s, 200 Hz): the compensated output of the
+    clipped channel drifts over 498-508 and enters through 498.3 and 503.6 after a rise of
+    50 deg/s per sample, so those samples are clipped too. Once two such tops taught the
+    ceiling (~507.5), a gate with ``imu.gyro_clip_band`` 3 % flags every sample of the top
+    from 498.3 to 505.6, and no sample of the ramps; the axis's other sign has no ceiling and
+    flags nothing. At the default band (the 0.5 % tolerance) the first two are missed."""
+    import dataclasses
+
+    top = [300.0, 378.7, 429.1, 478.9, 498.3, 503.6, 505.3, 505.8, 506.1, 506.3, 506.6, 507.0,
+           507.5, 507.7, 507.9, 507.8, 507.5, 507.1, 506.7, 506.4, 506.2, 506.2, 506.5, 506.9,
+           507.2, 507.3, 505.6, 483.5, 459.9, 437.4, 300.0, 100.0]
+    for band, lowest in ((0.03, 498.0), (NavConfig().imu.gyro_clip_band, 505.0)):
+        flags = _flags_of_tops(InputGate(dataclasses.replace(NavConfig().imu,
+                                                             gyro_clip_band=band)), top)
+        assert flags == [lowest < v < 510.0 for v in top]
+
+
+def _flags_of_tops(gate, top):
+    """Feed three positive copies of the y rates ``top`` (deg/s, 200 Hz), then one negative;
+    check the ceiling learnt on y+ and no flag on y-; the y flags of the third top."""
+    t, third = 0.0, None
+    for sign, rounds in ((1.0, 3), (-1.0, 1)):
+        for _ in range(rounds):
+            flags = []
+            for v in top + [0.0] * 20:
+                assert gate.check(t, np.radians((0.0, sign * v, 0.0)), (0.0, 0.0, 9.81)) is None
+                flags.append(bool(gate.last_clip_gyro and gate.last_clip_gyro[1]))
+                t += 0.005
+        if sign > 0:
+            assert gate.ceilings[1].ceiling[0] == pytest.approx(math.radians(507.5), rel=0.003)
+            third = flags[:len(top)]
+        else:
+            assert not any(flags)
+    return third
+
+
 def test_a_steady_rate_below_the_peak_of_its_swing_is_not_a_flat_top():
     """A foot turning at a steady 300 deg/s for 40 ms and then faster (walks' plateaus): the
     flat stretch is not the top of its excursion, however often it repeats."""
@@ -581,9 +620,9 @@ def test_one_full_scale_a_ceiling_learnt_on_one_axis_clips_every_axis_within_the
 
 def test_simulated_clipped_runs_teach_the_ceiling_and_every_later_clipped_sample_is_flagged():
     """Simulated jog / run at 200 and 400 Hz, the gyro clipping at 500 deg/s (default range
-    2000): only samples at the level are flagged and, per sign from its first flag on (the
-    excursion after its second flat top), every one of them; the same motion unclipped flags
-    nothing."""
+    2000): only samples at the level or within ``imu.gyro_clip_band`` below it are flagged
+    and, per sign from its first flag on (the excursion after its second flat top), every one
+    at the level; the same motion unclipped flags nothing."""
     from zupt_ros.core.sim import simulate_walk
 
     level = math.radians(500.0)
@@ -592,8 +631,9 @@ def test_simulated_clipped_runs_teach_the_ceiling_and_every_later_clipped_sample
         clipped = simulate_walk(30, gyro_range_rad_s=level, **kw)
         g = clipped.gyro_rad_s
         at = np.abs(g) >= level * (1.0 - 1e-9)
+        near = np.abs(g) >= level * (1.0 - NavConfig().imu.gyro_clip_band)
         clip = InputGate(NavConfig().imu).check_batch(clipped.t_s, g, clipped.accel_m_s2)[2]
-        assert not (clip & ~at).any() and at.sum() > 500
+        assert not (clip & ~near).any() and at.sum() > 500
         for sign in (1.0, -1.0):
             at_s = at[:, 1] & (g[:, 1] * sign > 0)
             if not at_s.any():

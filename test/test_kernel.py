@@ -17,8 +17,8 @@
   the Python loop, and leave the detector in the same state, whatever the chunking;
 - the input gate's gyro clip flags from the learnt ceilings in the kernel (`kernel.ceiling_flags`)
   are those of the Python loop and leave the ceilings in the same state: real flat tops, clipped
-  simulated runs, a refuted ceiling, with and without the shared full scale, in any chunking,
-  mixed with single samples (`InputGate.check`);
+  simulated runs, a refuted ceiling, with and without the shared full scale, with a wider band
+  below a learnt ceiling, in any chunking, mixed with single samples (`InputGate.check`);
 - with the kernel most samples of a walk are navigated by it (`Navigator.kernel_samples`);
 - the kernel follows the Python filter: a change to the code it mirrors (`kernel.MIRRORED`,
   comments and docstrings aside) turns it off (`kernel.REASON`) and fails a test here;
@@ -317,14 +317,17 @@ def _clipped_inputs(data_dir):
 
 
 @needs_c
-@pytest.mark.parametrize("band", [0.0, 0.02])
-def test_gyro_clip_flags_in_the_kernel_equal_the_python_loop(monkeypatch, data_dir, band):
+@pytest.mark.parametrize(("band", "clip_band"), [(0.0, None), (0.02, None), (0.0, 0.03)])
+def test_gyro_clip_flags_in_the_kernel_equal_the_python_loop(monkeypatch, data_dir, band,
+                                                             clip_band):
     import dataclasses
 
     from zupt_ros.core.input_gate import InputGate
 
     assert kernel.CEILING_BACKEND == "c", "the ceiling code changed: _kernel.c must follow"
     imu = dataclasses.replace(NavConfig().imu, gyro_clip_shared_band=band)
+    if clip_band is not None:  # the band below a learnt ceiling (`imu.gyro_clip_band`)
+        imu = dataclasses.replace(imu, gyro_clip_band=clip_band)
     for t, gyro, accel in _clipped_inputs(data_dir):
         n = len(t)
         cuts = [0, 3, 40, 41, 60, n // 3, n // 3 + 7, n // 2, n]

@@ -970,7 +970,7 @@ done:
 enum { CI_SIGN = 0, CI_DONE, CI_CAND_OK, CI_CEIL_OK0, CI_CEIL_OK1, CI_NLEV0, CI_NLEV1,
        CI_WHEAD, CI_WLEN, CI_LEN };
 enum { CF_MIN = 0, CF_TOL, CF_FLAT, CF_CEIL0, CF_CEIL1, CF_BEFORE, CF_CAND, CF_LEN };
-enum { CG_RANGE = 0, CG_BAND, CG_REFUTED, CG_SLACK, CG_LEN };
+enum { CG_RANGE = 0, CG_BAND, CG_REFUTED, CG_SLACK, CG_CLIP_BAND, CG_LEN };
 #define CL_MAX 8
 
 typedef struct {
@@ -1022,7 +1022,7 @@ static int ceiling_update(ceil_t *c, double v, double prev_abs, double t, const 
     if (si[CI_CEIL_OK0 + s]) {
         double ceiling = sf[CF_CEIL0 + s];
         if (av <= ceiling * g[CG_REFUTED])
-            return av >= ceiling * (1.0 - sf[CF_TOL]);
+            return av >= ceiling * (1.0 - g[CG_CLIP_BAND]);
         si[CI_CEIL_OK0 + s] = 0;
         si[CI_NLEV0 + s] = 0;
     }

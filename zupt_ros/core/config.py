@@ -79,11 +79,23 @@ class ImuConfig:
     gyro_clip_min_deg_s: float = _p(200.0, "auto-detected gyro saturation: only flat tops "
                                     "above this rate count", "deg/s", 1.0, 1.0e5)
     gyro_clip_tolerance: float = _p(0.005, "auto-detected gyro saturation: largest spread of a "
-                                    "flat top, and the band below a learnt ceiling, as a "
-                                    "fraction of the rate", "", 0.0, 0.1)
+                                    "flat top, as a fraction of the rate", "", 0.0, 0.1)
     gyro_clip_flat_ms: float = _p(20.0, "auto-detected gyro saturation: shortest flat top; two "
                                   "at one level (within the tolerance) make it the axis's "
                                   "ceiling, and samples at it are clipped", "ms", 1.0, 1000.0)
+    # The band below a learnt ceiling within which a sample of that axis and sign is clipped.
+    # A compensated output does not clip at one level: the raw channel clips, then scale and
+    # cross-axis terms move the output (the Koroglu 3DM-GX5's y flat tops drift over 498-512
+    # deg/s around their learnt 498-507), and a partly clipped sample enters and leaves each
+    # top below its level: at 0.5 % (the tolerance) 7-282 such y samples per run are left
+    # unflagged (0.7-1.5 % below, at most 3.1 %; `bench/clip_flag_diagnostics.py`). 3 % (the
+    # compensated-level spread reasoned for ``gyro_clip_shared_band``) flags them and lowers
+    # the runs' touch-down innovations and RMSE (mean 4.00 -> 2.74 m, worst 8.81 -> 5.35 m),
+    # but the larger rebuilt peaks turn the fast walk Koroglu 35 (0.41 -> 1.41 m) and run 53
+    # (3.4 -> 5.1 m): not the default (README, accuracy).
+    gyro_clip_band: float = _p(0.005, "auto-detected gyro saturation: band below a learnt "
+                               "ceiling within which a sample of that axis and sign is clipped, "
+                               "as a fraction of the ceiling", "", 0.0, 0.2)
     # One full scale for the three axes (a MEMS gyro has one range setting per device): once an
     # axis has shown its ceiling, a sample on an axis and sign without a ceiling of its own
     # within this band below the lowest learnt level is clipped. The reasoned band is 3 %: a

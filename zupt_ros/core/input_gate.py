@@ -36,10 +36,12 @@ ending at each sample, not the one from the excursion's first sample above it: a
 output wanders over its flat top (the Koroglu 3DM-GX5's by 0.6 % within one top), so a top's
 first sample may lie outside the band of the rest. Two flat tops at one level (within the
 tolerance) make that level the axis's ceiling, at the end of the second's excursion; from then
-on a sample at or above ceiling * (1 - tolerance) is clipped; a rate beyond `CEILING_REFUTED`
-times the ceiling refutes it (learning starts again). A single plateau, one below the peak of
-its swing (a foot turning at a steady rate, then faster) or a smooth peak is not a ceiling: a
-sensor clips at the same level every time, at the top of the swing.
+on a sample at or above ceiling * (1 - ``imu.gyro_clip_band``) is clipped (default: the
+tolerance; a compensated output's partly clipped samples lie up to 3 % lower, config.py); a
+rate beyond `CEILING_REFUTED` times the ceiling refutes it (learning starts again). A single
+plateau, one below the peak of its swing (a foot turning at a steady rate, then faster) or a
+smooth peak is not a ceiling: a sensor clips at the same level every time, at the top of the
+swing.
 
 One full scale (``imu.gyro_clip_shared_band`` > 0): a MEMS gyro has one range setting for its
 three axes, so once any axis and sign has a learnt ceiling, a sample on every axis and sign at
@@ -172,11 +174,14 @@ class GyroCeiling:
     """The learnt saturation level of one gyro axis, both signs (rad/s; rule in the module
     docstring). `update` takes the axis's rate and the previous accepted sample's |rate|."""
 
-    __slots__ = ("min_rad_s", "tol", "flat_s", "ceiling", "levels", "sign", "window", "before",
-                 "done", "candidate")
+    __slots__ = ("min_rad_s", "tol", "flat_s", "band", "ceiling", "levels", "sign", "window",
+                 "before", "done", "candidate")
 
-    def __init__(self, min_rad_s: float, tolerance: float, flat_s: float):
+    def __init__(self, min_rad_s: float, tolerance: float, flat_s: float,
+                 band: float | None = None):
         self.min_rad_s, self.tol, self.flat_s = min_rad_s, tolerance, flat_s
+        # a sample within this fraction below the learnt ceiling is clipped (None: tolerance)
+        self.band = tolerance if band is None else band
         self.ceiling = [None, None]  # per sign (0: positive, 1: negative), |rate| rad/s
         self.levels = ([], [])  # flat-top levels seen once, per sign
         self.sign = None  # the current excursion's sign (None: no excursion)
@@ -196,7 +201,7 @@ class GyroCeiling:
         ceiling = self.ceiling[s]
         if ceiling is not None:
             if av <= ceiling * CEILING_REFUTED:
-                return av >= ceiling * (1.0 - self.tol)
+                return av >= ceiling * (1.0 - self.band)
             self.ceiling[s] = None  # a rate well beyond it: that level was not the ceiling
             self.levels[s].clear()
         if self.sign != s or prev_abs < self.min_rad_s:  # a new excursion above the minimum
@@ -271,7 +276,8 @@ class InputGate:
         self.restart()
         # The sensor's learnt gyro ceilings (kept by `restart`: a property of the sensor).
         self.ceilings = tuple(GyroCeiling(self.gyro_clip_min_rad_s, self.gyro_clip_tolerance,
-                                          self.gyro_clip_flat_s) for _ in range(3))
+                                          self.gyro_clip_flat_s, self.gyro_clip_band)
+                              for _ in range(3))
 
     def configure(self, imu) -> None:
         """Take the limits of an `ImuConfig` (at construction and at a reset)."""
@@ -282,6 +288,7 @@ class InputGate:
         self.gyro_clip_min_rad_s = float(imu.gyro_clip_min_rad_s)
         self.gyro_clip_tolerance = float(imu.gyro_clip_tolerance)
         self.gyro_clip_flat_s = float(imu.gyro_clip_flat_s)
+        self.gyro_clip_band = float(imu.gyro_clip_band)
         self.gyro_clip_shared_band = float(imu.gyro_clip_shared_band)
 
     def restart(self) -> None:

@@ -84,7 +84,7 @@ MIRRORED_CEILING = tuple(("input_gate.py", name) for name in (
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
 REFERENCE_FINGERPRINT = "8435171ed65b8647"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
-CEILING_FINGERPRINT = "029a71c440732b59"  # the same for `MIRRORED_CEILING`
+CEILING_FINGERPRINT = "d1026f193bc71980"  # the same for `MIRRORED_CEILING`
 
 
 def reference_fingerprint(mirrored=MIRRORED) -> str:
@@ -335,7 +335,7 @@ def ceiling_flags(gate, gyro, t, prev, refuted: float, slack: float) -> np.ndarr
     ceils = gate.ceilings
     cap = max(len(c.window) for c in ceils) + m
     si = np.zeros((3, _CI_LEN), dtype=np.int64)
-    sf = np.zeros(3 * _CF_LEN + 4)
+    sf = np.zeros(3 * _CF_LEN + 5)
     lev = np.zeros((3, 2, _CL_MAX))
     wt, wv = np.zeros((3, cap)), np.zeros((3, cap))
     for a, c in enumerate(ceils):
@@ -350,7 +350,8 @@ def ceiling_flags(gate, gyro, t, prev, refuted: float, slack: float) -> np.ndarr
             lev[a, s, :len(c.levels[s])] = c.levels[s]
         if c.window:
             wt[a, :len(c.window)], wv[a, :len(c.window)] = zip(*c.window, strict=True)
-    sf[3 * _CF_LEN:] = (gate.gyro_range_rad_s, gate.gyro_clip_shared_band, refuted, slack)
+    sf[3 * _CF_LEN:] = (gate.gyro_range_rad_s, gate.gyro_clip_shared_band, refuted, slack,
+                        ceils[0].band)
     out = np.empty((m, 3), dtype=bool)
     _kernel.ceilings(si, sf, lev, wt, wv, cap, np.ascontiguousarray(gyro, dtype=float), t,
                      np.ascontiguousarray(prev, dtype=float), out)

@@ -136,7 +136,7 @@ class ImuRecording:
 _NO_LIMITS = SimpleNamespace(**dict.fromkeys(
     ('gyro_range_rad_s', 'accel_range_m_s2', 'gyro_hard_limit_rad_s', 'accel_hard_limit_m_s2',
      'gyro_clip_min_rad_s'), math.inf), gyro_clip_tolerance=0.0, gyro_clip_flat_s=math.inf,
-    gyro_clip_shared_band=0.0)
+    gyro_clip_shared_band=0.0, gyro_clip_band=0.0)
 _LATE, _OUTLIER, _JUMP_START = (REJECTION_REASONS.index(r) + 1 for r in (
     'time_not_increasing', 'time_outlier', 'time_jump_start'))
 
