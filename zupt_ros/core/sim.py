@@ -289,13 +289,20 @@ def simulate_walk(
     # (the tiny offset keeps sample times that fall exactly on a cycle boundary in one cycle)
     cycle = np.floor(rel / gait.stride_period_s + 1e-9).astype(int)
     phase = rel - cycle * gait.stride_period_s
+    # cycle never decreases with t: the samples of cycle k are rows bounds[k]:bounds[k + 1]
+    bounds = np.searchsorted(cycle, np.arange(n_strides + 2))
+
+    def in_cycle(k: int, keep) -> np.ndarray:
+        """Row indices of cycle k whose phase passes ``keep``."""
+        lo, hi = bounds[k], bounds[k + 1]
+        return lo + np.flatnonzero(keep(phase[lo:hi]))
+
     for k in range(n_strides):
-        in_cycle = cycle == k
         # Stance part of cycle k: at footfall k.
-        st = in_cycle & (phase < gait.stance_s)
+        st = in_cycle(k, lambda ph: ph < gait.stance_s)
         pos[st, :2] = xy[k]
         yaw[st] = headings[k]
-        sw = in_cycle & (phase >= gait.stance_s)
+        sw = in_cycle(k, lambda ph: ph >= gait.stance_s)
         tau = (phase[sw] - gait.stance_s) / gait.swing_s
         stance[sw] = False
         s, ds, dds = _blend(tau)
@@ -322,7 +329,7 @@ def simulate_walk(
     for k in range(n_strides):
         if t_imp <= 0:
             break
-        hit = np.flatnonzero((cycle == k) & (phase >= gait.stride_period_s - t_imp))
+        hit = in_cycle(k, lambda ph: ph >= gait.stride_period_s - t_imp)
         b, db, ddb = _bump((phase[hit] - (gait.stride_period_s - t_imp)) / t_imp)
         height = gait.impact_peak_m_s2 * t_imp**2 / _BUMP_DDB_MAX  # a rebound up (NED -z)
         pos[hit, 2] -= height * b
@@ -355,7 +362,7 @@ def simulate_walk(
     for k in range(1, n_strides + 1):
         if gait.stance_speed_mps <= 0:
             break
-        idx = np.flatnonzero((cycle == k) & (phase < gait.stance_s))
+        idx = in_cycle(k, lambda ph: ph < gait.stance_s)
         b, db, ddb = _bump(phase[idx] / gait.stance_s)
         # a small forward slide and back: the sensor is not quite still either
         slide = gait.stance_speed_mps * gait.stance_s / _BUMP_DB_MAX
