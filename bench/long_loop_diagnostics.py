@@ -63,7 +63,10 @@ def history(seed: int, minutes: float, every_s: float, flat: dict, rate_hz: floa
                      ekf.bg[2] * DEG_H, math.sqrt(cov[11, 11]) * DEG_H, nees, d,
                      float(e @ u), float(e @ w), math.sqrt(u @ pc @ u), math.sqrt(w @ pc @ w),
                      stances, int(np.sum(tru[1:] & ~tru[:-1]))))
-    return rows
+    end = dict(cov=nav.ekf.cov.copy(), pos=np.array(nav.ekf.pos), vel=np.array(nav.ekf.vel),
+               q=np.array(nav.ekf.q), true_pos=walk.position_m[-1].copy(),
+               true_q=walk.attitude_q_wxyz[-1].copy())
+    return rows, end
 
 
 def main():
@@ -73,12 +76,18 @@ def main():
     ap.add_argument("--every", type=float, default=600.0, help="snapshot interval, s")
     ap.add_argument("--table", action="store_true")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--save", default=None, help="pickle the final filter states here")
     args = ap.parse_args()
     import yaml
     flat = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
     with ProcessPoolExecutor(2) as pool:
         out = list(pool.map(history, range(args.seeds), [args.minutes] * args.seeds,
                             [args.every] * args.seeds, [flat] * args.seeds))
+    if args.save:
+        import pickle
+        with open(args.save, "wb") as fh:
+            pickle.dump([o[1] for o in out], fh)
+    out = [o[0] for o in out]
     hdr = ("  t_min  yaw_err  yaw_sig    bz_est   bz_sig  nees2     d   along  across "
            "sig_al  sig_ac  stances/true")
     fmt = ("{:7.1f} {:8.2f} {:8.2f} {:9.2f} {:8.2f} {:6.2f} {:6.2f} {:7.1f} {:7.1f} {:7.1f} "

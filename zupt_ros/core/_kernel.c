@@ -34,7 +34,7 @@ enum {
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
     S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
-    S_TREJ = 56, S_TURNS = 57, S_LEN = 60
+    S_TREJ = 56, S_TURNS = 57, S_HEADM = 60, S_LEN = 63
 };
 /* parameters (float64) */
 enum {
@@ -492,6 +492,101 @@ static void grow_kick_cov(filt_t *F)
     cov[7 * n + 7] += d2;
 }
 
+/* ekf.heading_position_moment: E[e e^T] (nn, ne, ee) of e = (R(psi) - I) p + J(psi) x, psi ~
+ * N(0, v), x | psi ~ N(c psi / v, S), by the trapezoid rule on psi / sqrt(v) in [-9, 9] */
+static void heading_position_moment(double v, double c_n, double c_e, double s_nn, double s_ne,
+                                    double s_ee, double p_n, double p_e, double *out)
+{
+    double sig = sqrt(v);
+    double step = 2.0 * M_PI / (sig + 9.0);
+    int half = (int)ceil(9.0 / step);
+    double wsum = 0.0, e_nn = 0.0, e_ne = 0.0, e_ee = 0.0;
+    for (int j = -half; j <= half; j++) {
+        double x = j * step;
+        double w = exp(-0.5 * x * x);
+        double psi = x * sig;
+        double co = cos(psi), si = sin(psi), alpha, beta;
+        if (fabs(psi) < 1e-4) {
+            alpha = 1.0 - psi * psi / 6.0;
+            beta = 0.5 * psi;
+        } else {
+            alpha = si / psi;
+            beta = (1.0 - co) / psi;
+        }
+        double kx = sig > 0.0 ? x / sig : 0.0;
+        double cn = c_n * kx, ce = c_e * kx;
+        double m_n = (co - 1.0) * p_n - si * p_e + alpha * cn - beta * ce;
+        double m_e = si * p_n + (co - 1.0) * p_e + beta * cn + alpha * ce;
+        double a2 = alpha * alpha, ab = alpha * beta, b2 = beta * beta;
+        double j_nn = a2 * s_nn - 2.0 * ab * s_ne + b2 * s_ee;
+        double j_ne = a2 * s_ne + ab * (s_nn - s_ee) - b2 * s_ne;
+        double j_ee = a2 * s_ee + 2.0 * ab * s_ne + b2 * s_nn;
+        wsum += w;
+        e_nn += w * (m_n * m_n + j_nn);
+        e_ne += w * (m_n * m_e + j_ne);
+        e_ee += w * (m_e * m_e + j_ee);
+    }
+    out[0] = e_nn / wsum;
+    out[1] = e_ne / wsum;
+    out[2] = e_ee / wsum;
+}
+
+/* ekf._psd_part: [A]_+ of A = [[a, b], [b, d]] */
+static void psd_part(double a, double b, double d, double *out)
+{
+    double mean = 0.5 * (a + d), rad = hypot(0.5 * (a - d), b);
+    double hi = mean + rad, lo = mean - rad;
+    if (lo >= 0.0) {
+        out[0] = a, out[1] = b, out[2] = d;
+    } else if (hi <= 0.0) {
+        out[0] = out[1] = out[2] = 0.0;
+    } else {
+        double f = hi / (hi - lo);
+        out[0] = f * (a - lo), out[1] = f * b, out[2] = f * (d - lo);
+    }
+}
+
+/* ZuptEkf._grow_heading_moment: the heading's exact-rotation consider term of the horizontal
+ * position covariance, at the first ZUPT of a stance (invariant) */
+static void grow_heading_moment(filt_t *F)
+{
+    double *s = F->s, *cov = F->cov;
+    int n = F->pr->n;
+    double *old = s + S_HEADM;
+    double var = cov[2 * n + 2];
+    if (!(var > 0.0))
+        return;
+    double p_n = s[S_P], p_e = s[S_P + 1], p_d = s[S_P + 2];
+    /* rows of (psi, x_n, x_e): x = dp + [p x] phi */
+    int idx[3][3] = {{2, 2, 2}, {6, 2, 1}, {7, 0, 2}};
+    double val[3][3] = {{1.0, 0.0, 0.0}, {1.0, p_e, -p_d}, {1.0, p_d, -p_n}};
+    double m[3][3];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double acc = 0.0;
+            for (int a = 0; a < 3; a++)
+                for (int b = 0; b < 3; b++)
+                    acc += val[i][a] * cov[idx[i][a] * n + idx[j][b]] * val[j][b];
+            m[i][j] = acc;
+        }
+    double f_nn = cov[6 * n + 6] - old[0], f_ne = cov[6 * n + 7] - old[1];
+    double f_ee = cov[7 * n + 7] - old[2];
+    double x_nn = m[1][1] - old[0], x_ne = m[1][2] - old[1], x_ee = m[2][2] - old[2];
+    double c_n = m[1][0], c_e = m[2][0];
+    double e[3], nw[3];
+    heading_position_moment(var, c_n, c_e, x_nn - c_n * c_n / var, x_ne - c_n * c_e / var,
+                            x_ee - c_e * c_e / var, p_n, p_e, e);
+    psd_part(e[0] - f_nn, e[1] - f_ne, e[2] - f_ee, nw);
+    double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
+    old[0] = nw[0];
+    old[1] = nw[1];
+    old[2] = nw[2];
+    cov[6 * n + 6] += d0;
+    cov[6 * n + 7] += d1;
+    cov[7 * n + 6] += d1;
+    cov[7 * n + 7] += d2;
+}
+
 /* ZuptEkf.zero_velocity_update with the measurement z (NULL or all zero: a ZUPT; else the
  * standard formulation only: the caller hands an invariant one to Python). Returns 1, the
  * state and covariance left half updated, when the NIS exceeds the innovation gate (the caller
@@ -555,6 +650,8 @@ static int zupt(filt_t *F, const double *z)
     s[S_SINCEZ] = 0.0;
     if (s[S_KICKS] > 0.0 || pr->scale_var > 0.0)
         grow_kick_cov(F);
+    if (k == 1.0 && pr->invariant)
+        grow_heading_moment(F);
     return 0;
 }
 

@@ -147,6 +147,61 @@ def _unexplained_variance(hph, innovation, variance_m2_s2: float, gate: float) -
     return hi
 
 
+def heading_position_moment(heading_var_rad2: float, c_n: float, c_e: float, s_nn: float,
+                            s_ne: float, s_ee: float, p_n: float, p_e: float) -> tuple:
+    """E[e e^T] (nn, ne, ee; m^2) of the horizontal position error that a heading error psi
+    (rad, about NED down) makes through the exact rotation, not its first order.
+
+    The invariant filter's belief is X = exp(-xi) X_est with xi Gaussian; for a heading error
+    psi the horizontal position error is e = (R(psi) - I) p + J(psi) x (NED north / east, m):
+    R(psi) the rotation about down, J(psi) = (sin psi / psi) I + ((1 - cos psi) / psi) [e_z x]
+    the left Jacobian in the plane, p the estimated position, x = dp + [p x] phi (the invariant
+    position error, first two rows). Given psi ~ N(0, v), x | psi ~ N(c psi / v, S) with c the
+    covariance of x with psi and S the rest of x's (m^2). To first order e = psi e_z x p + x,
+    whose second moment is the NED covariance; at large v the rotation moves p along a circle:
+    e gets a radial part (cos psi - 1) p, and the tangential one is sin psi p, not psi p.
+    Integrated over psi by the trapezoid rule on x = psi / sqrt(v) in [-9, 9], spacing
+    2 pi / (sqrt(v) + 9) (the integrand's frequency is at most sqrt(v) + the Gaussian's:
+    aliasing below 1e-17, for any v)."""
+    sig = math.sqrt(heading_var_rad2)
+    step = 2.0 * math.pi / (sig + 9.0)
+    half = int(math.ceil(9.0 / step))
+    nodes = np.arange(-half, half + 1) * step
+    w = np.exp(-0.5 * nodes * nodes)
+    w /= w.sum()
+    psi = nodes * sig
+    cos, sin = np.cos(psi), np.sin(psi)
+    small = np.abs(psi) < 1e-4
+    safe = np.where(small, 1.0, psi)
+    alpha = np.where(small, 1.0 - psi * psi / 6.0, sin / safe)
+    beta = np.where(small, 0.5 * psi, (1.0 - cos) / safe)
+    # m = (R - I) p + J c x / sig; J = alpha I + beta K, K = [[0, -1], [1, 0]]
+    kx = nodes / sig if sig > 0.0 else nodes * 0.0
+    cn, ce = c_n * kx, c_e * kx
+    m_n = (cos - 1.0) * p_n - sin * p_e + alpha * cn - beta * ce
+    m_e = sin * p_n + (cos - 1.0) * p_e + beta * cn + alpha * ce
+    # J S J^T = a^2 S + a b (K S + S K^T) + b^2 K S K^T
+    a2, ab, b2 = alpha * alpha, alpha * beta, beta * beta
+    j_nn = a2 * s_nn - 2.0 * ab * s_ne + b2 * s_ee
+    j_ne = a2 * s_ne + ab * (s_nn - s_ee) - b2 * s_ne
+    j_ee = a2 * s_ee + 2.0 * ab * s_ne + b2 * s_nn
+    return (float(w @ (m_n * m_n + j_nn)), float(w @ (m_n * m_e + j_ne)),
+            float(w @ (m_e * m_e + j_ee)))
+
+
+def _psd_part(a: float, b: float, d: float) -> tuple:
+    """The positive semi-definite part [A]_+ (nn, ne, ee) of the symmetric 2x2 A =
+    [[a, b], [b, d]]: A with its negative eigenvalue(s) set to zero."""
+    mean, rad = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)
+    hi, lo = mean + rad, mean - rad
+    if lo >= 0.0:
+        return (a, b, d)
+    if hi <= 0.0:
+        return (0.0, 0.0, 0.0)
+    f = hi / (hi - lo)  # hi v v^T = hi / (hi - lo) (A - lo I)
+    return (f * (a - lo), f * b, f * (d - lo))
+
+
 def quaternion_to_dcm_tuple(q) -> np.ndarray:
     """C(q) as a 3x3 array, for a quaternion (w, x, y, z) of Python floats."""
     return np.array(_dcm_entries(q)).reshape(3, 3)
@@ -216,6 +271,9 @@ class ZuptEkf:
         # and the horizontal position covariance they gave at the last ZUPT.
         self._kicks = [0.0] * 6
         self._kick_cov = (0.0, 0.0, 0.0)
+        # The heading's exact-rotation term of the horizontal position covariance
+        # (`_grow_heading_moment`), as last added (nn, ne, ee; m^2).
+        self._heading_moment = (0.0, 0.0, 0.0)
         self._clip_excess_sq = gyro_clip_excess_rad_s**2
         self._clip_run = [0, 0, 0]  # consecutive clipped samples per gyro axis
         self._q_rate = kalman.process_noise_diagonal_rate(
@@ -281,6 +339,7 @@ class ZuptEkf:
         self._since_zupt_s = 0.0
         self._kicks = [0.0] * 6
         self._kick_cov = (0.0, 0.0, 0.0)
+        self._heading_moment = (0.0, 0.0, 0.0)
         self._booked_sigma_m = 0.0  # the sum of the booked position sigmas (`_book_unexplained`)
         self._w_prev = tuple(float(gyro_rad_s[i]) - self.bg[i] for i in range(3))
         self._f_body_prev = tuple(float(accel_m_s2[i]) - self.ba[i] for i in range(3))
@@ -490,7 +549,48 @@ class ZuptEkf:
             self._book_unexplained(unexplained, swing_s, float(tilt_sq))
         if self._kicks[0] > 0.0 or self.gyro_scale_var > 0.0:
             self._grow_kick_cov()
+        if k == 1 and self._invariant:
+            self._grow_heading_moment()
         return nis
+
+    def _grow_heading_moment(self) -> None:
+        """Invariant filter, at the first ZUPT of a stance: make the horizontal position
+        covariance cover the second moment of the position error under the filter's own
+        heading uncertainty through the exact rotation (`heading_position_moment`), not only
+        its first order. With ZUPTs heading is unobservable and its sigma grows without bound
+        (ARW, the vertical gyro bias prior: 139 deg after 2 h at 100 deg/h); the first-order
+        covariance then puts all of it along e_z x p and none radially, where a heading error
+        of tens of degrees moves the track by |p| (1 - cos psi) (README, consistency).
+
+        A consider term like `_grow_kick_cov`'s: the position block gets the positive part
+        [E - F]_+ of the exact second moment E minus the first-order block F (the block without
+        the term last added), so it covers both E and F and the whole covariance stays positive
+        semi-definite; no gain reads it (ZUPTs read velocity), the estimates are unchanged."""
+        cov = self.cov
+        old = self._heading_moment
+        var = float(cov[2, 2])
+        if not var > 0.0:
+            return
+        p_n, p_e, p_d = self.pos
+        # rows of (psi, x_n, x_e) in the NED error state: x = dp + [p x] phi
+        rows = np.zeros((3, self.n))
+        rows[0, 2] = 1.0
+        rows[1, 6], rows[1, 2], rows[1, 1] = 1.0, p_e, -p_d
+        rows[2, 7], rows[2, 0], rows[2, 2] = 1.0, p_d, -p_n
+        m = rows @ cov @ rows.T
+        f_nn, f_ne, f_ee = cov[6, 6] - old[0], cov[6, 7] - old[1], cov[7, 7] - old[2]
+        x_nn, x_ne, x_ee = m[1, 1] - old[0], m[1, 2] - old[1], m[2, 2] - old[2]
+        c_n, c_e = m[1, 0], m[2, 0]
+        e = heading_position_moment(var, c_n, c_e, x_nn - c_n * c_n / var,
+                                    x_ne - c_n * c_e / var, x_ee - c_e * c_e / var, p_n, p_e)
+        new = _psd_part(e[0] - f_nn, e[1] - f_ne, e[2] - f_ee)
+        self._heading_moment = new
+        cov = cov.copy()  # a new array: callers may hold the previous one
+        cov[6, 6] += new[0] - old[0]
+        cov[6, 7] += new[1] - old[1]
+        cov[7, 6] += new[1] - old[1]
+        cov[7, 7] += new[2] - old[2]
+        self.cov = cov
 
     def _book_unexplained(self, variance_m2_s2: float, swing_s: float,
                           tilt_sq_rad2: float) -> None:

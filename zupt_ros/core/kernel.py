@@ -50,8 +50,8 @@ __all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "availabl
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS = 39, 40, 46, 49, 56, 57
-_STATE_LEN = 60
+_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS, _HEADM = 39, 40, 46, 49, 56, 57, 60
+_STATE_LEN = 63
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CL_MAX = 9, 7, 8
@@ -65,6 +65,7 @@ MIRRORED = (
         "_left_jacobian_apply", "_dcm_entries", "ZuptEkf.__init__", "ZuptEkf.propagate",
         "ZuptEkf.add_rotation_noise", "ZuptEkf.add_position_noise", "ZuptEkf.add_heading_noise",
         "ZuptEkf.zero_velocity_update", "ZuptEkf._grow_kick_cov",
+        "heading_position_moment", "_psd_part", "ZuptEkf._grow_heading_moment",
         "ZuptEkf.zero_angular_rate_update", "ZuptEkf._to_invariant", "ZuptEkf._to_ned",
         "ZuptEkf._apply")),
     *(("kalman.py", name) for name in (
@@ -82,7 +83,7 @@ MIRRORED_CEILING = tuple(("input_gate.py", name) for name in (
     "InputGate._ceiling_flags_python"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "8435171ed65b8647"
+REFERENCE_FINGERPRINT = "5183f97daea37ec0"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "029a71c440732b59"  # the same for `MIRRORED_CEILING`
 
@@ -229,6 +230,7 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_KICKCOV:_KICKCOV + 3] = ekf._kick_cov
     s[_TILT:_TILT + 7], s[_TREJ] = tilt, 0.0
     s[_TURNS:_TURNS + 3] = ekf._turns
+    s[_HEADM:_HEADM + 3] = ekf._heading_moment
     return s
 
 
@@ -247,6 +249,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf._since_zupt_s = v[_SINCEZ]
     ekf._kick_cov = tuple(v[_KICKCOV:_KICKCOV + 3])  # the kicks themselves: booked in Python
     ekf._turns = v[_TURNS:_TURNS + 3]
+    ekf._heading_moment = tuple(v[_HEADM:_HEADM + 3])
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
