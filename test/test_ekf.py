@@ -23,7 +23,12 @@ Specification:
   made in full (same estimates) and only the position covariance grows (the unexplained
   velocity over the swing, then the heading kick's consider term as the track moves on); the
   position errors of successive impossible innovations add coherently (sum of their sigmas);
-  on walks from the filter's own model it fires at its design rate, 1e-3.
+  on walks from the filter's own model it fires at its design rate, 1e-3;
+- a large heading uncertainty (unobservable heading, e.g. the vertical gyro bias prior over
+  hours): the horizontal position covariance covers the second moment of the position error
+  through the exact rotation (radial (cos psi - 1) p, tangential sin psi p), drawn from the
+  filter's own invariant belief, where the first-order covariance does not; the term is only
+  added (never below first order) and leaves the estimates and every other entry unchanged.
 """
 
 import math
@@ -39,6 +44,14 @@ from zupt_ros.core.sim import ImuNoise, simulate_walk
 from zupt_ros.core.so3 import dcm_to_quaternion, euler_to_dcm, exp_so3, skew
 
 G = 9.80665
+
+
+def _first_order(ekf):
+    """The filter's covariance without the heading's exact-rotation consider term
+    (`ZuptEkf._grow_heading_moment`): the first-order covariance the other terms are stated in."""
+    cov = ekf.cov.copy()
+    cov[6:8, 6:8] -= ekf.heading_rotation_covariance_m2
+    return cov
 
 
 def _ekf(n, formulation, **kw):
@@ -212,7 +225,8 @@ def test_a_zupt_observes_no_rotation_about_gravity_only_in_the_invariant_filter(
     info_before = np.linalg.inv(ekf.cov)
     ekf.zero_velocity_update()
     n_after = _yaw_direction_ned(ekf.v, ekf.p)
-    gained = n_after @ np.linalg.inv(ekf.cov) @ n_after - n_before @ info_before @ n_before
+    info_after = np.linalg.inv(_first_order(ekf))  # the update's own information
+    gained = n_after @ info_after @ n_after - n_before @ info_before @ n_before
     scale = n_before @ info_before @ n_before
     if formulation == "invariant":
         assert abs(gained) < 1e-6 * scale
@@ -366,7 +380,8 @@ def test_a_constant_scale_error_is_carried_as_the_net_turns_consider_term():
     np.testing.assert_allclose(ekf.cov[:6, :6], ref.cov[:6, :6], rtol=1e-9, atol=1e-18)
     w = sum(t * (ekf.p[:2] - pk) for t, pk in zip(turns, places, strict=True))
     u = np.array([-w[1], w[0]])
-    np.testing.assert_allclose(ekf.cov[6:8, 6:8] - ref.cov[6:8, 6:8], s * s * np.outer(u, u),
+    diff = _first_order(ekf) - _first_order(ref)
+    np.testing.assert_allclose(diff[6:8, 6:8], s * s * np.outer(u, u),
                                rtol=1e-6, atol=1e-12)
     assert sum(turns) == pytest.approx(2 * quarter, abs=1e-9)
     assert ekf.heading_scale_variance_rad2 == pytest.approx((s * 2 * quarter) ** 2, rel=1e-6)
@@ -403,7 +418,7 @@ def test_each_stride_adds_the_stance_common_velocity_to_the_position_only(swing_
         for k in range(swing_samples):
             e.propagate(dt, [0.3, -0.2, 0.1], [1.0 * math.sin(k / 10), 0.2, -G + 0.5])
         _stance_zupts(e, 1, dt)
-    diff = ekf.cov - ref.cov
+    diff = _first_order(ekf) - _first_order(ref)
     np.testing.assert_allclose(diff[POS, POS], (s * stride_s) ** 2 * np.eye(3), rtol=1e-9,
                                atol=1e-12)
     diff[POS, POS] = 0.0
@@ -492,7 +507,7 @@ def test_an_impossible_zupt_is_made_in_full_and_books_the_unexplained_velocity()
         s = prior_vel + (0.05**2 + a) * np.eye(3)
         lo, hi = (a, hi) if y @ np.linalg.solve(s, y) > gate else (lo, a)
     t = swing * dt
-    diff = gated.cov - plain.cov
+    diff = _first_order(gated) - _first_order(plain)
     np.testing.assert_allclose(diff[POS, POS], a * t * t / 4 * np.eye(3), rtol=1e-6)
     diff[POS, POS] = 0.0
     assert np.abs(diff).max() < 1e-15
@@ -510,7 +525,7 @@ def test_an_impossible_zupt_is_made_in_full_and_books_the_unexplained_velocity()
     d = np.array(gated.pos[:2]) - kick_at
     assert d[1] > 0.9  # about 1 m east
     across = np.array([-d[1], d[0]])  # e_z x d
-    diff = gated.cov - plain.cov
+    diff = _first_order(gated) - _first_order(plain)
     np.testing.assert_allclose(diff[6:8, 6:8], a * t * t / 4 * np.eye(2)
                                + kick * np.outer(across, across), rtol=1e-6, atol=1e-12)
 
@@ -573,3 +588,53 @@ def test_on_walks_from_its_own_model_the_gate_fires_at_its_design_rate():
     assert np.mean(nis_all) == pytest.approx(3.0, rel=0.05)
     assert zupts > 15000
     assert 0.3e-3 < fired / zupts < 2e-3
+
+
+def _exact_position_errors(ekf, cov_ned, n_draws, seed):
+    """Horizontal position errors e = (R(psi) - I) p + J(psi) x (m) of draws from the
+    invariant belief N(0, J^-1 cov J^-T) of the filter (psi the heading error, x the invariant
+    position error; `ekf.heading_position_moment`)."""
+    xi = kalman.ned_to_invariant(cov_ned, ekf.vel, ekf.pos)
+    draws = np.random.default_rng(seed).multivariate_normal(np.zeros(ekf.n), xi, n_draws)
+    psi, x = draws[:, 2], draws[:, 6:8]
+    c, s = np.cos(psi), np.sin(psi)
+    alpha = np.sinc(psi / np.pi)
+    beta = (1.0 - c) / np.where(psi == 0.0, 1.0, psi)
+    p = np.array(ekf.pos[:2])
+    e_n = (c - 1.0) * p[0] - s * p[1] + alpha * x[:, 0] - beta * x[:, 1]
+    e_e = s * p[0] + (c - 1.0) * p[1] + beta * x[:, 0] + alpha * x[:, 1]
+    return np.stack([e_n, e_e], axis=1)
+
+
+@pytest.mark.parametrize("heading_sigma_deg", [20.0, 60.0, 140.0])
+def test_the_position_covariance_covers_the_exact_rotation_of_a_large_heading_error(
+        heading_sigma_deg):
+    rng = np.random.default_rng(5)
+    ekf = _ekf(15, "invariant")
+    p0 = (1500.0, -800.0, 0.5)  # km from the origin, as after an hour's loop
+    a = rng.normal(size=(15, 15)) * 0.05
+    cov0 = a @ a.T * 1e-2 + np.diag([1e-6, 1e-6, 0.0] + [1e-4] * 3 + [25.0] * 3 + [1e-9] * 6)
+    cov0[2, 2] = math.radians(heading_sigma_deg) ** 2
+    cov0 = kalman.invariant_to_ned(cov0, (0.0, 0.0, 0.0), p0)  # heading correlated with p
+    ekf.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], cov0, position_m=p0)
+    ekf.propagate(0.01, [0.0, 0.0, 0.0], [0.0, 0.0, -G])
+    pos_before = ekf.pos
+    ekf.zero_velocity_update()  # the first ZUPT of a stance
+    first = _first_order(ekf)
+    cov = ekf.cov[6:8, 6:8]
+    added = ekf.heading_rotation_covariance_m2
+    assert np.linalg.eigvalsh(added).min() >= -1e-9 * np.abs(added).max()  # only added
+    elsewhere = ekf.cov - first
+    elsewhere[6:8, 6:8] = 0.0
+    assert np.abs(elsewhere).max() == 0.0  # nowhere else
+    np.testing.assert_allclose(ekf.pos, pos_before, atol=1e-6)  # the ZUPT's own correction
+    e = _exact_position_errors(ekf, first, 400_000, seed=7)
+    second_moment = e.T @ e / len(e)
+    # Monte Carlo error of the second moment: 400k draws, a few per mille of its scale
+    tol = 0.01 * np.abs(second_moment).max()
+    assert np.linalg.eigvalsh(cov - second_moment).min() >= -tol
+    # the first-order covariance misses it (radially: (1 - cos psi) |p|), by far more than tol
+    assert np.linalg.eigvalsh(first[6:8, 6:8] - second_moment).min() < -3 * tol
+    # and the draws' Mahalanobis distances under the published covariance: inside 3 sigma
+    d2 = np.einsum("ni,ij,nj->n", e, np.linalg.inv(cov), e)
+    assert np.mean(d2 <= 9.0) >= 0.95

@@ -678,6 +678,14 @@ class ZuptEkf:
         return self._kicks[0]
 
     @property
+    def heading_rotation_covariance_m2(self) -> np.ndarray:
+        """The exact-rotation term of the heading uncertainty in the horizontal position
+        covariance, as last added (2x2, north / east, m^2; `_grow_heading_moment`): `cov`
+        minus it is the first-order covariance."""
+        nn, ne, ee = self._heading_moment
+        return np.array([[nn, ne], [ne, ee]])
+
+    @property
     def heading_scale_variance_rad2(self) -> float:
         """The constant gyro scale error's heading variance s^2 D^2 (rad^2, D the net turn
         since alignment): carried in the position covariance only, not in the attitude block
