@@ -11,6 +11,11 @@
   configured `filter.gyro_scale_sigma`, a datasheet's 1 %), 3-minute walking loops (one full
   turn, where the scale error's heading error s * 2 pi is largest against the ARW's) stay inside
   3 sigma in >= 90 % of 20 seeds: the heading noise follows the net turn (`ekf`).
+- a gyro bias drawn from the filter's own prior (600 deg/h per axis, a consumer MEMS gyro before
+  calibration), 10-minute loops: heading sigma about 50 deg at the end, heading errors of tens of
+  degrees at a few hundred metres from the start; the final error is inside 3 sigma in >= 90 %
+  of 20 seeds, because the position covariance follows the exact rotation of the heading error,
+  not its first order (`ekf.heading_position_moment`; first order: 50 %).
 """
 
 import math
@@ -64,6 +69,25 @@ def _loop_with_scale_error(seed: int) -> float:
 def test_loops_with_a_datasheet_gyro_scale_error_stay_inside_3_sigma():
     with ProcessPoolExecutor(2) as pool:
         d = np.array(list(pool.map(_loop_with_scale_error, range(20))))
+    assert np.mean(d <= 3.0) >= 0.9, d
+
+
+def _loop_with_prior_gyro_bias(seed: int) -> float:
+    """Mahalanobis distance of the final horizontal error of a 10-min loop whose gyro bias
+    (sensor frame, constant) is drawn from the configured prior, 600 deg/h per axis."""
+    cfg = NavConfig().replace(**{"imu.gyro_bias_sigma_deg_h": 600.0})
+    bias = np.random.default_rng(500 + seed).normal(0.0, cfg.imu.gyro_bias_sigma_rad_s, 3)
+    noise = ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s,
+                     gyro_bias_rad_s=tuple(bias))
+    walk = simulate_walk(10 * 60.0, rate_hz=100.0, path="loop", seed=seed, noise=noise)
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    e = res.position[-1, :2] - walk.position_m[-1, :2]
+    return math.sqrt(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+
+
+def test_loops_with_a_gyro_bias_from_the_prior_stay_inside_3_sigma():
+    with ProcessPoolExecutor(2) as pool:
+        d = np.array(list(pool.map(_loop_with_prior_gyro_bias, range(20))))
     assert np.mean(d <= 3.0) >= 0.9, d
 
 
