@@ -518,6 +518,21 @@ static void to_invariant(filt_t *F, double sign)
 
 /* ZuptEkf._grow_kick_cov: the heading kicks' (and the scale error's) consider term brought to
  * the current position */
+
+/* A consider term of the horizontal position block brought to its new value nw (nn, ne, ee):
+ * the change since the last value old is added to cov (n x n), and old becomes nw. */
+static void add_horizontal_change(double *cov, int n, double *old, const double nw[3])
+{
+    double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
+    old[0] = nw[0];
+    old[1] = nw[1];
+    old[2] = nw[2];
+    cov[6 * n + 6] += d0;
+    cov[6 * n + 7] += d1;
+    cov[7 * n + 6] += d1;
+    cov[7 * n + 7] += d2;
+}
+
 static void grow_kick_cov(filt_t *F)
 {
     double *s = F->s, *cov = F->cov;
@@ -534,14 +549,7 @@ static void grow_kick_cov(filt_t *F)
     double wn = d[0] * pn - d[1], we = d[0] * pe - d[2];
     double nw[3] = {m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn};
     double *old = s + S_KICKCOV;
-    double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
-    old[0] = nw[0];
-    old[1] = nw[1];
-    old[2] = nw[2];
-    cov[6 * n + 6] += d0;
-    cov[6 * n + 7] += d1;
-    cov[7 * n + 6] += d1;
-    cov[7 * n + 7] += d2;
+    add_horizontal_change(cov, n, old, nw);
 }
 
 /* ekf.heading_position_moment: E[e e^T] (nn, ne, ee) of e = (R(psi) - I) p + J(psi) x, psi ~
@@ -629,14 +637,7 @@ static void grow_heading_moment(filt_t *F)
     heading_position_moment(var, c_n, c_e, x_nn - c_n * c_n / var, x_ne - c_n * c_e / var,
                             x_ee - c_e * c_e / var, p_n, p_e, e);
     psd_part(e[0] - f_nn, e[1] - f_ne, e[2] - f_ee, nw);
-    double d0 = nw[0] - old[0], d1 = nw[1] - old[1], d2 = nw[2] - old[2];
-    old[0] = nw[0];
-    old[1] = nw[1];
-    old[2] = nw[2];
-    cov[6 * n + 6] += d0;
-    cov[6 * n + 7] += d1;
-    cov[7 * n + 6] += d1;
-    cov[7 * n + 7] += d2;
+    add_horizontal_change(cov, n, old, nw);
 }
 
 /* ZuptEkf.zero_velocity_update with the measurement z (NULL or all zero: a ZUPT; else the

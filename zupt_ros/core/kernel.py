@@ -179,36 +179,32 @@ elif reference_fingerprint() != REFERENCE_FINGERPRINT:
         "_kernel.c must follow it, then kernel.REFERENCE_FINGERPRINT")
 else:
     BACKEND, REASON = "c", ""
+
+
+def _part_backend(entry: str, mirrored, fingerprint: str, lengths) -> str:
+    """"c" where the extension has the function ``entry``, the code it mirrors (``mirrored``)
+    still has ``fingerprint`` and its state lengths (``lengths``: pairs (the extension's
+    constant's name, the length here)) agree; else "python"."""
+    if (_kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension"))
+            or not hasattr(_kernel, entry)
+            or reference_fingerprint(mirrored) != fingerprint
+            or any(getattr(_kernel, name, None) != size for name, size in lengths)):
+        return "python"
+    return "c"
+
+
 #: The footfall detector's batch decisions (`footfall_decide`): "c" or "python", with its own
 #: check of the code it mirrors (`MIRRORED_FOOTFALL`).
-if _kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension")):
-    FOOTFALL_BACKEND = "python"
-elif (reference_fingerprint(MIRRORED_FOOTFALL) != FOOTFALL_FINGERPRINT
-      or (_kernel.FOOTFALL_INT_LEN, _kernel.FOOTFALL_FLOAT_LEN) != (25, 7)):
-    FOOTFALL_BACKEND = "python"
-else:
-    FOOTFALL_BACKEND = "c"
+FOOTFALL_BACKEND = _part_backend("footfall", MIRRORED_FOOTFALL, FOOTFALL_FINGERPRINT,
+                                 (("FOOTFALL_INT_LEN", 25), ("FOOTFALL_FLOAT_LEN", 7)))
 #: The gyro clip flags of the input gate's learnt ceilings (`ceiling_flags`): "c" or "python",
 #: with its own check of the code it mirrors (`MIRRORED_CEILING`).
-if (_kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension"))
-        or not hasattr(_kernel, "ceilings")):
-    CEILING_BACKEND = "python"
-elif (reference_fingerprint(MIRRORED_CEILING) != CEILING_FINGERPRINT
-      or (_kernel.CEILING_INT_LEN, _kernel.CEILING_FLOAT_LEN) != (_CI_LEN, _CF_LEN)):
-    CEILING_BACKEND = "python"
-else:
-    CEILING_BACKEND = "c"
-
+CEILING_BACKEND = _part_backend("ceilings", MIRRORED_CEILING, CEILING_FINGERPRINT,
+                                (("CEILING_INT_LEN", _CI_LEN), ("CEILING_FLOAT_LEN", _CF_LEN)))
 #: The per-row sigmas of a `run` (`row_sigmas`): "c" or "python", with its own check of the
 #: code it mirrors (`MIRRORED_SIGMAS`).
-if (_kernel is None or REASON.startswith(("ZUPT_ROS_KERNEL", "extension"))
-        or not hasattr(_kernel, "sigmas")):
-    SIGMAS_BACKEND = "python"
-elif (reference_fingerprint(MIRRORED_SIGMAS) != SIGMAS_FINGERPRINT
-      or _kernel.SIGMAS_LEN != _SG_LEN):
-    SIGMAS_BACKEND = "python"
-else:
-    SIGMAS_BACKEND = "c"
+SIGMAS_BACKEND = _part_backend("sigmas", MIRRORED_SIGMAS, SIGMAS_FINGERPRINT,
+                               (("SIGMAS_LEN", _SG_LEN),))
 
 
 def available() -> bool:
