@@ -729,6 +729,14 @@ typedef struct {
     int held;
 } buf_t;
 
+/* Release the buffers of b[0 .. count - 1] that were taken (an entry point's epilogue). */
+static void release_bufs(buf_t *b, int count)
+{
+    for (int j = 0; j < count; j++)
+        if (b[j].held)
+            PyBuffer_Release(&b[j].view);
+}
+
 /* kind: 'd' float64, 'i' int64, 'b' one byte (bool) */
 static int get_buf_kind(PyObject *obj, buf_t *b, int writable, char kind, Py_ssize_t count,
                         const char *name)
@@ -928,9 +936,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(k);
 done:
-    for (int j = 0; j < 18; j++)
-        if (b[j].held)
-            PyBuffer_Release(&b[j].view);
+    release_bufs(b, 18);
     return result;
 }
 
@@ -1109,9 +1115,7 @@ static PyObject *kernel_footfall(PyObject *self, PyObject *args)
     result = Py_None;
     Py_INCREF(result);
 done:
-    for (int j = 0; j < 9; j++)
-        if (b[j].held)
-            PyBuffer_Release(&b[j].view);
+    release_bufs(b, 9);
     return result;
 }
 
@@ -1229,9 +1233,7 @@ static PyObject *kernel_sigmas(PyObject *self, PyObject *args)
     result = Py_None;
     Py_INCREF(result);
 done:
-    for (int j = 0; j < 15; j++)
-        if (b[j].held)
-            PyBuffer_Release(&b[j].view);
+    release_bufs(b, 15);
     return result;
 }
 
@@ -1429,9 +1431,7 @@ static PyObject *kernel_ceilings(PyObject *self, PyObject *args)
     result = Py_None;
     Py_INCREF(result);
 done:
-    for (int j = 0; j < 9; j++)
-        if (b[j].held)
-            PyBuffer_Release(&b[j].view);
+    release_bufs(b, 9);
     return result;
 }
 
