@@ -88,6 +88,8 @@
       clip_excess_rate_deg_s: 500.0
       # longest gyro clip whose peak is reconstructed: its samples are held until it ends (their outputs come that much later); 0 = navigate clipped samples as read [ms]
       clip_repair_max_ms: 200.0
+      # a swing's rebuilt gyro clips are held until its footfall, at most this long, and their excess rotation fitted so the foot is still at the footfall (the stance's first detector.window_s); their outputs come that much later; 0 = off [ms]
+      clip_touchdown_max_ms: 800.0
       # error (1 sigma) of a reconstructed peak's rate, averaged over the clip: a clip of duration T adds rotation noise (this x T)^2 about the clipped axis, once [deg/s]
       clip_fit_rate_sigma_deg_s: 45.0
       # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance, and, as one error for the whole walk, the net turn's rotation of the track (position covariance only)

@@ -21,8 +21,24 @@ read, with the noise of an unknown excess uniform in [0, W] over its duration T:
 (W T)^2 / 3, the angle capped at `MAX_UNKNOWN_ANGLE_RAD` (a first-order update is meaningless
 beyond it).
 
+Touchdown fit (``touchdown_max_s`` > 0 and a ``solver``, which `Navigator` provides): a swing's
+rebuilt samples are held further, until the next stance has lasted ``stance_window_s`` (or
+ended), at most ``touchdown_max_s`` after the hold began. The foot is still at a footfall (the
+ZUPT's premise), so the velocity the strapdown reaches over the stance's first samples measures
+the rotation the clips hid: each clip's excess rotation A (rad, one per clipped axis and run) is
+fitted, Gauss-Newton with a backtracking line search, to make those velocities smallest, within
+the physical bounds 0 <= A <= W T, starting from the parabola's. The fitted excess is spread
+evenly over the clip (rate A / T above the reading, so at most W). Why not the parabola's
+shape: its flanks are read below the true rate (the flat top is rounded by the sensor's
+output filter), so it under-states the peak; on the Koroglu runs the fitted excess is a median
+1.4-6x the parabola's (`bench/running_diagnostics.py`), and capping a peaked shape at W would
+keep A from its bound. The rotation noise stays the rebuild's. Without a solver, or where it
+returns None (not aligned, a gap), or no stance comes within ``touchdown_max_s``, the parabola's
+rebuild is released as it is.
+
 Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus
-`NEIGHBOURS` samples). `Navigator` runs every path (push, feed, run, hence node and replay)
+`NEIGHBOURS` samples; with the touchdown fit, until the fit, at most ``touchdown_max_s`` plus
+``stance_window_s``). `Navigator` runs every path (push, feed, run, hence node and replay)
 through one `PeakRepair`, so batch and streaming navigate the same samples.
 """
 
@@ -31,11 +47,18 @@ from __future__ import annotations
 import math
 from collections import deque
 
+import numpy as np
+
 #: Unclipped samples fitted on each side of a clip: 3 give the parabola's 3 parameters twice
 #: over (noise averaging) while staying on the peak's flanks (15 ms at 200 Hz).
 NEIGHBOURS = 3
 #: Largest angle noise (1 sigma) of a clip that is not reconstructed: 10 degrees.
 MAX_UNKNOWN_ANGLE_RAD = math.radians(10.0)
+#: Gauss-Newton iterations of the touchdown fit, and halvings of each step's line search.
+TOUCHDOWN_ITERATIONS = 6
+TOUCHDOWN_HALVINGS = 6
+#: Step (rad) of the fit's numerical Jacobian: the velocities are near linear in A over it.
+TOUCHDOWN_DIFF_RAD = 0.01
 
 
 def fit_parabola(tau_s, values):
@@ -77,13 +100,25 @@ class PeakRepair:
     failed).
     """
 
-    def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_rate_sigma_rad_s: float):
+    def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_rate_sigma_rad_s: float,
+                 touchdown_max_s: float = 0.0, stance_window_s: float = 0.02):
         self.max_hold_s = float(max_hold_s)
+        self.touchdown_max_s = float(touchdown_max_s)
+        self.stance_window_s = float(stance_window_s)
+        #: callable(t, gyros, accels, first, last) -> the NED velocities (m/s, a flat list of
+        #: 3 per sample) the strapdown reaches at the samples first..last of the rows, from the
+        #: filter's state before the first row; or None (module docstring). Set by `Navigator`.
+        self.solver = None
+        self.waiting = []  # released by the parabola, waiting for the touchdown fit
+        self._runs = []  # (axis, {index in waiting: reading}) of the rebuilt clips waiting
+        self._released_runs = []  # the same, indices in the rows `_release` just returned
+        self.touchdown_fits = 0  # clips whose excess the touchdown fitted
+        self.touchdown_unfitted = 0  # rebuilt clips released without a fit
         self.excess_cap_rad_s = float(excess_cap_rad_s)
         self.fit_rate_sigma_rad_s = float(fit_rate_sigma_rad_s)
         self.last_excess_rad = 0.0  # the excess rotation of the last rebuilt clip (rad)
         self.last_duration_s = 0.0  # and its duration T (s)
-        self.held = []  # [t, gyro, accel, stance, svel, clip] of the samples held
+        self.holding = []  # [t, gyro, accel, stance, svel, clip] of the samples held
         self.history = deque(maxlen=NEIGHBOURS)  # (t, gyro, clip) of the last released
         self._after = [0, 0, 0]  # unclipped samples since the last clipped one, per axis
         self._clipped_axes = [False, False, False]  # axes clipped in the hold
@@ -91,18 +126,143 @@ class PeakRepair:
         self.unresolved = 0  # clips released as read (too long, no neighbours)
 
     @property
+    def held(self) -> list:
+        """The samples taken and not yet released: the clip's hold, then those waiting for the
+        touchdown fit (empty: a sample may bypass the repair)."""
+        return self.waiting + self.holding if self.waiting else self.holding
+
+    @property
     def idle(self) -> bool:
-        return not self.held
+        return not self.holding and not self.waiting
 
     def add(self, t, gyro, accel, stance, svel, clip) -> list:
         """One sample in; the samples released by it out (see the class docstring)."""
-        if not self.held:
+        out = self._hold(t, gyro, accel, stance, svel, clip)
+        if self.solver is None or self.touchdown_max_s <= 0.0:
+            return out
+        if not self.waiting and not self._released_runs:
+            return out
+        return self._wait_for_touchdown(out)
+
+    def _wait_for_touchdown(self, out) -> list:
+        """Queue the released rows ``out`` behind the waiting ones; fit and release them all
+        once the touchdown's stance window is complete (module docstring)."""
+        base = len(self.waiting)
+        for axis, readings in self._released_runs:
+            self._runs.append((axis, {base + j: r for j, r in readings.items()}))
+        self._released_runs = []
+        waiting = self.waiting
+        waiting.extend(out)
+        if not waiting:
+            return []
+        if not self._runs:  # nothing to fit (the clips were released as read)
+            self.waiting = []
+            return waiting
+        after = max(max(readings) for _, readings in self._runs) + 1
+        first = next((k for k in range(after, len(waiting)) if waiting[k][3]), None)
+        if first is not None:
+            last = len(waiting) - 1
+            if not waiting[last][3]:
+                return self._fit_and_release(first, last - 1)  # the stance has ended
+            if waiting[last][0] - waiting[first][0] >= self.stance_window_s:
+                return self._fit_and_release(first, last)
+            return []
+        if not self.holding and waiting[-1][0] - waiting[0][0] > self.touchdown_max_s:
+            return self._fit_and_release(None, None)  # no footfall: released as rebuilt
+        return []
+
+    def _fit_and_release(self, first, last) -> list:
+        """Fit the waiting clips' excess rotations to the stance samples first..last (None:
+        no fit) and release every waiting row."""
+        rows, runs = self.waiting, self._runs
+        self.waiting, self._runs = [], []
+        fitted = first is not None and self._fit(rows, runs, first, last)
+        if fitted:
+            self.touchdown_fits += len(runs)
+        else:
+            self.touchdown_unfitted += len(runs)
+        return rows
+
+    def _fit(self, rows, runs, first, last) -> bool:
+        """Set the gyro of the runs' samples in ``rows`` (in place) to the reading plus the
+        fitted excess A / T; False (rows unchanged) when the solver gives no velocities."""
+        cap = self.excess_cap_rad_s
+        spans = []  # per run: axis, sample indices, their steps (s), sign, T, A0
+        for axis, readings in runs:
+            idx = sorted(readings)
+            steps = [rows[j][0] - rows[j - 1][0] if j > 0 else
+                     (rows[1][0] - rows[0][0] if len(rows) > 1 else 0.0) for j in idx]
+            duration = sum(steps)
+            sign = 1.0 if readings[idx[0]] >= 0.0 else -1.0
+            area = sum(abs(rows[j][1][axis] - readings[j]) * dt for j, dt in zip(idx, steps))
+            spans.append((axis, idx, sign, duration, min(area, cap * duration)))
+        base = [list(row[1]) for row in rows[:last + 1]]
+        t = [row[0] for row in rows[:last + 1]]
+        accels = [row[2] for row in rows[:last + 1]]
+
+        def gyros(amounts):
+            g = [list(row) for row in base]
+            for (axis, idx, sign, duration, _), a in zip(spans, amounts):
+                rate = sign * a / duration if duration > 0.0 else 0.0
+                for j in idx:
+                    g[j][axis] = runs_readings[j, axis] + rate
+            return g
+
+        runs_readings = {(j, axis): r for axis, readings in runs for j, r in readings.items()}
+
+        def cost(amounts):
+            v = self.solver(t, gyros(amounts), accels, first, last)
+            return (None, None) if v is None else (v, sum(c * c for c in v))
+
+        amounts = [s[4] for s in spans]
+        bounds = [cap * s[3] for s in spans]
+        v, c = cost(amounts)
+        if v is None:
+            return False
+        n = len(spans)
+        for _ in range(TOUCHDOWN_ITERATIONS):
+            jac = []  # d v / d A_i, one column per run
+            for i in range(n):
+                probe = list(amounts)
+                probe[i] += TOUCHDOWN_DIFF_RAD
+                vp, _ = cost(probe)
+                jac.append([(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v)])
+            step = _gauss_newton_step(jac, v)
+            if step is None:
+                break
+            scale, better = 1.0, None
+            for _ in range(TOUCHDOWN_HALVINGS):
+                trial = [min(max(a + scale * d, 0.0), b)
+                         for a, d, b in zip(amounts, step, bounds)]
+                vt, ct = cost(trial)
+                if ct < c:
+                    better = (trial, vt, ct)
+                    break
+                scale *= 0.5
+            if better is None:
+                break
+            moved = max(abs(a - b) for a, b in zip(better[0], amounts))
+            amounts, v, c = better
+            if moved < 1e-6:
+                break
+        g = gyros(amounts)
+        for axis, idx, *_ in spans:
+            for j in idx:
+                row = rows[j]
+                gyro = list(row[1])
+                gyro[axis] = g[j][axis]
+                rows[j] = (row[0], tuple(gyro), *row[2:])
+        return True
+
+    def _hold(self, t, gyro, accel, stance, svel, clip) -> list:
+        """The clip's hold: one sample in, the samples it releases out."""
+        if not self.holding:
             if clip is None:
                 self.history.append((t, gyro, None))
                 return [(t, gyro, accel, stance, svel, None)]
             self._after = [0, 0, 0]
             self._clipped_axes = [False, False, False]
-        self.held.append((t, gyro, accel, stance, svel, clip))
+        self.holding.append((t, gyro, accel, stance, svel, clip))
         after, axes = self._after, self._clipped_axes
         for i in range(3):
             if clip is not None and clip[i]:
@@ -110,21 +270,24 @@ class PeakRepair:
                 after[i] = 0
             else:
                 after[i] += 1
-        if self.max_hold_s <= 0.0 or t - self.held[0][0] > self.max_hold_s:
+        if self.max_hold_s <= 0.0 or t - self.holding[0][0] > self.max_hold_s:
             return self._release(rebuild=False)
         if all(after[i] >= NEIGHBOURS for i in range(3) if axes[i]):
             return self._release(rebuild=True)
         return []
 
     def _release(self, rebuild: bool) -> list:
-        held, self.held = self.held, []
+        held, self.holding = self.holding, []
         gyro = [list(row[1]) for row in held]
         noise = [None] * len(held)
+        self._released_runs = []
         for axis in range(3):
             if not self._clipped_axes[axis]:
                 continue
             idx = [j for j, row in enumerate(held) if row[5] is not None and row[5][axis]]
             var = self._rebuild_axis(axis, held, idx, gyro) if rebuild else None
+            if var is not None:
+                self._released_runs.append((axis, {j: held[j][1][axis] for j in idx}))
             if var is None:
                 self.unresolved += 1
                 var = self._unknown_variance(held, idx)
@@ -197,3 +360,13 @@ class PeakRepair:
         if capped:
             sigma = min(sigma, MAX_UNKNOWN_ANGLE_RAD)
         return sigma * sigma
+
+
+def _gauss_newton_step(jac_columns, residual):
+    """The least-squares step d minimising |r + J d| (``jac_columns``: J's columns), or None
+    where J^T J is singular."""
+    j = np.array(jac_columns, dtype=float).T
+    jtj = j.T @ j
+    if not np.all(np.isfinite(jtj)) or np.linalg.cond(jtj) > 1e12:
+        return None
+    return list(np.linalg.solve(jtj, -(j.T @ np.asarray(residual, dtype=float))))

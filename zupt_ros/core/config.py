@@ -284,6 +284,15 @@ class FilterConfig:
         200.0, "longest gyro clip whose peak is reconstructed: its samples are held until it "
         "ends (their outputs come that much later); 0 = navigate clipped samples as read",
         "ms", 0.0, 2000.0)
+    # The touchdown fit (`clip_repair`): a running swing lasts 0.4-0.6 s and a walking one
+    # under 0.7 s; 0.8 s covers the rest of any swing after its clip, and a hold that finds no
+    # footfall by then (a missed stance) is released unfitted rather than fitted to the
+    # stance after.
+    clip_touchdown_max_ms: float = _p(
+        800.0, "a swing's rebuilt gyro clips are held until its footfall, at most this long, "
+        "and their excess rotation fitted so the foot is still at the footfall (the stance's "
+        "first detector.window_s); their outputs come that much later; 0 = off", "ms", 0.0,
+        2000.0)
     clip_fit_rate_sigma_deg_s: float = _p(
         45.0, "error (1 sigma) of a reconstructed peak's rate, averaged over the clip: a clip of "
         "duration T adds rotation noise (this x T)^2 about the clipped axis, once", "deg/s",
@@ -307,6 +316,10 @@ class FilterConfig:
     @property
     def clip_repair_max_s(self) -> float:
         return self.clip_repair_max_ms * 1e-3
+
+    @property
+    def clip_touchdown_max_s(self) -> float:
+        return self.clip_touchdown_max_ms * 1e-3
 
     @property
     def clip_fit_rate_sigma_rad_s(self) -> float:

@@ -415,6 +415,35 @@ class ZuptEkf:
         self._f_body_prev = (fbx, fby, fbz)
         self._f_nav_prev = f_nav
 
+    def strapdown_velocities(self, dts, gyros, accels, first: int, last: int) -> list:
+        """The NED velocities (m/s; a flat list, 3 per sample) the strapdown reaches at the
+        samples ``first``..``last`` of the steps ``dts`` (s) with the readings ``gyros``
+        (rad/s) and ``accels`` (m/s^2), from the current estimate, integrated as `propagate`
+        does; the filter is not changed (`clip_repair.PeakRepair`'s touchdown fit)."""
+        bg, ba = self.bg, self.ba
+        q = self.q
+        pwx, pwy, pwz = self._w_prev
+        pf = self._f_nav_prev
+        vx, vy, vz = self.vel
+        g = self.gravity_m_s2
+        out = []
+        for i in range(last + 1):
+            dt_s, (gx, gy, gz), (ax, ay, az) = dts[i], gyros[i], accels[i]
+            wx, wy, wz = gx - bg[0], gy - bg[1], gz - bg[2]
+            h = 0.5 * dt_s
+            c = dt_s * dt_s / 12.0
+            q = _rotated_quaternion(q, (pwx + wx) * h + c * (pwy * wz - pwz * wy),
+                                    (pwy + wy) * h + c * (pwz * wx - pwx * wz),
+                                    (pwz + wz) * h + c * (pwx * wy - pwy * wx), False)
+            f_nav = _rotate(q, ax - ba[0], ay - ba[1], az - ba[2])
+            vx += (pf[0] + f_nav[0]) * h
+            vy += (pf[1] + f_nav[1]) * h
+            vz += ((pf[2] + f_nav[2]) * 0.5 + g) * dt_s
+            pwx, pwy, pwz, pf = wx, wy, wz, f_nav
+            if i >= first:
+                out.extend((vx, vy, vz))
+        return out
+
     def _add_clipping_noise(self, clipped_gyro_axes, q, dt_s: float) -> None:
         """The rotation noise of clipped gyro samples (model in `propagate`)."""
         runs = self._clip_run

@@ -234,7 +234,9 @@ class Navigator:
                 c.zupt.stance_velocity_sigma_mps if c.filter.states == 15 else 0.0),
             innovation_gate=c.zupt.innovation_gate if c.filter.states == 15 else 0.0)
         self.repair = PeakRepair(c.filter.clip_repair_max_s, c.filter.clip_excess_rate_rad_s,
-                                 c.filter.clip_fit_rate_sigma_rad_s)
+                                 c.filter.clip_fit_rate_sigma_rad_s,
+                                 c.filter.clip_touchdown_max_s, c.detector.window_s)
+        self.repair.solver = self._strapdown_velocities
         self.gait = GaitEstimator()
         self.path_bound = PathBound()  # started at the first alignment
         self._footfalls_seen = 0
@@ -969,6 +971,17 @@ class Navigator:
         return None
 
     # -- internals ----------------------------------------------------------------------------
+    def _strapdown_velocities(self, t, gyros, accels, first, last):
+        """`PeakRepair`'s touchdown fit: the strapdown's NED velocities at the rows
+        first..last from the filter's state (`ekf.ZuptEkf.strapdown_velocities`); None while
+        not navigating (not aligned, degraded) or across a gap."""
+        if not self._aligned or self.degraded or self._t_last is None:
+            return None
+        dts = [t[0] - self._t_last] + [b - a for a, b in zip(t, t[1:])]
+        if not all(0.0 < dt <= self._max_gap_s for dt in dts):
+            return None
+        return self.ekf.strapdown_velocities(dts, gyros, accels, first, last)
+
     def _step(self, t, gyro, accel, stance, stance_velocity, rotation_noise) -> None:
         """One sample to navigate (accepted, and released by `PeakRepair`).
         ``rotation_noise``: None or the variances (rad^2) about the body axes of a rebuilt
