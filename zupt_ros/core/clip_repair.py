@@ -27,14 +27,16 @@ ended), at most ``touchdown_max_s`` after the hold began. The foot is still at a
 ZUPT's premise), so the velocity the strapdown reaches over the stance's first samples measures
 the rotation the clips hid: each clip's excess rotation A (rad, one per clipped axis and run) is
 fitted, Gauss-Newton with a backtracking line search, to make those velocities smallest, within
-the physical bounds 0 <= A <= W T, starting from the parabola's. The fitted excess is spread
-evenly over the clip (rate A / T above the reading, so at most W). Why not the parabola's
-shape: its flanks are read below the true rate (the flat top is rounded by the sensor's
-output filter), so it under-states the peak; on the Koroglu runs the fitted excess is a median
-1.4-6x the parabola's (`bench/running_diagnostics.py`), and capping a peaked shape at W would
-keep A from its bound. The rotation noise stays the rebuild's. Without a solver, or where it
-returns None (not aligned, a gap), or no stance comes within ``touchdown_max_s``, the parabola's
-rebuild is released as it is.
+the physical bounds 0 <= A <= W T, starting from the parabola's. The excess keeps the
+parabola's profile over the clip (its timing), scaled to A and capped at W per sample (even,
+A / T, where the parabola adds nothing). Why fit the amount: the parabola's flanks are read
+below the true rate on a real sensor (the flat top is rounded by its output filter), so it
+under-states the peak; on the Koroglu runs the fitted excess is a median 1.4-6x the parabola's,
+and the run RMSE goes 4.0 -> 2.4 m. On simulated clips (no rounding; the parabola near exact)
+the fit costs some accuracy instead (README, issue 10 note): the touchdown velocity also
+carries the foot's roll at heel strike. The rotation noise stays the rebuild's. Without a
+solver, or where it returns None (not aligned, a gap), or no stance comes within
+``touchdown_max_s``, the parabola's rebuild is released as it is.
 
 Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus
 `NEIGHBOURS` samples; with the touchdown fit, until the fit, at most ``touchdown_max_s`` plus
@@ -184,38 +186,45 @@ class PeakRepair:
         return rows
 
     def _fit(self, rows, runs, first, last) -> bool:
-        """Set the gyro of the runs' samples in ``rows`` (in place) to the reading plus the
-        fitted excess A / T; False (rows unchanged) when the solver gives no velocities."""
+        """Set the gyro of the runs' clipped samples in ``rows`` (in place) to the reading plus
+        the fitted excess; False (rows unchanged) when the solver gives no velocities."""
         cap = self.excess_cap_rad_s
-        spans = []  # per run: axis, sample indices, their steps (s), sign, T, A0
+        spans = []  # per run: axis, sample indices, sign, excess rate per unit A (1/s), A0, W T
         for axis, readings in runs:
             idx = sorted(readings)
             steps = [rows[j][0] - rows[j - 1][0] if j > 0 else
                      (rows[1][0] - rows[0][0] if len(rows) > 1 else 0.0) for j in idx]
             duration = sum(steps)
+            if duration <= 0.0:
+                continue
+            excess = [abs(rows[j][1][axis] - readings[j]) for j in idx]
+            area = sum(e * dt for e, dt in zip(excess, steps))
+            if area > 1e-3 * cap * duration:  # the parabola's profile: the peak's timing
+                profile = [e / area for e in excess]
+            else:  # the parabola adds nothing: even
+                profile = [1.0 / duration] * len(idx)
             sign = 1.0 if readings[idx[0]] >= 0.0 else -1.0
-            area = sum(abs(rows[j][1][axis] - readings[j]) * dt for j, dt in zip(idx, steps))
-            spans.append((axis, idx, sign, duration, min(area, cap * duration)))
+            spans.append((axis, idx, sign, profile, [readings[j] for j in idx],
+                          min(area, cap * duration), cap * duration))
+        if not spans:
+            return False
         base = [list(row[1]) for row in rows[:last + 1]]
         t = [row[0] for row in rows[:last + 1]]
         accels = [row[2] for row in rows[:last + 1]]
 
         def gyros(amounts):
             g = [list(row) for row in base]
-            for (axis, idx, sign, duration, _), a in zip(spans, amounts):
-                rate = sign * a / duration if duration > 0.0 else 0.0
-                for j in idx:
-                    g[j][axis] = runs_readings[j, axis] + rate
+            for (axis, idx, sign, profile, read, _, _), a in zip(spans, amounts):
+                for j, p, r in zip(idx, profile, read):
+                    g[j][axis] = r + sign * min(a * p, cap)
             return g
-
-        runs_readings = {(j, axis): r for axis, readings in runs for j, r in readings.items()}
 
         def cost(amounts):
             v = self.solver(t, gyros(amounts), accels, first, last)
             return (None, None) if v is None else (v, sum(c * c for c in v))
 
-        amounts = [s[4] for s in spans]
-        bounds = [cap * s[3] for s in spans]
+        amounts = [s[5] for s in spans]
+        bounds = [s[6] for s in spans]
         v, c = cost(amounts)
         if v is None:
             return False
