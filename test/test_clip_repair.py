@@ -11,7 +11,15 @@ Specification:
 - each rebuilt clip of duration T carries one rotation noise (S T)^2 about its body axis, on its
   last sample (S = ``filter.clip_fit_rate_sigma_deg_s``, calibrated on real peaks by
   `bench/clip_repair_calibration.py`); on the simulated clipped swings that noise covers the
-  rebuild's error (|error| <= 3 sigma on >= 95 % of the clips).
+  rebuild's error (|error| <= 3 sigma on >= 95 % of the clips);
+- the touchdown fit (a ``solver`` and ``touchdown_max_s`` > 0): a swing's rebuilt samples wait
+  until its footfall's stance has lasted ``stance_window_s`` (or ended), then come out in
+  order, none lost; each clip's excess rotation is the amount that makes the solver's
+  velocities smallest, within 0 <= A <= W T, with the parabola's profile and never below the
+  reading; a solver that gives None, or no footfall within ``touchdown_max_s``, releases the
+  parabola's rebuild unchanged, counted unfitted;
+- `Navigator` fits with its own strapdown (`ekf.ZuptEkf.strapdown_velocities`), which
+  integrates exactly as the filter's propagation does.
 """
 
 import math
@@ -22,6 +30,7 @@ import pytest
 from zupt_ros.core.clip_repair import MAX_UNKNOWN_ANGLE_RAD, NEIGHBOURS, PeakRepair, fit_parabola
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.input_gate import InputGate
+from zupt_ros.core.pipeline import Navigator
 from zupt_ros.core.sim import ImuNoise, simulate_walk
 
 NOISE = ImuNoise(math.radians(0.5) / 60.0, 0.2e-3 * 9.80665)
@@ -161,3 +170,116 @@ def test_the_rotation_noise_of_a_rebuilt_clip_covers_its_error_on_simulated_swin
     z = np.array(z)
     assert z.size > 100
     assert np.mean(z <= 3.0) >= 0.95
+
+
+# The touchdown fit
+
+W = math.radians(500.0)
+
+
+def _swing_stream(n_flat, n_swing_after=20, n_stance=8):
+    """`_peak_stream` followed by a swing of ``n_swing_after`` samples and a stance."""
+    peak = _peak_stream(n_flat)
+    t0 = peak[-1][0]
+    tail = [(t0 + 0.005 * (k + 1), (0.0, 1.0, 0.0), None, k >= n_swing_after, None, None)
+            for k in range(n_swing_after + n_stance)]
+    return peak + tail
+
+
+def _excess_solver(wanted_rad, calls):
+    """A solver whose 'velocity' is the y rotation above 8 rad/s minus ``wanted_rad``, at each
+    sample first..last (so the fit must add exactly ``wanted_rad`` to the clip)."""
+    def solver(t, gyros, accels, first, last):
+        calls.append((len(t), first, last))
+        extra = sum(max(0.0, g[1] - 8.0) * 0.005 for g in gyros)
+        return [extra - wanted_rad, 0.0, 0.0] * (last - first + 1)
+    return solver
+
+
+def _fitted_repair(solver, touchdown_max_s=0.8):
+    rep = PeakRepair(0.2, W, math.radians(45.0), touchdown_max_s, 0.02)
+    rep.solver = solver
+    return rep
+
+
+@pytest.mark.parametrize("wanted_deg", [1.0, 6.0])
+def test_the_touchdown_fit_gives_the_clip_the_rotation_the_footfall_asks_for(wanted_deg):
+    stream = _swing_stream(10)
+    calls = []
+    rep = _fitted_repair(_excess_solver(math.radians(wanted_deg), calls))
+    released_at = {}
+    out = []
+    for k, sample in enumerate(stream):
+        got = rep.add(*sample)
+        for o in got:
+            released_at[o[0]] = k
+        out += got
+    assert [o[0] for o in out] == [s[0] for s in stream]  # in order, none lost or repeated
+    stance_k = next(k for k, s in enumerate(stream) if s[3])
+    window_k = next(k for k, s in enumerate(stream) if s[3] and s[0] - stream[stance_k][0] >= 0.02)
+    first_clip = next(k for k, s in enumerate(stream) if s[5] is not None)
+    assert all(released_at[s[0]] == window_k for s in stream[first_clip:window_k + 1])
+    assert calls and all(c[1:] == (stance_k - first_clip, window_k - first_clip) for c in calls)
+    extra = sum(max(0.0, o[1][1] - 8.0) * 0.005 for o in out)
+    assert extra == pytest.approx(math.radians(wanted_deg), abs=1e-6)
+    read = {s[0]: s[1] for s in stream}
+    assert all(o[1][1] >= read[o[0]][1] for o in out)  # never below the reading
+    assert all(o[1] == read[o[0]] for o in out if o[0] not in
+               {s[0] for s in stream if s[5] is not None})  # only clipped samples change
+    assert rep.touchdown_fits == 1 and rep.touchdown_unfitted == 0 and rep.idle
+
+
+def test_the_touchdown_fit_stays_within_the_physical_bound():
+    out = []
+    rep = _fitted_repair(_excess_solver(math.radians(90.0), []))
+    for sample in _swing_stream(10):
+        out += rep.add(*sample)
+    # 10 clipped samples of 5 ms: at most W T = 25 deg, and at most W on any sample; the
+    # 90 deg asked for pushes the peak's middle to W
+    extra = sum(max(0.0, o[1][1] - 8.0) * 0.005 for o in out)
+    assert extra <= W * 0.05 + 1e-9
+    assert max(o[1][1] for o in out) == pytest.approx(8.0 + W, abs=1e-9)
+    assert rep.touchdown_fits == 1
+
+
+def test_without_velocities_or_a_footfall_the_parabola_is_released_unfitted():
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in _swing_stream(10) for o in plain.add(*s)]
+    rep = _fitted_repair(lambda *a: None)
+    assert [o for s in _swing_stream(10) for o in rep.add(*s)] == want
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1
+    # no stance within 0.1 s of the clip: released as the parabola rebuilt it, 0.1 s on
+    rep = _fitted_repair(_excess_solver(0.1, []), touchdown_max_s=0.1)
+    stream = _swing_stream(10, n_swing_after=60)
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in stream for o in plain.add(*s)]
+    out, released_at = [], {}
+    for k, s in enumerate(stream):
+        got = rep.add(*s)
+        released_at.update({o[0]: k for o in got})
+        out += got
+    assert out == want[:len(out)] and len(out) == len(stream)
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1
+    assert stream[released_at[stream[12][0]]][0] - stream[12][0] <= 0.1 + 0.006
+
+
+def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
+    """`ZuptEkf.strapdown_velocities` from a copy of the state equals the velocities that
+    `propagate` reaches on the same samples, and leaves the filter as it was."""
+    import copy
+
+    w = simulate_walk(6, rate_hz=200.0, gait="jog", noise=NOISE, seed=7)
+    nav = Navigator(NavConfig())
+    nav.run(w.t_s[:400], w.gyro_rad_s[:400], w.accel_m_s2[:400])
+    ekf = nav.ekf
+    before = copy.deepcopy(ekf)
+    dts = np.diff(w.t_s[399:460]).tolist()
+    gyros, accels = w.gyro_rad_s[400:460].tolist(), w.accel_m_s2[400:460].tolist()
+    got = ekf.strapdown_velocities(dts, gyros, accels, 50, 59)
+    assert np.array_equal(ekf.cov, before.cov) and ekf.vel == before.vel and ekf.q == before.q
+    want = []
+    for k, (dt, g, a) in enumerate(zip(dts, gyros, accels)):
+        before.propagate(dt, g, a)
+        if k >= 50:
+            want.extend(before.vel)
+    assert got == pytest.approx(want, abs=1e-12)
