@@ -178,8 +178,16 @@ def test_both_backends_agree_when_the_innovation_gate_fires(monkeypatch, formula
     assert nav.kernel_samples > 0.9 * len(w.t_s)
 
 
+#: `filter.clip_touchdown_max_ms`: with the touchdown fit a clipped swing waits in Python until its
+#: footfall (`clip_repair`), so the kernel navigates about half of these clipped runs; without it,
+#: most of them.
+KERNEL_SHARE = {0.0: 0.5, 800.0: 0.3}
+
+
 @needs_c
-def test_both_backends_agree_when_clipped_strides_have_impossible_touchdowns(monkeypatch):
+@pytest.mark.parametrize("touchdown_ms", sorted(KERNEL_SHARE))
+def test_both_backends_agree_when_clipped_strides_have_impossible_touchdowns(monkeypatch,
+                                                                             touchdown_ms):
     """A run whose gyro clips at 800 deg/s and whose accelerometer saturates at 4 g: Python
     rebuilds the clips and keeps each stride's unknown clip heading (`ZuptEkf.
     add_body_rotation_noise`), books it at an impossible touchdown; the kernel, which
@@ -188,10 +196,12 @@ def test_both_backends_agree_when_clipped_strides_have_impossible_touchdowns(mon
     w = simulate_walk(30.0, rate_hz=200.0, gait="run", noise=NOISE, seed=3,
                       gyro_range_rad_s=math.radians(800.0), accel_range_m_s2=4.0 * 9.80665,
                       mounting_rpy_rad=(0.05, -0.1, 0.0))
-    py, c, nav = _both(monkeypatch, NavConfig(), w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    cfg = NavConfig().replace(**{"filter.clip_touchdown_max_ms": touchdown_ms})
+    py, c, nav = _both(monkeypatch, cfg, w.t_s, w.gyro_rad_s, w.accel_m_s2)
     _assert_same(py, c)
     assert nav.repair.rebuilt > 10 and nav.ekf.gated_zupts > 5
-    assert nav.kernel_samples > 0.5 * len(w.t_s)
+    assert (nav.repair.touchdown_fits > 10) == (touchdown_ms > 0.0)
+    assert nav.kernel_samples > KERNEL_SHARE[touchdown_ms] * len(w.t_s)
 
 
 @needs_c
@@ -563,7 +573,9 @@ def _ceilings(gate):
 
 
 @needs_c
-def test_the_stream_hands_the_gate_back_to_queue_run_and_a_new_navigator(monkeypatch):
+@pytest.mark.parametrize("touchdown_ms", sorted(KERNEL_SHARE))
+def test_the_stream_hands_the_gate_back_to_queue_run_and_a_new_navigator(monkeypatch,
+                                                                         touchdown_ms):
     """A clipped run fed in turns to `feed`, to `queue` + `navigate_queued` and to `run`, then
     to a new navigator built on the same gate (as the ROS node's reset does): the learnt gyro
     ceilings, which the stream holds while it navigates, reach each of them, so the states,
@@ -574,7 +586,7 @@ def test_the_stream_hands_the_gate_back_to_queue_run_and_a_new_navigator(monkeyp
     w = simulate_walk(40.0, rate_hz=200.0, gait="run", noise=NOISE, seed=3,
                       gyro_range_rad_s=math.radians(1000.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
     t, gyro, accel = w.t_s, w.gyro_rad_s, w.accel_m_s2
-    cfg = NavConfig()
+    cfg = NavConfig().replace(**{"filter.clip_touchdown_max_ms": touchdown_ms})
     out = {}
     for fast in (False, True):
         monkeypatch.setattr(pipeline, "_FAST_BACKEND", fast)
@@ -610,7 +622,7 @@ def test_the_stream_hands_the_gate_back_to_queue_run_and_a_new_navigator(monkeyp
         assert np.allclose(a, b, rtol=0.0, atol=1e-9)
     assert ceil_py == ceil_c and clip_py == clip_c and acc_py == acc_c
     assert any(c[0] != [None, None] for c in ceil_c[-1]), "no ceiling learnt: a weak test"
-    assert ks > 0.5 * (len(t) - 6000)
+    assert ks > KERNEL_SHARE[touchdown_ms] * (len(t) - 6000)
 
 
 @needs_c

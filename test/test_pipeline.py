@@ -899,7 +899,13 @@ def test_the_vrw_flag_is_raised_for_a_vrw_dominated_imu_not_the_default(rate_hz)
     assert not default["high_arw_flag"]
 
 
-def test_queued_batches_give_the_states_of_feeding_one_by_one():
+#: `filter.clip_touchdown_max_ms` -> the kernel's least share of the samples (with the touchdown
+#: fit a clipped swing waits in Python until its footfall, `clip_repair`).
+KERNEL_SHARE = {0.0: 0.5, 800.0: 0.3}
+
+
+@pytest.mark.parametrize("touchdown_ms", sorted(KERNEL_SHARE))
+def test_queued_batches_give_the_states_of_feeding_one_by_one(touchdown_ms):
     """`queue` + `navigate_queued` (the node's drained messages, navigated in one batch) give,
     row by row, the states `push` gives one sample at a time (1e-9), mixed with single `feed`s,
     through clipped samples held by `PeakRepair`, rejected samples, a gap and a backward time
@@ -913,7 +919,7 @@ def test_queued_batches_give_the_states_of_feeding_one_by_one():
     t[1500:] += 0.3  # a gap (> input.max_gap_s): navigation pauses until the next rest
     back = 1800  # from here on the stamps start again at 0.5 s: a confirmed jump back
     t[back:] = t[back:] - t[back] + 0.5
-    cfg = NavConfig()
+    cfg = NavConfig().replace(**{"filter.clip_touchdown_max_ms": touchdown_ms})
     ref = Navigator(cfg, rate_hz=200.0)
     states = [ref.push(t[k], g[k], a[k]) for k in range(t.size)]
     nav = Navigator(cfg, rate_hz=200.0)
@@ -940,7 +946,7 @@ def test_queued_batches_give_the_states_of_feeding_one_by_one():
     assert nav.rejections == ref.rejections
     if kernel.BACKEND == "c":  # the batches ran in the kernel (since the restart, which
         # restarts the count), the clipped stretches in Python; none with ZUPT_ROS_KERNEL=python
-        assert nav.kernel_samples > 0.5 * (t.size - back)
+        assert nav.kernel_samples > KERNEL_SHARE[touchdown_ms] * (t.size - back)
     else:
         assert nav.kernel_samples == 0
     assert nav.navigate_queued() is None
