@@ -36,8 +36,10 @@ a bogus first stamp) restarts the navigation there too, in the new time base (`r
 those rows' ``t_s`` in it).
 
 Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
-has ended, then navigated with the rebuilt peak. While samples are held, the output for a new
-sample (`push`'s state, a `run` row) is that of the last navigated sample.
+has ended and, with the touchdown fit, until the swing's footfall (its strapdown is this
+navigator's, `_strapdown_velocities`), then navigated with the rebuilt peak. While samples are
+held, the output for a new sample (`push`'s state, a `run` row) is that of the last navigated
+sample.
 """
 
 from __future__ import annotations
