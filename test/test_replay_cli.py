@@ -507,11 +507,13 @@ def _replay_proc(repo_root, *args):
 
 
 def _wait_for_staging(proc, parent, name='out'):
-    """The staging directories of a running replay into parent/name (holding INCOMPLETE)."""
+    """The staging directories of a running replay into parent/name (holding INCOMPLETE, its
+    pid written: the marker is created, then written, so an empty one is still being made)."""
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
         staging = [p for p in parent.iterdir() if p.name.startswith(f'.{name}.partial-')
-                   and (p / INCOMPLETE_MARKER).is_file()]
+                   and (p / INCOMPLETE_MARKER).is_file()
+                   and 'pid ' in (p / INCOMPLETE_MARKER).read_text()]
         if staging:
             return staging
         time.sleep(0.005)
