@@ -506,14 +506,20 @@ def _replay_proc(repo_root, *args):
                             stderr=subprocess.PIPE, text=True)
 
 
+def _text_or_empty(path):
+    try:
+        return path.read_text()
+    except OSError:  # not there (yet, or any more)
+        return ''
+
+
 def _wait_for_staging(proc, parent, name='out'):
     """The staging directories of a running replay into parent/name (holding INCOMPLETE, its
     pid written: the marker is created, then written, so an empty one is still being made)."""
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
         staging = [p for p in parent.iterdir() if p.name.startswith(f'.{name}.partial-')
-                   and (p / INCOMPLETE_MARKER).is_file()
-                   and 'pid ' in (p / INCOMPLETE_MARKER).read_text()]
+                   and 'pid ' in _text_or_empty(p / INCOMPLETE_MARKER)]
         if staging:
             return staging
         time.sleep(0.005)
