@@ -2182,6 +2182,142 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------ touchdown strapdown ------ */
+/* The touchdown fit's strapdown (clip_repair.PeakRepair._fit): the step lengths and the gap
+ * rule of pipeline.Navigator._strapdown_velocities, then ekf.ZuptEkf.strapdown_velocities
+ * operation by operation (the nominal part of `propagate`: trapezoid plus coning rotation
+ * vector, q <- q exp(r), trapezoid specific force in NED, gravity). The filter state in
+ * (SD_*): q (w, x, y, z) of C_bn, NED velocity m/s, gyro bias rad/s, accelerometer bias m/s^2,
+ * the last bias-corrected rate rad/s and NED specific force m/s^2, gravity m/s^2. */
+enum { SD_Q = 0, SD_V = 4, SD_BG = 7, SD_BA = 10, SD_WPREV = 13, SD_FNPREV = 16, SD_G = 19,
+       SD_LEN = 20 };
+
+/* The float value of a Python number (PyFloat_AsDouble; -1 with an exception on failure) */
+static inline double as_double(PyObject *o)
+{
+    return PyFloat_CheckExact(o) ? PyFloat_AS_DOUBLE(o) : PyFloat_AsDouble(o);
+}
+
+/* n floats of the sequence obj into out; -1 with an exception if it is not n numbers */
+static int read_floats(PyObject *obj, double *out, Py_ssize_t n, const char *what)
+{
+    PyObject *f = PySequence_Fast(obj, "strapdown: a state or row is not a sequence");
+    if (f == NULL)
+        return -1;
+    if (PySequence_Fast_GET_SIZE(f) != n) {
+        Py_DECREF(f);
+        PyErr_Format(PyExc_ValueError, "strapdown: %s is not %zd numbers", what, n);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(f);
+    for (Py_ssize_t k = 0; k < n; k++)
+        out[k] = as_double(items[k]);
+    Py_DECREF(f);
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static PyObject *kernel_strapdown(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "strapdown(state, t_last, max_gap, t, gyros, accels, first, last)");
+        return NULL;
+    }
+    double st[SD_LEN];
+    if (read_floats(args[0], st, SD_LEN, "state") < 0)
+        return NULL;
+    const double t_last = as_double(args[1]), max_gap = as_double(args[2]);
+    const Py_ssize_t first = PyLong_AsSsize_t(args[6]), last = PyLong_AsSsize_t(args[7]);
+    if (PyErr_Occurred())
+        return NULL;
+    PyObject *tf = NULL, *gf = NULL, *af = NULL, *result = NULL;
+    double *dts = NULL;
+    tf = PySequence_Fast(args[3], "strapdown: t is not a sequence");
+    gf = tf ? PySequence_Fast(args[4], "strapdown: gyros is not a sequence") : NULL;
+    af = gf ? PySequence_Fast(args[5], "strapdown: accels is not a sequence") : NULL;
+    if (af == NULL)
+        goto done;
+    const Py_ssize_t n = PySequence_Fast_GET_SIZE(tf);
+    if (n == 0 || last >= n || last >= PySequence_Fast_GET_SIZE(gf)
+        || last >= PySequence_Fast_GET_SIZE(af)) {
+        PyErr_SetString(PyExc_IndexError, "strapdown: fewer rows than last + 1");
+        goto done;
+    }
+    dts = PyMem_Malloc((size_t)n * sizeof(double));
+    if (dts == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    PyObject **ts = PySequence_Fast_ITEMS(tf);
+    double prev = t_last;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double ti = as_double(ts[i]);
+        dts[i] = ti - prev;
+        prev = ti;
+    }
+    if (PyErr_Occurred())
+        goto done;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!(0.0 < dts[i] && dts[i] <= max_gap)) { /* a gap (or NaN): no velocities */
+            result = Py_None;
+            Py_INCREF(result);
+            goto done;
+        }
+    const Py_ssize_t from = first < 0 ? 0 : first;
+    result = PyList_New(last >= from ? 3 * (last - from + 1) : 0);
+    if (result == NULL)
+        goto done;
+    double q[4] = {st[SD_Q], st[SD_Q + 1], st[SD_Q + 2], st[SD_Q + 3]};
+    const double *bg = st + SD_BG, *ba = st + SD_BA, g = st[SD_G];
+    double pwx = st[SD_WPREV], pwy = st[SD_WPREV + 1], pwz = st[SD_WPREV + 2];
+    double pf[3] = {st[SD_FNPREV], st[SD_FNPREV + 1], st[SD_FNPREV + 2]};
+    double vx = st[SD_V], vy = st[SD_V + 1], vz = st[SD_V + 2];
+    PyObject **gyros = PySequence_Fast_ITEMS(gf), **accels = PySequence_Fast_ITEMS(af);
+    for (Py_ssize_t i = 0; i <= last; i++) {
+        double gy[3], ac[3], fn[3];
+        if (read_floats(gyros[i], gy, 3, "a gyro row") < 0
+            || read_floats(accels[i], ac, 3, "an accel row") < 0) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        const double dt = dts[i];
+        const double wx = gy[0] - bg[0], wy = gy[1] - bg[1], wz = gy[2] - bg[2];
+        const double h = 0.5 * dt;
+        const double c = dt * dt / 12.0;
+        rotated_quaternion(q, (pwx + wx) * h + c * (pwy * wz - pwz * wy),
+                           (pwy + wy) * h + c * (pwz * wx - pwx * wz),
+                           (pwz + wz) * h + c * (pwx * wy - pwy * wx), 0);
+        rotate(q, ac[0] - ba[0], ac[1] - ba[1], ac[2] - ba[2], fn);
+        vx += (pf[0] + fn[0]) * h;
+        vy += (pf[1] + fn[1]) * h;
+        vz += ((pf[2] + fn[2]) * 0.5 + g) * dt;
+        pwx = wx;
+        pwy = wy;
+        pwz = wz;
+        pf[0] = fn[0];
+        pf[1] = fn[1];
+        pf[2] = fn[2];
+        if (i >= from) {
+            const double v3[3] = {vx, vy, vz};
+            for (int k = 0; k < 3; k++) {
+                PyObject *o = PyFloat_FromDouble(v3[k]);
+                if (o == NULL) {
+                    Py_CLEAR(result);
+                    goto done;
+                }
+                PyList_SET_ITEM(result, 3 * (i - from) + k, o);
+            }
+        }
+    }
+done:
+    PyMem_Free(dts);
+    Py_XDECREF(tf);
+    Py_XDECREF(gf);
+    Py_XDECREF(af);
+    return result;
+}
+
 static PyMethodDef stream_methods[] = {
     {"snapshot", (PyCFunction)(void (*)(void))stream_snapshot, METH_FASTCALL,
      "snapshot(direction, context) -> (steps, the instance dict of a _StreamState)"},
@@ -2224,6 +2360,9 @@ static PyMethodDef kernel_methods[] = {
     {"state_sigmas", (PyCFunction)(void (*)(void))kernel_state_sigmas, METH_FASTCALL,
      "state_sigmas(pv, cov, t, consts, dir_n, dir_e, k, table, row): the sigmas of a stream "
      "snapshot (see kernel.py)."},
+    {"strapdown", (PyCFunction)(void (*)(void))kernel_strapdown, METH_FASTCALL,
+     "strapdown(state, t_last, max_gap, t, gyros, accels, first, last) -> the NED velocities "
+     "of the rows first..last (a flat list) or None across a gap (see kernel.py)."},
     {"ceilings", kernel_ceilings, METH_VARARGS,
      "ceilings(int_state, float_state, levels, window_t, window_rate, cap, gyro, t, prev, out): "
      "the gyro clip flags of accepted samples with the learnt ceilings (see kernel.py)."},
@@ -2247,7 +2386,8 @@ PyMODINIT_FUNC PyInit__kernel(void)
         || PyModule_AddIntConstant(m, "CEILING_GLOBAL_LEN", CG_LEN) < 0
         || PyModule_AddIntConstant(m, "CEILING_FLAT_MIN_SAMPLES", FLAT_MIN_SAMPLES) < 0
         || PyModule_AddIntConstant(m, "SIGMAS_LEN", SG_LEN) < 0
-        || PyModule_AddIntConstant(m, "STREAM_MISC_LEN", X_LEN) < 0) {
+        || PyModule_AddIntConstant(m, "STREAM_MISC_LEN", X_LEN) < 0
+        || PyModule_AddIntConstant(m, "STRAPDOWN_STATE_LEN", SD_LEN) < 0) {
         Py_DECREF(m);
         return NULL;
     }

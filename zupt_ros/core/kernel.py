@@ -55,8 +55,8 @@ else:
     _IMPORT_ERROR = None
 
 __all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "SIGMAS_BACKEND",
-           "STREAM_BACKEND", "Stream", "available", "ceiling_flags", "footfall_decide",
-           "row_sigmas", "run_rows"]
+           "STRAPDOWN_BACKEND", "STREAM_BACKEND", "Stream", "available", "ceiling_flags",
+           "footfall_decide", "row_sigmas", "run_rows", "strapdown_velocities"]
 
 # State vector layout, as in _kernel.c (S_*).
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
@@ -72,6 +72,7 @@ _FLAT_MIN_SAMPLES = 4  # input_gate.FLAT_MIN_SAMPLES (the fewest samples of a fl
 # Row sigmas constants, as in _kernel.c (SG_*).
 _SG_LEN = 8
 _X_LEN = 43  # the per-sample stream's misc state (X_LEN; `Stream`)
+_SD_LEN = 20  # the touchdown strapdown's filter state (SD_*; `strapdown_velocities`)
 
 #: The Python code the kernel mirrors, (file, qualified name): the per-sample step of
 #: `Navigator`, the filter and its building blocks.
@@ -221,6 +222,19 @@ CEILING_BACKEND = _part_backend("ceilings", MIRRORED_CEILING, CEILING_FINGERPRIN
 SIGMAS_BACKEND = _part_backend("sigmas", MIRRORED_SIGMAS, SIGMAS_FINGERPRINT,
                                (("SIGMAS_LEN", _SG_LEN),))
 
+#: The Python code the touchdown fit's strapdown (`strapdown_velocities`) mirrors: the step
+#: lengths and gap rule of `Navigator._strapdown_velocities` and the nominal strapdown of
+#: `ekf.ZuptEkf.strapdown_velocities`.
+MIRRORED_STRAPDOWN = (
+    ("pipeline.py", "Navigator._strapdown_velocities"),
+    *(("ekf.py", name) for name in (
+        "_rotated_quaternion", "_rotate", "ZuptEkf.strapdown_velocities")))
+STRAPDOWN_FINGERPRINT = "3f4aa6644b9e15f3"  # the same for `MIRRORED_STRAPDOWN`
+#: The touchdown fit's strapdown (`strapdown_velocities`): "c" or "python", with its own check
+#: of the code it mirrors (`MIRRORED_STRAPDOWN`).
+STRAPDOWN_BACKEND = _part_backend("strapdown", MIRRORED_STRAPDOWN, STRAPDOWN_FINGERPRINT,
+                                  (("STRAPDOWN_STATE_LEN", _SD_LEN),))
+
 #: The Python code `Stream` (the per-sample path of `Navigator.feed`) mirrors besides the filter
 #: (`MIRRORED`) and the footfall decisions (`MIRRORED_FOOTFALL`): the gate's rules for an
 #: in-order sample, the detector's window statistic, the gait's counting, the navigator's
@@ -256,6 +270,18 @@ def params(ekf, max_gap_s: float, zaru: bool, tilt_cos_min: float = -2.0,
     out[_P_GATE] = ekf.innovation_gate
     out[_P_TILT_COS], out[_P_TILT_MAX_S] = tilt_cos_min, tilt_ref_max_s
     return out
+
+
+def strapdown_velocities(ekf, t_last: float, max_gap_s: float, t, gyros, accels, first: int,
+                         last: int):
+    """`pipeline.Navigator._strapdown_velocities` past its navigating test, in the kernel: the
+    NED velocities (m/s, a flat list, 3 per row) the strapdown from ``ekf``'s state reaches at
+    the rows first..last (times ``t`` s, the first step from ``t_last``; rows of 3 rad/s and
+    m/s^2), or None if a step is not in (0, ``max_gap_s``]; the same numbers as
+    `ekf.ZuptEkf.strapdown_velocities`. ``ekf`` is not changed."""
+    state = (*ekf.q, *ekf.vel, *ekf.bg, *ekf.ba, *ekf._w_prev, *ekf._f_nav_prev,
+             ekf.gravity_m_s2)
+    return _kernel.strapdown(state, t_last, max_gap_s, t, gyros, accels, first, last)
 
 
 def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
