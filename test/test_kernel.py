@@ -60,6 +60,7 @@ def _both(monkeypatch, cfg, t, gyro, accel, chunks=1, **kw):
         monkeypatch.setattr(kernel, "FOOTFALL_BACKEND", backend)
         monkeypatch.setattr(kernel, "CEILING_BACKEND", backend)
         monkeypatch.setattr(kernel, "SIGMAS_BACKEND", backend)
+        monkeypatch.setattr(kernel, "STRAPDOWN_BACKEND", backend)
         nav = Navigator(cfg)
         parts = [nav.run(t[a:b], gyro[a:b], accel[a:b], **kw)
                  for a, b in _edges(len(t), chunks)]
@@ -98,10 +99,11 @@ def test_the_backend_is_c_when_built_and_the_environment_variable_forces_python(
     assert (kernel.REASON == "") == (kernel.BACKEND == "c")
     env = {**os.environ, "ZUPT_ROS_KERNEL": "python"}
     code = ("from zupt_ros.core import kernel; "
-            "print(kernel.BACKEND, kernel.FOOTFALL_BACKEND, kernel.REASON)")
+            "print(kernel.BACKEND, kernel.FOOTFALL_BACKEND, kernel.STRAPDOWN_BACKEND, "
+            "kernel.REASON)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()
-    assert out == ["python", "python", "ZUPT_ROS_KERNEL=python"]
+    assert out == ["python", "python", "python", "ZUPT_ROS_KERNEL=python"]
 
 
 @needs_c
@@ -282,6 +284,8 @@ def test_the_kernel_mirrors_the_current_python_filter():
             == kernel.CEILING_FINGERPRINT), "input_gate.py changed: _kernel.c must follow"
     assert (kernel.reference_fingerprint(kernel.MIRRORED_SIGMAS)
             == kernel.SIGMAS_FINGERPRINT), "the row sigmas changed: _kernel.c must follow"
+    assert (kernel.reference_fingerprint(kernel.MIRRORED_STRAPDOWN)
+            == kernel.STRAPDOWN_FINGERPRINT), "the touchdown strapdown changed: _kernel.c must follow"
 
 
 @needs_c
@@ -309,6 +313,128 @@ def test_row_sigmas_in_the_kernel_equal_the_numpy_rows_bit_for_bit(monkeypatch, 
     first = out["c"][0]
     assert np.isnan(first.sigma_par[~first.aligned]).all() and (~first.aligned).any()
     assert np.isfinite(out["c"][-1].sigma_perp_analytic[-100:]).all()
+
+
+def _python_strapdown(ekf, t_last, max_gap_s, t, gyros, accels, first, last):
+    """`Navigator._strapdown_velocities`' Python path past its navigating test."""
+    dts = [t[0] - t_last] + [b - a for a, b in zip(t, t[1:])]
+    if not all(0.0 < dt <= max_gap_s for dt in dts):
+        return None
+    return ekf.strapdown_velocities(dts, gyros, accels, first, last)
+
+
+def _assert_velocities_equal(got, want):
+    assert len(got) == len(want) and len(want) % 3 == 0
+    scale = max([abs(v) for v in want] + [1.0])
+    assert max([abs(a - b) for a, b in zip(got, want)] + [0.0]) <= 1e-12 * scale
+
+
+def _filter():
+    from zupt_ros.core.ekf import ZuptEkf
+
+    return ZuptEkf(n_states=15, arw_rad_per_sqrt_s=1e-3, vrw_m_s_per_sqrt_s=1e-3,
+                   zupt_sigma_mps=0.01)
+
+
+@needs_c
+def test_the_touchdown_strapdown_in_the_kernel_equals_python_on_a_simulated_swing():
+    """`kernel.strapdown_velocities` against `ZuptEkf.strapdown_velocities` from a navigator's
+    state mid-run: the held rows of a clipped running swing through the next stance (rows as
+    lists, tuples or numpy rows), every first..last, and neither changes the filter."""
+    import copy
+
+    assert kernel.STRAPDOWN_BACKEND == "c", "the touchdown strapdown changed: _kernel.c must follow"
+    w = simulate_walk(8.0, rate_hz=200.0, gait="run", noise=NOISE, seed=3,
+                      gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
+    nav = Navigator(NavConfig())
+    clipped = np.flatnonzero(np.abs(w.gyro_rad_s).max(axis=1) >= math.radians(800.0) - 1e-9)
+    k0 = int(clipped[clipped > 1000][0])  # a clipped swing after the alignment
+    nav.run(w.t_s[:k0], w.gyro_rad_s[:k0], w.accel_m_s2[:k0])
+    ekf = nav.ekf
+    before = copy.deepcopy(ekf)
+    sl = slice(k0, k0 + 160)
+    t, gyros, accels = w.t_s[sl].tolist(), w.gyro_rad_s[sl].tolist(), w.accel_m_s2[sl].tolist()
+    t_last, gap = nav._t_last, nav._max_gap_s
+    assert nav._aligned and t_last is not None
+    for first, last in ((150, 159), (0, 159), (0, 0), (159, 159), (60, 80), (-3, 5), (10, 9)):
+        want = _python_strapdown(ekf, t_last, gap, t[:last + 1], gyros[:last + 1],
+                                 accels[:last + 1], first, last)
+        for rows in (gyros, [tuple(g) for g in gyros], list(w.gyro_rad_s[sl])):
+            got = kernel.strapdown_velocities(ekf, t_last, gap, t[:last + 1], rows[:last + 1],
+                                              accels[:last + 1], first, last)
+            _assert_velocities_equal(got, want)
+    assert len(want) == 0  # (10, 9): no rows asked for
+    assert np.array_equal(ekf.cov, before.cov) and ekf.vel == before.vel and ekf.q == before.q
+    assert ekf._w_prev == before._w_prev and ekf._f_nav_prev == before._f_nav_prev
+    full = kernel.strapdown_velocities(ekf, t_last, gap, t, gyros, accels, 0, 159)
+    assert max(abs(v) for v in full) > 1.0  # a swing: the foot moved
+
+
+@needs_c
+def test_the_touchdown_strapdown_in_the_kernel_equals_python_on_random_inputs():
+    """Random states (attitude, velocity, biases, the last rate and specific force, gravity)
+    and rows: rates from 0 (the quaternion's Taylor branch below 1e-6 rad) to 30 rad/s, steps
+    from 1e-5 s to the gap limit; and the gap rule: a step beyond the limit, a step back or a
+    NaN time gives None on both paths."""
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        ekf = _filter()
+        q = rng.normal(size=4)
+        ekf.q = tuple((q / np.linalg.norm(q)).tolist())
+        ekf.vel, ekf.bg, ekf.ba, ekf._w_prev, ekf._f_nav_prev = (
+            tuple((rng.normal(size=3) * s).tolist()) for s in (3.0, 0.05, 0.3, 10.0, 20.0))
+        ekf.gravity_m_s2 = float(rng.uniform(9.7, 9.9))
+        n = int(rng.integers(1, 120))
+        gap = 0.05
+        t_last = float(rng.uniform(-10.0, 10.0))
+        t = (t_last + np.cumsum(rng.uniform(1e-5, gap, size=n))).tolist()
+        scale = rng.choice([0.0, 1e-7, 1.0, 30.0])
+        gyros = (rng.normal(size=(n, 3)) * scale).tolist()
+        if scale == 0.0:
+            ekf.bg = ekf._w_prev = (0.0, 0.0, 0.0)
+        accels = (rng.normal(size=(n, 3)) * 30.0).tolist()
+        last = int(rng.integers(0, n))
+        first = int(rng.integers(-1, last + 2))
+        args = (ekf, t_last, gap, t, gyros, accels, first, last)
+        want = _python_strapdown(*args)
+        _assert_velocities_equal(kernel.strapdown_velocities(*args), want)
+        if trial % 4 == 0:
+            bad = list(t)
+            bad[int(rng.integers(0, n))] = rng.choice([np.nan, t_last - 1.0, bad[-1] + 1.0])
+            args = (ekf, t_last, gap, bad, gyros, accels, first, last)
+            assert kernel.strapdown_velocities(*args) is None and _python_strapdown(*args) is None
+
+
+@needs_c
+def test_the_touchdown_strapdown_in_the_kernel_refuses_bad_rows_with_a_clear_error():
+    ekf = _filter()
+    t, g, a = [0.01, 0.02], [[0.0] * 3] * 2, [[0.0, 0.0, -9.8]] * 2
+    with pytest.raises(ValueError, match="a gyro row is not 3 numbers"):
+        kernel.strapdown_velocities(ekf, 0.0, 0.1, t, [[0.0, 0.0]] * 2, a, 0, 1)
+    with pytest.raises(TypeError):
+        kernel.strapdown_velocities(ekf, 0.0, 0.1, t, g, [["x", 0.0, 0.0]] * 2, 0, 1)
+    with pytest.raises(IndexError, match="fewer rows"):
+        kernel.strapdown_velocities(ekf, 0.0, 0.1, t, g[:1], a, 0, 1)
+    assert kernel.strapdown_velocities(ekf, 0.0, 0.1, t, g, a, 0, 1) is not None
+
+
+@needs_c
+def test_the_touchdown_fit_gives_the_same_track_with_the_compiled_strapdown(monkeypatch):
+    """A simulated clipped run whose swings are fitted at their touchdown: the same positions,
+    velocities and fitted clips with the compiled strapdown as with the Python one."""
+    w = simulate_walk(20.0, rate_hz=200.0, gait="run", noise=NOISE, seed=2,
+                      gyro_range_rad_s=math.radians(700.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
+    out = {}
+    for backend in ("python", "c"):
+        monkeypatch.setattr(kernel, "STRAPDOWN_BACKEND", backend)
+        nav = Navigator(NavConfig())
+        res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+        out[backend] = (res, nav.repair.touchdown_fits, nav.repair.touchdown_unfitted)
+    (py, fits_py, unfit_py), (c, fits_c, unfit_c) = out["python"], out["c"]
+    assert fits_c == fits_py > 10 and unfit_c == unfit_py
+    for name in ("position", "velocity", "attitude"):
+        a, b = getattr(py, name), getattr(c, name)
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(a)), 1.0), name
 
 
 def test_the_fingerprint_ignores_comments_docstrings_and_layout_but_not_code():

@@ -19,7 +19,9 @@ measurement z) has it in the kernel for the standard formulation; the invariant 
 decisions (`footfall_decide`, bit-identical); ``CEILING_BACKEND``: the same for the gyro clip
 flags of the input gate's learnt ceilings (`ceiling_flags`, identical flags and state);
 ``SIGMAS_BACKEND``: the same for the per-row sigmas of a `run` (`row_sigmas`, bit-identical to
-`pipeline.Navigator._sigmas_rows`). ``STREAM_BACKEND``: the same for `Navigator.feed` / `push`
+`pipeline.Navigator._sigmas_rows`). ``STRAPDOWN_BACKEND``: the same for the touchdown fit's
+strapdown (`strapdown_velocities`, `Navigator._strapdown_velocities`: the velocities over a
+held swing, called 10-25 times per fitted clip; bit-identical). ``STREAM_BACKEND``: the same for `Navigator.feed` / `push`
 one sample at a time (`Stream`): an ordinary sample (finite, in order, within the hard limits,
 accelerometer below full scale, gyro unclipped, not at an interleave-block end; aligned, not
 degraded, nothing held, the footfall detector) passes the gate, the detector, the filter step
@@ -30,7 +32,8 @@ learnt gyro ceilings (`Navigator.sync` hands them back; the navigator does so wh
 another call needs them).
 
 Each compiled part checks at import that the Python code it mirrors (`MIRRORED`,
-`MIRRORED_FOOTFALL`, `MIRRORED_CEILING`, `MIRRORED_SIGMAS`) is the code it was written
+`MIRRORED_FOOTFALL`, `MIRRORED_CEILING`, `MIRRORED_SIGMAS`, `MIRRORED_STRAPDOWN`,
+`MIRRORED_STREAM`) is the code it was written
 against (a hash of its tokens, comments and docstrings aside); after a change there the
 Python loop runs until _kernel.c follows and the stored fingerprint is updated
 (``kernel.reference_fingerprint()``).
@@ -229,7 +232,7 @@ MIRRORED_STRAPDOWN = (
     ("pipeline.py", "Navigator._strapdown_velocities"),
     *(("ekf.py", name) for name in (
         "_rotated_quaternion", "_rotate", "ZuptEkf.strapdown_velocities")))
-STRAPDOWN_FINGERPRINT = "3f4aa6644b9e15f3"  # the same for `MIRRORED_STRAPDOWN`
+STRAPDOWN_FINGERPRINT = "bba087766db464a7"  # the same for `MIRRORED_STRAPDOWN`
 #: The touchdown fit's strapdown (`strapdown_velocities`): "c" or "python", with its own check
 #: of the code it mirrors (`MIRRORED_STRAPDOWN`).
 STRAPDOWN_BACKEND = _part_backend("strapdown", MIRRORED_STRAPDOWN, STRAPDOWN_FINGERPRINT,

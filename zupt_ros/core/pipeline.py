@@ -82,7 +82,6 @@ _SIGMA_CHUNK_ROWS = 65536  # rows per vectorised step of `Navigator._sigmas_batc
 _FAST_STASHED = ("ekf", "gait", "repair", "_detector", "_t_last", "_steps", "_stance", "_tilt",
                  "tilt_rejections", "kernel_samples")
 _FAST_BACKEND = kernel.STREAM_BACKEND == "c"
-_STRAPDOWN_C = kernel.STRAPDOWN_BACKEND == "c"  # the touchdown fit's strapdown compiled
 
 
 class RateUnknownError(ValueError):
@@ -974,11 +973,12 @@ class Navigator:
     # -- internals ----------------------------------------------------------------------------
     def _strapdown_velocities(self, t, gyros, accels, first, last):
         """`PeakRepair`'s touchdown fit: the strapdown's NED velocities at the rows
-        first..last from the filter's state (`ekf.ZuptEkf.strapdown_velocities`); None while
-        not navigating (not aligned, degraded) or across a gap."""
+        first..last from the filter's state (`ekf.ZuptEkf.strapdown_velocities`, or the same
+        numbers compiled: `kernel.strapdown_velocities`); None while not navigating (not
+        aligned, degraded) or across a gap."""
         if not self._aligned or self.degraded or self._t_last is None:
             return None
-        if _STRAPDOWN_C:
+        if kernel.STRAPDOWN_BACKEND == "c":
             return kernel.strapdown_velocities(self.ekf, self._t_last, self._max_gap_s, t,
                                                gyros, accels, first, last)
         dts = [t[0] - self._t_last] + [b - a for a, b in zip(t, t[1:])]
