@@ -74,6 +74,9 @@ from zupt_ros.core.units import STANDARD_GRAVITY_M_S2
 
 __all__ = ["REJECTION_REASONS", "NavResult", "NavState", "Navigator", "RateUnknownError"]
 _ZERO3 = (0.0, 0.0, 0.0)
+#: Samples released at once by `PeakRepair` (a hold, a swing waiting for its touchdown fit)
+#: from which `Navigator.run` navigates them with the kernel: its set-up costs a few Python steps.
+_RELEASED_KERNEL_MIN = 8
 _COV_FLUSH_ROWS = 2048  # Python-loop rows held before they are copied into `run`'s output
 _SIGMA_CHUNK_ROWS = 65536  # rows per vectorised step of `Navigator._sigmas_batch`
 # The attributes whose values live in the compiled per-sample stream (`kernel.Stream`) while
@@ -644,7 +647,7 @@ class Navigator:
             k = 0
             while k < n:
                 k = self._python_rows(k, t, gyro, accel, ok, decisions, svel, clip_gyro, out,
-                                      snapshots, lagging, use_kernel)
+                                      snapshots, lagging, use_kernel, par)
                 if use_kernel and k < n:
                     k = self._kernel_rows(k, c_rows, par, out, snapshots, c_svel)
         finally:
@@ -672,13 +675,16 @@ class Navigator:
         return res
 
     def _python_rows(self, k0, t, gyro, accel, ok, decisions, svel, clip_gyro, out, snapshots,
-                     lagging, use_kernel) -> int:
+                     lagging, use_kernel, par=None) -> int:
         """Rows from ``k0`` through the Python step (`_step`, via `PeakRepair`); with
         ``use_kernel``, only until a row after which the kernel can take over (aligned, nothing
-        held, not degraded). Returns the next row to do. Python floats are converted in short
-        chunks (the per-sample scalar arithmetic is several times faster on them)."""
+        held, not degraded), and the samples `PeakRepair` releases in a batch go through
+        `_step_released` (kernel parameters ``par``). Returns the next row to do. Python floats
+        are converted in short chunks (the per-sample scalar arithmetic is several times faster
+        on them)."""
         n = t.shape[0]
         ekf, step, repair, gait = self.ekf, self._step, self.repair, self.gait
+        released = self._step_released if use_kernel else None
         history = repair.history
         size = 16 if use_kernel else 4096
         a = k0
@@ -698,9 +704,12 @@ class Navigator:
                         history.append((t_k, gyro_k, None))
                         step(t_k, gyro_k, accel_k, stance_k, svel_k, None)
                     else:
-                        for sample in repair.add(t_k, gyro_k, accel_k, stance_k, svel_k,
-                                                 clip_k):
-                            step(*sample)
+                        samples = repair.add(t_k, gyro_k, accel_k, stance_k, svel_k, clip_k)
+                        if released is not None and len(samples) >= _RELEASED_KERNEL_MIN:
+                            released(samples, par)
+                        else:
+                            for sample in samples:
+                                step(*sample)
                     if gait.version != self._gait_version_seen:
                         self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
@@ -718,6 +727,54 @@ class Navigator:
             a = b
         out.flush()
         return n
+
+    def _step_released(self, samples, par) -> None:
+        """`_step` on each of the ``samples`` `PeakRepair` released at once (a clip's hold, a
+        swing waiting for its touchdown fit), but runs of at least `_RELEASED_KERNEL_MIN`
+        plain ones (no rotation noise, no stance velocity) while navigating (aligned, not
+        degraded) go through the compiled kernel (`_kernel_samples`; the same numbers to
+        rounding, kernel.py)."""
+        step, i, n = self._step, 0, len(samples)
+        while i < n:
+            j = i
+            if self._aligned and not self.degraded and self._t_last is not None:
+                while j < n and samples[j][5] is None and samples[j][4] is None:
+                    j += 1
+            done = self._kernel_samples(samples[i:j], par) if j - i >= _RELEASED_KERNEL_MIN else 0
+            if done == 0:
+                step(*samples[i])
+                done = 1
+            i += done
+
+    def _kernel_samples(self, samples, par) -> int:
+        """Navigate released ``samples`` (t, gyro, accel, stance, None, None) with the kernel
+        (`kernel.run_rows`: it stops at a gap or a ZUPT above the innovation gate, which
+        `_step` then takes); the gait and the path bound follow as `_step` makes them. Their
+        rows' outputs are not the kernel's to write (rows whose samples were held are written
+        as the last navigated sample's, `_run_admitted`). Returns the samples done."""
+        m = len(samples)
+        t = np.array([s[0] for s in samples], dtype=float)
+        gyro = np.array([s[1] for s in samples], dtype=float)
+        accel = np.array([s[2] for s in samples], dtype=float)
+        stance = np.array([s[3] for s in samples], dtype=bool)
+        rows = (t, gyro, accel, np.ones(m, dtype=bool), stance, np.zeros(m, dtype=bool))
+        pos = np.empty((m, 3))
+        outs = (pos, np.empty((m, 3)), np.empty((m, 4)), np.empty((m, 3)),
+                *(np.empty((m, 3, 3)) for _ in range(3)), None)
+        end, t_last, stance_last, steps, tilt, tilt_rejected = kernel.run_rows(
+            self.ekf, par, self._t_last, self._stance, rows, 0, m, outs, self._tilt)
+        if end == 0:
+            return 0
+        self._tilt, self.tilt_rejections = tilt, self.tilt_rejections + tilt_rejected
+        self._t_last, self._stance = t_last, stance_last
+        self._steps += steps
+        self.kernel_samples += steps
+        gait = self.gait
+        for _ in gait.update_run(t[:end], stance[:end], pos[:end, 0], pos[:end, 1]):
+            if gait.footfalls != self._footfalls_seen:
+                self._footfalls_seen = gait.footfalls
+                self.path_bound.add_footfall(*gait.last_footfall)
+        return end
 
     def _kernel_rows(self, k0, c_rows, par, out, snapshots, svel=None) -> int:
         """Rows from ``k0`` through the compiled kernel (`kernel.run_rows`) until a clipped
