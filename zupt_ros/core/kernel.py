@@ -247,7 +247,7 @@ MIRRORED_STREAM = (
     ("detectors.py", "_terms_of_sample"), ("detectors.py", "_statistic_from_sums"),
     ("detectors.py", "StreamingDetector.update"), ("gait.py", "GaitEstimator.update"),
     ("pipeline.py", "Navigator._navigate"), ("pipeline.py", "Navigator._navigate_decided"))
-STREAM_FINGERPRINT = "074e053538eb822e"  # the same for `MIRRORED_STREAM`
+STREAM_FINGERPRINT = "208777b2f34aefef"  # the same for `MIRRORED_STREAM`
 #: `Navigator.feed` / `push` per sample (`Stream`): "c" or "python" (also "python" where the
 #: filter, the footfall decisions or the gyro ceilings (the stream's clip flags) are not
 #: compiled).

@@ -475,9 +475,15 @@ class Navigator:
             repair.history.append((t, gyro, None))
             self._step(t, gyro, accel, decision, stance_velocity_mps, None)
         else:
-            for sample in repair.add(t, gyro, accel, decision, stance_velocity_mps,
-                                     clipped_gyro_axes):
-                self._step(*sample)
+            samples = repair.add(t, gyro, accel, decision, stance_velocity_mps,
+                                 clipped_gyro_axes)
+            if len(samples) >= _RELEASED_KERNEL_MIN and kernel.BACKEND == "c":
+                self._step_released(samples, kernel.params(
+                    self.ekf, self._max_gap_s, self._zaru, self._tilt_cos_min,
+                    self._tilt_ref_max_s))
+            else:
+                for sample in samples:
+                    self._step(*sample)
         if self.gait.version != self._gait_version_seen:
             self._note_gait()
 
@@ -629,7 +635,7 @@ class Navigator:
         out = _RunOutputs(n, self.cfg.filter.states, keep_full_covariance)
         gait = self.gait
         snapshots = {gait.version: self._gait_tuple()}
-        use_kernel = kernel.BACKEND == "c"
+        use_kernel, par = kernel.BACKEND == "c", None
         lagging = []  # (row, time, stance) of the last navigated sample while samples are held
         # The loop makes only acyclic objects (floats, tuples, arrays), hundreds of thousands of
         # them in a long chunk: the cyclic garbage collector is paused meanwhile (~4 % faster).
