@@ -421,7 +421,8 @@ def test_the_touchdown_strapdown_in_the_kernel_refuses_bad_rows_with_a_clear_err
 @needs_c
 def test_the_touchdown_fit_gives_the_same_track_with_the_compiled_strapdown(monkeypatch):
     """A simulated clipped run whose swings are fitted at their touchdown: the same positions,
-    velocities and fitted clips with the compiled strapdown as with the Python one."""
+    velocities and fitted clips with the compiled strapdown as with the Python one; the swings
+    released after their fit are navigated by the kernel (`Navigator._step_released`)."""
     w = simulate_walk(20.0, rate_hz=200.0, gait="run", noise=NOISE, seed=2,
                       gyro_range_rad_s=math.radians(700.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
     out = {}
@@ -430,6 +431,7 @@ def test_the_touchdown_fit_gives_the_same_track_with_the_compiled_strapdown(monk
         nav = Navigator(NavConfig())
         res = nav.run(w.t_s, w.gyro_rad_s, w.accel_m_s2)
         out[backend] = (res, nav.repair.touchdown_fits, nav.repair.touchdown_unfitted)
+        assert nav.kernel_samples > 0.85 * len(w.t_s)  # without the released swings: 54 %
     (py, fits_py, unfit_py), (c, fits_c, unfit_c) = out["python"], out["c"]
     assert fits_c == fits_py > 10 and unfit_c == unfit_py
     for name in ("position", "velocity", "attitude"):
