@@ -6,7 +6,10 @@ For each recording, `Navigator.run` over the whole file with the fit on (the def
 (`kernel.strapdown_velocities`, ``kernel.STRAPDOWN_BACKEND`` "c") and in Python
 (`ekf.ZuptEkf.strapdown_velocities`): CPU samples/s (time.process_time, best of ``--repeats``),
 the CPU time spent inside the fit, the clips fitted and the strapdown calls they made, and the
-largest position difference between the two strapdowns (they are the same code: 0).
+largest position difference between the two strapdowns (they are the same code: 0). Then,
+once more untimed, what fewer strapdown calls could save (item 2 of the PERF brief): the calls
+whose rows repeat an earlier call's of the same fit (a line search clamped at a bound), and the
+rows before the first one that differs from the fit's first call (a reusable prefix).
 Heavily clipped runs (Koroglu running 30, 53) and a clip-free walk (Koroglu 32) by default.
 
 Usage: PYTHONPATH=. python bench/bench_touchdown_fit.py [--data /work/shared/data]
@@ -84,6 +87,45 @@ def main() -> None:
                 diff = np.nanmax(np.abs(tracks[backend] - tracks[backends[0]]))
                 print(f"{e.key:22s} {'on' if td is None else 'off':>4s} {backend:>9s} "
                       f"{n / cpu:14,.0f} {1e3 * fcpu:8.1f} {fits:5d} {ncalls:6d} {diff:13.3g}")
+    clip_repair.PeakRepair._fit = original_fit
+    kernel.STRAPDOWN_BACKEND = backends[0]
+    print("\nrepeated strapdown calls and reusable prefix rows (fit on):")
+    tally = {}
+
+    def counting_fit(self, rows, runs, first, last):
+        solver, seen, base = self.solver, set(), []
+
+        def counted(t, gyros, accels, a, b):
+            key = tuple(map(tuple, gyros))
+            if not base:
+                base.append(gyros)
+            else:
+                ref = base[0]
+                tally["prefix"] += next((k for k in range(len(gyros)) if gyros[k] != ref[k]),
+                                        len(gyros))
+            tally["calls"] += 1
+            tally["rows"] += len(gyros)
+            tally["repeats"] += key in seen
+            seen.add(key)
+            return solver(t, gyros, accels, a, b)
+
+        self.solver = counted
+        try:
+            return original_fit(self, rows, runs, first, last)
+        finally:
+            self.solver = solver
+
+    clip_repair.PeakRepair._fit = counting_fit
+    for e in DATASETS:
+        if e.key not in keys:
+            continue
+        rec = datasets.load_preset(e.preset, e.path(args.data), **e.kwargs)
+        tally.update(calls=0, rows=0, repeats=0, prefix=0)
+        Navigator(NavConfig()).run(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
+        if tally["calls"]:
+            print(f"{e.key:22s} calls {tally['calls']:5d}, repeats {tally['repeats']:4d} "
+                  f"({100 * tally['repeats'] / tally['calls']:.0f} %), prefix rows "
+                  f"{100 * tally['prefix'] / tally['rows']:.0f} % of {tally['rows']}")
     clip_repair.PeakRepair._fit = original_fit
 
 
