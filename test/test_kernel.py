@@ -285,7 +285,7 @@ def test_the_kernel_mirrors_the_current_python_filter():
     assert (kernel.reference_fingerprint(kernel.MIRRORED_SIGMAS)
             == kernel.SIGMAS_FINGERPRINT), "the row sigmas changed: _kernel.c must follow"
     assert (kernel.reference_fingerprint(kernel.MIRRORED_STRAPDOWN)
-            == kernel.STRAPDOWN_FINGERPRINT), "the touchdown strapdown changed: _kernel.c must follow"
+            == kernel.STRAPDOWN_FINGERPRINT), "the fit's strapdown changed: _kernel.c must follow"
 
 
 @needs_c
@@ -317,7 +317,7 @@ def test_row_sigmas_in_the_kernel_equal_the_numpy_rows_bit_for_bit(monkeypatch, 
 
 def _python_strapdown(ekf, t_last, max_gap_s, t, gyros, accels, first, last):
     """`Navigator._strapdown_velocities`' Python path past its navigating test."""
-    dts = [t[0] - t_last] + [b - a for a, b in zip(t, t[1:])]
+    dts = [t[0] - t_last] + [b - a for a, b in zip(t[:-1], t[1:], strict=True)]
     if not all(0.0 < dt <= max_gap_s for dt in dts):
         return None
     return ekf.strapdown_velocities(dts, gyros, accels, first, last)
@@ -326,7 +326,7 @@ def _python_strapdown(ekf, t_last, max_gap_s, t, gyros, accels, first, last):
 def _assert_velocities_equal(got, want):
     assert len(got) == len(want) and len(want) % 3 == 0
     scale = max([abs(v) for v in want] + [1.0])
-    assert max([abs(a - b) for a, b in zip(got, want)] + [0.0]) <= 1e-12 * scale
+    assert max([abs(a - b) for a, b in zip(got, want, strict=True)] + [0.0]) <= 1e-12 * scale
 
 
 def _filter():
@@ -343,7 +343,7 @@ def test_the_touchdown_strapdown_in_the_kernel_equals_python_on_a_simulated_swin
     lists, tuples or numpy rows), every first..last, and neither changes the filter."""
     import copy
 
-    assert kernel.STRAPDOWN_BACKEND == "c", "the touchdown strapdown changed: _kernel.c must follow"
+    assert kernel.STRAPDOWN_BACKEND == "c", "the fit's strapdown changed: _kernel.c must follow"
     w = simulate_walk(8.0, rate_hz=200.0, gait="run", noise=NOISE, seed=3,
                       gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
     nav = Navigator(NavConfig())

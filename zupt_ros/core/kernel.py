@@ -21,15 +21,15 @@ flags of the input gate's learnt ceilings (`ceiling_flags`, identical flags and 
 ``SIGMAS_BACKEND``: the same for the per-row sigmas of a `run` (`row_sigmas`, bit-identical to
 `pipeline.Navigator._sigmas_rows`). ``STRAPDOWN_BACKEND``: the same for the touchdown fit's
 strapdown (`strapdown_velocities`, `Navigator._strapdown_velocities`: the velocities over a
-held swing, called 10-25 times per fitted clip; bit-identical). ``STREAM_BACKEND``: the same for `Navigator.feed` / `push`
-one sample at a time (`Stream`): an ordinary sample (finite, in order, within the hard limits,
-accelerometer below full scale, gyro unclipped, not at an interleave-block end; aligned, not
-degraded, nothing held, the footfall detector) passes the gate, the detector, the filter step
-and the gait's counting in one C call on state kept in arrays between calls; anything else is
-handed to the Python code, before any state changed or from the detector's decision on
-(`STREAM_*`). While it runs, the stream holds the filter, detector, gait counts and the gate's
-learnt gyro ceilings (`Navigator.sync` hands them back; the navigator does so whenever
-another call needs them).
+held swing, ~12 calls per fitted swing; bit-identical). ``STREAM_BACKEND``: the same for
+`Navigator.feed` / `push` one sample at a time (`Stream`): an ordinary sample (finite, in order,
+within the hard limits, accelerometer below full scale, gyro unclipped, not at an interleave-block
+end; aligned, not degraded, nothing held, the footfall detector) passes the gate, the detector,
+the filter step and the gait's counting in one C call on state kept in arrays between calls;
+anything else is handed to the Python code, before any state changed or from the detector's
+decision on (`STREAM_*`). While it runs, the stream holds the filter, detector, gait counts and
+the gate's learnt gyro ceilings (`Navigator.sync` hands them back; the navigator does so
+whenever another call needs them).
 
 Each compiled part checks at import that the Python code it mirrors (`MIRRORED`,
 `MIRRORED_FOOTFALL`, `MIRRORED_CEILING`, `MIRRORED_SIGMAS`, `MIRRORED_STRAPDOWN`,
