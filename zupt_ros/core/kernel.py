@@ -232,7 +232,7 @@ MIRRORED_STRAPDOWN = (
     ("pipeline.py", "Navigator._strapdown_velocities"),
     *(("ekf.py", name) for name in (
         "_rotated_quaternion", "_rotate", "ZuptEkf.strapdown_velocities")))
-STRAPDOWN_FINGERPRINT = "bba087766db464a7"  # the same for `MIRRORED_STRAPDOWN`
+STRAPDOWN_FINGERPRINT = "65aa6d34ab7149da"  # the same for `MIRRORED_STRAPDOWN`
 #: The touchdown fit's strapdown (`strapdown_velocities`): "c" or "python", with its own check
 #: of the code it mirrors (`MIRRORED_STRAPDOWN`).
 STRAPDOWN_BACKEND = _part_backend("strapdown", MIRRORED_STRAPDOWN, STRAPDOWN_FINGERPRINT,

@@ -1044,7 +1044,7 @@ class Navigator:
         if kernel.STRAPDOWN_BACKEND == "c":
             return kernel.strapdown_velocities(self.ekf, self._t_last, self._max_gap_s, t,
                                                gyros, accels, first, last)
-        dts = [t[0] - self._t_last] + [b - a for a, b in zip(t, t[1:])]
+        dts = [t[0] - self._t_last] + [b - a for a, b in zip(t[:-1], t[1:], strict=True)]
         if not all(0.0 < dt <= self._max_gap_s for dt in dts):
             return None
         return self.ekf.strapdown_velocities(dts, gyros, accels, first, last)
