@@ -9,7 +9,9 @@ the CPU time spent inside the fit, the clips fitted and the strapdown calls they
 largest position difference between the two strapdowns (they are the same code: 0). Then,
 once more untimed, what fewer strapdown calls could save (item 2 of the PERF brief): the calls
 whose rows repeat an earlier call's of the same fit (a line search clamped at a bound), and the
-rows before the first one that differs from the fit's first call (a reusable prefix).
+rows before the first one that differs from the fit's first call (a reusable prefix). Last,
+`Navigator.feed` one sample at a time (the node's path; wall time per call, fit on): a swing
+released after its fit is the longest call.
 Heavily clipped runs (Koroglu running 30, 53) and a clip-free walk (Koroglu 32) by default.
 
 Usage: PYTHONPATH=. python bench/bench_touchdown_fit.py [--data /work/shared/data]
@@ -127,6 +129,23 @@ def main() -> None:
                   f"({100 * tally['repeats'] / tally['calls']:.0f} %), prefix rows "
                   f"{100 * tally['prefix'] / tally['rows']:.0f} % of {tally['rows']}")
     clip_repair.PeakRepair._fit = original_fit
+    print("\nNavigator.feed per call (us, wall, fit on):")
+    for e in DATASETS:
+        if e.key not in keys:
+            continue
+        rec = datasets.load_preset(e.preset, e.path(args.data), **e.kwargs)
+        rate = 1.0 / float(np.median(np.diff(rec.t_s[:100])))
+        nav = Navigator(NavConfig(), rate_hz=rate)
+        t, g, a = rec.t_s.tolist(), rec.gyro_rad_s.tolist(), rec.accel_m_s2.tolist()
+        d = np.empty(len(t))
+        for k in range(len(t)):
+            c0 = time.perf_counter()
+            nav.feed(t[k], g[k], a[k])
+            d[k] = time.perf_counter() - c0
+        d *= 1e6
+        print(f"{e.key:22s} median {np.median(d):6.1f}, p99 {np.percentile(d, 99):7.0f}, "
+              f"p99.9 {np.percentile(d, 99.9):7.0f}, max {d.max():7.0f}, total "
+              f"{d.sum() / 1e3:6.0f} ms")
 
 
 if __name__ == "__main__":
