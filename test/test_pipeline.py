@@ -899,9 +899,10 @@ def test_the_vrw_flag_is_raised_for_a_vrw_dominated_imu_not_the_default(rate_hz)
     assert not default["high_arw_flag"]
 
 
-#: `filter.clip_touchdown_max_ms` -> the kernel's least share of the samples (with the touchdown
-#: fit a clipped swing waits in Python until its footfall, `clip_repair`).
-KERNEL_SHARE = {0.0: 0.5, 800.0: 0.3}
+#: `filter.clip_touchdown_max_ms` -> the kernel's least share of these clipped runs' samples: a
+#: clipped swing waits in Python until its footfall (`clip_repair`), and its released samples go
+#: through the kernel again (`Navigator._step_released`), with the touchdown fit or without.
+KERNEL_SHARE = {0.0: 0.5, 800.0: 0.5}
 
 
 @pytest.mark.parametrize("touchdown_ms", sorted(KERNEL_SHARE))
