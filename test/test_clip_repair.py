@@ -19,7 +19,9 @@ Specification:
   reading; a solver that gives None, or no footfall within ``touchdown_max_s``, releases the
   parabola's rebuild unchanged, counted unfitted;
 - `Navigator` fits with its own strapdown (`ekf.ZuptEkf.strapdown_velocities`), which
-  integrates exactly as the filter's propagation does.
+  integrates exactly as the filter's propagation does; while a swing waits for its fit, the
+  navigator's output follows that strapdown through the waiting rows, and a clipped simulated
+  gait's error over all rows is then no worse than without the fit.
 """
 
 import math
@@ -276,6 +278,9 @@ def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
     dts = np.diff(w.t_s[399:460]).tolist()
     gyros, accels = w.gyro_rad_s[400:460].tolist(), w.accel_m_s2[400:460].tolist()
     got = ekf.strapdown_velocities(dts, gyros, accels, 50, 59)
+    state = ekf.strapdown_start()
+    for dt, g, a in zip(dts, gyros, accels):
+        state = ekf.strapdown_step(state, dt, g, a)
     assert np.array_equal(ekf.cov, before.cov) and ekf.vel == before.vel and ekf.q == before.q
     want = []
     for k, (dt, g, a) in enumerate(zip(dts, gyros, accels)):
@@ -283,3 +288,38 @@ def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
         if k >= 50:
             want.extend(before.vel)
     assert got == pytest.approx(want, abs=1e-12)
+    q, _, _, v, p = state
+    assert (q, v, p) == (pytest.approx(before.q, abs=1e-12), pytest.approx(before.vel, abs=1e-12),
+                         pytest.approx(before.pos, abs=1e-12))
+
+
+@pytest.mark.parametrize(("gait", "clip_deg_s", "seed"), [("jog", 800.0, 5), ("run", 1000.0, 6)])
+def test_while_a_swing_waits_for_its_touchdown_fit_the_output_follows_the_strapdown(
+        gait, clip_deg_s, seed):
+    """The rows waiting for the fit (a swing long) report the strapdown through them (the
+    parabola's rebuild, `pipeline` module docstring), not the state before the hold: they
+    follow the foot (RMS error <= 0.1 m where the foot covers 2-3 m per swing), and the
+    error over all rows is that of navigating without the fit (the last navigated state there
+    gave 0.65-0.93 m against 0.09-0.11 m on these gaits, `bench/sim_touchdown_fit.py`)."""
+    w = simulate_walk(12, rate_hz=200.0, gait=gait, noise=NOISE, seed=seed,
+                      gyro_range_rad_s=math.radians(clip_deg_s),
+                      mounting_rpy_rad=(0.05, -0.1, 0.0))
+    cfg = NavConfig().replace(**{"imu.gyro_range_rad_s": math.radians(clip_deg_s) * 0.9999})
+    nav = Navigator(cfg, rate_hz=200.0)
+    pos, waiting, aligned = [], [], []
+    for k in range(len(w.t_s)):
+        st = nav.push(w.t_s[k], w.gyro_rad_s[k], w.accel_m_s2[k])
+        pos.append(st.position_m)
+        waiting.append(bool(nav.repair.waiting))
+        aligned.append(st.aligned)
+    assert nav.repair.touchdown_fits >= 10
+    first = int(np.argmax(aligned))
+    truth = w.position_m[:, :2] - w.position_m[first, :2]
+    err = np.hypot(*(np.array(pos)[:, :2] - truth).T)[first:]
+    waiting = np.array(waiting)[first:]
+    assert waiting.sum() > 500
+    assert np.sqrt(np.mean(err[waiting] ** 2)) <= 0.1
+    off = Navigator(cfg.replace(**{"filter.clip_touchdown_max_ms": 0.0})).run(
+        w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    err_off = np.hypot(*(off.position[first:, :2] - truth[first:]).T)
+    assert np.sqrt(np.mean(err ** 2)) <= 1.05 * np.sqrt(np.mean(err_off ** 2)) + 0.01

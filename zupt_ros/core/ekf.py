@@ -420,29 +420,38 @@ class ZuptEkf:
         samples ``first``..``last`` of the steps ``dts`` (s) with the readings ``gyros``
         (rad/s) and ``accels`` (m/s^2), from the current estimate, integrated as `propagate`
         does; the filter is not changed (`clip_repair.PeakRepair`'s touchdown fit)."""
-        bg, ba = self.bg, self.ba
-        q = self.q
-        pwx, pwy, pwz = self._w_prev
-        pf = self._f_nav_prev
-        vx, vy, vz = self.vel
-        g = self.gravity_m_s2
+        state = self.strapdown_start()
         out = []
         for i in range(last + 1):
-            dt_s, (gx, gy, gz), (ax, ay, az) = dts[i], gyros[i], accels[i]
-            wx, wy, wz = gx - bg[0], gy - bg[1], gz - bg[2]
-            h = 0.5 * dt_s
-            c = dt_s * dt_s / 12.0
-            q = _rotated_quaternion(q, (pwx + wx) * h + c * (pwy * wz - pwz * wy),
-                                    (pwy + wy) * h + c * (pwz * wx - pwx * wz),
-                                    (pwz + wz) * h + c * (pwx * wy - pwy * wx), False)
-            f_nav = _rotate(q, ax - ba[0], ay - ba[1], az - ba[2])
-            vx += (pf[0] + f_nav[0]) * h
-            vy += (pf[1] + f_nav[1]) * h
-            vz += ((pf[2] + f_nav[2]) * 0.5 + g) * dt_s
-            pwx, pwy, pwz, pf = wx, wy, wz, f_nav
+            state = self.strapdown_step(state, dts[i], gyros[i], accels[i])
             if i >= first:
-                out.extend((vx, vy, vz))
+                out.extend(state[3])
         return out
+
+    def strapdown_start(self) -> tuple:
+        """The strapdown's state now, (q, previous bias-corrected rate (rad/s), previous
+        specific force NED (m/s^2), velocity NED (m/s), position NED (m)), for
+        `strapdown_step`; the filter is not changed."""
+        return self.q, self._w_prev, self._f_nav_prev, self.vel, self.pos
+
+    def strapdown_step(self, state, dt_s: float, gyro, accel) -> tuple:
+        """``state`` (`strapdown_start`) after one step of ``dt_s`` (s) with the readings
+        ``gyro`` (rad/s) and ``accel`` (m/s^2), integrated as `propagate` does (attitude,
+        velocity, position; no covariance), with the current bias estimates."""
+        q, (pwx, pwy, pwz), pf, (vx, vy, vz), p = state
+        bg, ba = self.bg, self.ba
+        wx, wy, wz = gyro[0] - bg[0], gyro[1] - bg[1], gyro[2] - bg[2]
+        h = 0.5 * dt_s
+        c = dt_s * dt_s / 12.0
+        q = _rotated_quaternion(q, (pwx + wx) * h + c * (pwy * wz - pwz * wy),
+                                (pwy + wy) * h + c * (pwz * wx - pwx * wz),
+                                (pwz + wz) * h + c * (pwx * wy - pwy * wx), False)
+        f_nav = _rotate(q, accel[0] - ba[0], accel[1] - ba[1], accel[2] - ba[2])
+        nx = vx + (pf[0] + f_nav[0]) * h
+        ny = vy + (pf[1] + f_nav[1]) * h
+        nz = vz + ((pf[2] + f_nav[2]) * 0.5 + self.gravity_m_s2) * dt_s
+        p = (p[0] + (vx + nx) * h, p[1] + (vy + ny) * h, p[2] + (vz + nz) * h)
+        return q, (wx, wy, wz), f_nav, (nx, ny, nz), p
 
     def _add_clipping_noise(self, clipped_gyro_axes, q, dt_s: float) -> None:
         """The rotation noise of clipped gyro samples (model in `propagate`)."""

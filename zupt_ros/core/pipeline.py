@@ -37,7 +37,14 @@ those rows' ``t_s`` in it).
 
 Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
 has ended, then navigated with the rebuilt peak. While samples are held, the output for a new
-sample (`push`'s state, a `run` row) is that of the last navigated sample.
+sample (`push`'s state, a `run` row) is that of the last navigated sample, except while a swing's
+rebuilt samples wait for the touchdown fit (`clip_repair`, up to a swing long): then its position,
+velocity and attitude are the strapdown's through the waiting samples, their clips as the
+parabola rebuilt them, from the filter's state (no ZUPT is due in a swing; the covariance, bias
+and stance are still the last navigated sample's). Without it a running stride's output would
+stand still for the rest of its swing: 0.1 -> 0.9 m RMSE over all rows of a simulated clipped run
+(`bench/sim_touchdown_fit.py`). When the fit releases the samples, the outputs move to the fitted
+track.
 """
 
 from __future__ import annotations
@@ -266,6 +273,10 @@ class Navigator:
         self._yaw_keep = c.alignment.initial_yaw_ned_rad
         self._last_state = None
         self._last_state_steps = -1
+        #: the strapdown through the rows waiting for the touchdown fit (`_follow_waiting`):
+        #: [the waiting list, rows covered, time of the last (s), `ZuptEkf.strapdown_start`
+        #: state, still following], or None
+        self._provisional = None
         self._stance = False
         self.gravity_m_s2 = c.filter.gravity_m_s2 or float("nan")
         self._gait_version_seen = 0
@@ -484,7 +495,8 @@ class Navigator:
             return self._fast_state()
         if self._t_last is None:
             return None
-        if self._last_state is not None and self._last_state_steps == self._steps:
+        self._follow_waiting()
+        if self._last_state is not None and self._last_state_steps == self._state_key():
             return self._last_state
         return self._state(self._t_last)
 
@@ -701,12 +713,20 @@ class Navigator:
                         for sample in repair.add(t_k, gyro_k, accel_k, stance_k, svel_k,
                                                  clip_k):
                             step(*sample)
+                        self._follow_waiting()
                     if gait.version != self._gait_version_seen:
                         self._note_gait()
                         snapshots.setdefault(gait.version, self._gait_tuple())
-                if repair.held:  # the row's state is the last navigated sample's
-                    lagging.append((k, self._t_last, self._stance))
-                if self._aligned:
+                prov = self._provisional
+                if repair.held:  # the row's state is the last navigated sample's (or later:
+                    # the strapdown's through the rows waiting for the touchdown fit)
+                    lagging.append((k, prov[2] if prov is not None and prov[1] else
+                                    self._t_last, self._stance))
+                if prov is not None and prov[1]:
+                    q_p, _, _, v_p, p_p = prov[3]
+                    out.add(k, p_p, v_p, q_p, ekf.bg, ekf.cov, True, gait.version,
+                            self._footfalls_seen)
+                elif self._aligned:
                     out.add(k, ekf.pos, ekf.vel, ekf.q, ekf.bg, ekf.cov, True, gait.version,
                             self._footfalls_seen)
                 else:
@@ -1232,7 +1252,8 @@ class Navigator:
         k = self._zupt_rate(self._gait_tuple())
         if math.isnan(k):
             return (float(par), float(perp), math.nan, math.nan)
-        pos = self.ekf.pos
+        prov = self._provisional
+        pos = prov[3][4] if prov is not None and prov[1] else self.ekf.pos
         moment, (tr, n, e) = self.path_bound.moment(max(t, self._nav_start_t), pos[0], pos[1])
         a_par, a_perp = self._path_sigmas(tr, n, e, *g.direction_ne, moment, k)
         return (float(par), float(perp), float(a_par), float(a_perp))
@@ -1289,17 +1310,62 @@ class Navigator:
 
     def _state(self, t) -> NavState:
         ekf = self.ekf
+        self._follow_waiting()
+        prov = self._provisional
+        if prov is not None and prov[1]:  # waiting for the touchdown fit (module docstring)
+            t = prov[2]
         sig = self._sigmas(t)
+        if prov is not None and prov[1]:
+            q, _, _, v, p = prov[3]
+            position, velocity = np.array(p), np.array(v)
+        else:
+            q = ekf.q
+            position = (ekf.p if self._aligned else self._position_keep).copy()
+            velocity = ekf.v.copy() if self._aligned else np.zeros(3)
         st = NavState(
             t_s=t, accepted=True, rejection=None, aligned=self._aligned, stance=self._stance,
-            position_m=(ekf.p if self._aligned else self._position_keep).copy(),
-            velocity_mps=ekf.v.copy() if self._aligned else np.zeros(3),
-            attitude_q=ekf.q, covariance=ekf.cov.copy(), sigma_par_m=sig[0],
+            position_m=position, velocity_mps=velocity,
+            attitude_q=q, covariance=ekf.cov.copy(), sigma_par_m=sig[0],
             sigma_perp_m=sig[1], sigma_par_analytic_m=sig[2], sigma_perp_analytic_m=sig[3],
             walking_direction_ne=self.gait.direction_ne, gyro_bias_rad_s=ekf.bg)
         self._last_state = st
-        self._last_state_steps = self._steps  # the navigated-sample count it describes
+        self._last_state_steps = self._state_key()  # what it describes
         return st
+
+    def _state_key(self) -> tuple:
+        """What `_state` describes: the navigated samples, and the waiting rows the
+        provisional strapdown has followed."""
+        prov = self._provisional
+        return self._steps, (0 if prov is None else prov[1])
+
+    def _follow_waiting(self) -> None:
+        """Advance the provisional strapdown (``_provisional``) over the rows newly waiting
+        for the touchdown fit (module docstring); drop it once none wait. It starts only from
+        an aligned, undegraded filter and stops following at a gap."""
+        waiting = self.repair.waiting
+        prov = self._provisional
+        if not waiting:
+            self._provisional = None
+            return
+        if prov is None or prov[0] is not waiting:
+            if not self._aligned or self.degraded or self._t_last is None:
+                self._provisional = None
+                return
+            prov = self._provisional = [waiting, 0, self._t_last, self.ekf.strapdown_start(),
+                                        True]
+        if not prov[4]:
+            return
+        _, n, t_prev, state, _ = prov
+        step, max_gap = self.ekf.strapdown_step, self._max_gap_s
+        for row in waiting[n:]:
+            dt = row[0] - t_prev
+            if not 0.0 < dt <= max_gap:
+                prov[4] = False
+                break
+            state = step(state, dt, row[1], row[2])
+            t_prev = row[0]
+            n += 1
+        prov[1], prov[2], prov[3] = n, t_prev, state
 
     def _rejected_state(self, t, reason) -> NavState:
         last = self.state()  # the last accepted sample's (built here if `feed` was used)
