@@ -279,7 +279,7 @@ def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
     gyros, accels = w.gyro_rad_s[400:460].tolist(), w.accel_m_s2[400:460].tolist()
     got = ekf.strapdown_velocities(dts, gyros, accels, 50, 59)
     state = ekf.strapdown_start()
-    for dt, g, a in zip(dts, gyros, accels):
+    for dt, g, a in zip(dts, gyros, accels, strict=True):
         state = ekf.strapdown_step(state, dt, g, a)
     assert np.array_equal(ekf.cov, before.cov) and ekf.vel == before.vel and ekf.q == before.q
     want = []
