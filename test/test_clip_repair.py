@@ -283,7 +283,7 @@ def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
         state = ekf.strapdown_step(state, dt, g, a)
     assert np.array_equal(ekf.cov, before.cov) and ekf.vel == before.vel and ekf.q == before.q
     want = []
-    for k, (dt, g, a) in enumerate(zip(dts, gyros, accels)):
+    for k, (dt, g, a) in enumerate(zip(dts, gyros, accels, strict=True)):
         before.propagate(dt, g, a)
         if k >= 50:
             want.extend(before.vel)

@@ -198,7 +198,7 @@ class PeakRepair:
             if duration <= 0.0:
                 continue
             excess = [abs(rows[j][1][axis] - readings[j]) for j in idx]
-            area = sum(e * dt for e, dt in zip(excess, steps))
+            area = sum(e * dt for e, dt in zip(excess, steps, strict=True))
             if area > 1e-3 * cap * duration:  # the parabola's profile: the peak's timing
                 profile = [e / area for e in excess]
             else:  # the parabola adds nothing: even
@@ -214,8 +214,8 @@ class PeakRepair:
 
         def gyros(amounts):
             g = [list(row) for row in base]
-            for (axis, idx, sign, profile, read, _, _), a in zip(spans, amounts):
-                for j, p, r in zip(idx, profile, read):
+            for (axis, idx, sign, profile, read, _, _), a in zip(spans, amounts, strict=True):
+                for j, p, r in zip(idx, profile, read, strict=True):
                     g[j][axis] = r + sign * min(a * p, cap)
             return g
 
@@ -235,14 +235,14 @@ class PeakRepair:
                 probe = list(amounts)
                 probe[i] += TOUCHDOWN_DIFF_RAD
                 vp, _ = cost(probe)
-                jac.append([(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v)])
+                jac.append([(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v, strict=True)])
             step = _gauss_newton_step(jac, v)
             if step is None:
                 break
             scale, better = 1.0, None
             for _ in range(TOUCHDOWN_HALVINGS):
                 trial = [min(max(a + scale * d, 0.0), b)
-                         for a, d, b in zip(amounts, step, bounds)]
+                         for a, d, b in zip(amounts, step, bounds, strict=True)]
                 vt, ct = cost(trial)
                 if ct < c:
                     better = (trial, vt, ct)
@@ -250,7 +250,7 @@ class PeakRepair:
                 scale *= 0.5
             if better is None:
                 break
-            moved = max(abs(a - b) for a, b in zip(better[0], amounts))
+            moved = max(abs(a - b) for a, b in zip(better[0], amounts, strict=True))
             amounts, v, c = better
             if moved < 1e-6:
                 break

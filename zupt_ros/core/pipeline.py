@@ -997,7 +997,7 @@ class Navigator:
         not navigating (not aligned, degraded) or across a gap."""
         if not self._aligned or self.degraded or self._t_last is None:
             return None
-        dts = [t[0] - self._t_last] + [b - a for a, b in zip(t, t[1:])]
+        dts = [t[0] - self._t_last] + [b - a for a, b in zip(t, t[1:], strict=False)]
         if not all(0.0 < dt <= self._max_gap_s for dt in dts):
             return None
         return self.ekf.strapdown_velocities(dts, gyros, accels, first, last)
