@@ -32,9 +32,12 @@ parabola's profile over the clip (its timing), scaled to A and capped at W per s
 A / T, where the parabola adds nothing). Why fit the amount: the parabola's flanks are read
 below the true rate on a real sensor (the flat top is rounded by its output filter), so it
 under-states the peak; on the Koroglu runs the fitted excess is a median 1.4-6x the parabola's,
-and the run RMSE goes 4.0 -> 2.4 m. On simulated clips (no rounding; the parabola near exact)
-the fit costs some accuracy instead (README, issue 10 note): the touchdown velocity also
-carries the foot's roll at heel strike. The rotation noise stays the rebuild's. Without a
+and the run RMSE goes 4.0 -> 2.4 m. On simulated clips whose gate flags them from the first
+(the range given) the fitted excess is within 0.01-0.02 deg of the truth per clip, the
+parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is learnt, the
+first clipped strides go unflagged, the filter's biases take their lost rotation, and the fit
+then absorbs that state error too (its first fit 2-19 deg off). The rotation noise stays the
+rebuild's. Without a
 solver, or where it returns None (not aligned, a gap), or no stance comes within
 ``touchdown_max_s``, the parabola's rebuild is released as it is.
 
