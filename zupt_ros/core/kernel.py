@@ -231,8 +231,9 @@ SIGMAS_BACKEND = _part_backend("sigmas", MIRRORED_SIGMAS, SIGMAS_FINGERPRINT,
 MIRRORED_STRAPDOWN = (
     ("pipeline.py", "Navigator._strapdown_velocities"),
     *(("ekf.py", name) for name in (
-        "_rotated_quaternion", "_rotate", "ZuptEkf.strapdown_velocities")))
-STRAPDOWN_FINGERPRINT = "65aa6d34ab7149da"  # the same for `MIRRORED_STRAPDOWN`
+        "_rotated_quaternion", "_rotate", "ZuptEkf.strapdown_velocities",
+        "ZuptEkf.strapdown_start", "ZuptEkf.strapdown_step")))
+STRAPDOWN_FINGERPRINT = "3a9bfd742f8abeb5"  # the same for `MIRRORED_STRAPDOWN`
 #: The touchdown fit's strapdown (`strapdown_velocities`): "c" or "python", with its own check
 #: of the code it mirrors (`MIRRORED_STRAPDOWN`).
 STRAPDOWN_BACKEND = _part_backend("strapdown", MIRRORED_STRAPDOWN, STRAPDOWN_FINGERPRINT,
