@@ -37,8 +37,9 @@ those rows' ``t_s`` in it).
 
 Clipped gyro samples go through one `clip_repair.PeakRepair` on every path: held until the clip
 has ended (with the touchdown fit, until the swing's footfall; its strapdown is this
-navigator's, `_strapdown_velocities`), then navigated with the rebuilt peak. While samples are held, the output for a new
-sample (`push`'s state, a `run` row) is that of the last navigated sample, except while a swing's
+navigator's, `_strapdown_velocities`), then navigated with the rebuilt peak. While samples are
+held, the output for a new sample (`push`'s state, a `run` row) is that of the last navigated
+sample, except while a swing's
 rebuilt samples wait for the touchdown fit (`clip_repair`, up to a swing long): then its position,
 velocity and attitude are the strapdown's through the waiting samples, their clips as the
 parabola rebuilt them, from the filter's state (no ZUPT is due in a swing; the covariance, bias
