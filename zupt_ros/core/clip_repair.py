@@ -106,7 +106,8 @@ class PeakRepair:
     """
 
     def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_rate_sigma_rad_s: float,
-                 touchdown_max_s: float = 0.0, stance_window_s: float = 0.02):
+                 touchdown_max_s: float = 0.0, stance_window_s: float = 0.02,
+                 touchdown_velocity_sigma_mps: float = 0.0):
         self.max_hold_s = float(max_hold_s)
         self.touchdown_max_s = float(touchdown_max_s)
         self.stance_window_s = float(stance_window_s)
@@ -119,6 +120,13 @@ class PeakRepair:
         self._released_runs = []  # the same, indices in the rows `_release` just returned
         self.touchdown_fits = 0  # clips whose excess the touchdown fitted
         self.touchdown_unfitted = 0  # rebuilt clips released without a fit
+        #: sigma (m/s) of the stance window's mean velocity from all but the clips (the
+        #: ZUPT's own noise): the floor of the fitted excess's posterior (`_fitted_variances`)
+        self.touchdown_velocity_var = float(touchdown_velocity_sigma_mps) ** 2
+        #: the last touchdown fit, for diagnostics: per clipped run its axis, the time of its
+        #: last sample, the parabola's and the fitted excess (rad), the bound W T (rad), the
+        #: fitted excess's sigma (rad); and the window-mean velocity before / after (m/s)
+        self.last_fit = None
         self.excess_cap_rad_s = float(excess_cap_rad_s)
         self.fit_rate_sigma_rad_s = float(fit_rate_sigma_rad_s)
         self.last_excess_rad = 0.0  # the excess rotation of the last rebuilt clip (rad)
@@ -231,6 +239,7 @@ class PeakRepair:
         v, c = cost(amounts)
         if v is None:
             return False
+        v0 = list(v)
         n = len(spans)
         for _ in range(TOUCHDOWN_ITERATIONS):
             jac = []  # d v / d A_i, one column per run
@@ -257,13 +266,32 @@ class PeakRepair:
             amounts, v, c = better
             if moved < 1e-6:
                 break
+        jac = []  # d v / d A_i at the fitted amounts
+        for i in range(n):
+            probe = list(amounts)
+            probe[i] += TOUCHDOWN_DIFF_RAD
+            vp, _ = cost(probe)
+            jac.append([(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v)])
+        window = last - first + 1
+        var_a = _fitted_variances(jac, v, window, bounds, self.touchdown_velocity_var)
+        self.last_fit = {
+            "axes": [s[0] for s in spans], "t_s": [rows[s[1][-1]][0] for s in spans],
+            "parabola_rad": [s[5] for s in spans], "fitted_rad": list(amounts),
+            "bound_rad": bounds, "sigma_rad": [math.sqrt(x) for x in var_a],
+            "velocity_before_mps": _window_mean(v0, window),
+            "velocity_after_mps": _window_mean(v, window)}
         g = gyros(amounts)
-        for axis, idx, *_ in spans:
+        for (axis, idx, *_), var in zip(spans, var_a):
             for j in idx:
                 row = rows[j]
                 gyro = list(row[1])
                 gyro[axis] = g[j][axis]
                 rows[j] = (row[0], tuple(gyro), *row[2:])
+            row = rows[idx[-1]]
+            noise = list(row[5]) if row[5] is not None else [0.0] * 6
+            noise += [0.0] * (9 - len(noise))
+            noise[6 + axis] += var
+            rows[idx[-1]] = (*row[:5], tuple(noise))
         return True
 
     def _hold(self, t, gyro, accel, stance, svel, clip) -> list:
@@ -372,6 +400,41 @@ class PeakRepair:
         if capped:
             sigma = min(sigma, MAX_UNKNOWN_ANGLE_RAD)
         return sigma * sigma
+
+
+def _window_mean(velocities, window):
+    """The mean 3-vector (m/s) of ``window`` NED velocities given flat (3 per sample)."""
+    return [sum(velocities[3 * k + i] for k in range(window)) / window for i in range(3)]
+
+
+def _fitted_variances(jac_columns, residual, window, bounds, floor_var):
+    """Per clipped run i, the variance (rad^2) of the touchdown fit's excess rotation A_i.
+
+    Model: the stance window's mean velocity is v(A) + e, the strapdown's at the amounts A plus
+    e, the velocity error of everything but the clips, isotropic, variance s^2 per axis; the
+    fit makes v(A) + e smallest. Linearised at the fit, with J = d v / d A (3 x n, the window
+    mean of the columns; the window's samples share one error, so they count once), the least-
+    squares posterior is s^2 (J^T J)^-1. s^2 is the stated floor (``floor_var``, the ZUPT's own
+    noise) plus the fit's residual r (the window-mean velocity left at the fit) per remaining
+    degree of freedom, |r|^2 / max(3 - n, 1). Each amount is also bounded, 0 <= A_i <= W T_i:
+    uniform, variance (W T_i)^2 / 12, combined with the posterior as information
+    (1 / var = 1 / posterior + 1 / prior), so a run the touchdown cannot see (J ~ 0) keeps its
+    prior."""
+    n = len(jac_columns)
+    j = np.array([_window_mean(col, window) for col in jac_columns], dtype=float).T
+    r = np.array(_window_mean(residual, window), dtype=float)
+    s2 = floor_var + float(r @ r) / max(3 - n, 1)
+    jtj = j.T @ j
+    inv = np.linalg.pinv(jtj) if np.all(np.isfinite(jtj)) else np.full((n, n), np.inf)
+    out = []
+    for i in range(n):
+        prior = bounds[i] * bounds[i] / 12.0
+        post = s2 * float(inv[i, i])  # pinv: 0 where J sees nothing of the run
+        if not inv[i, i] > 0.0 or not math.isfinite(post):
+            out.append(prior)
+        else:
+            out.append(prior * post / (prior + post) if prior + post > 0.0 else 0.0)
+    return out
 
 
 def _gauss_newton_step(jac_columns, residual):

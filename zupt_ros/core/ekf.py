@@ -481,17 +481,35 @@ class ZuptEkf:
         C_bn diag(variances) C_bn^T.
 
         ``unknown_rad2``: the mean square (rad^2, per sensor axis) of the same clip's excess
-        rotation had it not been rebuilt, (W T)^2 / 3 (`clip_repair.PeakRepair`). Its heading
-        part, sum_i u_i (e_z . C_bn e_i)^2, is kept for the stride (not in `cov`): if the
-        stride's touchdown ZUPT is impossible under the model, the rebuild did not recover the
-        rotation, and `_book_unexplained` books it as a heading kick."""
+        rotation had it not been rebuilt, (W T)^2 / 3 (`clip_repair.PeakRepair`), then
+        optionally three more: the variance of the excess the touchdown fit gave it (rad^2,
+        `clip_repair._fitted_variances`; 0 where not fitted). Heading parts are
+        h(u) = sum_i u_i (e_z . C_bn e_i)^2. The fitted excess's h is booked at once as a heading
+        kick about this position (a consider term, `_book_unexplained`'s kicks): the fit read
+        the touchdown velocity, which sees the tilt part of the excess, not its heading part,
+        and in the attitude block the next innovations would turn the heading through it. The
+        unknown excess's h, less the fitted one's, is kept for the stride (not in `cov`): if
+        the stride's touchdown ZUPT is impossible under the model, the rebuild did not recover
+        the rotation, and `_book_unexplained` books it as a heading kick."""
         c = quaternion_to_dcm_tuple(self.q)
         cov = self.cov.copy()
         cov[kalman.ATT, kalman.ATT] += (c * np.asarray(variances_rad2, dtype=float)) @ c.T
         self.cov = cov
-        if unknown_rad2 is not None:
-            self._clip_heading_var += float(sum(u * c[2, i] * c[2, i]
-                                                for i, u in enumerate(unknown_rad2)))
+        if unknown_rad2 is None:
+            return
+        vertical = [c[2, i] * c[2, i] for i in range(3)]
+        unknown = float(sum(u * z for u, z in zip(unknown_rad2[:3], vertical)))
+        fitted = float(sum(u * z for u, z in zip(unknown_rad2[3:6], vertical)))
+        self._clip_heading_var += max(unknown - fitted, 0.0)
+        if fitted > 0.0:
+            n, e = self.pos[0], self.pos[1]
+            k = self._kicks
+            k[0] += fitted
+            k[1] += fitted * n
+            k[2] += fitted * e
+            k[3] += fitted * n * n
+            k[4] += fitted * n * e
+            k[5] += fitted * e * e
 
     def add_position_noise(self, variance_m2: float) -> None:
         """Add position noise of ``variance_m2`` (m^2) per NED axis (the same in xi: J leaves
