@@ -1,25 +1,25 @@
-"""What predicts the heading kick left after the touchdown fit (`clip_repair.PeakRepair._fit`)?
+"""What the touchdown fit leaves (`clip_repair.PeakRepair._fit`), and what predicts it.
 
 For each recording with foot-print truth (default: the Koroglu runs; ``--only`` for others),
-navigated by `bench/running_diagnostics.py` (``NavConfig()`` plus ``--set``), every touchdown fit
-is logged: per clipped axis run the fitted excess rotation A, the parabola's A0, the bound W T,
-the clip's duration T, the clipped body axis's vertical component n_z = e_z . C_bn e_axis at the
-clip's last sample, and the Jacobian J = d v_bar / d A of the mean strapdown velocity over the
-stance window (m/s per rad) with the window-mean velocity before and after the fit. Per stride
-(foot-print k-1 -> k) the fits of its swing give candidate heading sigmas (deg, root sum over
-its clips of n_z^2 var_A):
-- ``post``: var_A = diag(sigma_v^2 (J^T J)^-1), the least-squares posterior of A with a stated
-  velocity sigma ``--sigma-v`` (m/s) of the mean touchdown velocity;
-- ``resid``: the same with sigma_v^2 = |v_bar after the fit|^2 / 3 (the fit's own residual);
-- ``dA``: var_A = (A - A0)^2 (how far the fit moved the parabola's amount);
-- ``prior``: var_A = (W T)^2 / 12 (A uniform in [0, W T]);
-- ``ST``: var_A = (S T)^2 (today's rule, S = filter.clip_fit_rate_sigma_deg_s).
-Printed per run: the stride kicks' RMS on strides with / without fitted clips; per model the
-correlation of |kick| with its sigma, the RMS of kick / sigma over the clipped strides, and the
-share of |kick| <= 3 sigma (the unclipped strides' kick RMS, the foot-print noise floor, is
-added in quadrature to every sigma). ``--strides`` lists the clipped strides.
+navigated with `Navigator.run` and ``NavConfig()`` (plus ``--set``), every touchdown fit is
+logged (``PeakRepair.last_fit``): per clipped axis run the fitted excess rotation A, the
+parabola's A0, the bound W T, the fit's sigma of A (`clip_repair._fitted_variances`), the
+window-mean touchdown velocity before / after the fit, and the position sigma b its errors leave
+at the footfall; and, where the filter adds the clip's noise, the clipped body axis's vertical
+component n_z = e_z . C_bn e_axis. The track is placed by the accuracy bench's consistency fit
+(`accuracy_real_walks.consistency_fit`); per stride (foot-print k-1 -> k) the displacement error
+is split along / across the true stride, and the heading kick is the change of the stride
+direction's error from the previous stride.
 
-    python bench/clip_fit_noise.py [--only KEYS] [--set KEY=VALUE] [--sigma-v 0.1] [--strides]
+Printed per run: fits, clipped runs, the median of A / A0, of |v| before -> after, of sigma_A
+against its prior W T / sqrt(12); the clipped strides' along-track error (mean and RMS: one
+sign or not) against the clean strides'; and per candidate heading sigma of a stride (root sum
+over its clips of n_z^2 var_A, deg) the correlation with |kick| and the share of |kick| <= 3
+sigma (the clean strides' kick RMS, the foot-prints' own noise, added in quadrature):
+``fit`` (the fit's posterior), ``dA`` (|A - A0|), ``prior`` ((W T)^2 / 12), ``ST`` ((S T)^2,
+S = filter.clip_fit_rate_sigma_deg_s). ``--strides`` lists the clipped strides.
+
+    python bench/clip_fit_noise.py [--data DIR] [--only KEYS] [--set KEY=VALUE] [--strides]
 """
 
 from __future__ import annotations
@@ -30,22 +30,29 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import running_diagnostics as rd  # noqa: E402  (sets ZUPT_ROS_KERNEL=python first)
+import accuracy_real_walks as accuracy  # noqa: E402  (the bench's fits and truth handling)
 
 from zupt_ros.core import clip_repair, pipeline  # noqa: E402
 from zupt_ros.core import ekf as ekf_module  # noqa: E402
+from zupt_ros.core.config import NavConfig  # noqa: E402
+from zupt_ros.io import datasets  # noqa: E402
 
-FITS = []  # dicts from PeakRepair.last_fit, plus n_z per run
-NZ = {}  # t of the row -> e_z . C_bn e_i (i = 0..2) when a body rotation noise was added
+DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
+FITS = []  # PeakRepair.last_fit of every fit
+NZ = {}  # row time -> (e_z . C_bn e_i, i = 0..2) where a clip's noise was added
 T_NOW = [None]
+MODELS = ("fit", "dA", "prior", "ST")
 
 
 def _install():
+    """Log every fit and the attitude at each clip's noise (this process only)."""
     fit_release = clip_repair.PeakRepair._fit_and_release
     add_noise = ekf_module.ZuptEkf.add_body_rotation_noise
+    step = pipeline.Navigator._step
 
     def logged_fit(self, first, last):
         self.last_fit = None
@@ -59,8 +66,6 @@ def _install():
         NZ[T_NOW[0]] = (c[2, 0], c[2, 1], c[2, 2])
         return add_noise(self, variances_rad2, unknown_rad2)
 
-    step = pipeline.Navigator._step
-
     def timed_step(self, t, *a, **k):
         T_NOW[0] = t
         return step(self, t, *a, **k)
@@ -70,100 +75,123 @@ def _install():
     pipeline.Navigator._step = timed_step
 
 
-def _per_run(fit, sigma_v, s_rad_s):
-    """Per clipped run of one fit: (t_last, n_z, var_A per model)."""
-    n, m = len(fit["amounts"]), fit["window"]
-    jac = np.array(fit["jac"]).reshape(n, m, 3).mean(axis=1).T  # 3 x n, window mean
-    v0 = np.array(fit["residual0"]).reshape(m, 3).mean(axis=0)
-    v1 = np.array(fit["residual"]).reshape(m, 3).mean(axis=0)
-    jtj = jac.T @ jac
-    inv = np.linalg.pinv(jtj) if np.all(np.isfinite(jtj)) else np.full((n, n), np.inf)
+def _runs(w_rad_s, s_rad_s):
+    """One dict per fitted clip run; candidate variances of its excess A (rad^2)."""
     out = []
-    for i in range(n):
-        wt, dur = fit["bounds"][i], fit["durations"][i]
-        prior = wt * wt / 12.0
-        post = sigma_v ** 2 * inv[i, i]
-        resid = float(v1 @ v1) / 3.0 * inv[i, i]
-        out.append({
-            "t": fit["t_last"][i], "axis": fit["axes"][i], "A": fit["amounts"][i],
-            "A0": fit["parabola"][i], "WT": wt, "T": dur, "v0": float(np.linalg.norm(v0)),
-            "v1": float(np.linalg.norm(v1)), "jn": float(np.linalg.norm(jac[:, i])),
-            "var": {"post": 1.0 / (1.0 / post + 1.0 / prior) if post > 0 else 0.0,
-                    "resid": 1.0 / (1.0 / resid + 1.0 / prior) if resid > 0 else 0.0,
-                    "dA": (fit["amounts"][i] - fit["parabola"][i]) ** 2,
-                    "prior": prior, "ST": (s_rad_s * dur) ** 2}})
+    for f in FITS:
+        for i, axis in enumerate(f["axes"]):
+            t = f["t_s"][i]
+            a, a0, wt, sig = (f[k][i] for k in ("fitted_rad", "parabola_rad", "bound_rad",
+                                                  "sigma_rad"))
+            duration = wt / w_rad_s if w_rad_s > 0 else 0.0
+            out.append({
+                "t": t, "axis": axis, "A": a, "A0": a0, "WT": wt, "sig": sig,
+                "nz": NZ.get(t, (0.0, 0.0, 0.0))[axis],
+                "v0": float(np.linalg.norm(f["velocity_before_mps"])),
+                "v1": float(np.linalg.norm(f["velocity_after_mps"])),
+                "var": {"fit": sig * sig, "dA": (a - a0) ** 2, "prior": wt * wt / 12.0,
+                        "ST": (s_rad_s * duration) ** 2}})
     return out
 
 
-MODELS = ("post", "resid", "dA", "prior", "ST")
+def analyse(entry, data_root, cfg, show):
+    FITS.clear()
+    NZ.clear()
+    rec = entry.load(data_root)
+    nav = pipeline.Navigator(cfg, rate_hz=rec.rate_hz)
+    res = nav.run(rec.t_s, rec.gyro_rad_s, rec.accel_m_s2)
+    runs = _runs(cfg.filter.clip_excess_rate_rad_s, cfg.filter.clip_fit_rate_sigma_rad_s)
+    if entry.truth == "gcp_wcf":
+        gcp = datasets.load_koroglu_running_gcp(entry.truth_path(data_root))
+    else:
+        gcp = datasets.load_koroglu_gcp(entry.truth_path(data_root))
+    arrays = {"t_s": res.t_s, "position": res.position,
+              "position_covariance": res.position_covariance, "aligned": res.aligned}
+    est, cov, ok = accuracy._at_times(arrays, gcp.t_s)
+    est, cov, ref, times = est[ok], cov[ok], gcp.xy_m[ok], gcp.t_s[ok]
+    _, d, (r_fit, t_fit) = accuracy.consistency_fit(est, ref, cov)
+    placed = est @ r_fit.T + t_fit
+    strides = []
+    herr_prev = None
+    for k in range(1, len(times)):
+        dr, de = ref[k] - ref[k - 1], placed[k] - placed[k - 1]
+        length = float(np.hypot(*dr))
+        if length < 0.3:
+            herr_prev = None
+            continue
+        u = dr / length
+        ev = de - dr
+        herr = math.remainder(math.atan2(de[1], de[0]) - math.atan2(dr[1], dr[0]), 2 * math.pi)
+        kick = math.degrees(herr - herr_prev) if herr_prev is not None else math.nan
+        herr_prev = herr
+        mine = [r for r in runs if times[k - 1] < r["t"] <= times[k]]
+        strides.append({"k": k, "t": times[k], "L": length, "along": float(ev @ u),
+                        "cross": float(u[0] * ev[1] - u[1] * ev[0]), "kick": kick,
+                        "runs": mine, "d": float(d[k])})
+    clipped = [s for s in strides if s["runs"]]
+    clean = [s for s in strides if not s["runs"]]
+    kick_clean = [s["kick"] for s in clean if math.isfinite(s["kick"])]
+    floor = float(np.sqrt(np.mean(np.square(kick_clean)))) if kick_clean else 0.0
+
+    def med(key, rs=runs):
+        return float(np.median([r[key] for r in rs])) if rs else math.nan
+
+    def along(ss):
+        a = np.array([s["along"] for s in ss])
+        return (f"{a.mean():+.2f} / {np.sqrt(np.mean(a ** 2)):.2f} m ({a.size})" if a.size
+                else "-")
+
+    print(f"{entry.key}: inside 3 sigma (consistency fit) {np.mean(d <= 3):.0%}; fits "
+          f"{len(FITS)}, clip runs {len(runs)}; median A / A0 "
+          f"{np.median([r['A'] / max(r['A0'], 1e-9) for r in runs]) if runs else math.nan:.1f}, "
+          f"|v| {med('v0'):.2f} -> {med('v1'):.2f} m/s, sigma_A {math.degrees(med('sig')):.1f} "
+          f"deg (prior {math.degrees(np.median([r['WT'] for r in runs] or [math.nan])) / math.sqrt(12):.1f}), "
+          f"b per fit {np.median([math.sqrt(f['position_var_m2']) for f in FITS] or [math.nan]):.3f} "
+          f"m (sum {sum(math.sqrt(f['position_var_m2']) for f in FITS):.2f} m)")
+    print(f"   along-track error per stride, mean / RMS: clipped {along(clipped)}, clean "
+          f"{along(clean)}; kick RMS clipped "
+          f"{np.sqrt(np.nanmean([s['kick'] ** 2 for s in clipped])) if clipped else math.nan:.1f}"
+          f" deg, clean {floor:.1f} deg")
+    kc = np.array([abs(s["kick"]) for s in clipped])
+    good = np.isfinite(kc)
+    for m in MODELS:
+        sig = np.array([math.degrees(math.sqrt(sum(r["nz"] ** 2 * r["var"][m]
+                                                  for r in s["runs"]))) for s in clipped])
+        if not good.any():
+            break
+        z = kc[good] / np.hypot(sig[good], floor)
+        corr = float(np.corrcoef(kc[good], sig[good])[0, 1]) if np.std(sig[good]) > 0 else \
+            math.nan
+        print(f"   heading sigma {m:5s}: median {np.median(sig):5.2f} deg, corr with |kick| "
+              f"{corr:+.2f}, |kick| <= 3 sigma {np.mean(z <= 3):.0%}")
+    if show:
+        for s in clipped:
+            print(f"    k {s['k']:3d} t {s['t']:6.2f} along {s['along']:+5.2f} cross "
+                  f"{s['cross']:+5.2f} kick {s['kick']:+6.1f} d {s['d']:4.1f} | " + "; ".join(
+                      f"ax{r['axis']} A0 {math.degrees(r['A0']):4.1f} A "
+                      f"{math.degrees(r['A']):4.1f} WT {math.degrees(r['WT']):4.1f} sig "
+                      f"{math.degrees(r['sig']):4.1f} nz {r['nz']:+.2f} v {r['v0']:.2f}->"
+                      f"{r['v1']:.2f}" for r in s["runs"]))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=rd.DEFAULT_DATA)
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--only", default="")
     ap.add_argument("--set", action="append", default=[])
-    ap.add_argument("--sigma-v", type=float, default=0.1)
     ap.add_argument("--strides", action="store_true")
     args = ap.parse_args(argv)
     _install()
-    cfg, entries = rd.config_and_entries(args.set, args.only)
-    s_rad_s = cfg.filter.clip_fit_rate_sigma_rad_s
-    pooled = {m: [] for m in MODELS}
-    for entry in entries:
-        FITS.clear()
-        NZ.clear()
-        rows = rd.analyse(entry, args.data, cfg, False)
-        runs = [r for f in FITS for r in _per_run(f, args.sigma_v, s_rad_s)]
-        for r in runs:
-            r["nz"] = NZ.get(r["t"], (None,) * 3)[r["axis"]]
-        kick_clipped, kick_clean, sig = [], [], {m: [] for m in MODELS}
-        listing = []
-        t_prev = None
-        for q in rows:
-            if t_prev is None or not math.isfinite(q["kick"]):
-                t_prev = q["t"]
-                continue
-            mine = [r for r in runs if t_prev < r["t"] <= q["t"]]
-            t_prev = q["t"]
-            if not mine:
-                kick_clean.append(q["kick"])
-                continue
-            kick_clipped.append(q["kick"])
-            for m in MODELS:
-                sig[m].append(math.degrees(math.sqrt(sum((r["nz"] or 0.0) ** 2 * r["var"][m]
-                                                         for r in mine))))
-            listing.append((q, mine))
-        floor = float(np.sqrt(np.mean(np.square(kick_clean)))) if kick_clean else 0.0
-        kc = np.abs(np.array(kick_clipped))
-        print(f"{entry.key}: fits {len(FITS)}, clip runs {len(runs)}, kick RMS clipped strides "
-              f"{np.sqrt(np.mean(kc ** 2)):.1f} deg ({kc.size}), clean {floor:.1f} deg "
-              f"({len(kick_clean)}); median |nz| {np.median([abs(r['nz'] or 0) for r in runs]):.2f}"
-              f", A/A0 median {np.median([r['A'] / max(r['A0'], 1e-9) for r in runs]):.1f}, "
-              f"|v0| {np.median([r['v0'] for r in runs]):.2f} -> |v1| "
-              f"{np.median([r['v1'] for r in runs]):.2f} m/s, |J| "
-              f"{np.median([r['jn'] for r in runs]):.2f} m/s/rad")
-        for m in MODELS:
-            s = np.hypot(np.array(sig[m]), floor)
-            z = kc / s
-            corr = float(np.corrcoef(kc, sig[m])[0, 1]) if np.std(sig[m]) > 0 else math.nan
-            pooled[m].append((kc, np.array(sig[m]), floor))
-            print(f"   {m:6s} sigma median {np.median(sig[m]):6.2f} deg, corr {corr:+.2f}, "
-                  f"RMS z {np.sqrt(np.mean(z ** 2)):5.2f}, inside 3 sigma {np.mean(z <= 3):.0%}")
-        if args.strides:
-            for q, mine in listing:
-                print(f"    k {q['k']:3d} t {q['t']:6.2f} kick {q['kick']:+6.1f} " + "; ".join(
-                    f"ax{r['axis']} T {1e3 * r['T']:4.0f}ms A0 {math.degrees(r['A0']):5.1f} A "
-                    f"{math.degrees(r['A']):5.1f} WT {math.degrees(r['WT']):5.1f} nz "
-                    f"{(r['nz'] or 0):+.2f} v {r['v0']:.2f}->{r['v1']:.2f} J {r['jn']:.1f}"
-                    for r in mine))
-    print("pooled:")
-    for m in MODELS:
-        kc = np.concatenate([p[0] for p in pooled[m]])
-        s = np.concatenate([np.hypot(p[1], p[2]) for p in pooled[m]])
-        raw = np.concatenate([p[1] for p in pooled[m]])
-        print(f"   {m:6s} corr {np.corrcoef(kc, raw)[0, 1]:+.2f}, RMS z "
-              f"{np.sqrt(np.mean((kc / s) ** 2)):5.2f}, inside 3 sigma {np.mean(kc / s <= 3):.0%}")
+    overrides = {}
+    for item in args.set:
+        key, _, text = item.partition("=")
+        overrides[key] = yaml.safe_load(text)
+    cfg = NavConfig().replace(**overrides)
+    only = set(filter(None, args.only.split(",")))
+    for entry in datasets.DATASETS:
+        if entry.truth in ("gcp", "gcp_wcf") and (entry.key in only if only
+                                                  else entry.truth == "gcp_wcf"):
+            analyse(entry, args.data, cfg, args.strides)
     return 0
 
 

@@ -36,8 +36,15 @@ and the run RMSE goes 4.0 -> 2.4 m. On simulated clips whose gate flags them fro
 (the range given) the fitted excess is within 0.01-0.02 deg of the truth per clip, the
 parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is learnt, the
 first clipped strides go unflagged, the filter's biases take their lost rotation, and the fit
-then absorbs that state error too (its first fit 2-19 deg off). The rotation noise stays the
-rebuild's. Without a
+then absorbs that state error too (its first fit 2-19 deg off). The rotation noise in the filter's attitude block
+stays the rebuild's (S T)^2 (more there lets the touchdown innovations turn the heading). The
+fit's own uncertainty (`_fitted_variances`: the least-squares posterior of A from the
+Jacobian of the stance window's mean velocity, the velocity error the ZUPT's sigma plus the
+fit's residual, within the uniform prior on [0, W T]) is booked as consider terms
+(`ekf.ZuptEkf.add_body_rotation_noise`): its heading part as a heading kick, and the position
+error it leaves at the footfall (through d p / d A) with the unexplained touchdowns' errors.
+On the Koroglu runs most fitted excesses stay near their prior (the fit leaves a median
+0.1-1.6 m/s at the touchdown; `bench/clip_fit_noise.py`). Without a
 solver, or where it returns None (not aligned, a gap), or no stance comes within
 ``touchdown_max_s``, the parabola's rebuild is released as it is.
 
@@ -102,7 +109,10 @@ class PeakRepair:
     axes (the clip's model above), the last three the mean square (W T)^2 / 3 of each axis's
     excess rotation had it not been rebuilt (the excess unknown, uniform in [0, W]; what
     `ekf.ZuptEkf.add_body_rotation_noise` keeps for a stride whose touchdown says the rebuild
-    failed).
+    failed). A clip the touchdown fit fitted adds four: the variance of each axis's fitted
+    excess (rad^2, `_fitted_variances`), and, on the fit's last clipped sample, the position
+    variance per axis its errors leave at the footfall (m^2; sum_i var_i |d p_h / d A_i|^2 / 2,
+    p_h the horizontal strapdown position at the stance window's end).
     """
 
     def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_rate_sigma_rad_s: float,
@@ -266,20 +276,25 @@ class PeakRepair:
             amounts, v, c = better
             if moved < 1e-6:
                 break
-        jac = []  # d v / d A_i at the fitted amounts
+        # d v / d A_i at the fitted amounts (the stance window), and d p / d A_i at its end
+        jac, jac_p = [], []
+        v_all = self.solver(t, gyros(amounts), accels, 0, last)
         for i in range(n):
             probe = list(amounts)
             probe[i] += TOUCHDOWN_DIFF_RAD
-            vp, _ = cost(probe)
-            jac.append([(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v)])
+            vp = self.solver(t, gyros(probe), accels, 0, last)
+            dv = [(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v_all)]
+            jac.append(dv[3 * first:])
+            jac_p.append(_integrated(dv, t))
         window = last - first + 1
         var_a = _fitted_variances(jac, v, window, bounds, self.touchdown_velocity_var)
+        pos_var = sum(va * sum(x * x for x in jp[:2]) for va, jp in zip(var_a, jac_p)) / 2.0
         self.last_fit = {
             "axes": [s[0] for s in spans], "t_s": [rows[s[1][-1]][0] for s in spans],
             "parabola_rad": [s[5] for s in spans], "fitted_rad": list(amounts),
             "bound_rad": bounds, "sigma_rad": [math.sqrt(x) for x in var_a],
             "velocity_before_mps": _window_mean(v0, window),
-            "velocity_after_mps": _window_mean(v, window)}
+            "velocity_after_mps": _window_mean(v, window), "position_var_m2": pos_var}
         g = gyros(amounts)
         for (axis, idx, *_), var in zip(spans, var_a):
             for j in idx:
@@ -289,9 +304,13 @@ class PeakRepair:
                 rows[j] = (row[0], tuple(gyro), *row[2:])
             row = rows[idx[-1]]
             noise = list(row[5]) if row[5] is not None else [0.0] * 6
-            noise += [0.0] * (9 - len(noise))
+            noise += [0.0] * (10 - len(noise))
             noise[6 + axis] += var
             rows[idx[-1]] = (*row[:5], tuple(noise))
+        row = rows[spans[-1][1][-1]]
+        noise = list(row[5])
+        noise[9] += pos_var
+        rows[spans[-1][1][-1]] = (*row[:5], tuple(noise))
         return True
 
     def _hold(self, t, gyro, accel, stance, svel, clip) -> list:
@@ -400,6 +419,16 @@ class PeakRepair:
         if capped:
             sigma = min(sigma, MAX_UNKNOWN_ANGLE_RAD)
         return sigma * sigma
+
+
+def _integrated(velocities, t):
+    """The trapezoid integral (m) of flat NED velocities at the times t (s) to the last."""
+    out = [0.0, 0.0, 0.0]
+    for k in range(1, len(t)):
+        dt = 0.5 * (t[k] - t[k - 1])
+        for i in range(3):
+            out[i] += (velocities[3 * (k - 1) + i] + velocities[3 * k + i]) * dt
+    return out
 
 
 def _window_mean(velocities, window):

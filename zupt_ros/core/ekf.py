@@ -483,7 +483,12 @@ class ZuptEkf:
         ``unknown_rad2``: the mean square (rad^2, per sensor axis) of the same clip's excess
         rotation had it not been rebuilt, (W T)^2 / 3 (`clip_repair.PeakRepair`), then
         optionally three more: the variance of the excess the touchdown fit gave it (rad^2,
-        `clip_repair._fitted_variances`; 0 where not fitted). Heading parts are
+        `clip_repair._fitted_variances`; 0 where not fitted), and a seventh: the position
+        variance (m^2 per axis) that the fitted excesses' errors leave at the footfall, booked
+        with the unexplained touchdowns' position errors as one sum (`_book_position_sigma`:
+        the same cause, the clipped axis in the same phase of every stride, so one sign; on
+        the Koroglu runs the clipped strides come out short on every run,
+        `bench/clip_fit_noise.py`). Heading parts are
         h(u) = sum_i u_i (e_z . C_bn e_i)^2. The fitted excess's h is booked at once as a heading
         kick about this position (a consider term, `_book_unexplained`'s kicks): the fit read
         the touchdown velocity, which sees the tilt part of the excess, not its heading part,
@@ -501,6 +506,8 @@ class ZuptEkf:
         unknown = float(sum(u * z for u, z in zip(unknown_rad2[:3], vertical)))
         fitted = float(sum(u * z for u, z in zip(unknown_rad2[3:6], vertical)))
         self._clip_heading_var += max(unknown - fitted, 0.0)
+        if len(unknown_rad2) > 6 and unknown_rad2[6] > 0.0:
+            self._book_position_sigma(math.sqrt(unknown_rad2[6]))
         if fitted > 0.0:
             n, e = self.pos[0], self.pos[1]
             k = self._kicks
@@ -706,12 +713,7 @@ class ZuptEkf:
         Estimates are unchanged: no ZUPT gain reads the position block."""
         t = min(max(swing_s, self._last_dt_s), MAX_STRIDE_S)
         g_t = self.gravity_m_s2 * t
-        b = math.sqrt(variance_m2_s2) * t / 2.0
-        booked = self._booked_sigma_m
-        self._booked_sigma_m = booked + b
-        cov = self.cov.copy()  # a new array: callers may hold the previous one
-        cov[kalman.POS, kalman.POS] += (2.0 * booked + b) * b * np.eye(3)
-        self.cov = cov
+        self._book_position_sigma(math.sqrt(variance_m2_s2) * t / 2.0)
         kick = 0.0
         if tilt_sq_rad2 > 0.0 and g_t > 0.0:
             kick = min(variance_m2_s2 / (g_t * g_t), tilt_sq_rad2)
@@ -725,6 +727,16 @@ class ZuptEkf:
             k[3] += kick * n * n
             k[4] += kick * n * e
             k[5] += kick * e * e
+
+    def _book_position_sigma(self, sigma_m: float) -> None:
+        """Book a position error of sigma b (m per NED axis) that shares its cause with the
+        ones booked before (`_book_unexplained`, `add_body_rotation_noise`): the booked sigma is
+        their sum S, so the position covariance gets (S + b)^2 - S^2 = 2 S b + b^2 per axis."""
+        booked = self._booked_sigma_m
+        self._booked_sigma_m = booked + sigma_m
+        cov = self.cov.copy()  # a new array: callers may hold the previous one
+        cov[kalman.POS, kalman.POS] += (2.0 * booked + sigma_m) * sigma_m * np.eye(3)
+        self.cov = cov
 
     def _grow_kick_cov(self) -> None:
         """Bring the heading kicks' consider term of the horizontal position covariance to the
