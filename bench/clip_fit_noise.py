@@ -3,7 +3,7 @@
 For each recording with foot-print truth (default: the Koroglu runs; ``--only`` for others),
 navigated with `Navigator.run` and ``NavConfig()`` (plus ``--set``), every touchdown fit is
 logged (``PeakRepair.last_fit``): per clipped axis run the fitted excess rotation A, the
-parabola's A0, the bound W T, the fit's sigma of A (`clip_repair._fitted_variances`), the
+parabola's A0, the bound W T, the fit's sigma of A (`clip_repair._fitted_covariance`), the
 window-mean touchdown velocity before / after the fit, and the position sigma b its errors leave
 at the footfall; and, where the filter adds the clip's noise, the clipped body axis's vertical
 component n_z = e_z . C_bn e_axis. The track is placed by the accuracy bench's consistency fit

@@ -90,6 +90,8 @@
       clip_repair_max_ms: 200.0
       # a swing's rebuilt gyro clips are held until its footfall, at most this long, and their excess rotation fitted so the foot is still at the footfall (the stance's first detector.window_s); their outputs come that much later; 0 = off [ms]
       clip_touchdown_max_ms: 800.0
+      # sigma per axis of a touchdown's velocity error from all but the gyro clips: sizes the uncertainty of each fitted clip excess (heading kick and position error booked from it, consider terms) [m/s]
+      clip_fit_velocity_sigma_mps: 0.15
       # error (1 sigma) of a reconstructed peak's rate, averaged over the clip: a clip of duration T adds rotation noise (this x T)^2 about the clipped axis, once [deg/s]
       clip_fit_rate_sigma_deg_s: 45.0
       # gyro scale-factor and misalignment error: each step's heading change dpsi adds heading noise of sigma this * |dpsi| at the next stance, and, as one error for the whole walk, the net turn's rotation of the track (position covariance only)

@@ -18,6 +18,12 @@ Specification:
   velocities smallest, within 0 <= A <= W T, with the parabola's profile and never below the
   reading; a solver that gives None, or no footfall within ``touchdown_max_s``, releases the
   parabola's rebuild unchanged, counted unfitted;
+- each fitted excess carries its posterior sigma (`_fitted_covariance`: s / |J| for one run
+  seen by the touchdown, s^2 the stated velocity variance plus the residual; the uniform prior
+  (W T)^2 / 12 where the touchdown does not see it); on simulated clipped jog / run swings the
+  sigma covers the fitted excess's error (|error| <= 3 sigma on >= 95 % of the clips) without
+  being the prior; the fitted clip's last sample carries it and the position variance it
+  leaves;
 - `Navigator` fits with its own strapdown (`ekf.ZuptEkf.strapdown_velocities`), which
   integrates exactly as the filter's propagation does; while a swing waits for its fit, the
   navigator's output follows that strapdown through the waiting rows, and a clipped simulated
@@ -29,7 +35,13 @@ import math
 import numpy as np
 import pytest
 
-from zupt_ros.core.clip_repair import MAX_UNKNOWN_ANGLE_RAD, NEIGHBOURS, PeakRepair, fit_parabola
+from zupt_ros.core.clip_repair import (
+    MAX_UNKNOWN_ANGLE_RAD,
+    NEIGHBOURS,
+    PeakRepair,
+    _fitted_covariance,
+    fit_parabola,
+)
 from zupt_ros.core.config import NavConfig
 from zupt_ros.core.input_gate import InputGate
 from zupt_ros.core.pipeline import Navigator
@@ -221,7 +233,11 @@ def test_the_touchdown_fit_gives_the_clip_the_rotation_the_footfall_asks_for(wan
     window_k = next(k for k, s in enumerate(stream) if s[3] and s[0] - stream[stance_k][0] >= 0.02)
     first_clip = next(k for k, s in enumerate(stream) if s[5] is not None)
     assert all(released_at[s[0]] == window_k for s in stream[first_clip:window_k + 1])
-    assert calls and all(c[1:] == (stance_k - first_clip, window_k - first_clip) for c in calls)
+    # the fit asks for the stance window; its final Jacobian also from the first row (the
+    # position at the footfall)
+    window = (stance_k - first_clip, window_k - first_clip)
+    assert calls and all(c[1:] in (window, (0, window[1])) for c in calls)
+    assert {c[1:] for c in calls} == {window, (0, window[1])}
     extra = sum(max(0.0, o[1][1] - 8.0) * 0.005 for o in out)
     assert extra == pytest.approx(math.radians(wanted_deg), abs=1e-6)
     read = {s[0]: s[1] for s in stream}
@@ -323,3 +339,74 @@ def test_while_a_swing_waits_for_its_touchdown_fit_the_output_follows_the_strapd
         w.t_s, w.gyro_rad_s, w.accel_m_s2)
     err_off = np.hypot(*(off.position[first:, :2] - truth[first:]).T)
     assert np.sqrt(np.mean(err ** 2)) <= 1.05 * np.sqrt(np.mean(err_off ** 2)) + 0.01
+
+
+def test_the_fitted_excess_covariance_is_the_least_squares_posterior_within_the_prior():
+    """One run whose excess moves the window's mean velocity by j (m/s per rad) along north:
+    with residual r and stated sigma s the posterior is (s^2 + |r|^2 / 2) / j^2, combined with
+    the uniform prior (W T)^2 / 12 as information; a run the touchdown does not see keeps its
+    prior; two runs seen along one direction only: their sum is known, each is not."""
+    window, bound, s = 4, math.radians(20.0), 0.1
+    prior = bound * bound / 12.0
+    col = [3.0, 0.0, 0.0] * window
+    post = s * s / 9.0
+    assert _fitted_covariance([col], [0.0] * 12, window, [bound], s * s)[0, 0] == pytest.approx(
+        prior * post / (prior + post), rel=1e-9)
+    resid = [0.0, 0.3, 0.4] * window  # |r| = 0.5 m/s, 2 degrees of freedom left
+    post = (s * s + 0.25 / 2.0) / 9.0
+    assert _fitted_covariance([col], resid, window, [bound], s * s)[0, 0] == pytest.approx(
+        prior * post / (prior + post), rel=1e-9)
+    assert _fitted_covariance([[0.0] * 12], resid, window, [bound], s * s)[0, 0] == \
+        pytest.approx(prior, rel=1e-9)
+    both = _fitted_covariance([col, col], [0.0] * 12, window, [bound, bound], 0.01 ** 2)
+    assert np.diag(both) == pytest.approx([prior / 2.0] * 2, rel=1e-2)  # each: half the prior
+    assert both.sum() < 1e-2 * prior  # the sum A_1 + A_2: what the touchdown saw
+
+
+def _fits_of(nav):
+    """Every `PeakRepair.last_fit` of the navigator's runs (the instance's release wrapped)."""
+    fits = []
+    release = nav.repair._fit_and_release
+
+    def logged(first, last):
+        nav.repair.last_fit = None
+        out = release(first, last)
+        if nav.repair.last_fit is not None:
+            fits.append(nav.repair.last_fit)
+        return out
+
+    nav.repair._fit_and_release = logged
+    return fits
+
+
+def test_the_fitted_excess_sigma_covers_its_error_on_simulated_clipped_runs():
+    """Simulated jog / run swings clipped at 700-1000 deg/s, navigated by `Navigator` (the
+    touchdown fit with the default filter.clip_fit_velocity_sigma_mps): the fitted excess A of
+    each clipped run is within 3 sigma of the true excess (from the unclipped twin) on >= 95 %
+    of the runs, while its sigma stays well below the uniform prior (the fit is informative),
+    and the fitted clip's last sample carries the sigma and a position variance."""
+    z, ratio = [], []
+    for gait, clip_deg_s in (("jog", 800.0), ("run", 1000.0), ("run", 700.0)):
+        for seed in (0, 1):
+            clipped, truth = _clipped_and_true(gait, clip_deg_s, seed)
+            nav = Navigator(NavConfig(), rate_hz=200.0)
+            fits = _fits_of(nav)
+            nav.run(clipped.t_s, clipped.gyro_rad_s, clipped.accel_m_s2)
+            at_level = np.abs(clipped.gyro_rad_s) >= math.radians(clip_deg_s) * 0.995
+            for f in fits:
+                assert f["position_var_m2"] > 0.0
+                for axis, t_last, got, sigma, bound in zip(
+                        f["axes"], f["t_s"], f["fitted_rad"], f["sigma_rad"], f["bound_rad"],
+                        strict=True):
+                    e = int(np.searchsorted(clipped.t_s, t_last))
+                    s = e
+                    while s > 0 and at_level[s - 1, axis]:
+                        s -= 1
+                    true_excess = np.sum(np.abs(truth.gyro_rad_s[s:e + 1, axis])
+                                         - np.abs(clipped.gyro_rad_s[s:e + 1, axis])) / 200.0
+                    z.append(abs(got - true_excess) / sigma)
+                    ratio.append(sigma / (bound / math.sqrt(12.0)))
+    z = np.array(z)
+    assert z.size > 100
+    assert np.mean(z <= 3.0) >= 0.95
+    assert np.median(ratio) < 0.25

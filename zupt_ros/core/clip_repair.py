@@ -38,9 +38,9 @@ parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is 
 first clipped strides go unflagged, the filter's biases take their lost rotation, and the fit
 then absorbs that state error too (its first fit 2-19 deg off). The rotation noise in the filter's attitude block
 stays the rebuild's (S T)^2 (more there lets the touchdown innovations turn the heading). The
-fit's own uncertainty (`_fitted_variances`: the least-squares posterior of A from the
-Jacobian of the stance window's mean velocity, the velocity error the ZUPT's sigma plus the
-fit's residual, within the uniform prior on [0, W T]) is booked as consider terms
+fit's own uncertainty (`_fitted_covariance`: the least-squares posterior of A from the
+Jacobian of the stance window's mean velocity, its error ``filter.clip_fit_velocity_sigma_mps``
+plus the fit's residual, within the uniform prior on [0, W T]) is booked as consider terms
 (`ekf.ZuptEkf.add_body_rotation_noise`): its heading part as a heading kick, and the position
 error it leaves at the footfall (through d p / d A) with the unexplained touchdowns' errors.
 On the Koroglu runs most fitted excesses stay near their prior (the fit leaves a median
@@ -110,9 +110,10 @@ class PeakRepair:
     excess rotation had it not been rebuilt (the excess unknown, uniform in [0, W]; what
     `ekf.ZuptEkf.add_body_rotation_noise` keeps for a stride whose touchdown says the rebuild
     failed). A clip the touchdown fit fitted adds four: the variance of each axis's fitted
-    excess (rad^2, `_fitted_variances`), and, on the fit's last clipped sample, the position
-    variance per axis its errors leave at the footfall (m^2; sum_i var_i |d p_h / d A_i|^2 / 2,
-    p_h the horizontal strapdown position at the stance window's end).
+    excess (rad^2, `_fitted_covariance`), and, on the fit's last clipped sample, the position
+    variance per axis its errors leave at the footfall (m^2; trace(J_p C J_p^T) / 2, C the fitted
+    excesses' covariance, J_p = d p_h / d A, p_h the horizontal strapdown position at the stance
+    window's end).
     """
 
     def __init__(self, max_hold_s: float, excess_cap_rad_s: float, fit_rate_sigma_rad_s: float,
@@ -130,8 +131,8 @@ class PeakRepair:
         self._released_runs = []  # the same, indices in the rows `_release` just returned
         self.touchdown_fits = 0  # clips whose excess the touchdown fitted
         self.touchdown_unfitted = 0  # rebuilt clips released without a fit
-        #: sigma (m/s) of the stance window's mean velocity from all but the clips (the
-        #: ZUPT's own noise): the floor of the fitted excess's posterior (`_fitted_variances`)
+        #: sigma (m/s per axis) of the stance window's mean velocity from all but the clips:
+        #: the floor of the fitted excess's posterior (`_fitted_covariance`)
         self.touchdown_velocity_var = float(touchdown_velocity_sigma_mps) ** 2
         #: the last touchdown fit, for diagnostics: per clipped run its axis, the time of its
         #: last sample, the parabola's and the fitted excess (rad), the bound W T (rad), the
@@ -287,14 +288,19 @@ class PeakRepair:
             jac.append(dv[3 * first:])
             jac_p.append(_integrated(dv, t))
         window = last - first + 1
-        var_a = _fitted_variances(jac, v, window, bounds, self.touchdown_velocity_var)
-        pos_var = sum(va * sum(x * x for x in jp[:2]) for va, jp in zip(var_a, jac_p)) / 2.0
+        cov_a = _fitted_covariance(jac, v, window, bounds, self.touchdown_velocity_var)
+        var_a = [float(x) for x in np.diag(cov_a)]
+        jp_h = np.array([jp[:2] for jp in jac_p], dtype=float)  # n x 2, horizontal
+        pos_var = float(np.trace(jp_h.T @ cov_a @ jp_h)) / 2.0
         self.last_fit = {
             "axes": [s[0] for s in spans], "t_s": [rows[s[1][-1]][0] for s in spans],
             "parabola_rad": [s[5] for s in spans], "fitted_rad": list(amounts),
             "bound_rad": bounds, "sigma_rad": [math.sqrt(x) for x in var_a],
             "velocity_before_mps": _window_mean(v0, window),
-            "velocity_after_mps": _window_mean(v, window), "position_var_m2": pos_var}
+            "velocity_after_mps": _window_mean(v, window), "position_var_m2": pos_var,
+            "window_t_s": (rows[first][0], rows[last][0]),
+            "window_rate_rad_s": sum(math.sqrt(sum(x * x for x in rows[k][1]))
+                                     for k in range(first, last + 1)) / window}
         g = gyros(amounts)
         for (axis, idx, *_), var in zip(spans, var_a):
             for j in idx:
@@ -436,34 +442,29 @@ def _window_mean(velocities, window):
     return [sum(velocities[3 * k + i] for k in range(window)) / window for i in range(3)]
 
 
-def _fitted_variances(jac_columns, residual, window, bounds, floor_var):
-    """Per clipped run i, the variance (rad^2) of the touchdown fit's excess rotation A_i.
+def _fitted_covariance(jac_columns, residual, window, bounds, floor_var):
+    """The covariance (rad^2) of the touchdown fit's excess rotations A_i, one per clipped run.
 
     Model: the stance window's mean velocity is v(A) + e, the strapdown's at the amounts A plus
     e, the velocity error of everything but the clips, isotropic, variance s^2 per axis; the
     fit makes v(A) + e smallest. Linearised at the fit, with J = d v / d A (3 x n, the window
     mean of the columns; the window's samples share one error, so they count once), the least-
-    squares posterior is s^2 (J^T J)^-1. s^2 is the stated floor (``floor_var``, the ZUPT's own
-    noise) plus the fit's residual r (the window-mean velocity left at the fit) per remaining
-    degree of freedom, |r|^2 / max(3 - n, 1). Each amount is also bounded, 0 <= A_i <= W T_i:
-    uniform, variance (W T_i)^2 / 12, combined with the posterior as information
-    (1 / var = 1 / posterior + 1 / prior), so a run the touchdown cannot see (J ~ 0) keeps its
-    prior."""
+    squares posterior is s^2 (J^T J)^-1. s^2 is the stated floor (``floor_var``,
+    ``filter.clip_fit_velocity_sigma_mps`` squared) plus the fit's residual r (the window-mean
+    velocity left at the fit) per remaining degree of freedom, |r|^2 / max(3 - n, 1). Each
+    amount is also bounded, 0 <= A_i <= W T_i: uniform, variance (W T_i)^2 / 12, combined with
+    the likelihood as information, C = (J^T J / s^2 + diag(12 / (W T_i)^2))^-1, so a run the
+    touchdown does not see (J ~ 0), or cannot tell from another (J^T J singular), keeps about
+    its prior. Returns C (n x n, rad^2)."""
     n = len(jac_columns)
     j = np.array([_window_mean(col, window) for col in jac_columns], dtype=float).T
     r = np.array(_window_mean(residual, window), dtype=float)
-    s2 = floor_var + float(r @ r) / max(3 - n, 1)
-    jtj = j.T @ j
-    inv = np.linalg.pinv(jtj) if np.all(np.isfinite(jtj)) else np.full((n, n), np.inf)
-    out = []
-    for i in range(n):
-        prior = bounds[i] * bounds[i] / 12.0
-        post = s2 * float(inv[i, i])  # pinv: 0 where J sees nothing of the run
-        if not inv[i, i] > 0.0 or not math.isfinite(post):
-            out.append(prior)
-        else:
-            out.append(prior * post / (prior + post) if prior + post > 0.0 else 0.0)
-    return out
+    s2 = max(floor_var + float(r @ r) / max(3 - n, 1), 1e-30)
+    prior_info = [1.0 / (b * b / 12.0) if b > 0.0 else 1e30 for b in bounds]
+    info = j.T @ j / s2 + np.diag(prior_info)
+    if not np.all(np.isfinite(info)):
+        return np.diag([b * b / 12.0 for b in bounds])
+    return np.linalg.inv(info)
 
 
 def _gauss_newton_step(jac_columns, residual):

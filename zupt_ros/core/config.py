@@ -293,6 +293,16 @@ class FilterConfig:
         "and their excess rotation fitted so the foot is still at the footfall (the stance's "
         "first detector.window_s); their outputs come that much later; 0 = off", "ms", 0.0,
         2000.0)
+    # The touchdown fit's velocity error (`clip_repair._fitted_covariance`), calibrated on
+    # simulated clipped jog / run swings, where the true excess is known (232 clipped runs,
+    # 6 seeds, the test_clip_repair set): the RMS of (fitted - true excess) / sigma is 1.06 at
+    # 0.15 m/s (1.49 at 0.10, 0.83 at 0.20; every one within 3 sigma at all three). For scale,
+    # a real running swing without any clip reaches its footfall off by 0.07-0.18 m/s (|y|,
+    # median per recording, Koroglu runs; bench/touchdown_innovation.py).
+    clip_fit_velocity_sigma_mps: float = _p(
+        0.15, "sigma per axis of a touchdown's velocity error from all but the gyro clips: sizes "
+        "the uncertainty of each fitted clip excess (heading kick and position error booked "
+        "from it, consider terms)", "m/s", 0.0, 10.0)
     clip_fit_rate_sigma_deg_s: float = _p(
         45.0, "error (1 sigma) of a reconstructed peak's rate, averaged over the clip: a clip of "
         "duration T adds rotation noise (this x T)^2 about the clipped axis, once", "deg/s",

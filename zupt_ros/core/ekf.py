@@ -483,7 +483,7 @@ class ZuptEkf:
         ``unknown_rad2``: the mean square (rad^2, per sensor axis) of the same clip's excess
         rotation had it not been rebuilt, (W T)^2 / 3 (`clip_repair.PeakRepair`), then
         optionally three more: the variance of the excess the touchdown fit gave it (rad^2,
-        `clip_repair._fitted_variances`; 0 where not fitted), and a seventh: the position
+        `clip_repair._fitted_covariance`; 0 where not fitted), and a seventh: the position
         variance (m^2 per axis) that the fitted excesses' errors leave at the footfall, booked
         with the unexplained touchdowns' position errors as one sum (`_book_position_sigma`:
         the same cause, the clipped axis in the same phase of every stride, so one sign; on

@@ -248,7 +248,7 @@ class Navigator:
         self.repair = PeakRepair(c.filter.clip_repair_max_s, c.filter.clip_excess_rate_rad_s,
                                  c.filter.clip_fit_rate_sigma_rad_s,
                                  c.filter.clip_touchdown_max_s, c.detector.window_s,
-                                 c.zupt.sigma_mps)
+                                 c.filter.clip_fit_velocity_sigma_mps)
         self.repair.solver = self._strapdown_velocities
         self.gait = GaitEstimator()
         self.path_bound = PathBound()  # started at the first alignment
