@@ -404,6 +404,39 @@ def test_body_rotation_noise_is_the_body_variances_rotated_into_ned():
     assert not added.any()
 
 
+def test_a_fitted_clips_uncertainty_is_booked_as_consider_terms():
+    """`add_body_rotation_noise` with a touchdown-fitted clip (`clip_repair._fitted_covariance`:
+    three fitted-excess variances f_i and a position variance p after the three unknown ones
+    u_i): the heading part sum_i f_i (e_z . C_bn e_i)^2 is booked at once as a heading kick,
+    the stride's pending clip heading is the unknown's heading part less it, and p joins the
+    booked position errors as one sum (a second p' adds 2 sqrt(p p') + p' per axis). Only the
+    attitude block (the rebuild's body noise) and the position block change; the estimates
+    do not."""
+    ekf = _ekf(15, "invariant")
+    ekf.initialize(dcm_to_quaternion(euler_to_dcm(0.3, -0.4, 1.1)), G, [0, 0, 0], [0, 0, -G],
+                   np.eye(15) * 1e-6)
+    state = (ekf.q, ekf.vel, ekf.pos, ekf.bg, ekf.ba)
+    c = ekf.c_bn
+    vert = c[2, :] ** 2
+    u, f, p = (0.04, 0.09, 0.01), (0.01, 0.02, 0.0), 0.0025
+    before = ekf.cov.copy()
+    ekf.add_body_rotation_noise((0.0, 1e-4, 0.0), (*u, *f, p))
+    assert ekf.heading_kick_variance_rad2 == pytest.approx(float(np.dot(f, vert)), rel=1e-12)
+    assert ekf._clip_heading_var == pytest.approx(float(np.dot(u, vert) - np.dot(f, vert)),
+                                                  rel=1e-12)
+    added = ekf.cov - before
+    assert np.allclose(added[ATT, ATT], c @ np.diag([0.0, 1e-4, 0.0]) @ c.T, atol=1e-15)
+    np.testing.assert_allclose(added[POS, POS], p * np.eye(3), rtol=1e-12)
+    added[ATT, ATT] = 0.0
+    added[POS, POS] = 0.0
+    assert not added.any()
+    before = ekf.cov.copy()
+    ekf.add_body_rotation_noise((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4 * p))
+    np.testing.assert_allclose((ekf.cov - before)[POS, POS],
+                               (2 * math.sqrt(p * 4 * p) + 4 * p) * np.eye(3), rtol=1e-12)
+    assert (ekf.q, ekf.vel, ekf.pos, ekf.bg, ekf.ba) == state
+
+
 @pytest.mark.parametrize("swing_samples, stride_s", [(70, 1.0), (270, 2.0)])
 def test_each_stride_adds_the_stance_common_velocity_to_the_position_only(swing_samples,
                                                                           stride_s):
