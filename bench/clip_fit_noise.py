@@ -141,13 +141,14 @@ def analyse(entry, data_root, cfg, show):
         return (f"{a.mean():+.2f} / {np.sqrt(np.mean(a ** 2)):.2f} m ({a.size})" if a.size
                 else "-")
 
+    ratio = np.median([r["A"] / max(r["A0"], 1e-9) for r in runs]) if runs else math.nan
+    prior_deg = math.degrees(med("WT")) / math.sqrt(12.0)
+    b = [math.sqrt(f["position_var_m2"]) for f in FITS]
     print(f"{entry.key}: inside 3 sigma (consistency fit) {np.mean(d <= 3):.0%}; fits "
-          f"{len(FITS)}, clip runs {len(runs)}; median A / A0 "
-          f"{np.median([r['A'] / max(r['A0'], 1e-9) for r in runs]) if runs else math.nan:.1f}, "
+          f"{len(FITS)}, clip runs {len(runs)}; median A / A0 {ratio:.1f}, "
           f"|v| {med('v0'):.2f} -> {med('v1'):.2f} m/s, sigma_A {math.degrees(med('sig')):.1f} "
-          f"deg (prior {math.degrees(np.median([r['WT'] for r in runs] or [math.nan])) / math.sqrt(12):.1f}), "
-          f"b per fit {np.median([math.sqrt(f['position_var_m2']) for f in FITS] or [math.nan]):.3f} "
-          f"m (sum {sum(math.sqrt(f['position_var_m2']) for f in FITS):.2f} m)")
+          f"deg (prior {prior_deg:.1f}), b per fit {np.median(b) if b else math.nan:.3f} m "
+          f"(sum {sum(b):.2f} m)")
     print(f"   along-track error per stride, mean / RMS: clipped {along(clipped)}, clean "
           f"{along(clean)}; kick RMS clipped "
           f"{np.sqrt(np.nanmean([s['kick'] ** 2 for s in clipped])) if clipped else math.nan:.1f}"

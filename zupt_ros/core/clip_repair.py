@@ -283,8 +283,11 @@ class PeakRepair:
         for i in range(n):
             probe = list(amounts)
             probe[i] += TOUCHDOWN_DIFF_RAD
-            vp = self.solver(t, gyros(probe), accels, 0, last)
-            dv = [(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v_all)]
+            vp = None if v_all is None else self.solver(t, gyros(probe), accels, 0, last)
+            if vp is None:  # (the same rows gave velocities above): no information, the prior
+                dv = [0.0] * (3 * (last + 1))
+            else:
+                dv = [(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v_all, strict=True)]
             jac.append(dv[3 * first:])
             jac_p.append(_integrated(dv, t))
         window = last - first + 1
@@ -302,7 +305,7 @@ class PeakRepair:
             "window_rate_rad_s": sum(math.sqrt(sum(x * x for x in rows[k][1]))
                                      for k in range(first, last + 1)) / window}
         g = gyros(amounts)
-        for (axis, idx, *_), var in zip(spans, var_a):
+        for (axis, idx, *_), var in zip(spans, var_a, strict=True):
             for j in idx:
                 row = rows[j]
                 gyro = list(row[1])

@@ -503,8 +503,10 @@ class ZuptEkf:
         if unknown_rad2 is None:
             return
         vertical = [c[2, i] * c[2, i] for i in range(3)]
-        unknown = float(sum(u * z for u, z in zip(unknown_rad2[:3], vertical)))
-        fitted = float(sum(u * z for u, z in zip(unknown_rad2[3:6], vertical)))
+        unknown = float(sum(u * z for u, z in zip(unknown_rad2[:3], vertical, strict=True)))
+        fitted = 0.0
+        if len(unknown_rad2) >= 6:
+            fitted = float(sum(u * z for u, z in zip(unknown_rad2[3:6], vertical, strict=True)))
         self._clip_heading_var += max(unknown - fitted, 0.0)
         if len(unknown_rad2) > 6 and unknown_rad2[6] > 0.0:
             self._book_position_sigma(math.sqrt(unknown_rad2[6]))

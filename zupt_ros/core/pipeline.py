@@ -1075,7 +1075,8 @@ class Navigator:
     def _step(self, t, gyro, accel, stance, stance_velocity, rotation_noise) -> None:
         """One sample to navigate (accepted, and released by `PeakRepair`).
         ``rotation_noise``: None or the variances (rad^2) about the body axes of a rebuilt
-        clipped peak, added after the propagation."""
+        clipped peak, added after the propagation, then the clip's other terms
+        (`clip_repair.PeakRepair`, `ekf.ZuptEkf.add_body_rotation_noise`)."""
         dt = None if self._t_last is None else t - self._t_last
         self._t_last = t
         self._steps += 1
