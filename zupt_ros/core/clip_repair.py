@@ -36,16 +36,16 @@ and the run RMSE goes 4.0 -> 2.4 m. On simulated clips whose gate flags them fro
 (the range given) the fitted excess is within 0.01-0.02 deg of the truth per clip, the
 parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is learnt, the
 first clipped strides go unflagged, the filter's biases take their lost rotation, and the fit
-then absorbs that state error too (its first fit 2-19 deg off). The rotation noise in the filter's attitude block
-stays the rebuild's (S T)^2 (more there lets the touchdown innovations turn the heading). The
-fit's own uncertainty (`_fitted_covariance`: the least-squares posterior of A from the
-Jacobian of the stance window's mean velocity, its error ``filter.clip_fit_velocity_sigma_mps``
-plus the fit's residual, within the uniform prior on [0, W T]) is booked as consider terms
-(`ekf.ZuptEkf.add_body_rotation_noise`): its heading part as a heading kick, and the position
-error it leaves at the footfall (through d p / d A) with the unexplained touchdowns' errors.
-On the Koroglu runs most fitted excesses stay near their prior (the fit leaves a median
-0.1-1.6 m/s at the touchdown; `bench/clip_fit_noise.py`). Without a
-solver, or where it returns None (not aligned, a gap), or no stance comes within
+then absorbs that state error too (its first fit 2-19 deg off). The rotation noise in the
+filter's attitude block stays the rebuild's (S T)^2 (more there lets the touchdown
+innovations turn the heading). The fit's own uncertainty (`_fitted_covariance`: the
+least-squares posterior of A from the Jacobian of the stance window's mean velocity, its error
+``filter.clip_fit_velocity_sigma_mps`` plus the fit's residual, within the uniform prior on
+[0, W T]) is booked as consider terms (`ekf.ZuptEkf.add_body_rotation_noise`): its heading
+part as a heading kick, and the position error it leaves at the footfall (through d p / d A)
+with the unexplained touchdowns' errors. On the Koroglu runs most fitted excesses stay near
+their prior (the fit leaves a median 0.1-1.9 m/s at the touchdown; `bench/clip_fit_noise.py`).
+Without a solver, or where it returns None (not aligned, a gap), or no stance comes within
 ``touchdown_max_s``, the parabola's rebuild is released as it is.
 
 Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus

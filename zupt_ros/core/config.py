@@ -295,7 +295,8 @@ class FilterConfig:
         2000.0)
     # The touchdown fit's velocity error (`clip_repair._fitted_covariance`), calibrated on
     # simulated clipped jog / run swings, where the true excess is known (232 clipped runs,
-    # 6 seeds, the test_clip_repair set): the RMS of (fitted - true excess) / sigma is 1.06 at
+    # 6 seeds, the test_clip_repair set, range learnt as by default, so the fit also absorbs
+    # the state error of the first, unflagged clips): the RMS of (fitted - true) / sigma is 1.06 at
     # 0.15 m/s (1.49 at 0.10, 0.83 at 0.20; every one within 3 sigma at all three). For scale,
     # a real running swing without any clip reaches its footfall off by 0.07-0.18 m/s (|y|,
     # median per recording, Koroglu runs; bench/touchdown_innovation.py).
