@@ -462,10 +462,47 @@ def _gated_pair(gate=16.27, velocity_mps=(0.02, -0.01, 0.0)):
     p0 = np.eye(15) * 1e-6
     p0[VEL, VEL] = np.eye(3) * 0.04
     p0[0, 0] = p0[1, 1] = 1e-5  # tilt sigma 0.18 deg
+    p0[9:, 9:] = 0.0  # biases known (no gain to hold: the gate's bias hold is tested apart)
     for e in pair:
         e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], p0,
                      position_m=[2.0, -1.0, 0.0], velocity_mps=velocity_mps)
     return pair
+
+
+def test_an_impossible_zupt_holds_the_bias_states_and_still_resets_the_velocity():
+    """Beyond the gate the ZUPT's gain has no bias rows (a Schmidt consider update): the bias
+    estimates and their covariance block are unchanged, the velocity is reset as by the full
+    update, and the Joseph covariance of that gain is a valid one (symmetric, PSD, no smaller
+    than the optimal posterior). Within the gate the same stride's ZUPT moves the biases."""
+    def stride(gate, push):
+        e = _ekf(15, "invariant", zupt_sigma_mps=0.05, innovation_gate=gate)
+        p0 = np.eye(15) * 1e-6
+        p0[VEL, VEL] = np.eye(3) * 0.04
+        p0[9:12, 9:12] = np.eye(3) * math.radians(1.0) ** 2  # gyro bias sigma 1 deg/s
+        p0[12:, 12:] = np.eye(3) * 0.1 ** 2  # accel bias sigma 0.1 m/s^2
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], p0)
+        for _ in range(40):  # a swing: the bias states correlate with velocity and tilt
+            e.propagate(0.01, [0.0, 2.0, 0.3], [push, 0.5 * push, -G])
+        before = (e.bg, e.ba, e.cov.copy(), e.vel)
+        return e, before, e.zero_velocity_update()
+
+    gated, (bg0, ba0, cov0, vel0), nis = stride(16.27, 30.0)
+    full, _, nis_full = stride(0.0, 30.0)
+    assert nis == pytest.approx(nis_full) and nis > 100 * 16.27 and gated.gated_zupts == 1
+    assert gated.bg == bg0 and gated.ba == ba0
+    assert np.abs(np.subtract(full.bg, bg0)).max() > 1e-4  # the full update moves them
+    np.testing.assert_array_equal(gated.cov[9:, 9:], cov0[9:, 9:])
+    assert np.linalg.norm(gated.vel) < 0.1 * np.linalg.norm(vel0)
+    assert np.linalg.norm(np.subtract(gated.vel, full.vel)) < 0.1 * np.linalg.norm(full.vel)
+    # the gated cov, booking aside (position block, heading kick terms), is PSD and >= optimal
+    nav = np.r_[0:6, 9:15]
+    diff = gated.cov[np.ix_(nav, nav)] - full.cov[np.ix_(nav, nav)]
+    np.testing.assert_allclose(gated.cov, gated.cov.T, rtol=0, atol=1e-15)
+    assert np.linalg.eigvalsh(gated.cov).min() > -1e-12
+    assert np.linalg.eigvalsh(diff).min() > -1e-12 and np.trace(diff) > 1e-6
+    within, (bg1, _, _, _), nis_w = stride(16.27, 0.05)
+    assert nis_w < 16.27 and within.gated_zupts == 0
+    assert np.abs(np.subtract(within.bg, bg1)).max() > 0.0
 
 
 def _same_estimates(a, b):

@@ -223,6 +223,35 @@ def relevel_quaternion(q_bn, mean_specific_force_body):
     return _rotated_quaternion(q_bn, rx, ry, rz, on_the_left=True)
 
 
+def _bias_held_update(cov, h, var, innovation):
+    """The ZUPT update of an impossible innovation with the bias states held: the Kalman gain
+    K = P H^T S^-1 (S = H P H^T + var I; H = [0 I 0 ...] when ``h`` is None) with its bias
+    rows (`kalman.BG`, `kalman.BA`) set to zero, the covariance by the Joseph form
+    (I - K H) P (I - K H)^T + K R K^T, exact for any gain (a Schmidt consider update: the bias
+    block is unchanged, its cross-covariances follow). Returns (dx, P_posterior).
+
+    Why: an innovation beyond the gate is an error the model does not carry (a clipped swing
+    the gate did not flag yet: its hidden rotation, hundreds of degrees per second over tens
+    of ms, is no bias), and the full gain puts it into the bias states as if it were one: on
+    the Koroglu runs a stream's first unflagged clipped strides left a gyro bias of -0.2 to
+    -2.7 deg/s and an accelerometer bias of 0.3-3.5 m/s^2 with small sigmas, which every later
+    stride then started from (`bench/clip_startup_oracle.py`). The velocity and attitude still
+    take the update (the foot is at rest: its velocity is zero, the tilt it shows is real)."""
+    n = cov.shape[0]
+    if h is None:
+        h = np.zeros((3, n))
+        h[:, kalman.VEL] = np.eye(3)
+    y = np.asarray(innovation, dtype=float)
+    r = np.eye(3) * var
+    s = h @ cov @ h.T + r
+    k = np.linalg.solve(s, h @ cov).T  # P H^T S^-1 (S, P symmetric)
+    k[kalman.BG] = 0.0
+    k[kalman.BA] = 0.0
+    i_kh = np.eye(n) - k @ h
+    p_new = i_kh @ cov @ i_kh.T + k @ r @ k.T
+    return k @ y, 0.5 * (p_new + p_new.T)
+
+
 class ZuptEkf:
     """The filter core: knows samples, time steps and pseudo-measurements; no ROS, no I/O."""
 
@@ -544,8 +573,10 @@ class ZuptEkf:
         are those of the per-step model alone; its heading part s^2 D^2 is
         `heading_scale_variance_rad2`.
 
-        Impossible innovations (NIS above ``innovation_gate``): the update is still made in
-        full, and the error the model did not carry is booked (`_book_unexplained`).
+        Impossible innovations (NIS above ``innovation_gate``): the update is still made (the
+        velocity reset, the tilt corrected) but, with 15 states, holds the bias estimates
+        (`_bias_held_update`), and the error the model did not carry is booked
+        (`_book_unexplained`).
         """
         k = self._zupts_in_stance = self._zupts_in_stance + 1
         self._zupted = True
@@ -595,6 +626,8 @@ class ZuptEkf:
         gate = self.innovation_gate
         unexplained = 0.0
         if gate > 0.0 and nis > gate:
+            if self.n == 15:
+                dx, cov_post = _bias_held_update(cov, h, var, innovation)
             hph = cov[kalman.VEL, kalman.VEL] if h is None else h @ cov @ h.T
             # the stance-common velocity s is in every innovation of the stance (modelled,
             # though in the position only): the gate tests against r + s^2

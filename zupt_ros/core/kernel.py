@@ -112,7 +112,7 @@ MIRRORED_SIGMAS = (
     ("path_bound.py", "PathBound.moment_batch"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "b0426df95baf9991"
+REFERENCE_FINGERPRINT = "c0ce29ee613b4b33"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "b47faa6f91f1775b"  # the same for `MIRRORED_CEILING`
 SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
