@@ -249,6 +249,8 @@ def _bias_held_update(cov, h, var, innovation):
     k[kalman.BA] = 0.0
     i_kh = np.eye(n) - k @ h
     p_new = i_kh @ cov @ i_kh.T + k @ r @ k.T
+    p_new[:9, 9:] = 0.0
+    p_new[9:, :9] = 0.0
     return k @ y, 0.5 * (p_new + p_new.T)
 
 
