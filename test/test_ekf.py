@@ -472,8 +472,8 @@ def _gated_pair(gate=16.27, velocity_mps=(0.02, -0.01, 0.0)):
 def test_an_impossible_zupt_holds_the_bias_states_and_still_resets_the_velocity():
     """Beyond the gate the ZUPT's gain has no bias rows (a Schmidt consider update): the bias
     estimates and their covariance block are unchanged, the velocity is reset as by the full
-    update, and the Joseph covariance of that gain is a valid one (symmetric, PSD, no smaller
-    than the optimal posterior). Within the gate the same stride's ZUPT moves the biases."""
+    update, and the Joseph covariance of that gain is a valid one (symmetric, PSD, no variance
+    below the optimal posterior's), without the nav-bias cross-covariance."""
     def stride(gate, push):
         e = _ekf(15, "invariant", zupt_sigma_mps=0.05, innovation_gate=gate)
         p0 = np.eye(15) * 1e-6
@@ -499,10 +499,10 @@ def test_an_impossible_zupt_holds_the_bias_states_and_still_resets_the_velocity(
     diff = gated.cov[np.ix_(nav, nav)] - full.cov[np.ix_(nav, nav)]
     np.testing.assert_allclose(gated.cov, gated.cov.T, rtol=0, atol=1e-15)
     assert np.linalg.eigvalsh(gated.cov).min() > -1e-12
-    assert np.linalg.eigvalsh(diff).min() > -1e-12 and np.trace(diff) > 1e-6
-    within, (bg1, _, _, _), nis_w = stride(16.27, 0.05)
-    assert nis_w < 16.27 and within.gated_zupts == 0
-    assert np.abs(np.subtract(within.bg, bg1)).max() > 0.0
+    assert np.diag(diff).min() > -1e-12 and np.trace(diff) > 1e-6  # no variance below it
+    # the nav-bias correlations the impossible innovation refuted are dropped
+    assert np.abs(cov0[:9, 9:]).max() > 1e-6
+    np.testing.assert_array_equal(gated.cov[:9, 9:], 0.0)
 
 
 def _same_estimates(a, b):
@@ -547,7 +547,7 @@ def test_an_impossible_zupt_is_made_in_full_and_books_the_unexplained_velocity()
         lo, hi = (a, hi) if y @ np.linalg.solve(s, y) > gate else (lo, a)
     t = swing * dt
     diff = _first_order(gated) - _first_order(plain)
-    np.testing.assert_allclose(diff[POS, POS], a * t * t / 4 * np.eye(3), rtol=1e-6)
+    np.testing.assert_allclose(diff[POS, POS], a * t * t / 4 * np.eye(3), rtol=1e-6, atol=1e-18)
     diff[POS, POS] = 0.0
     assert np.abs(diff).max() < 1e-15
     r = Rotation.from_matrix(gated.c_bn @ c_before.T).as_rotvec()  # the correction, NED

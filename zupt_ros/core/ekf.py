@@ -228,7 +228,9 @@ def _bias_held_update(cov, h, var, innovation):
     K = P H^T S^-1 (S = H P H^T + var I; H = [0 I 0 ...] when ``h`` is None) with its bias
     rows (`kalman.BG`, `kalman.BA`) set to zero, the covariance by the Joseph form
     (I - K H) P (I - K H)^T + K R K^T, exact for any gain (a Schmidt consider update: the bias
-    block is unchanged, its cross-covariances follow). Returns (dx, P_posterior).
+    block is unchanged), then the cross-covariance between the navigation states and the
+    biases set to zero (the block-diagonal of a PSD matrix is PSD; no variance changes).
+    Returns (dx, P_posterior).
 
     Why: an innovation beyond the gate is an error the model does not carry (a clipped swing
     the gate did not flag yet: its hidden rotation, hundreds of degrees per second over tens
@@ -236,7 +238,13 @@ def _bias_held_update(cov, h, var, innovation):
     the Koroglu runs a stream's first unflagged clipped strides left a gyro bias of -0.2 to
     -2.7 deg/s and an accelerometer bias of 0.3-3.5 m/s^2 with small sigmas, which every later
     stride then started from (`bench/clip_startup_oracle.py`). The velocity and attitude still
-    take the update (the foot is at rest: its velocity is zero, the tilt it shows is real)."""
+    take the update (the foot is at rest: its velocity is zero, the tilt it shows is real).
+    The cross-covariance is dropped because the innovation refuted it: it said how a bias error
+    would show in the velocity and tilt, and they now hold mostly the unmodelled error; kept,
+    it let the stance's next ZUPTs (within the gate, the velocity partly reset) read that
+    error's residue as bias, as the full gain did. Measured (`bench/accuracy_real_walks.py`,
+    branch su README): Koroglu runs mean RMSE 2.318 -> 2.179 m, Koroglu 35 0.453 -> 0.269 m
+    (the bias hold alone: 2.254 m, 0.420 m)."""
     n = cov.shape[0]
     if h is None:
         h = np.zeros((3, n))
