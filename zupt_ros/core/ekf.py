@@ -244,7 +244,8 @@ def _bias_held_update(cov, h, var, innovation):
     it let the stance's next ZUPTs (within the gate, the velocity partly reset) read that
     error's residue as bias, as the full gain did. Measured (`bench/accuracy_real_walks.py`,
     branch su README): Koroglu runs mean RMSE 2.318 -> 2.179 m, Koroglu 35 0.453 -> 0.269 m
-    (the bias hold alone: 2.254 m, 0.420 m)."""
+    (the bias hold alone: 2.254 m, 0.420 m); simulated clipped gaits with the range learnt
+    (`bench/sim_touchdown_fit.py`) 0.42-5.51 -> 0.18-4.84 m (README)."""
     n = cov.shape[0]
     if h is None:
         h = np.zeros((3, n))
