@@ -35,8 +35,10 @@ under-states the peak; on the Koroglu runs the fitted excess is a median 1.4-6x 
 and the run RMSE goes 4.0 -> 2.4 m. On simulated clips whose gate flags them from the first
 (the range given) the fitted excess is within 0.01-0.02 deg of the truth per clip, the
 parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is learnt, the
-first clipped strides go unflagged, the filter's biases take their lost rotation, and the fit
-then absorbs that state error too (its first fit 2-19 deg off). The rotation noise stays the
+first clipped strides go unflagged and their touchdowns are impossible (the filter then holds
+its biases, `ekf._bias_held_update`; before, they took the lost rotation and every later fit
+absorbed that state error, 0.2-3.4 deg off): the first fit is 2-19 deg off, the later ones
+0.02-0.10 deg. The rotation noise stays the
 rebuild's. Without a
 solver, or where it returns None (not aligned, a gap), or no stance comes within
 ``touchdown_max_s``, the parabola's rebuild is released as it is.
