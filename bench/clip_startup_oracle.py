@@ -13,6 +13,11 @@ Measured (branch sim, 2026-12-18): Koroglu runs 30/51/53/56/60/66 RMSE
 4.85/2.34/2.00/0.80/0.95/2.97 -> 3.49/2.07/1.90/0.77/0.78/1.08 m (mean 2.32 -> 1.68 m);
 Koroglu 34 / 35 0.194 / 0.453 -> 0.186 / 0.325 m. In simulation (`bench/sim_touchdown_fit.py`,
 range learnt vs given) the same start-up takes a clipped jog at 600 deg/s from 0.27 to 4.3 m.
+
+With the gated ZUPT holding the biases (branch su, `ekf._bias_held_update`): as is -> ceilings
+set, runs 4.85/2.00/1.60/0.74/0.94/2.96 -> 3.41/1.83/1.73/0.71/0.57/1.08 m (mean 2.18 -> 1.55 m);
+Koroglu 34 / 35 0.195 / 0.269 -> 0.186 / 0.496 m. What remains is the clips flagged late (run
+66's first clipped y strides, run 30's short x / z tops), no longer the biases.
 """
 
 from __future__ import annotations
