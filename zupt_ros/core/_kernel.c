@@ -1321,6 +1321,8 @@ enum { CI_SIGN = 0, CI_DONE, CI_CAND_OK, CI_CEIL_OK0, CI_CEIL_OK1, CI_NLEV0, CI_
 enum { CF_MIN = 0, CF_TOL, CF_FLAT, CF_CEIL0, CF_CEIL1, CF_BEFORE, CF_CAND, CF_LEN };
 /* input_gate.FLAT_MIN_SAMPLES: the fewest samples of a flat top */
 #define FLAT_MIN_SAMPLES 4
+/* input_gate.CEILING_TOPS: flat tops at one level that make it the ceiling */
+#define CEILING_TOPS 1
 enum { CG_RANGE = 0, CG_BAND, CG_REFUTED, CG_SLACK, CG_CLIP_BAND, CG_PEAK, CG_LEN };
 #define CL_MAX 8
 
@@ -1344,12 +1346,15 @@ static void ceiling_end_excursion(ceil_t *c)
     double *seen = c->lev + s * CL_MAX;
     int64_t *nseen = si + CI_NLEV0 + s;
     double tol = sf[CF_TOL];
+    int64_t same = 0;
     for (int64_t j = 0; j < *nseen; j++)
-        if (fabs(level - seen[j]) <= tol * seen[j]) {
-            sf[CF_CEIL0 + s] = level;
-            si[CI_CEIL_OK0 + s] = 1;
-            return;
-        }
+        if (fabs(level - seen[j]) <= tol * seen[j])
+            same++;
+    if (same + 1 >= CEILING_TOPS) {
+        sf[CF_CEIL0 + s] = level;
+        si[CI_CEIL_OK0 + s] = 1;
+        return;
+    }
     if (*nseen == CL_MAX) { /* del seen[:-8] after the append */
         memmove(seen, seen + 1, sizeof(double) * (CL_MAX - 1));
         *nseen = CL_MAX - 1;
@@ -2385,6 +2390,7 @@ PyMODINIT_FUNC PyInit__kernel(void)
         || PyModule_AddIntConstant(m, "CEILING_FLOAT_LEN", CF_LEN) < 0
         || PyModule_AddIntConstant(m, "CEILING_GLOBAL_LEN", CG_LEN) < 0
         || PyModule_AddIntConstant(m, "CEILING_FLAT_MIN_SAMPLES", FLAT_MIN_SAMPLES) < 0
+        || PyModule_AddIntConstant(m, "CEILING_TOPS", CEILING_TOPS) < 0
         || PyModule_AddIntConstant(m, "SIGMAS_LEN", SG_LEN) < 0
         || PyModule_AddIntConstant(m, "STREAM_MISC_LEN", X_LEN) < 0
         || PyModule_AddIntConstant(m, "STRAPDOWN_STATE_LEN", SD_LEN) < 0) {

@@ -181,6 +181,15 @@ FLAT_SLACK = 0.01
 #: the tolerance once white noise of a few tenths of a percent is added (a simulated walk at
 #: ARW 10 deg/sqrt(h), 100 Hz: 422 / 427 / 422 deg/s tops, ceilings learnt at every stride).
 FLAT_MIN_SAMPLES = 4
+#: Flat tops at one level (within the tolerance) that make it the ceiling: one. A flat top
+#: (>= ``imu.gyro_clip_flat_ms`` and `FLAT_MIN_SAMPLES` samples within the tolerance, above
+#: ``imu.gyro_clip_min_deg_s``, entered from below, not exceeded in its excursion) is already
+#: the signature of saturation; waiting for a second one let a stream's first clipped strides
+#: through unflagged, their hidden rotation lost (`bench/clip_startup_oracle.py`). A level a
+#: later rate exceeds is refuted (`CEILING_REFUTED`). Measured: the real walks (x-io, OpenShoe,
+#: gaitmap, UMN, Koroglu 31-33 / 36) still get no flag; Koroglu runs mean RMSE 2.18 -> see
+#: README (runs 30 / 66 4.85 / 2.96 -> 3.17 / 1.69 m).
+CEILING_TOPS = 1
 
 
 class GyroCeiling:
@@ -251,7 +260,7 @@ class GyroCeiling:
         if level is None:
             return
         seen = self.levels[s]
-        if any(abs(level - x) <= self.tol * x for x in seen):
+        if sum(abs(level - x) <= self.tol * x for x in seen) + 1 >= CEILING_TOPS:
             self.ceiling[s] = level
         else:
             seen.append(level)

@@ -72,6 +72,7 @@ _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CG_LEN, _CL_MAX = 9, 7, 6, 8
 _FLAT_MIN_SAMPLES = 4  # input_gate.FLAT_MIN_SAMPLES (the fewest samples of a flat top)
+_CEILING_TOPS = 1  # input_gate.CEILING_TOPS (flat tops at one level that make the ceiling)
 # Row sigmas constants, as in _kernel.c (SG_*).
 _SG_LEN = 8
 _X_LEN = 43  # the per-sample stream's misc state (X_LEN; `Stream`)
@@ -114,7 +115,7 @@ MIRRORED_SIGMAS = (
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
 REFERENCE_FINGERPRINT = "c0ce29ee613b4b33"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
-CEILING_FINGERPRINT = "b47faa6f91f1775b"  # the same for `MIRRORED_CEILING`
+CEILING_FINGERPRINT = "36e59c769c491824"  # the same for `MIRRORED_CEILING`
 SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
 
 
@@ -219,7 +220,8 @@ FOOTFALL_BACKEND = _part_backend("footfall", MIRRORED_FOOTFALL, FOOTFALL_FINGERP
 CEILING_BACKEND = _part_backend("ceilings", MIRRORED_CEILING, CEILING_FINGERPRINT,
                                 (("CEILING_INT_LEN", _CI_LEN), ("CEILING_FLOAT_LEN", _CF_LEN),
                                  ("CEILING_GLOBAL_LEN", _CG_LEN),
-                                 ("CEILING_FLAT_MIN_SAMPLES", _FLAT_MIN_SAMPLES)))
+                                 ("CEILING_FLAT_MIN_SAMPLES", _FLAT_MIN_SAMPLES),
+                                 ("CEILING_TOPS", _CEILING_TOPS)))
 #: The per-row sigmas of a `run` (`row_sigmas`): "c" or "python", with its own check of the
 #: code it mirrors (`MIRRORED_SIGMAS`).
 SIGMAS_BACKEND = _part_backend("sigmas", MIRRORED_SIGMAS, SIGMAS_FINGERPRINT,
