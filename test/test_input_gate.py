@@ -7,9 +7,9 @@
   ``time_not_increasing``; an axis beyond the hard limit -> ``beyond_hard_limit``; an axis at or
   beyond the full scale is accepted and counted as clipped on that axis;
 - a gyro ceiling is learnt without the range: one flat top (a stretch of >= 20 ms within 0.5 %,
-  above 200 deg/s, entered from below, not exceeded later in its excursion) is a level seen
-  once, a second at that level makes it the ceiling (at the end of its excursion), samples at
-  it are clipped from then on, a rate 5 % beyond it refutes it; one full scale for the three
+  above 200 deg/s, entered from below, not exceeded later in its excursion) makes its level the
+  ceiling (at the end of its excursion, `input_gate.CEILING_TOPS`), samples at it are clipped
+  from then on, a rate 5 % beyond it refutes it; one full scale for the three
   axes and both signs: the largest rate of any axis so far 5 % beyond a learnt level refutes
   that level, before it flags a sample (a walk's rounded 286 deg/s tops after 430 deg/s
   swings are no ceiling), and within ``imu.gyro_clip_shared_band`` below the lowest learnt
@@ -478,7 +478,7 @@ def test_walks_have_no_false_clip_flags(data_dir, preset, path, kw):
         gate.clipped["clipped_gyro_z"]) == 0
 
 
-def test_one_plateau_is_not_a_ceiling_two_at_one_level_are_and_a_faster_rate_refutes_it():
+def test_one_flat_top_is_the_ceiling_once_its_excursion_ends_and_a_faster_rate_refutes_it():
     from zupt_ros.core.input_gate import GyroCeiling
 
     c = GyroCeiling(math.radians(200.0), 0.005, 0.02)
@@ -493,13 +493,14 @@ def test_one_plateau_is_not_a_ceiling_two_at_one_level_are_and_a_faster_rate_ref
             t[0] += 0.005
         return out
 
-    assert not any(top(9.0))  # the first flat top: a level seen once
-    assert not any(top(6.0))  # another level: still no ceiling
-    second = top(9.0 * 1.002)  # the same level again: the ceiling, once that excursion ends
-    assert not any(second)
+    assert c.ceiling == [None, None]
+    assert not any(top(9.0))  # the first flat top: the ceiling, once that excursion ends
     assert c.ceiling[0] == pytest.approx(9.0, rel=0.005)
-    assert sum(top(9.0)) == 8  # from now on a sample at the ceiling is clipped
-    assert not any(top(9.0 * 1.2)) and c.ceiling[0] is None  # 20 % above: refuted
+    assert not any(top(6.0))  # a lower flat top: below the ceiling's band, not clipped
+    assert c.ceiling[0] == pytest.approx(9.0, rel=0.005)
+    assert sum(top(9.0 * 1.002)) == 8  # from now on a sample at the ceiling is clipped
+    # 20 % above: refuted at its first sample (none flagged), its own flat top the new level
+    assert not any(top(9.0 * 1.2)) and c.ceiling[0] == pytest.approx(10.8, rel=0.005)
 
 
 def _feed_rates(c, values, t0=0.0, step_s=0.005, jitter_s=0.0):
@@ -543,12 +544,9 @@ def test_a_flat_top_that_wanders_is_found_on_its_flattest_20_ms_with_jittered_st
     c = GyroCeiling(math.radians(200.0), 0.005, 0.02)
     top = np.radians([300.0, 415.6, 447.0, 477.4, 494.6, 496.9, 496.9, 496.9, 497.2, 497.7,
                       495.0, 485.5, 470.6, 447.8, 300.0, 100.0])
-    _, t = _feed_rates(c, top, jitter_s=-1e-5)
-    assert c.ceiling == [None, None] and len(c.levels[0]) == 1  # one flat top seen
-    assert math.degrees(c.levels[0][0]) == pytest.approx(497.3, abs=0.5)
-    flags, _ = _feed_rates(c, top, t0=t + 0.1, jitter_s=-1e-5)
-    assert c.ceiling[0] == pytest.approx(c.levels[0][0])  # the same level twice: the ceiling
-    assert sum(flags[:10]) == 0  # learnt at the end of the excursion, flagged from then on
+    flags, t = _feed_rates(c, top, jitter_s=-1e-5)
+    assert math.degrees(c.ceiling[0]) == pytest.approx(497.3, abs=0.5)  # one flat top
+    assert not any(flags)  # learnt at the end of the excursion, flagged from then on
     flags, _ = _feed_rates(c, top, t0=t + 0.2)
     assert flags == [bool(v >= c.ceiling[0] * 0.995) for v in top] and sum(flags) == 6
 
@@ -603,8 +601,8 @@ def test_a_steady_rate_below_the_peak_of_its_swing_is_not_a_flat_top():
         assert not any(flags)
     assert c.ceiling == [None, None] and c.levels == ([], [])
     _feed_rates(c, swing[:10], t0=t + 0.1)  # the same plateau ending its excursion:
-    _feed_rates(c, np.radians([100.0]), t0=t + 0.3)  # a top (a level seen once)
-    assert len(c.levels[0]) == 1
+    _feed_rates(c, np.radians([100.0]), t0=t + 0.3)  # a top: the ceiling
+    assert math.degrees(c.ceiling[0]) == pytest.approx(300.5, abs=0.5)
 
 
 def test_one_full_scale_a_ceiling_learnt_on_one_axis_clips_flat_steps_of_every_axis():
@@ -685,7 +683,7 @@ def test_one_full_scale_a_level_below_a_faster_rate_seen_on_any_axis_is_no_ceili
     signs, so a level that any axis has exceeded by 5 % is not it. Strides with 430 deg/s
     swings (on y+, or x, or z) and y- tops at 286 deg/s: no ceiling, no flag, stride after
     stride; the same tops with swings of 290 deg/s (below 1.05 x 286) teach the ceiling and
-    are flagged from the third on (the rule is what removes them)."""
+    are flagged from the second on (the rule is what removes them)."""
     gate = InputGate(NavConfig().imu)
     t = 0.0
     for _ in range(10):
@@ -697,7 +695,7 @@ def test_one_full_scale_a_level_below_a_faster_rate_seen_on_any_axis_is_no_ceili
     for _ in range(4):
         flags, t = _feed_gate(gate, _walk_stride(290.0, axis), t)
         flagged.append(sum(bool(f and f[1]) for f in flags))
-    assert flagged[:2] == [0, 0] and flagged[2] == flagged[3] == 5
+    assert flagged[0] == 0 and flagged[1] == flagged[2] == flagged[3] == 5
     assert gate.ceilings[1].ceiling[1] == pytest.approx(math.radians(285.8), rel=0.005)
 
 

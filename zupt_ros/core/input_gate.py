@@ -34,8 +34,8 @@ whose spread stays within ``imu.gyro_clip_tolerance`` of the rate for ``imu.gyro
 the minimum, one sign) exceeds by more than the tolerance. The stretch is the flattest one
 ending at each sample, not the one from the excursion's first sample above it: a compensated
 output wanders over its flat top (the Koroglu 3DM-GX5's by 0.6 % within one top), so a top's
-first sample may lie outside the band of the rest. Two flat tops at one level (within the
-tolerance) make that level the axis's ceiling, at the end of the second's excursion; from then
+first sample may lie outside the band of the rest. One flat top makes its level the axis's
+ceiling (`CEILING_TOPS`), at the end of its excursion; from then
 on a sample at or above ceiling * (1 - ``imu.gyro_clip_band``) is clipped (default: the
 tolerance; a compensated output's partly clipped samples lie up to 3 % lower, config.py). A
 gyro has one full scale for its three axes and both signs (one range setting per device):
@@ -43,10 +43,9 @@ the largest |rate| of any axis and sign so far (`InputGate.gyro_peak_rad_s`) bey
 `CEILING_REFUTED` times a learnt ceiling refutes it (learning starts again), checked before
 each sample is flagged and after a ceiling is learnt, so a level learnt below a rate already
 seen never flags a sample (a walk's rounded 286-318 deg/s tops after 430-460 deg/s swings,
-Koroglu 32). A single
-plateau, one below the peak of its swing (a foot turning at a steady rate, then faster) or a
-smooth peak is not a ceiling: a sensor clips at the same level every time, at the top of the
-swing.
+Koroglu 32). A
+plateau below the peak of its swing (a foot turning at a steady rate, then faster) or a
+smooth peak is not a flat top: a sensor clips at the top of the swing.
 
 One full scale (``imu.gyro_clip_shared_band`` > 0): a MEMS gyro has one range setting for its
 three axes, so once any axis and sign has a learnt ceiling, a sample on every axis and sign at
@@ -187,8 +186,8 @@ FLAT_MIN_SAMPLES = 4
 #: the signature of saturation; waiting for a second one let a stream's first clipped strides
 #: through unflagged, their hidden rotation lost (`bench/clip_startup_oracle.py`). A level a
 #: later rate exceeds is refuted (`CEILING_REFUTED`). Measured: the real walks (x-io, OpenShoe,
-#: gaitmap, UMN, Koroglu 31-33 / 36) still get no flag; Koroglu runs mean RMSE 2.18 -> see
-#: README (runs 30 / 66 4.85 / 2.96 -> 3.17 / 1.69 m).
+#: gaitmap, UMN, Koroglu 31-33 / 36) still get no flag, nor do unclipped simulated gaits
+#: (`bench/clip_single_top_guard.py`); Koroglu runs mean RMSE 2.18 -> 1.70 m (README).
 CEILING_TOPS = 1
 
 
