@@ -21,7 +21,7 @@
       gyro_clip_min_deg_s: 200.0
       # auto-detected gyro saturation: largest spread of a flat top, as a fraction of the rate
       gyro_clip_tolerance: 0.005
-      # auto-detected gyro saturation: shortest flat top; two at one level (within the tolerance) make it the axis's ceiling, and samples at it are clipped [ms]
+      # auto-detected gyro saturation: shortest flat top; one makes its level the axis's ceiling, and samples at it are clipped [ms]
       gyro_clip_flat_ms: 20.0
       # auto-detected gyro saturation: band below a learnt ceiling within which a sample of that axis and sign is clipped, as a fraction of the ceiling
       gyro_clip_band: 0.005

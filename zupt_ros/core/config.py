@@ -80,9 +80,9 @@ class ImuConfig:
                                     "above this rate count", "deg/s", 1.0, 1.0e5)
     gyro_clip_tolerance: float = _p(0.005, "auto-detected gyro saturation: largest spread of a "
                                     "flat top, as a fraction of the rate", "", 0.0, 0.1)
-    gyro_clip_flat_ms: float = _p(20.0, "auto-detected gyro saturation: shortest flat top; two "
-                                  "at one level (within the tolerance) make it the axis's "
-                                  "ceiling, and samples at it are clipped", "ms", 1.0, 1000.0)
+    gyro_clip_flat_ms: float = _p(20.0, "auto-detected gyro saturation: shortest flat top; one "
+                                  "makes its level the axis's ceiling, and samples at it are "
+                                  "clipped", "ms", 1.0, 1000.0)
     # The band below a learnt ceiling within which a sample of that axis and sign is clipped.
     # A compensated output does not clip at one level: the raw channel clips, then scale and
     # cross-axis terms move the output (the Koroglu 3DM-GX5's y flat tops drift over 498-512
