@@ -17,7 +17,8 @@ range learnt vs given) the same start-up takes a clipped jog at 600 deg/s from 0
 With the gated ZUPT holding the biases (branch su, `ekf._bias_held_update`): as is -> ceilings
 set, runs 4.85/2.00/1.60/0.74/0.94/2.96 -> 3.41/1.83/1.73/0.71/0.57/1.08 m (mean 2.18 -> 1.55 m);
 Koroglu 34 / 35 0.195 / 0.269 -> 0.186 / 0.496 m. What remains is the clips flagged late (run
-66's first clipped y strides, run 30's short x / z tops), no longer the biases.
+66's first clipped y strides, run 30's short x / z tops), no longer the biases. The ceiling
+from one flat top (`input_gate.CEILING_TOPS`, branch su) then took the runs to 1.70 m mean.
 """
 
 from __future__ import annotations

@@ -37,11 +37,11 @@ and the run RMSE goes 4.0 -> 2.4 m. On simulated clips whose gate flags them fro
 parabola's 0.14-4.85 deg off (`bench/sim_touchdown_fit.py`); where the range is learnt, the
 first clipped strides go unflagged and their touchdowns are impossible (the filter then holds
 its biases, `ekf._bias_held_update`; before, they took the lost rotation and every later fit
-absorbed that state error, 0.2-3.4 deg off): the first fit is 2-19 deg off, the later ones
-0.02-0.10 deg. The rotation noise stays the
-rebuild's. Without a
-solver, or where it returns None (not aligned, a gap), or no stance comes within
-``touchdown_max_s``, the parabola's rebuild is released as it is.
+absorbed that state error, 0.2-3.4 deg off): the first fit is up to 20 deg off, the later
+ones 0.01-0.14 deg (the ceiling learnt from one flat top, `input_gate.CEILING_TOPS`). The
+rotation noise stays the rebuild's. Without a solver, or where it returns None (not aligned,
+a gap), or no stance comes within ``touchdown_max_s``, the parabola's rebuild is released as
+it is.
 
 Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus
 `NEIGHBOURS` samples; with the touchdown fit, until the fit, at most ``touchdown_max_s`` plus
