@@ -551,14 +551,7 @@ class ZuptEkf:
         if len(unknown_rad2) > 6 and unknown_rad2[6] > 0.0:
             self._book_position_sigma(math.sqrt(unknown_rad2[6]))
         if fitted > 0.0:
-            n, e = self.pos[0], self.pos[1]
-            k = self._kicks
-            k[0] += fitted
-            k[1] += fitted * n
-            k[2] += fitted * e
-            k[3] += fitted * n * n
-            k[4] += fitted * n * e
-            k[5] += fitted * e * e
+            self._book_heading_kick(fitted)
 
     def add_position_noise(self, variance_m2: float) -> None:
         """Add position noise of ``variance_m2`` (m^2) per NED axis (the same in xi: J leaves
@@ -765,14 +758,19 @@ class ZuptEkf:
             kick = min(variance_m2_s2 / (g_t * g_t), tilt_sq_rad2)
         kick = max(kick, clip_heading_var_rad2)
         if kick > 0.0:
-            n, e = self.pos[0], self.pos[1]
-            k = self._kicks
-            k[0] += kick
-            k[1] += kick * n
-            k[2] += kick * e
-            k[3] += kick * n * n
-            k[4] += kick * n * e
-            k[5] += kick * e * e
+            self._book_heading_kick(kick)
+
+    def _book_heading_kick(self, variance_rad2: float) -> None:
+        """A heading kick of ``variance_rad2`` (rad^2) at the current position, carried in the
+        position covariance only (`_grow_kick_cov`'s sums)."""
+        n, e = self.pos[0], self.pos[1]
+        k = self._kicks
+        k[0] += variance_rad2
+        k[1] += variance_rad2 * n
+        k[2] += variance_rad2 * e
+        k[3] += variance_rad2 * n * n
+        k[4] += variance_rad2 * n * e
+        k[5] += variance_rad2 * e * e
 
     def _book_position_sigma(self, sigma_m: float) -> None:
         """Book a position error of sigma b (m per NED axis) that shares its cause with the
