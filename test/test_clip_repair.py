@@ -281,6 +281,40 @@ def test_without_velocities_or_a_footfall_the_parabola_is_released_unfitted():
     assert stream[released_at[stream[12][0]]][0] - stream[12][0] <= 0.1 + 0.006
 
 
+@pytest.mark.parametrize("good_calls", [1, 2, 3, 5])
+def test_a_solver_that_stops_giving_velocities_midway_releases_the_parabola_unfitted(
+        good_calls):
+    """The solver's None (no velocities) may come on any call of the fit (its Gauss-Newton
+    probes, the line search): the rows are released as the parabola rebuilt them, counted
+    unfitted, never a traceback."""
+    inner = _excess_solver(math.radians(3.0), [])
+    calls = []
+
+    def solver(*args):
+        calls.append(1)
+        return inner(*args) if len(calls) <= good_calls else None
+
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in _swing_stream(10) for o in plain.add(*s)]
+    rep = _fitted_repair(solver)
+    assert [o for s in _swing_stream(10) for o in rep.add(*s)] == want
+    assert len(calls) > good_calls  # the None did come during the fit
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1 and rep.idle
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_velocities_are_no_velocities_for_the_fit(bad):
+    """A solver giving NaN / inf velocities (a diverged state) gives the fit nothing to read:
+    the parabola's rebuild is released unfitted, with no NaN among its noise terms."""
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in _swing_stream(10) for o in plain.add(*s)]
+    rep = _fitted_repair(lambda t, g, a, first, last: [bad, 0.0, 0.0] * (last - first + 1))
+    out = [o for s in _swing_stream(10) for o in rep.add(*s)]
+    assert out == want
+    assert all(math.isfinite(x) for o in out if o[5] is not None for x in o[5])
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1
+
+
 def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
     """`ZuptEkf.strapdown_velocities` from a copy of the state equals the velocities that
     `propagate` reaches on the same samples, and leaves the filter as it was."""

@@ -243,15 +243,29 @@ class PeakRepair:
                     g[j][axis] = r + sign * min(a * p, cap)
             return g
 
-        def cost(amounts):
-            v = self.solver(t, gyros(amounts), accels, first, last)
-            return (None, None) if v is None else (v, sum(c * c for c in v))
+        def velocities(amounts, start):
+            # None (no velocities: not navigating, a gap, a diverged state) on any call ends
+            # the fit unfitted, the rows unchanged
+            v = self.solver(t, gyros(amounts), accels, start, last)
+            if v is None or not math.isfinite(sum(v)):
+                raise _NoVelocities
+            return v
 
+        def cost(amounts):
+            v = velocities(amounts, first)
+            return v, sum(c * c for c in v)
+
+        try:
+            return self._fitted(rows, spans, first, last, t, gyros, cost, velocities)
+        except _NoVelocities:
+            return False
+
+    def _fitted(self, rows, spans, first, last, t, gyros, cost, velocities) -> bool:
+        """`_fit` past its set-up: the Gauss-Newton fit of the runs ``spans``, then ``rows``
+        set to it (``cost``, ``velocities``: the solver's, raising `_NoVelocities`)."""
         amounts = [s[5] for s in spans]
         bounds = [s[6] for s in spans]
         v, c = cost(amounts)
-        if v is None:
-            return False
         v0 = list(v)
         n = len(spans)
         for _ in range(TOUCHDOWN_ITERATIONS):
@@ -281,15 +295,12 @@ class PeakRepair:
                 break
         # d v / d A_i at the fitted amounts (the stance window), and d p / d A_i at its end
         jac, jac_p = [], []
-        v_all = self.solver(t, gyros(amounts), accels, 0, last)
+        v_all = velocities(amounts, 0)
         for i in range(n):
             probe = list(amounts)
             probe[i] += TOUCHDOWN_DIFF_RAD
-            vp = None if v_all is None else self.solver(t, gyros(probe), accels, 0, last)
-            if vp is None:  # (the same rows gave velocities above): no information, the prior
-                dv = [0.0] * (3 * (last + 1))
-            else:
-                dv = [(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v_all, strict=True)]
+            vp = velocities(probe, 0)
+            dv = [(a - b) / TOUCHDOWN_DIFF_RAD for a, b in zip(vp, v_all, strict=True)]
             jac.append(dv[3 * first:])
             jac_p.append(_integrated(dv, t))
         window = last - first + 1
@@ -430,6 +441,10 @@ class PeakRepair:
         if capped:
             sigma = min(sigma, MAX_UNKNOWN_ANGLE_RAD)
         return sigma * sigma
+
+
+class _NoVelocities(Exception):
+    """The touchdown fit's solver gave no (finite) velocities: the fit ends unfitted."""
 
 
 def _integrated(velocities, t):
