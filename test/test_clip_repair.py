@@ -375,6 +375,57 @@ def test_while_a_swing_waits_for_its_touchdown_fit_the_output_follows_the_strapd
     assert np.sqrt(np.mean(err ** 2)) <= 1.05 * np.sqrt(np.mean(err_off ** 2)) + 0.01
 
 
+def _jog_clipped_at_800():
+    return simulate_walk(8, rate_hz=200.0, gait="jog", noise=NOISE, seed=5,
+                         gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
+
+
+def test_a_run_after_feed_released_a_waiting_swing_reports_the_navigated_state():
+    """`push` while a swing waits for its fit (its state: the provisional strapdown), `feed`
+    until the fit released it, then `run` on: every row of the run is the one-run's (before:
+    a row navigated outside `PeakRepair` reported the released swing's provisional state,
+    0.69 m off)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s, w.gyro_rad_s, w.accel_m_s2
+    whole = Navigator(NavConfig(), rate_hz=200.0).run(t, g, a)
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    k = 0
+    while not nav.repair.waiting or len(nav.repair.waiting) < 5:
+        nav.push(t[k], g[k], a[k])
+        k += 1
+    while nav.repair.waiting:
+        assert nav.feed(t[k], g[k], a[k]) is None
+        k += 1
+    assert k < len(t) - 100 and nav.repair.touchdown_fits >= 1
+    rest = nav.run(t[k:], g[k:], a[k:])
+    assert np.abs(rest.position - whole.position[k:]).max() <= 1e-9
+    assert np.array_equal(rest.aligned, whole.aligned[k:])
+
+
+def test_chunks_cut_around_a_forward_time_jump_in_a_waiting_swing_match_one_run():
+    """A 60 s forward time jump three rows into a chunk of four, inside a swing waiting for its
+    fit: the chunk returns the jumped rows rejected (to be confirmed), the next chunk navigates
+    them first and releases the swing unfitted (the gap); the rows after are the one-run's
+    (before: 45 rows reported the released swing's provisional state, up to 0.73 m off, and 89
+    were flagged aligned while the filter realigned)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s.copy(), w.gyro_rad_s, w.accel_m_s2
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    nav.run(t[:1000], g[:1000], a[:1000])
+    cut = 1000 + next(k for k in range(len(t) - 1000) if nav.push(*(x[1000 + k] for x in (t, g, a)))
+                      and len(nav.repair.waiting) >= 20)
+    t[cut + 3:] += 60.0
+    one = Navigator(NavConfig(), rate_hz=200.0)
+    whole = one.run(t, g, a)
+    assert one.gaps == 1 and one.repair.touchdown_unfitted >= 1
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    parts = [nav.run(t[s:e], g[s:e], a[s:e])
+             for s, e in ((0, cut + 1), (cut + 1, cut + 5), (cut + 5, len(t)))]
+    late = slice(cut + 5, len(t))  # the rows after the chunk that held the jumped ones
+    assert np.abs(parts[2].position - whole.position[late]).max() <= 1e-9
+    assert np.array_equal(parts[2].aligned, whole.aligned[late])
+
+
 def test_the_fitted_excess_covariance_is_the_least_squares_posterior_within_the_prior():
     """One run whose excess moves the window's mean velocity by j (m/s per rad) along north:
     with residual r and stated sigma s the posterior is (s^2 + |r|^2 / 2) / j^2, combined with

@@ -706,6 +706,9 @@ class Navigator:
         n = t.shape[0]
         ekf, step, repair, gait = self.ekf, self._step, self.repair, self.gait
         released = self._step_released if use_kernel else None
+        # the rows waiting for the touchdown fit may have been released since it last followed
+        # them (`feed`, the samples a time jump replayed): the outputs below read it
+        self._follow_waiting()
         history = repair.history
         size = 16 if use_kernel else 4096
         a = k0
