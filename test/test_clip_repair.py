@@ -30,7 +30,9 @@ Specification:
   gait's error over all rows is then no worse than without the fit.
 """
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -412,7 +414,8 @@ def test_chunks_cut_around_a_forward_time_jump_in_a_waiting_swing_match_one_run(
     t, g, a = w.t_s.copy(), w.gyro_rad_s, w.accel_m_s2
     nav = Navigator(NavConfig(), rate_hz=200.0)
     nav.run(t[:1000], g[:1000], a[:1000])
-    cut = 1000 + next(k for k in range(len(t) - 1000) if nav.push(*(x[1000 + k] for x in (t, g, a)))
+    cut = 1000 + next(k for k in range(len(t) - 1000)
+                      if nav.push(t[1000 + k], g[1000 + k], a[1000 + k])
                       and len(nav.repair.waiting) >= 20)
     t[cut + 3:] += 60.0
     one = Navigator(NavConfig(), rate_hz=200.0)
@@ -424,6 +427,38 @@ def test_chunks_cut_around_a_forward_time_jump_in_a_waiting_swing_match_one_run(
     late = slice(cut + 5, len(t))  # the rows after the chunk that held the jumped ones
     assert np.abs(parts[2].position - whole.position[late]).max() <= 1e-9
     assert np.array_equal(parts[2].aligned, whole.aligned[late])
+
+
+def test_chunks_cut_inside_waiting_swings_and_copies_made_there_navigate_as_one_run():
+    """`run` in chunks cut while a swing waits for its fit, the navigator pickled and
+    deep-copied at cuts (its `PeakRepair.solver` is its own bound method: a copy's must be the
+    copy's), and `push` row by row: the same states on every row as one `run` (1e-9)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s, w.gyro_rad_s, w.accel_m_s2
+    one = Navigator(NavConfig(), rate_hz=200.0)
+    whole = one.run(t, g, a)
+    assert one.repair.touchdown_fits >= 5
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    pushed, cuts, before = [], [], 0
+    for k in range(len(t)):
+        pushed.append(nav.push(t[k], g[k], a[k]).position_m)
+        if before < 10 <= len(nav.repair.waiting):  # cut after the swing's 10th waiting row
+            cuts.append(k + 1)
+        before = len(nav.repair.waiting)
+    assert np.abs(np.array(pushed) - whole.position).max() <= 1e-9
+    assert len(cuts) >= 4
+    nav, parts = Navigator(NavConfig(), rate_hz=200.0), []
+    for i, (s, e) in enumerate(zip([0, *cuts], [*cuts, len(t)], strict=True)):
+        parts.append(nav.run(t[s:e], g[s:e], a[s:e]))
+        if i < len(cuts):
+            assert len(nav.repair.waiting) >= 10
+        if i in (1, 3):
+            nav = pickle.loads(pickle.dumps(nav)) if i == 1 else copy.deepcopy(nav)
+            assert nav.repair.solver.__self__ is nav
+    for name in ("position", "velocity", "attitude", "position_covariance", "sigma_par"):
+        got, want = np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name)
+        assert np.array_equal(np.isnan(got), np.isnan(want)), name  # (before the alignment)
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, name
 
 
 def test_the_fitted_excess_covariance_is_the_least_squares_posterior_within_the_prior():
