@@ -47,8 +47,8 @@ on [0, W T]) is booked as consider terms (`ekf.ZuptEkf.add_body_rotation_noise`)
 part as a heading kick, and the position error it leaves at the footfall (through d p / d A)
 with the unexplained touchdowns' errors. On the Koroglu runs most fitted excesses stay near
 their prior (`bench/clip_fit_noise.py`). Without a solver, or where it returns None (not
-aligned, a gap), or no stance comes within ``touchdown_max_s``, the parabola's rebuild is
-released as it is.
+aligned, a gap) or non-finite velocities on any of the fit's calls, or no stance comes within
+``touchdown_max_s``, the parabola's rebuild is released as it is (counted unfitted).
 
 Latency: a released sample comes out late by the hold (at most ``max_hold_s`` plus
 `NEIGHBOURS` samples; with the touchdown fit, until the fit, at most ``touchdown_max_s`` plus
