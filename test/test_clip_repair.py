@@ -30,7 +30,9 @@ Specification:
   gait's error over all rows is then no worse than without the fit.
 """
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -281,6 +283,40 @@ def test_without_velocities_or_a_footfall_the_parabola_is_released_unfitted():
     assert stream[released_at[stream[12][0]]][0] - stream[12][0] <= 0.1 + 0.006
 
 
+@pytest.mark.parametrize("good_calls", [1, 2, 3, 5])
+def test_a_solver_that_stops_giving_velocities_midway_releases_the_parabola_unfitted(
+        good_calls):
+    """The solver's None (no velocities) may come on any call of the fit (its Gauss-Newton
+    probes, the line search): the rows are released as the parabola rebuilt them, counted
+    unfitted, never a traceback."""
+    inner = _excess_solver(math.radians(3.0), [])
+    calls = []
+
+    def solver(*args):
+        calls.append(1)
+        return inner(*args) if len(calls) <= good_calls else None
+
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in _swing_stream(10) for o in plain.add(*s)]
+    rep = _fitted_repair(solver)
+    assert [o for s in _swing_stream(10) for o in rep.add(*s)] == want
+    assert len(calls) > good_calls  # the None did come during the fit
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1 and rep.idle
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_velocities_are_no_velocities_for_the_fit(bad):
+    """A solver giving NaN / inf velocities (a diverged state) gives the fit nothing to read:
+    the parabola's rebuild is released unfitted, with no NaN among its noise terms."""
+    plain = PeakRepair(0.2, W, math.radians(45.0))
+    want = [o for s in _swing_stream(10) for o in plain.add(*s)]
+    rep = _fitted_repair(lambda t, g, a, first, last: [bad, 0.0, 0.0] * (last - first + 1))
+    out = [o for s in _swing_stream(10) for o in rep.add(*s)]
+    assert out == want
+    assert all(math.isfinite(x) for o in out if o[5] is not None for x in o[5])
+    assert rep.touchdown_fits == 0 and rep.touchdown_unfitted == 1
+
+
 def test_the_navigators_strapdown_integrates_as_the_filter_propagates():
     """`ZuptEkf.strapdown_velocities` from a copy of the state equals the velocities that
     `propagate` reaches on the same samples, and leaves the filter as it was."""
@@ -339,6 +375,90 @@ def test_while_a_swing_waits_for_its_touchdown_fit_the_output_follows_the_strapd
         w.t_s, w.gyro_rad_s, w.accel_m_s2)
     err_off = np.hypot(*(off.position[first:, :2] - truth[first:]).T)
     assert np.sqrt(np.mean(err ** 2)) <= 1.05 * np.sqrt(np.mean(err_off ** 2)) + 0.01
+
+
+def _jog_clipped_at_800():
+    return simulate_walk(8, rate_hz=200.0, gait="jog", noise=NOISE, seed=5,
+                         gyro_range_rad_s=math.radians(800.0), mounting_rpy_rad=(0.05, -0.1, 0.0))
+
+
+def test_a_run_after_feed_released_a_waiting_swing_reports_the_navigated_state():
+    """`push` while a swing waits for its fit (its state: the provisional strapdown), `feed`
+    until the fit released it, then `run` on: every row of the run is the one-run's (before:
+    a row navigated outside `PeakRepair` reported the released swing's provisional state,
+    0.69 m off)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s, w.gyro_rad_s, w.accel_m_s2
+    whole = Navigator(NavConfig(), rate_hz=200.0).run(t, g, a)
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    k = 0
+    while not nav.repair.waiting or len(nav.repair.waiting) < 5:
+        nav.push(t[k], g[k], a[k])
+        k += 1
+    while nav.repair.waiting:
+        assert nav.feed(t[k], g[k], a[k]) is None
+        k += 1
+    assert k < len(t) - 100 and nav.repair.touchdown_fits >= 1
+    rest = nav.run(t[k:], g[k:], a[k:])
+    assert np.abs(rest.position - whole.position[k:]).max() <= 1e-9
+    assert np.array_equal(rest.aligned, whole.aligned[k:])
+
+
+def test_chunks_cut_around_a_forward_time_jump_in_a_waiting_swing_match_one_run():
+    """A 60 s forward time jump three rows into a chunk of four, inside a swing waiting for its
+    fit: the chunk returns the jumped rows rejected (to be confirmed), the next chunk navigates
+    them first and releases the swing unfitted (the gap); the rows after are the one-run's
+    (before: 45 rows reported the released swing's provisional state, up to 0.73 m off, and 89
+    were flagged aligned while the filter realigned)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s.copy(), w.gyro_rad_s, w.accel_m_s2
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    nav.run(t[:1000], g[:1000], a[:1000])
+    cut = 1000 + next(k for k in range(len(t) - 1000)
+                      if nav.push(t[1000 + k], g[1000 + k], a[1000 + k])
+                      and len(nav.repair.waiting) >= 20)
+    t[cut + 3:] += 60.0
+    one = Navigator(NavConfig(), rate_hz=200.0)
+    whole = one.run(t, g, a)
+    assert one.gaps == 1 and one.repair.touchdown_unfitted >= 1
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    parts = [nav.run(t[s:e], g[s:e], a[s:e])
+             for s, e in ((0, cut + 1), (cut + 1, cut + 5), (cut + 5, len(t)))]
+    late = slice(cut + 5, len(t))  # the rows after the chunk that held the jumped ones
+    assert np.abs(parts[2].position - whole.position[late]).max() <= 1e-9
+    assert np.array_equal(parts[2].aligned, whole.aligned[late])
+
+
+def test_chunks_cut_inside_waiting_swings_and_copies_made_there_navigate_as_one_run():
+    """`run` in chunks cut while a swing waits for its fit, the navigator pickled and
+    deep-copied at cuts (its `PeakRepair.solver` is its own bound method: a copy's must be the
+    copy's), and `push` row by row: the same states on every row as one `run` (1e-9)."""
+    w = _jog_clipped_at_800()
+    t, g, a = w.t_s, w.gyro_rad_s, w.accel_m_s2
+    one = Navigator(NavConfig(), rate_hz=200.0)
+    whole = one.run(t, g, a)
+    assert one.repair.touchdown_fits >= 5
+    nav = Navigator(NavConfig(), rate_hz=200.0)
+    pushed, cuts, before = [], [], 0
+    for k in range(len(t)):
+        pushed.append(nav.push(t[k], g[k], a[k]).position_m)
+        if before < 10 <= len(nav.repair.waiting):  # cut after the swing's 10th waiting row
+            cuts.append(k + 1)
+        before = len(nav.repair.waiting)
+    assert np.abs(np.array(pushed) - whole.position).max() <= 1e-9
+    assert len(cuts) >= 4
+    nav, parts = Navigator(NavConfig(), rate_hz=200.0), []
+    for i, (s, e) in enumerate(zip([0, *cuts], [*cuts, len(t)], strict=True)):
+        parts.append(nav.run(t[s:e], g[s:e], a[s:e]))
+        if i < len(cuts):
+            assert len(nav.repair.waiting) >= 10
+        if i in (1, 3):
+            nav = pickle.loads(pickle.dumps(nav)) if i == 1 else copy.deepcopy(nav)
+            assert nav.repair.solver.__self__ is nav
+    for name in ("position", "velocity", "attitude", "position_covariance", "sigma_par"):
+        got, want = np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name)
+        assert np.array_equal(np.isnan(got), np.isnan(want)), name  # (before the alignment)
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, name
 
 
 def test_the_fitted_excess_covariance_is_the_least_squares_posterior_within_the_prior():
