@@ -155,7 +155,9 @@ class PeakRepair:
     def held(self) -> list:
         """The samples taken and not yet released: the clip's hold, then those waiting for the
         touchdown fit (empty: a sample may bypass the repair)."""
-        return self.waiting + self.holding if self.waiting else self.holding
+        if self.waiting and self.holding:  # a new clip while a swing waits: rare
+            return self.waiting + self.holding
+        return self.waiting or self.holding  # no copy per sample
 
     @property
     def idle(self) -> bool:
