@@ -24,24 +24,21 @@ S = filter.clip_fit_rate_sigma_deg_s). ``--strides`` lists the clipped strides.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import accuracy_real_walks as accuracy  # noqa: E402  (the bench's fits and truth handling)
+import footprint_runs  # noqa: E402  (bench/: the shared command line)
 
 from zupt_ros.core import clip_repair, pipeline  # noqa: E402
 from zupt_ros.core import ekf as ekf_module  # noqa: E402
-from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
-DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 FITS = []  # PeakRepair.last_fit of every fit
 NZ = {}  # row time -> (e_z . C_bn e_i, i = 0..2) where a clip's noise was added
 T_NOW = [None]
@@ -176,23 +173,13 @@ def analyse(entry, data_root, cfg, show):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--only", default="")
-    ap.add_argument("--set", action="append", default=[])
+    ap = footprint_runs.parser(__doc__.splitlines()[0])
     ap.add_argument("--strides", action="store_true")
     args = ap.parse_args(argv)
     _install()
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
-    only = set(filter(None, args.only.split(",")))
-    for entry in datasets.DATASETS:
-        if entry.truth in ("gcp", "gcp_wcf") and (entry.key in only if only
-                                                  else entry.truth == "gcp_wcf"):
-            analyse(entry, args.data, cfg, args.strides)
+    cfg, entries = footprint_runs.config_and_entries(args.set, args.only, ("gcp", "gcp_wcf"))
+    for entry in entries:
+        analyse(entry, args.data, cfg, args.strides)
     return 0
 
 

@@ -21,20 +21,14 @@ unflagged samples (start s: length / unflagged @ min-max deg/s).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
-from pathlib import Path
 
+import footprint_runs  # noqa: E402  (bench/: the shared command line)
 import numpy as np
-import yaml
 
-from zupt_ros.core.config import NavConfig
 from zupt_ros.core.input_gate import InputGate
-from zupt_ros.io import datasets
 
-HERE = Path(__file__).resolve().parent
-DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 AXES = "xyz"
 
 
@@ -105,22 +99,13 @@ def analyse(entry, data_root, cfg, min_deg_s, show):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--only", default="")
-    ap.add_argument("--set", action="append", default=[])
+    ap = footprint_runs.parser(__doc__.splitlines()[0])
     ap.add_argument("--min-deg-s", type=float, default=490.0)
     ap.add_argument("--show", type=int, default=0)
     args = ap.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
-    only = set(filter(None, args.only.split(",")))
-    for entry in datasets.DATASETS:
-        if (entry.key in only) if only else entry.truth == "gcp_wcf":
-            analyse(entry, args.data, cfg, args.min_deg_s, args.show)
+    cfg, entries = footprint_runs.config_and_entries(args.set, args.only)
+    for entry in entries:
+        analyse(entry, args.data, cfg, args.min_deg_s, args.show)
     return 0
 
 

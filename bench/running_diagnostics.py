@@ -31,23 +31,18 @@ not call, so the script runs the Python loop (``ZUPT_ROS_KERNEL=python``; same n
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
-from pathlib import Path
 
 os.environ["ZUPT_ROS_KERNEL"] = "python"  # before zupt_ros: the NIS log needs the Python loop
 
+import footprint_runs  # noqa: E402  (bench/: the shared command line)
 import numpy as np
-import yaml
 
-from zupt_ros.core.config import NavConfig  # noqa: E402 (after the kernel choice)
 from zupt_ros.core.pipeline import Navigator  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
-DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 D_MAX = 3.0
 
 
@@ -191,10 +186,7 @@ def analyse(entry, data_root, cfg, show_strides):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--only", default="")
-    ap.add_argument("--set", action="append", default=[])
+    ap = footprint_runs.parser(__doc__.splitlines()[0])
     ap.add_argument("--strides", action="store_true")
     args = ap.parse_args(argv)
     cfg, entries = config_and_entries(args.set, args.only)
@@ -204,17 +196,9 @@ def main(argv=None) -> int:
 
 
 def config_and_entries(sets, only_text):
-    """``NavConfig()`` with the ``--set KEY=VALUE`` overrides (values as YAML) and the
-    recordings with foot-print truth to analyse: those named in ``--only`` (comma-separated
-    keys), else the Koroglu runs."""
-    overrides = {}
-    for item in sets:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    only = set(filter(None, only_text.split(",")))
-    entries = [e for e in datasets.DATASETS if e.truth in ("gcp", "gcp_wcf")
-               and (e.key in only if only else e.truth == "gcp_wcf")]
-    return NavConfig().replace(**overrides), entries
+    """``--set`` / ``--only``: the configuration and the recordings with foot-print truth
+    (`footprint_runs.config_and_entries`)."""
+    return footprint_runs.config_and_entries(sets, only_text, ("gcp", "gcp_wcf"))
 
 
 if __name__ == "__main__":

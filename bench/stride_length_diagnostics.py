@@ -34,23 +34,17 @@ stride-scale consider term would give (`scale_consider`; offline, the estimate u
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
-from pathlib import Path
 
 os.environ["ZUPT_ROS_KERNEL"] = "python"  # before zupt_ros: the ZUPT log needs the Python loop
 
+import footprint_runs  # noqa: E402  (bench/: the shared command line)
 import numpy as np
-import yaml  # noqa: E402
 
-from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.core.pipeline import Navigator  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-DEFAULT_DATA = HERE.parent.parent / "shared" / "data"
 
 
 def _runs(mask):
@@ -365,23 +359,13 @@ TRUTHS = ("gcp", "gcp_wcf", "mocap", "umn_mocap")
 
 
 def config_and_entries(sets, only_text):
-    """``NavConfig()`` with the ``--set KEY=VALUE`` overrides (YAML values) and the recordings:
-    those named in ``--only`` with foot-print or mocap truth, else the Koroglu runs."""
-    overrides = {}
-    for item in sets:
-        key, _, text = item.partition("=")
-        overrides[key] = yaml.safe_load(text)
-    only = set(filter(None, only_text.split(",")))
-    entries = [e for e in datasets.DATASETS if e.truth in TRUTHS
-               and (e.key in only if only else e.truth == "gcp_wcf")]
-    return NavConfig().replace(**overrides), entries
+    """``--set`` / ``--only``: the configuration and the recordings with foot-print or mocap
+    truth (`footprint_runs.config_and_entries`)."""
+    return footprint_runs.config_and_entries(sets, only_text, TRUTHS)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--only", default="")
-    ap.add_argument("--set", action="append", default=[])
+    ap = footprint_runs.parser(__doc__.splitlines()[0])
     ap.add_argument("--strides", action="store_true")
     ap.add_argument("--erode", type=int, default=0, help="stance samples dropped at its start")
     ap.add_argument("--erode-end", type=int, default=0, help="stance samples dropped at its end")
