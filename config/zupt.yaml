@@ -67,6 +67,8 @@
       correlation_s: 0.02
       # sigma per axis of the foot's residual velocity common to a whole stance (slow roll, slip): no ZUPT of that stance can remove it, so each stride of length T (stance start to stance start, at most 2 s) adds (this * T)^2 to the position variance (15-state filter only; 9 states are the paper's model); 0 = off [m/s]
       stance_velocity_sigma_mps: 0.03
+      # sigma of the IMU's height above the point the foot rolls about in stance (heel, then the ball of the foot; an instep- or heel-mounted IMU sits 0.05-0.1 m above the sole): a rolling foot moves the IMU at omega x h up_b while every ZUPT pins it, so each stride is off by about h w T (w = the stance's mean omega x up_b, T the stride), the same h for the whole walk: a consider term h^2 u u^T, u = sum_k w_k T_k, of the horizontal position covariance (15-state filter only; 0 = off) [m]
+      roll_lever_sigma_m: 0.1
       # ZUPT NIS beyond which an innovation is impossible under the model (chi-square, 3 dof; 16.27 = p 0.001): the update is still made in full; the unexplained velocity adds position variance over the swing and a heading kick carried in the position covariance only (15-state filter only; 0 = off)
       innovation_gate: 16.27
       # a stance sample whose body vertical (filter attitude) is more than this from the one at the last ZUPT gets no ZUPT (a quiet instant in the swing, not a footfall), unless its stance has lasted longer than the one that set that reference; 0 = off [deg]

@@ -34,19 +34,20 @@ enum {
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
     S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
-    S_TREJ = 56, S_TURNS = 57, S_HEADM = 60, S_CLIPH = 63, S_LEN = 64
+    S_TREJ = 56, S_TURNS = 57, S_HEADM = 60, S_CLIPH = 63, S_ROLL = 64, S_ROLLU = 67,
+    S_LEN = 69
 };
 /* parameters (float64) */
 enum {
     P_N = 0, P_INVARIANT = 1, P_ZUPT_VAR = 2, P_ZUPT_CORR = 3, P_SCALE_VAR = 4,
     P_STANCE_VEL_VAR = 5, P_ZARU = 6, P_ZARU_VAR = 7, P_MAX_GAP = 8, P_QRATE = 9,
-    P_GATE = 24, P_TILT_COS = 25, P_TILT_MAX_S = 26, P_LEN = 27
+    P_GATE = 24, P_TILT_COS = 25, P_TILT_MAX_S = 26, P_ROLL_VAR = 27, P_LEN = 28
 };
 
 typedef struct {
     int n;
     int invariant;
-    double zupt_var, zupt_corr, scale_var, stance_vel_var, zaru_var, max_gap, gate;
+    double zupt_var, zupt_corr, scale_var, stance_vel_var, zaru_var, max_gap, gate, roll_var;
     double tilt_cos, tilt_max_s; /* Navigator._step's tilt test */
     int zaru;
     double q_rate[NMAX];
@@ -547,7 +548,10 @@ static void grow_kick_cov(filt_t *F)
     const double *d = s + S_TURNS;
     double s2 = F->pr->scale_var;
     double wn = d[0] * pn - d[1], we = d[0] * pe - d[2];
-    double nw[3] = {m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn};
+    /* the rolling foot's rank-one term h^2 u u^T, u = sum_k w_k T_k */
+    double h2 = F->pr->roll_var, un = s[S_ROLLU], ue = s[S_ROLLU + 1];
+    double nw[3] = {m_ee + s2 * we * we + h2 * un * un, -m_ne - s2 * wn * we + h2 * un * ue,
+                    m_nn + s2 * wn * wn + h2 * ue * ue};
     double *old = s + S_KICKCOV;
     add_horizontal_change(cov, n, old, nw);
 }
@@ -668,9 +672,28 @@ static int zupt(filt_t *F, const double *z)
             for (int a = 6; a < 9; a++)
                 cov[a * n + a] += add;
         }
+        double *roll = s + S_ROLL;
+        if (s[S_STRIDE_OK] != 0.0 && roll[2] > 0.0) {
+            double span = (s[S_STRIDE] < MAX_STRIDE_S ? s[S_STRIDE] : MAX_STRIDE_S) / roll[2];
+            s[S_ROLLU] += roll[0] * span;
+            s[S_ROLLU + 1] += roll[1] * span;
+        }
+        roll[0] = roll[1] = roll[2] = 0.0;
         s[S_STRIDE] = 0.0;
         s[S_STRIDE_OK] = 1.0;
         s[S_CLIPH] = 0.0; /* the stride's clip heading variance: booked only if gated (Python) */
+    }
+    if (pr->roll_var > 0.0) {
+        const double *w = s + S_WPREV, *fb = s + S_FBPREV;
+        double f = sqrt(fb[0] * fb[0] + fb[1] * fb[1] + fb[2] * fb[2]);
+        if (f > 0.0) { /* omega x up_b (1/s), up_b the body's specific force direction */
+            double r[3];
+            rotate(s + S_Q, (w[1] * fb[2] - w[2] * fb[1]) / f, (w[2] * fb[0] - w[0] * fb[2]) / f,
+                   (w[0] * fb[1] - w[1] * fb[0]) / f, r);
+            s[S_ROLL] += r[0];
+            s[S_ROLL + 1] += r[1];
+            s[S_ROLL + 2] += 1.0;
+        }
     }
     if (k == 1.0 && pr->scale_var > 0.0) {
         const double *q = s + S_Q;
@@ -702,7 +725,7 @@ static int zupt(filt_t *F, const double *z)
     if (pr->invariant)
         to_invariant(F, -1.0);
     s[S_SINCEZ] = 0.0;
-    if (s[S_KICKS] > 0.0 || pr->scale_var > 0.0)
+    if (s[S_KICKS] > 0.0 || pr->scale_var > 0.0 || pr->roll_var > 0.0)
         grow_kick_cov(F);
     if (k == 1.0 && pr->invariant)
         grow_heading_moment(F);
@@ -860,6 +883,7 @@ static PyObject *kernel_run(PyObject *self, PyObject *args)
     pr.zupt_corr = pv[P_ZUPT_CORR];
     pr.scale_var = pv[P_SCALE_VAR];
     pr.stance_vel_var = pv[P_STANCE_VEL_VAR];
+    pr.roll_var = pv[P_ROLL_VAR];
     pr.zaru = pv[P_ZARU] != 0.0;
     pr.zaru_var = pv[P_ZARU_VAR];
     pr.max_gap = pv[P_MAX_GAP];
@@ -1661,6 +1685,7 @@ static PyObject *stream_new(PyTypeObject *type, PyObject *args, PyObject *kw)
     pr->zupt_corr = pv[P_ZUPT_CORR];
     pr->scale_var = pv[P_SCALE_VAR];
     pr->stance_vel_var = pv[P_STANCE_VEL_VAR];
+    pr->roll_var = pv[P_ROLL_VAR];
     pr->zaru = pv[P_ZARU] != 0.0;
     pr->zaru_var = pv[P_ZARU_VAR];
     pr->max_gap = pv[P_MAX_GAP];

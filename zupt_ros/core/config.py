@@ -229,6 +229,13 @@ class ZuptConfig:
         "(stance start to stance start, at most 2 s) adds (this * T)^2 to the position "
         "variance (15-state filter only; 9 states are the paper's model); 0 = off", "m/s",
         0.0, 10.0)
+    roll_lever_sigma_m: float = _p(
+        0.1, "sigma of the IMU's height above the point the foot rolls about in stance (heel, "
+        "then the ball of the foot; an instep- or heel-mounted IMU sits 0.05-0.1 m above the "
+        "sole): a rolling foot moves the IMU at omega x h up_b while every ZUPT pins it, so "
+        "each stride is off by about h w T (w = the stance's mean omega x up_b, T the stride), "
+        "the same h for the whole walk: a consider term h^2 u u^T, u = sum_k w_k T_k, of the "
+        "horizontal position covariance (15-state filter only; 0 = off)", "m", 0.0, 1.0)
     # chi-square with 3 dof: P(NIS > 16.27) = 1e-3 for a consistent filter
     innovation_gate: float = _p(
         16.27, "ZUPT NIS beyond which an innovation is impossible under the model (chi-square, "

@@ -271,7 +271,8 @@ class ZuptEkf:
                  accel_bias_rw_m_s2_per_sqrt_s: float = 0.0, zaru_sigma_rad_s: float = 0.0,
                  formulation: str = "standard", gyro_clip_excess_rad_s: float = 0.0,
                  zupt_correlation_s: float = 0.0, gyro_scale_sigma: float = 0.0,
-                 stance_velocity_sigma_mps: float = 0.0, innovation_gate: float = 0.0):
+                 stance_velocity_sigma_mps: float = 0.0, innovation_gate: float = 0.0,
+                 roll_lever_sigma_m: float = 0.0):
         """``formulation``: ``standard`` or ``invariant`` (`kalman`). ``gyro_clip_excess_rad_s``
         W: how far above a clipped reading the true rate may be (see `propagate`).
         ``zupt_correlation_s``: correlation time of the foot's stance velocity (see
@@ -280,7 +281,8 @@ class ZuptEkf:
         ``stance_velocity_sigma_mps``: sigma of the part of the foot's residual stance velocity
         that is common to the whole stance (see `zero_velocity_update`).
         ``innovation_gate``: the ZUPT NIS beyond which an innovation is impossible under the
-        model (`_book_unexplained`); 0 = off."""
+        model (`_book_unexplained`); 0 = off. ``roll_lever_sigma_m``: sigma of the IMU's height
+        above the point the foot rolls about in stance (see `zero_velocity_update`); 0 = off."""
         if n_states not in (9, 15):
             raise ValueError("n_states must be 9 or 15")
         if formulation not in kalman.FORMULATIONS:
@@ -294,6 +296,13 @@ class ZuptEkf:
         self._zupt_var_dt = (None, self.zupt_var, 1)  # (dt, variance, decimation) last used
         self.gyro_scale_var = gyro_scale_sigma**2
         self.stance_velocity_var = stance_velocity_sigma_mps**2
+        self.roll_lever_var = roll_lever_sigma_m**2
+        # The rolling foot's consider term (`zero_velocity_update`): the sums over the current
+        # stance's ZUPTs of the horizontal NED velocity per metre of lever, w = C_nb (omega_b x
+        # up_b) (1/s, north / east), and their count; the stride sum u = sum_k w_k T_k (s/s: m
+        # per metre of lever, north / east) since alignment.
+        self._roll = [0.0, 0.0, 0.0]
+        self._roll_u = [0.0, 0.0]
         self._zupts_in_stance = 0  # ZUPTs since the stance began (0: the last step had none)
         self._zupted = False
         self._stride_s = None  # time since the last stance began (None before a first one)
@@ -386,6 +395,8 @@ class ZuptEkf:
         self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
         self._yaw_at_last_stance = self.yaw_rad
         self._turns = [0.0, 0.0, 0.0]
+        self._roll = [0.0, 0.0, 0.0]
+        self._roll_u = [0.0, 0.0]
         self._since_zupt_s = 0.0
         self._kicks = [0.0] * 6
         self._kick_cov = (0.0, 0.0, 0.0)
@@ -626,7 +637,25 @@ class ZuptEkf:
             if stride is not None and self.stance_velocity_var > 0.0:
                 stride = min(stride, MAX_STRIDE_S)
                 self.add_position_noise(self.stance_velocity_var * stride * stride)
+            roll = self._roll
+            if stride is not None and roll[2] > 0.0:
+                span = min(stride, MAX_STRIDE_S) / roll[2]
+                u = self._roll_u
+                u[0] += roll[0] * span
+                u[1] += roll[1] * span
+            self._roll = roll = [0.0, 0.0, 0.0]
             self._stride_s = 0.0
+        if self.roll_lever_var > 0.0:
+            wx, wy, wz = self._w_prev
+            fx, fy, fz = self._f_body_prev
+            f = math.sqrt(fx * fx + fy * fy + fz * fz)
+            if f > 0.0:  # omega x up_b (1/s), up_b the body's specific force direction
+                roll = self._roll
+                rn, re, _ = _rotate(self.q, (wy * fz - wz * fy) / f, (wz * fx - wx * fz) / f,
+                                    (wx * fy - wy * fx) / f)
+                roll[0] += rn
+                roll[1] += re
+                roll[2] += 1.0
         if k == 1 and self.gyro_scale_var > 0.0:
             yaw = self.yaw_rad
             if self._yaw_at_last_stance is not None:
@@ -671,7 +700,7 @@ class ZuptEkf:
             self.gated_zupts += 1
             tilt_sq = dx[0] * dx[0] + dx[1] * dx[1] if k == 1 else 0.0
             self._book_unexplained(unexplained, swing_s, float(tilt_sq), clip_var)
-        if self._kicks[0] > 0.0 or self.gyro_scale_var > 0.0:
+        if self._kicks[0] > 0.0 or self.gyro_scale_var > 0.0 or self.roll_lever_var > 0.0:
             self._grow_kick_cov()
         if k == 1 and self._invariant:
             self._grow_heading_moment()
@@ -799,6 +828,10 @@ class ZuptEkf:
         wn, we = d0 * n - d1n, d0 * e - d1e
         # e_z x (d_n, d_e, 0) = (-d_e, d_n, 0)
         new = (m_ee + s2 * we * we, -m_ne - s2 * wn * we, m_nn + s2 * wn * wn)
+        # the rolling foot's rank-one term h^2 u u^T, u = sum_k w_k T_k
+        h2 = self.roll_lever_var
+        un, ue = self._roll_u
+        new = (new[0] + h2 * un * un, new[1] + h2 * un * ue, new[2] + h2 * ue * ue)
         old = self._kick_cov
         self._kick_cov = new
         cov = self.cov.copy()

@@ -66,9 +66,9 @@ _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
 _SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS, _HEADM = 39, 40, 46, 49, 56, 57, 60
-_CLIPH = 63
-_STATE_LEN = 64
-_PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S = 27, 24, 25, 26
+_CLIPH, _ROLL, _ROLLU = 63, 64, 67
+_STATE_LEN = 69
+_PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S, _P_ROLL_VAR = 28, 24, 25, 26, 27
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CG_LEN, _CL_MAX = 9, 7, 6, 8
 _FLAT_MIN_SAMPLES = 4  # input_gate.FLAT_MIN_SAMPLES (the fewest samples of a flat top)
@@ -113,7 +113,7 @@ MIRRORED_SIGMAS = (
     ("path_bound.py", "PathBound.moment_batch"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "c0ce29ee613b4b33"
+REFERENCE_FINGERPRINT = "8d28c911d2f8830e"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "36e59c769c491824"  # the same for `MIRRORED_CEILING`
 SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
@@ -275,6 +275,7 @@ def params(ekf, max_gap_s: float, zaru: bool, tilt_cos_min: float = -2.0,
     out[9:9 + ekf.n] = ekf._q_rate
     out[_P_GATE] = ekf.innovation_gate
     out[_P_TILT_COS], out[_P_TILT_MAX_S] = tilt_cos_min, tilt_ref_max_s
+    out[_P_ROLL_VAR] = ekf.roll_lever_var
     return out
 
 
@@ -316,6 +317,8 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_TURNS:_TURNS + 3] = ekf._turns
     s[_HEADM:_HEADM + 3] = ekf._heading_moment
     s[_CLIPH] = ekf._clip_heading_var
+    s[_ROLL:_ROLL + 3] = ekf._roll
+    s[_ROLLU:_ROLLU + 2] = ekf._roll_u
     return s
 
 
@@ -336,6 +339,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf._turns = v[_TURNS:_TURNS + 3]
     ekf._heading_moment = tuple(v[_HEADM:_HEADM + 3])
     ekf._clip_heading_var = v[_CLIPH]
+    ekf._roll, ekf._roll_u = v[_ROLL:_ROLL + 3], v[_ROLLU:_ROLLU + 2]
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 

@@ -244,7 +244,8 @@ class Navigator:
             gyro_scale_sigma=c.filter.gyro_scale_sigma,
             stance_velocity_sigma_mps=(  # 9 states: the paper's model, without it
                 c.zupt.stance_velocity_sigma_mps if c.filter.states == 15 else 0.0),
-            innovation_gate=c.zupt.innovation_gate if c.filter.states == 15 else 0.0)
+            innovation_gate=c.zupt.innovation_gate if c.filter.states == 15 else 0.0,
+            roll_lever_sigma_m=c.zupt.roll_lever_sigma_m if c.filter.states == 15 else 0.0)
         self.repair = PeakRepair(c.filter.clip_repair_max_s, c.filter.clip_excess_rate_rad_s,
                                  c.filter.clip_fit_rate_sigma_rad_s,
                                  c.filter.clip_touchdown_max_s, c.detector.window_s,
