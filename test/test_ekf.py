@@ -462,6 +462,77 @@ def test_each_stride_adds_the_stance_common_velocity_to_the_position_only(swing_
         np.testing.assert_allclose(getattr(ekf, name), getattr(ref, name), rtol=0, atol=1e-12)
 
 
+def _rolling_strides(ekf, pitch_rates, dt, stance_samples=10, swing_samples=60):
+    """Strides whose stances roll at the given pitch rates (rad/s, body y; specific force
+    straight up), each followed by a swing that pitches the foot back; returns, per stance,
+    the mean over its ZUPTs of w = C_nb (omega_b x up_b) (north / east, 1/s), and the
+    stride periods T_k (first ZUPT to the next stance's first ZUPT)."""
+    means, periods, t_first = [], [], None
+    t = 0.0
+    for rate in pitch_rates:
+        ws = []
+        for k in range(stance_samples):
+            ekf.propagate(dt, [0.0, rate, 0.0], [0.0, 0.0, -G])
+            t += dt
+            if k == 0:
+                if t_first is not None:
+                    periods.append(t - t_first)
+                t_first = t
+            up_b = np.array(ekf._f_body_prev) / np.linalg.norm(ekf._f_body_prev)
+            ws.append((ekf.c_bn @ np.cross(ekf._w_prev, up_b))[:2])
+            ekf.zero_velocity_update()
+        means.append(np.mean(ws, axis=0))
+        back = -rate * stance_samples / swing_samples  # the swing pitches the foot back
+        for _ in range(swing_samples):
+            ekf.propagate(dt, [0.0, back, 0.0], [0.0, 0.0, -G])
+            t += dt
+    return means, periods
+
+
+@pytest.mark.parametrize("rates, cancels", [((0.7, 0.7, 0.7, 0.7), False),
+                                            ((0.7, -0.7, 0.7, -0.7), True)])
+def test_a_rolling_foot_is_carried_as_one_lever_for_the_whole_walk(rates, cancels):
+    """A foot that rolls at omega in stance moves the IMU, h above the contact, at
+    omega x (h up_b) while the ZUPTs pin it: the horizontal position covariance gets the
+    consider term h^2 u u^T, u = sum_k w_k T_k (w_k: stance k's mean C_nb (omega_b x up_b),
+    T_k its stride period), booked at the next stance's first ZUPT. One lever for the whole
+    walk: strides rolling the same way add up (the variance grows with the square of the
+    stride count), opposite rolls cancel; the estimates and every other covariance entry
+    are those of the filter without the term."""
+    h, dt = 0.1, 0.01
+    ekf = _ekf(15, "invariant", roll_lever_sigma_m=h)
+    ref = _ekf(15, "invariant")
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    means, periods = _rolling_strides(ekf, rates + (0.0,), dt)
+    _rolling_strides(ref, rates + (0.0,), dt)
+    u = sum(w * period for w, period in zip(means[:-1], periods, strict=True))
+    diff = _first_order(ekf) - _first_order(ref)
+    np.testing.assert_allclose(diff[6:8, 6:8], h * h * np.outer(u, u), rtol=1e-9, atol=1e-15)
+    diff[6:8, 6:8] = 0.0
+    assert np.abs(diff).max() < 1e-12
+    for name in ("q", "vel", "pos", "bg", "ba"):
+        np.testing.assert_allclose(getattr(ekf, name), getattr(ref, name), rtol=0, atol=1e-12)
+    # the pitch rate about body y, level foot, specific force up: w points along -north
+    assert means[0][0] == pytest.approx(-0.7, rel=1e-3)
+    sigma_along = math.sqrt(h * h * u @ u)
+    same_way = 4 * h * 0.7 * 0.7  # four strides of h w T = 0.1 m * 0.7 / s * 0.7 s
+    if cancels:
+        assert sigma_along < 0.01 * same_way
+    else:
+        assert sigma_along == pytest.approx(same_way, rel=0.01)
+
+
+def test_a_still_foot_adds_no_rolling_term():
+    """No rotation in stance, no rolling term: the covariance equals the filter's without."""
+    ekf = _ekf(15, "standard", roll_lever_sigma_m=0.1)
+    ref = _ekf(15, "standard")
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+        _rolling_strides(e, (0.0, 0.0, 0.0), 0.01)
+    np.testing.assert_allclose(ekf.cov, ref.cov, rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize("angle_rad", [1e-4, 0.3, 1.0, 2.0])
 def test_the_invariant_correction_is_the_exact_se23_exponential(angle_rad):
     """X <- exp(dx) X with the exact left Jacobian J(r): Exp(r) = I + J(r) [r x], so the

@@ -602,6 +602,20 @@ class ZuptEkf:
         the previous stance began, at most MAX_STRIDE_S (a stand is not a footfall). Position
         only: the estimates are unchanged, since no ZUPT gain reads the position block.
 
+        Rolling foot: a foot in stance still rolls about its ground contact (heel, then the
+        ball of the foot; about -10 deg/s walking, -40 deg/s running, toe down), so the IMU,
+        h above that contact, moves at omega x (h up_b) (up_b: the body's specific force
+        direction, vertical at rest) while every ZUPT pins it at zero. The velocity lost is
+        h w, w = C_nb (omega_b x up_b) (1/s), and it stays lost over the stride: the position
+        falls short by about h w_k T_k per stride k (w_k: the mean over stance k's ZUPTs, T_k
+        its stride period, at most MAX_STRIDE_S), along the walk. The lever h is one unknown of
+        the mounting for the whole walk (sigma ``roll_lever_sigma_m``), so the strides' errors
+        add up: the horizontal position covariance carries the rank-one consider term
+        h^2 u u^T, u = sum_k w_k T_k (north / east, booked at the first ZUPT of the stance
+        after stride k; `_grow_kick_cov`). Like a scale error it grows along a straight walk
+        and cancels over a loop; a still foot adds nothing. Position only: the estimates are
+        unchanged.
+
         Gyro scale factor: a scale-factor / misalignment error e about the vertical (sigma s,
         datasheet) measures a turn of dpsi as (1 + e) dpsi. Its stride-to-stride part: at the
         first ZUPT of a stance, heading noise of variance (s * dpsi)^2, dpsi the heading change
@@ -815,7 +829,8 @@ class ZuptEkf:
         """Bring the heading kicks' consider term of the horizontal position covariance to the
         current position: sum_k s_k^2 (e_z x d_k)(e_z x d_k)^T, d_k = p - p_k, from the six
         moments (O(1)), plus the gyro scale error's s^2 u u^T, u = e_z x sum_k dpsi_k d_k
-        (`zero_velocity_update`); the change since the last ZUPT is added (it may shrink as
+        (`zero_velocity_update`), and the rolling foot's h^2 u u^T, u = sum_k w_k T_k (the
+        same); the change since the last ZUPT is added (it may shrink as
         the track comes back towards the kicks; the term itself stays positive semi-definite)."""
         s0, s1n, s1e, s2nn, s2ne, s2ee = self._kicks
         n, e = self.pos[0], self.pos[1]
