@@ -225,6 +225,7 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
         cov = np.array([[[p[1, 1], p[1, 0]], [p[0, 1], p[0, 0]]]])
         d = mahalanobis(err, cov)
         row.update({"truth_points": 1, "truth_inside": int(d[0] <= D_MAX),
+                    "truth_inside_start": int(d[0] <= D_MAX),
                     "containment": float(d[0] <= D_MAX),
                     "end_mahalanobis": float(d[0]), "truth_inside_cfit": int(d[0] <= D_MAX),
                     "containment_cfit": float(d[0] <= D_MAX), "median_d_cfit": float(d[0])})
@@ -256,7 +257,8 @@ def _mocap(entry, data_root, arrays, row, out):
     d2 = mahalanobis(e2, r @ cov @ r.T)
     e2n = np.hypot(e2[:, 0], e2[:, 1])
     row.update({"rmse_start_fit_m": _rms(e2n), "max_err_start_fit_m": float(e2n.max()),
-                "containment_start_fit": float(np.mean(d2 <= D_MAX))})
+                "containment_start_fit": float(np.mean(d2 <= D_MAX)),
+                "truth_inside_start": int(np.sum(d2 <= D_MAX))})
     _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, f"reference ({truth.marker})",
               cov)
 
@@ -285,6 +287,7 @@ def _gcp(entry, data_root, arrays, row, out):
         "containment": float(np.mean(d <= D_MAX)), "rmse_reflected_fit_m": _rms(err_ref),
         "rmse_start_fit_m": _rms(err_pin), "max_err_start_fit_m": float(err_pin.max()),
         "containment_start_fit": float(np.mean(d_pin <= D_MAX)),
+        "truth_inside_start": int(np.sum(d_pin <= D_MAX)),
         "published_rmse_m": PUBLISHED_RMSE_M.get(entry.key), "median_d": float(np.median(d)),
         "footsteps_with_stance": float(np.mean(seen)),
         "stride_period_truth_s": float(np.median(np.diff(gcp.t_s[1:]))),
@@ -340,7 +343,7 @@ CSV_COLUMNS = (
     "footsteps_with_stance", "stride_period_truth_s",
     "sigma_par_m", "sigma_perp_m", "sigma_par_analytic_m",
     "sigma_perp_analytic_m", "ratio_par", "ratio_perp", "stride_period_s", "stance_s",
-    "clipped", "samples_per_s", "truth_inside", "gait_class", "error",
+    "clipped", "samples_per_s", "truth_inside", "truth_inside_start", "gait_class", "error",
 )
 
 
@@ -506,10 +509,13 @@ def gait_class_lines(rows) -> list[str]:
            "horizontal end - start). Containment: all truth points of the class pooled (loops: "
            "the end point).", "",
            "Consistency fit: the same after the rigid fit most consistent with the covariance "
-           "(module docstring); per recording: the mean of the recordings' containments.", "",
+           "(module docstring); per recording: the mean of the recordings' containments. Start "
+           "fit: the same with the track's start pinned to the truth's and only its initial "
+           "heading fitted (the frame the covariance is stated in; loops: the end point).", "",
            "| class | recordings | mean RMSE | worst | containment | containment (consistency "
-           "fit) | per recording (consistency fit) | targets (issue 10) |",
-           "|---|---|---|---|---|---|---|---|"]
+           "fit) | per recording (consistency fit) | containment (start fit) | targets "
+           "(issue 10) |",
+           "|---|---|---|---|---|---|---|---|---|"]
     targets = {"walk": "containment >= 90 %", "fast walk": "Koroglu 31-36 mean <= 0.5 m",
                "run": "mean <= 2.0 m, worst <= 5.0 m, containment >= 80 %"}
     for cls in ("walk", "fast walk", "run"):
@@ -520,13 +526,15 @@ def gait_class_lines(rows) -> list[str]:
         n_pts = sum(r["truth_points"] for r in rs)
         n_in = sum(r.get("truth_inside", 0) for r in rs)
         n_in_c = sum(r.get("truth_inside_cfit", 0) for r in rs)
+        n_in_s = sum(r.get("truth_inside_start", 0) for r in rs)
         per = [r["containment_cfit"] for r in rs if r.get("containment_cfit") is not None]
         worst = max(pairs, default=(math.nan, ""))
         out.append(f"| {cls} | {len(rs)} | {_f(float(np.mean(errs)) if errs else math.nan)} m | "
                    f"{_f(worst[0])} m ({worst[1]}) | "
                    f"{_pct(n_in / n_pts if n_pts else None)} of {n_pts} | "
                    f"{_pct(n_in_c / n_pts if n_pts else None)} | "
-                   f"{_pct(float(np.mean(per)) if per else None)} | {targets[cls]} |")
+                   f"{_pct(float(np.mean(per)) if per else None)} | "
+                   f"{_pct(n_in_s / n_pts if n_pts else None)} | {targets[cls]} |")
     kor = [by[f"koroglu_{n}"]["rmse_m"] for n in range(31, 37)
            if "rmse_m" in by.get(f"koroglu_{n}", {})]
     run = [r["rmse_m"] for r in rows if r.get("gait_class") == "run" and "rmse_m" in r]
