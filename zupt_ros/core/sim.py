@@ -53,6 +53,10 @@ class GaitSpec:
     impact_s: duration of that rebound (s), part of the stance phase (at most 40 % of it).
     stance_rate_rad_s: peak pitch rate of the foot's residual rocking during stance.
     stance_speed_mps: peak forward speed of the foot's residual slide during stance.
+    roll_lever_m: height h of the IMU above the point the foot rolls about (m; 0: the IMU is
+        at that point). The IMU sits at r = h up_b on the rigid foot, so its motion adds
+        omega x r to the velocity (the foot's stance roll moves it by about h omega per second
+        while the foot stands) and alpha x r + omega x (omega x r) to the acceleration.
     """
 
     stride_period_s: float = 1.1
@@ -64,6 +68,7 @@ class GaitSpec:
     impact_s: float = 0.03
     stance_rate_rad_s: float = 0.0
     stance_speed_mps: float = 0.0
+    roll_lever_m: float = 0.0
 
     @property
     def swing_s(self) -> float:
@@ -182,6 +187,25 @@ def _pitch_profile(tau):
     return p, dp, ddp
 
 
+def _add_lever(h_m, c_foot, yaw, yaw_rate, yaw_acc, pitch_rate, pitch_acc, pos, vel, acc):
+    """Move the truth (in place) from the point the foot rolls about to the IMU h_m above it on
+    the rigid foot: r = h up_b = -h C_bn e_z (NED, the foot's z is down), v += omega x r,
+    a += alpha x r + omega x (omega x r), with, for C_bn = Rz(yaw) Ry(pitch), the NED rates
+    omega = yaw' e_z + pitch' Rz e_y and alpha = yaw'' e_z + pitch'' Rz e_y + yaw' pitch'
+    e_z x Rz e_y (Rz e_y = (-sin yaw, cos yaw, 0)). Positions are shifted by h e_z, so a level
+    foot's IMU is where the pivot would be (the ground lies h below it)."""
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    r = -h_m * c_foot[:, :, 2]
+    omega = np.stack([-pitch_rate * sy, pitch_rate * cy, yaw_rate], axis=1)
+    alpha = np.stack([-pitch_acc * sy - yaw_rate * pitch_rate * cy,
+                      pitch_acc * cy - yaw_rate * pitch_rate * sy, yaw_acc], axis=1)
+    v_lever = np.cross(omega, r)
+    pos += r
+    pos[:, 2] += h_m
+    vel += v_lever
+    acc += np.cross(alpha, r) + np.cross(omega, v_lever)
+
+
 def straight_footfalls(n_strides: int, stride_length_m: float, heading_rad: float = 0.0):
     """Footfall positions (n+1, 2) NED and headings (n+1,) of a straight walk."""
     d = np.arange(n_strides + 1) * stride_length_m
@@ -280,6 +304,8 @@ def simulate_walk(
     yaw_rate = np.zeros(n_samples)
     pitch = np.zeros(n_samples)
     pitch_rate = np.zeros(n_samples)
+    yaw_acc = np.zeros(n_samples)  # angular accelerations, for the IMU's lever (roll_lever_m)
+    pitch_acc = np.zeros(n_samples)
     stance = np.ones(n_samples, dtype=bool)
 
     # Default: at footfall 0 before the walk.
@@ -318,9 +344,11 @@ def simulate_walk(
         dpsi = math.remainder(headings[k + 1] - headings[k], 2 * math.pi)
         yaw[sw] = headings[k] + s * dpsi
         yaw_rate[sw] = ds / T * dpsi
-        p, dp, _ = _pitch_profile(tau)
+        yaw_acc[sw] = dds / T**2 * dpsi
+        p, dp, ddp = _pitch_profile(tau)
         pitch[sw] = gait.swing_pitch_rad * p
         pitch_rate[sw] = gait.swing_pitch_rad * dp / T
+        pitch_acc[sw] = gait.swing_pitch_rad * ddp / T**2
     after = cycle >= n_strides
     pos[after, :2] = xy[-1]
     yaw[after] = headings[-1]
@@ -359,6 +387,10 @@ def simulate_walk(
         d4 = -12 * t2 + 28 * t3 - 15 * t2 * t2
         pitch[sw_all] += -roll * h0 + slope * (h1 + h4) + roll * h5
         pitch_rate[sw_all] += (-roll * d0 + slope * (d1 + d4) - roll * d0) / gait.swing_s
+        dd0 = -60 * tau + 180 * t2 - 120 * t3  # second derivatives (h5'' = -h0'')
+        dd1 = -36 * tau + 96 * t2 - 60 * t3
+        dd4 = -24 * tau + 84 * t2 - 60 * t3
+        pitch_acc[sw_all] += (-2 * roll * dd0 + slope * (dd1 + dd4)) / gait.swing_s**2
     for k in range(1, n_strides + 1):
         if gait.stance_speed_mps <= 0:
             break
@@ -384,6 +416,9 @@ def simulate_walk(
     c_foot[:, 2, 1] = 0.0
     c_foot[:, 2, 2] = cp
     omega_foot = np.stack([-yaw_rate * sp, pitch_rate, yaw_rate * cp], axis=1)
+    if gait.roll_lever_m > 0:
+        _add_lever(gait.roll_lever_m, c_foot, yaw, yaw_rate, yaw_acc, pitch_rate, pitch_acc,
+                   pos, vel, acc)
 
     c_mount = euler_to_dcm(*mounting_rpy_rad)  # sensor -> foot
     c_sensor = c_foot @ c_mount
