@@ -5,7 +5,9 @@ Specification:
 - outputs are NED, metres, origin at the alignment rest; a walk north goes +x;
 - noise-free walk with the true stance: horizontal drift < 0.1 % of distance at 400 Hz;
 - Monte-Carlo consistency: over 50 seeded noisy walks the normalised estimation error squared
-  (NEES) of the horizontal position at the end lies in its chi-square 95 % band;
+  (NEES) of the horizontal position at the end lies in its chi-square 95 % band; on simulated
+  jogs with the IMU 0.1 m above the foot's rolling point the end stays inside 3 sigma as often
+  as a consistent filter's would, and with the rolling-foot term off it does not;
 - on a real walk (UMN right foot, motion capture) the default covariance holds >= 90 % of the
   reference points inside 3 sigma;
 - the 15-state filter estimates IMU biases that the 9-state one cannot;
@@ -219,6 +221,47 @@ def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
         nees.append(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * runs) / runs
     assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
+
+
+def test_the_rolling_foot_term_covers_an_imu_above_the_rolling_point():
+    """A simulated jog whose IMU sits h = 0.1 m above the point the foot rolls about in stance
+    (`GaitSpec.roll_lever_m`; the preset rolls at 20 deg/s, strides come out about 1.8 % short),
+    with the IMU errors drawn from the default's own model (biases from the prior, bias random
+    walks, ARW / VRW, gyro scale / misalignment). The default configuration's rolling-foot term
+    (`zupt.roll_lever_sigma_m` = 0.1 m, the same h as a one-sigma value) holds the end of
+    the walk inside its 3-sigma ellipse as often as a consistent filter would (p = 0.989, a
+    binomial margin at 0.1 %); with the term off the shortfall lies far outside it."""
+    import dataclasses
+
+    from zupt_ros.core.sim import GAITS
+
+    cfg, runs = NavConfig(), 30
+    imu = cfg.imu
+    assert cfg.zupt.roll_lever_sigma_m == 0.1
+    gait = dataclasses.replace(GAITS["jog"], roll_lever_m=0.1)
+    inside = {0.1: 0, 0.0: 0}
+    for seed in range(runs):
+        rng = np.random.default_rng(100 + seed)
+        noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
+                         gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
+                         accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
+                         gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
+                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
+                         gyro_scale_misalignment=tuple(
+                             rng.normal(0.0, cfg.filter.gyro_scale_sigma, 9)))
+        w = simulate_walk(30, rate_hz=200.0, gait=gait, noise=noise, seed=seed,
+                          mounting_rpy_rad=(0.05, -0.1, 0.0))
+        for sigma_m in inside:
+            res = Navigator(cfg.replace(**{"zupt.roll_lever_sigma_m": sigma_m})).run(
+                w.t_s, w.gyro_rad_s, w.accel_m_s2)
+            a = int(np.argmax(res.aligned))
+            e = (res.position[-1, :2] - res.position[a, :2]) - (
+                w.position_m[-1, :2] - w.position_m[a, :2])
+            d2 = float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e))
+            inside[sigma_m] += d2 <= 9.0
+    floor = stats.binom.ppf(0.001, runs, 1.0 - math.exp(-4.5))  # 27 of 30
+    assert inside[0.1] >= floor, inside
+    assert inside[0.0] <= runs // 2, inside
 
 
 def test_fifteen_states_estimate_biases():

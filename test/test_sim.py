@@ -238,3 +238,69 @@ def test_a_start_in_motion_has_no_initial_rest():
 def test_unknown_gait_name_is_refused():
     with pytest.raises(ValueError, match="unknown gait"):
         sim.simulate_walk(10, gait="moonwalk")
+
+
+# ---------------------------------------------------------------------------------------------
+# The IMU above the point the foot rolls about (GaitSpec.roll_lever_m)
+
+
+def _lever_walk(name, h_m, path="loop", **kw):
+    gait = dataclasses.replace(sim.GAITS[name], roll_lever_m=h_m)
+    return sim.simulate_walk(n_strides=kw.pop("n_strides", 6), rate_hz=kw.pop("rate_hz", 2000.0),
+                             gait=gait, seed=None, path=path, **kw)
+
+
+@pytest.mark.parametrize("name", sorted(sim.GAITS))
+def test_the_imu_on_a_lever_keeps_exact_truth(name):
+    """With the IMU 0.1 m above the rolling point, position, velocity and specific force stay
+    each other's derivatives, in stance, swing and across both swing ends, on a turning walk;
+    the rotation (gyro, attitude) is the foot's, unchanged. Only the two instants where the
+    heel-to-toe roll starts and stops (walk start, last stance end: a rate step, so a step of
+    h times it in the lever's velocity) are left out, as in the attitude check above."""
+    w = _lever_walk(name, 0.1)
+    plain = _lever_walk(name, 0.0)
+    np.testing.assert_array_equal(w.gyro_rad_s, plain.gyro_rad_s)
+    np.testing.assert_array_equal(w.attitude_q_wxyz, plain.attitude_q_wxyz)
+    dt = 1.0 / w.rate_hz
+    t_steps = [2.0, 2.0 + 6 * sim.GAITS[name].stride_period_s + sim.GAITS[name].stance_s]
+    near = np.zeros(len(w.t_s), dtype=bool)
+    for t in t_steps:
+        near |= np.abs(w.t_s - t) <= 2.5 * dt
+    trapezoid = 0.5 * (w.velocity_mps[1:] + w.velocity_mps[:-1]) * dt
+    err_v = np.abs(np.diff(w.position_m, axis=0) - trapezoid).max(axis=1)
+    assert err_v[~near[1:]].max() < 1e-6
+    assert err_v[near[1:]].max() > 1e-6  # the two steps are there (the check could fail)
+    acc_nav = np.gradient(w.velocity_mps, dt, axis=0)
+    f_nav = np.einsum("nij,nj->ni", w.attitude_dcm, w.accel_m_s2)
+    err_f = np.abs(acc_nav - [0, 0, 9.80665] - f_nav).max(axis=1)
+    assert err_f[2:-2][~near[2:-2]].max() < 0.02 * sim.GAITS[name].impact_peak_m_s2
+    # the lever changed the motion: the IMU moves by centimetres against the rolling point
+    assert np.abs(w.position_m - plain.position_m).max() > 0.04
+
+
+@pytest.mark.parametrize("name", ["walk", "run"])
+def test_the_imu_on_a_lever_moves_forward_while_the_foot_rolls_in_stance(name):
+    """r = h up_b: rolling at pitch rate -R, the IMU moves at omega x r = R h (cos p, 0, -sin p)
+    (heading north) against the rolling point, and over a whole stance (pitch +roll to -roll)
+    by 2 h sin(roll) forward; over a whole gait cycle the rigid foot comes back to the same
+    pitch, so every stride keeps its length."""
+    g, h = sim.GAITS[name], 0.1
+    w = _lever_walk(name, h, path="straight", n_strides=6, rate_hz=400.0)
+    plain = _lever_walk(name, 0.0, path="straight", n_strides=6, rate_hz=400.0)
+    inner = w.stance & (w.t_s > 2.0 + g.stance_s) & (w.t_s < 2.0 + 6 * g.stride_period_s)
+    pitch = -np.arcsin(np.clip(w.attitude_dcm[:, 2, 0], -1, 1))  # C_bn[2, 0] = -sin p (no mount)
+    dv = (w.velocity_mps - plain.velocity_mps)[inner]
+    rate = g.stance_rate_rad_s
+    want = rate * h * np.stack([np.cos(pitch[inner]), 0 * pitch[inner], -np.sin(pitch[inner])],
+                               axis=1)
+    np.testing.assert_allclose(dv, want, atol=1e-12)
+    roll = 0.5 * rate * g.stance_s
+    for k in range(1, 6):
+        t0 = 2.0 + k * g.stride_period_s
+        a = int(np.searchsorted(w.t_s, t0 - 1e-9))
+        b = int(np.searchsorted(w.t_s, t0 + g.stance_s - 1e-9))  # first swing sample
+        moved = (w.position_m[b] - plain.position_m[b]) - (w.position_m[a] - plain.position_m[a])
+        assert moved[0] == pytest.approx(2 * h * math.sin(roll), rel=0.02)  # (one sample's roll)
+        nxt = int(np.searchsorted(w.t_s, t0 + g.stride_period_s - 1e-9))
+        assert w.position_m[nxt, 0] - w.position_m[a, 0] == pytest.approx(g.stride_length_m,
+                                                                          abs=1e-9)
