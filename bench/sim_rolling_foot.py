@@ -4,10 +4,12 @@ whose IMU sits h above the point the foot rolls about (`GaitSpec.roll_lever_m`).
 Per gait preset (walk, fast walk, jog, run: `sim.GAITS`, stance roll 5-30 deg/s), per true lever
 h (--levers, m) and per filter sigma of h (--sigmas, m; 0 = the term off), ``--seeds`` seeded
 ``--seconds`` walks at 200 Hz (--path straight north by default, mounting roll 0.05, pitch -0.1
-rad), navigated end to end with `NavConfig()` (the default detector) but for that sigma. The IMU
+rad), navigated end to end with `NavConfig()` (the default detector; --true-stance: the
+simulator's stance) but for that sigma. The IMU
 is drawn from the filter's own model, as `bench/nees_monte_carlo.py`'s default case: ARW / VRW,
 biases from the configured prior, bias random walks, a constant gyro scale / misalignment matrix
-with entries N(0, `filter.gyro_scale_sigma`^2); the foot's own stance motion is the preset's.
+with entries N(0, `filter.gyro_scale_sigma`^2) (--no-scale-error: none); the foot's own stance
+motion is the preset's.
 
 Printed per row (pooled over the seeds):
 - short %: the stride shortfall, 100 (1 - sum |d p_est| / sum |d p_true|) over the strides from
@@ -20,7 +22,8 @@ Printed per row (pooled over the seeds):
   band over the seeds is printed in the header).
 
     PYTHONPATH=. python bench/sim_rolling_foot.py [--seeds 8] [--seconds 40] \
-        [--gaits walk,fast_walk,jog,run] [--levers 0,0.05,0.1] [--sigmas 0.1,0] [--path straight]
+        [--gaits walk,fast_walk,jog,run] [--levers 0,0.05,0.1] [--sigmas 0.1,0] \
+        [--path straight] [--true-stance] [--no-scale-error]
 """
 
 from __future__ import annotations
@@ -40,9 +43,11 @@ MOUNT = (0.05, -0.1, 0.0)
 D_MAX = 3.0  # Mahalanobis radius of the 3-sigma ellipse (2 dof: p = 0.9889)
 
 
-def rolling_walk(gait: str, lever_m: float, seed: int, seconds: float, path: str = "straight"):
+def rolling_walk(gait: str, lever_m: float, seed: int, seconds: float, path: str = "straight",
+                 scale_error: bool = True):
     """One seeded simulated walk of ``gait`` with the IMU ``lever_m`` above the rolling point,
-    its IMU errors drawn from the default configuration's own model."""
+    its IMU errors drawn from the default configuration's own model (``scale_error`` False:
+    without the gyro scale / misalignment matrix)."""
     imu, filt = NavConfig().imu, NavConfig().filter
     rng = np.random.default_rng(3000 + seed)
     noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
@@ -50,7 +55,8 @@ def rolling_walk(gait: str, lever_m: float, seed: int, seconds: float, path: str
                      accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
                      gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
                      accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
-                     gyro_scale_misalignment=tuple(rng.normal(0.0, filt.gyro_scale_sigma, 9)))
+                     gyro_scale_misalignment=tuple(rng.normal(0.0, filt.gyro_scale_sigma, 9))
+                     if scale_error else ())
     spec = dataclasses.replace(GAITS[gait], roll_lever_m=lever_m)
     return simulate_walk(seconds, rate_hz=RATE_HZ, gait=spec, noise=noise, seed=seed, path=path,
                          mounting_rpy_rad=MOUNT)
@@ -84,10 +90,11 @@ def stride_shortfall(walk, res, first: int) -> tuple[float, float]:
 
 
 def one(args) -> dict:
-    gait, lever_m, sigma_m, seed, seconds, path = args
-    walk = rolling_walk(gait, lever_m, seed, seconds, path)
+    gait, lever_m, sigma_m, seed, seconds, path, true_stance, scale_error = args
+    walk = rolling_walk(gait, lever_m, seed, seconds, path, scale_error)
     cfg = NavConfig().replace(**{"zupt.roll_lever_sigma_m": sigma_m})
-    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                             stance=walk.stance if true_stance else None)
     first, e, d = mahalanobis(walk, res)
     est_m, true_m = stride_shortfall(walk, res, first)
     err = np.hypot(*e.T)
@@ -104,13 +111,19 @@ def main(argv=None) -> int:
     ap.add_argument("--levers", default="0,0.05,0.1")
     ap.add_argument("--sigmas", default="0.1,0")
     ap.add_argument("--path", default="straight")
+    ap.add_argument("--true-stance", action="store_true",
+                    help="ZUPT the simulator's true stance instead of the default detector's")
+    ap.add_argument("--no-scale-error", action="store_true",
+                    help="leave the gyro scale / misalignment matrix out of the simulated IMU")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     levers = [float(x) for x in args.levers.split(",")]
     sigmas = [float(x) for x in args.sigmas.split(",")]
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * args.seeds) / args.seeds
-    print(f"{args.seeds} seeds, {args.seconds:g}-s {args.path} walks at {RATE_HZ:g} Hz, default "
-          f"detector; end NEES chi-square 95 % band (2 dof): [{lo:.2f}, {hi:.2f}]; 3-sigma "
+    stance = "true stance" if args.true_stance else "default detector"
+    imu = "" if not args.no_scale_error else ", no gyro scale error"
+    print(f"{args.seeds} seeds, {args.seconds:g}-s {args.path} walks at {RATE_HZ:g} Hz, {stance}"
+          f"{imu}; end NEES chi-square 95 % band (2 dof): [{lo:.2f}, {hi:.2f}]; 3-sigma "
           f"containment of a consistent filter: 98.9 %")
     print(f"{'gait':9s} {'h m':>5s} {'sig m':>5s} | {'short %':>7s} {'pred %':>6s} | "
           f"{'end m':>6s} {'rms m':>6s} | {'in3s all':>8s} {'end':>5s} | {'NEES':>6s}")
@@ -119,12 +132,14 @@ def main(argv=None) -> int:
             g = GAITS[gait]
             for lever in levers:
                 for sigma in sigmas:
-                    jobs = [(gait, lever, sigma, s, args.seconds, args.path)
+                    jobs = [(gait, lever, sigma, s, args.seconds, args.path, args.true_stance,
+                             not args.no_scale_error)
                             for s in range(args.seeds)]
                     rows = list(pool.map(one, jobs))
                     est = sum(r["est_m"] for r in rows)
                     true = sum(r["true_m"] for r in rows)
-                    pred = 100 * lever * g.stance_rate_rad_s * g.stride_period_s / g.stride_length_m
+                    pred = 100 * lever * g.stance_rate_rad_s * g.stride_period_s
+                    pred /= g.stride_length_m
                     nees = np.mean([r["nees_end"] for r in rows])
                     flag = "" if lo <= nees <= hi else (" low" if nees < lo else " HIGH")
                     print(f"{gait:9s} {lever:5.2f} {sigma:5.2f} | {100 * (1 - est / true):7.2f} "
