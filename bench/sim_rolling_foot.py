@@ -21,9 +21,13 @@ Printed per row (pooled over the seeds):
 - NEES: the mean horizontal NEES at the end (2 for a consistent filter; its chi-square 95 %
   band over the seeds is printed in the header).
 
+--scale-transfer N: instead, N seeded 30-s jogs (h = 0, true stance) whose only IMU error is a
+gyro scale / misalignment matrix M (entries N(0, 0.01^2)), and the least-squares slope of the
+stride shortfall on each entry of M (% per 1 % entry): which of them lengthen the strides.
+
     PYTHONPATH=. python bench/sim_rolling_foot.py [--seeds 8] [--seconds 40] \
         [--gaits walk,fast_walk,jog,run] [--levers 0,0.05,0.1] [--sigmas 0.1,0] \
-        [--path straight] [--true-stance] [--no-scale-error]
+        [--path straight] [--true-stance] [--no-scale-error] [--scale-transfer N]
 """
 
 from __future__ import annotations
@@ -103,6 +107,18 @@ def one(args) -> dict:
             "in_end": float(d[-1] <= D_MAX), "nees_end": float(d[-1] ** 2)}
 
 
+def scale_transfer(seed: int) -> tuple:
+    """(stride shortfall %, the 9 entries of M) of one jog whose only IMU error is M."""
+    m = np.random.default_rng(500 + seed).normal(0.0, 0.01, 9)
+    walk = simulate_walk(30, rate_hz=RATE_HZ, gait="jog", seed=None, mounting_rpy_rad=MOUNT,
+                         noise=ImuNoise(gyro_scale_misalignment=tuple(m)))
+    res = Navigator(NavConfig()).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                                     stance=walk.stance)
+    first, _, _ = mahalanobis(walk, res)
+    est_m, true_m = stride_shortfall(walk, res, first)
+    return (100 * (1 - est_m / true_m), *m)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=8)
@@ -116,7 +132,17 @@ def main(argv=None) -> int:
     ap.add_argument("--no-scale-error", action="store_true",
                     help="leave the gyro scale / misalignment matrix out of the simulated IMU")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--scale-transfer", type=int, default=0, metavar="N")
     args = ap.parse_args(argv)
+    if args.scale_transfer:
+        with ProcessPoolExecutor(args.workers) as pool:
+            rows = np.array(list(pool.map(scale_transfer, range(args.scale_transfer))))
+        y, x = rows[:, 0], rows[:, 1:]
+        coef = np.linalg.lstsq(np.c_[np.ones(len(y)), x], y, rcond=None)[0]
+        print(f"{len(y)} jogs, M only: shortfall {y.mean():.3f} % mean, {y.std():.3f} % sd; "
+              f"intercept {coef[0]:.3f} %; slope per 1 % entry of M (rows = sensor axes):")
+        print(np.array2string((coef[1:] * 0.01).reshape(3, 3), precision=3))
+        return 0
     levers = [float(x) for x in args.levers.split(",")]
     sigmas = [float(x) for x in args.sigmas.split(",")]
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * args.seeds) / args.seeds
