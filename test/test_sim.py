@@ -4,8 +4,9 @@ Specification: truth is exact (velocity, specific force and angular rate are the
 position and attitude) for the default gait and for the walk / fast walk / jog / run presets
 (stride period 0.7-1.2 s, stance 20-60 %, 1.2-4 m/s), which add a heel-strike impact at the end
 of each swing and a foot that keeps rolling and sliding at stance; measurements can be clipped
-at a sensor range and a recording can start in motion; seeds reproduce, noise has the
-datasheet density.
+at a sensor range and a recording can start in motion; with the IMU on a lever above the
+rolling point the truth stays exact and the IMU moves forward as the foot rolls in stance;
+seeds reproduce, noise has the datasheet density.
 """
 
 import dataclasses

@@ -22,7 +22,9 @@ the truth ``stance`` starts after it), and residual stance motion (the foot rock
 peak rate ``stance_rate_rad_s`` and slides forward and back with peak speed ``stance_speed_mps``;
 truth velocity is then not zero during stance). Measurements can be clipped at a sensor range
 (``gyro_range_rad_s``, ``accel_range_m_s2``, per axis), and a recording can start in motion,
-mid-swing of the first stride (``start_in_motion``, no initial rest).
+mid-swing of the first stride (``start_in_motion``, no initial rest). With ``roll_lever_m`` = h
+the IMU sits h above the point the foot rolls about (rigid foot: its truth adds omega x r and
+alpha x r + omega x (omega x r), r = h up_b), so the stance roll moves it while the foot stands.
 
 Noise model (continuous-time densities, as on a datasheet after `units`): white gyro noise of
 density ``arw_rad_per_sqrt_s`` and white accelerometer noise ``vrw_m_s_per_sqrt_s`` give per-sample
