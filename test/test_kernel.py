@@ -826,6 +826,96 @@ def test_a_navigator_pickles_and_copies_mid_walk(monkeypatch, fast):
         assert nav.kernel_samples > 0.5 * len(t)
 
 
+def _rolling_walk(seconds):
+    """A straight walk north whose foot rolls toe down at 5 deg/s through every stance (the
+    simulator's walking preset): the rolling foot's consider term (`zupt.roll_lever_sigma_m`,
+    `ZuptEkf.zero_velocity_update`) is not zero, unlike on `_walk`'s still foot."""
+    cfg = NavConfig()
+    return simulate_walk(seconds, rate_hz=100.0, gait="walk", path="straight", seed=5,
+                         noise=ImuNoise(cfg.imu.arw_rad_per_sqrt_s, cfg.imu.vrw_m_s_per_sqrt_s))
+
+
+def _rolling_share(ekf, covariance) -> float:
+    """The rolling foot's term h^2 u_n^2 as a share of the north position variance."""
+    return ekf.roll_lever_var * ekf._roll_u[0] ** 2 / float(covariance[6, 6])
+
+
+@needs_c
+@pytest.mark.parametrize("formulation", ["invariant", "standard"])
+def test_both_backends_agree_on_a_rolling_foot_in_chunks(monkeypatch, formulation):
+    """A walk whose foot rolls in stance, with a rejected row, run in chunks: the rolling
+    foot's term is most of the along-track position variance, and the kernel gives the Python
+    path's numbers with it (its stride sums u too)."""
+    w = _rolling_walk(40.0)
+    gyro = w.gyro_rad_s.copy()
+    gyro[1500] = np.nan
+    cfg = NavConfig().replace(**{"filter.formulation": formulation})
+    us = {}
+    for backend in ("python", "c"):
+        monkeypatch.setattr(kernel, "BACKEND", backend)
+        nav = Navigator(cfg)
+        nav.run(w.t_s, gyro, w.accel_m_s2)
+        us[backend] = (nav.ekf._roll_u, nav.kernel_samples)
+    np.testing.assert_allclose(us["c"][0], us["python"][0], rtol=1e-9, atol=1e-12)
+    assert us["python"][1] == 0 and us["c"][1] > 0.9 * len(w.t_s)
+    py, c, nav = _both(monkeypatch, cfg, w.t_s, gyro, w.accel_m_s2, chunks=3,
+                       keep_full_covariance=True)
+    _assert_same(py, c, full=True)
+    assert _rolling_share(nav.ekf, c[-1].covariance[-1]) > 0.5
+
+
+@needs_c
+@pytest.mark.parametrize("mode", ["push", "feed"])
+def test_the_stream_equals_the_python_path_on_a_rolling_foot(monkeypatch, mode):
+    """`push` / `feed` on a walk whose foot rolls in stance, with bad input (`_bad_stream`: a
+    gap, a backward time jump that restarts the navigation, a forward one): the stream's
+    states equal the Python path's with the rolling foot's term in them, which each
+    re-initialisation starts again."""
+    w = _rolling_walk(60.0)
+    samples = _bad_stream(w.t_s, w.gyro_rad_s, w.accel_m_s2)
+    py, nav_py = _stream_run(monkeypatch, NavConfig(), samples, False, mode)
+    c, nav_c = _stream_run(monkeypatch, NavConfig(), samples, True, mode)
+    _assert_same_states(py, c)
+    assert _counters(nav_py) == _counters(nav_c)
+    np.testing.assert_allclose(nav_c.ekf._roll_u, nav_py.ekf._roll_u, rtol=1e-9, atol=1e-12)
+    assert nav_c.gaps == 2 and nav_c.jump_resets == 1
+    # (the counter restarts with the navigation, at the backward jump)
+    jump = next(k for k in range(1, len(samples)) if samples[k][0] < samples[k - 1][0] - 50.0)
+    assert nav_c.kernel_samples > 0.8 * (len(samples) - jump)
+    # before the gap the term is a large part of the along-track variance
+    gap = next(k for k in range(1, len(samples)) if 0.3 < samples[k][0] - samples[k - 1][0] < 1)
+    off, _ = _stream_run(monkeypatch, NavConfig().replace(**{"zupt.roll_lever_sigma_m": 0.0}),
+                         samples[:gap], True, mode)
+    last = max(k for k in range(gap) if c[k][1] is not None)
+    assert c[last][1].covariance[6, 6] > 1.5 * off[last][1].covariance[6, 6]
+
+
+@needs_c
+@pytest.mark.parametrize("fast", [False, True])
+def test_a_copy_mid_walk_carries_the_rolling_foots_term_on(monkeypatch, fast):
+    """`pickle` / `copy.deepcopy` of a navigator on a rolling foot (on the compiled stream or
+    not): the copy, fed the rest of the walk, gives the original's covariance exactly."""
+    import copy
+    import pickle
+
+    from zupt_ros.core import pipeline
+
+    monkeypatch.setattr(pipeline, "_FAST_BACKEND", fast)
+    w = _rolling_walk(30.0)
+    nav = Navigator(NavConfig(), rate_hz=100.0)
+    for k in range(1500):
+        nav.feed(w.t_s[k], w.gyro_rad_s[k], w.accel_m_s2[k])
+    assert (nav._fast_c is not None) == fast, "not streaming: a weak test"
+    copies = [pickle.loads(pickle.dumps(nav)), copy.deepcopy(nav)]
+    for k in range(1500, len(w.t_s)):
+        for n in (nav, *copies):
+            n.feed(w.t_s[k], w.gyro_rad_s[k], w.accel_m_s2[k])
+    final = nav.state().covariance
+    for c in copies:
+        assert np.array_equal(c.state().covariance, final)
+    assert _rolling_share(nav.ekf, final) > 0.3
+
+
 @needs_c
 def _fed_navigator(monkeypatch, fast: bool, walk, n: int) -> Navigator:
     """A default navigator at 100 Hz on the compiled stream (``fast``) or the Python path, fed

@@ -481,6 +481,20 @@ def test_the_default_filter_is_invariant_and_nine_states_are_the_papers_standard
     assert Navigator(NavConfig().replace(**{"filter.states": 9})).ekf.n == 9
 
 
+def test_the_rolling_foots_term_is_off_with_the_papers_nine_states():
+    """`zupt.roll_lever_sigma_m` is a 15-state term: with 9 states (the paper's model) a foot
+    rolling in stance gives the covariance of the filter without it; with 15 it adds."""
+    walk = simulate_walk(20.0, rate_hz=100.0, gait="walk", seed=5)
+    off = {"zupt.roll_lever_sigma_m": 0.0}
+    p = {}
+    for states in (9, 15):
+        cfg = NavConfig().replace(**{"filter.states": states})
+        p[states] = [Navigator(c).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2)
+                     .position_covariance[-1] for c in (cfg, cfg.replace(**off))]
+    np.testing.assert_array_equal(p[9][0], p[9][1])
+    assert p[15][0][0, 0] > 1.2 * p[15][1][0, 0]
+
+
 # ---------------------------------------------------------------------------------------------
 # Every gait, clipped gyros, the replay path
 
