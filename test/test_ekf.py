@@ -523,6 +523,34 @@ def test_a_rolling_foot_is_carried_as_one_lever_for_the_whole_walk(rates, cancel
         assert sigma_along == pytest.approx(same_way, rel=0.01)
 
 
+def test_a_re_initialisation_on_the_same_track_keeps_the_rolling_foots_lever():
+    """After a gap the navigator re-initialises on the same track (position and covariance
+    kept, `pipeline.Navigator._initialize`): the lever h is still the one of the whole walk, so
+    the strides after it add to the stride sum u of those before, h^2 (u1 + u2)(u1 + u2)^T
+    (not h^2 (u1 u1^T + u2 u2^T), two independent levers); the stance cut by the gap is
+    not booked (its stride has no end)."""
+    h, dt = 0.1, 0.01
+    ekf = _ekf(15, "standard", roll_lever_sigma_m=h)
+    ref = _ekf(15, "standard")
+    for e in (ekf, ref):
+        e.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    u = np.zeros(2)
+    for rates in ((0.7,) * 4, (0.7,) * 4 + (0.0,)):
+        means, periods = _rolling_strides(ekf, rates, dt)
+        _rolling_strides(ref, rates, dt)
+        u += sum(w * period for w, period in zip(means[:-1], periods, strict=True))
+        for e in (ekf, ref):  # the gap
+            e.initialize(e.q, G, [0, 0, 0], [0, 0, -G], e.cov, position_m=e.pos,
+                         same_track=True)
+    diff = ekf.cov - ref.cov
+    np.testing.assert_allclose(diff[6:8, 6:8], h * h * np.outer(u, u), rtol=1e-9, atol=1e-15)
+    assert u[0] == pytest.approx(-7 * 0.7 * 0.7, rel=0.02)  # 3 + 4 strides booked
+    diff[6:8, 6:8] = 0.0
+    assert np.abs(diff).max() < 1e-12
+    ekf.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    assert ekf._roll_u == [0.0, 0.0]  # a first alignment: a new walk
+
+
 def test_a_still_foot_adds_no_rolling_term():
     """No rotation in stance, no rolling term: the covariance equals the filter's without."""
     ekf = _ekf(15, "standard", roll_lever_sigma_m=0.1)

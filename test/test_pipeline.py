@@ -481,6 +481,22 @@ def test_the_default_filter_is_invariant_and_nine_states_are_the_papers_standard
     assert Navigator(NavConfig().replace(**{"filter.states": 9})).ekf.n == 9
 
 
+def test_a_gap_keeps_the_rolling_foots_stride_sum():
+    """A gap re-initialises the filter on the same track (`Navigator._initialize`): the
+    rolling foot's stride sum u (`ZuptEkf.zero_velocity_update`) goes on, one lever for the
+    whole walk, short only of the strides the gap and the re-alignment cut."""
+    walk = simulate_walk(40.0, rate_hz=100.0, gait="walk", seed=5)  # straight north
+    keep = np.ones(len(walk.t_s), dtype=bool)
+    keep[2000:2050] = False
+    u = {}
+    for name, rows in (("whole", slice(None)), ("gap", keep)):
+        nav = Navigator(NavConfig())
+        nav.run(walk.t_s[rows], walk.gyro_rad_s[rows], walk.accel_m_s2[rows])
+        u[name] = (nav.ekf._roll_u[0], nav.gaps)
+    assert u["gap"][1] == 1 and u["whole"][1] == 0
+    assert 0.0 < 0.85 * u["whole"][0] < u["gap"][0] < u["whole"][0]  # toe down: north
+
+
 def test_the_rolling_foots_term_is_off_with_the_papers_nine_states():
     """`zupt.roll_lever_sigma_m` is a 15-state term: with 9 states (the paper's model) a foot
     rolling in stance gives the covariance of the filter without it; with 15 it adds."""

@@ -381,9 +381,15 @@ class ZuptEkf:
 
     # -- set-up -------------------------------------------------------------------------------
     def initialize(self, q_bn, gravity_m_s2: float, gyro_rad_s, accel_m_s2, cov0: np.ndarray,
-                   position_m=None, velocity_mps=None, gyro_bias_rad_s=None) -> None:
+                   position_m=None, velocity_mps=None, gyro_bias_rad_s=None,
+                   same_track: bool = False) -> None:
         """Start the nominal state with the last raw sample (the trapezoid's first point).
-        ``cov0``: the standard NED error covariance."""
+        ``cov0``: the standard NED error covariance. ``same_track``: a re-initialisation that
+        goes on with this filter's track (after a gap: ``cov0`` its covariance, the position
+        kept). The rolling foot's stride sum u is kept then, the lever being one unknown of
+        the mounting for the whole walk (`zero_velocity_update`): ``cov0`` holds h^2 u u^T
+        already, so it is what the consider term last added (the other consider terms start
+        again, theirs left in ``cov0`` as they are)."""
         self.q = _qnormalize(tuple(float(c) for c in q_bn))
         self.gravity_m_s2 = float(gravity_m_s2)
         self.pos = (0.0,) * 3 if position_m is None else tuple(float(c) for c in position_m)
@@ -396,10 +402,12 @@ class ZuptEkf:
         self._yaw_at_last_stance = self.yaw_rad
         self._turns = [0.0, 0.0, 0.0]
         self._roll = [0.0, 0.0, 0.0]
-        self._roll_u = [0.0, 0.0]
+        un, ue = self._roll_u if same_track else (0.0, 0.0)
+        self._roll_u = [un, ue]
         self._since_zupt_s = 0.0
         self._kicks = [0.0] * 6
-        self._kick_cov = (0.0, 0.0, 0.0)
+        h2 = self.roll_lever_var
+        self._kick_cov = (h2 * un * un, h2 * un * ue, h2 * ue * ue)
         self._heading_moment = (0.0, 0.0, 0.0)
         self._clip_heading_var = 0.0
         self._booked_sigma_m = 0.0  # the sum of the booked position sigmas (`_book_unexplained`)

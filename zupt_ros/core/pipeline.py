@@ -1201,7 +1201,7 @@ class Navigator:
         if cfg.alignment.estimate_gyro_bias and first:
             bias = np.array(rest.mean_angular_rate_rad_s)
         self.ekf.initialize(q_bn, gravity, gyro, accel, cov0, position_m=self._position_keep,
-                            gyro_bias_rad_s=bias)
+                            gyro_bias_rad_s=bias, same_track=not first)
         self._aligned = True
         self._tilt = (*self._tilt[:3], -math.inf, 0.0, 0.0, 0.0)  # the next stance sets it
         if first:
