@@ -551,6 +551,21 @@ def test_a_re_initialisation_on_the_same_track_keeps_the_rolling_foots_lever():
     assert ekf._roll_u == [0.0, 0.0]  # a first alignment: a new walk
 
 
+def test_a_zupt_without_specific_force_books_no_rolling_velocity():
+    """The rolling foot's w needs the body's up direction, f / |f|: a stance sample reading
+    no specific force (a zeroed accelerometer row) gives none, no NaN, and the stance's
+    mean is that of its other ZUPTs."""
+    ekf = _ekf(15, "standard", roll_lever_sigma_m=0.1)
+    ekf.initialize((1.0, 0.0, 0.0, 0.0), G, [0, 0, 0], [0, 0, -G], np.eye(15) * 1e-6)
+    ekf.propagate(0.01, [0.0, 0.5, 0.0], [0.0, 0.0, 0.0])
+    ekf.zero_velocity_update()
+    assert ekf._roll == [0.0, 0.0, 0.0]
+    ekf.propagate(0.01, [0.0, 0.5, 0.0], [0.0, 0.0, -G])
+    ekf.zero_velocity_update()
+    assert ekf._roll[2] == 1.0 and ekf._roll[0] == pytest.approx(-0.5, rel=1e-3)
+    assert np.isfinite(ekf.cov).all()
+
+
 def test_a_still_foot_adds_no_rolling_term():
     """No rotation in stance, no rolling term: the covariance equals the filter's without."""
     ekf = _ekf(15, "standard", roll_lever_sigma_m=0.1)
