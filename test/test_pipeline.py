@@ -185,40 +185,64 @@ def test_horizontal_nees_is_chi_square_consistent_over_50_walks():
     assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
 
 
-def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
-    """The default filter (invariant, 15 states) on walks drawn from its own model: biases from
-    the configured prior, bias random walks, ARW / VRW, and a stance velocity of sigma w held
-    for the correlation time (the filter's correlated-ZUPT model) plus one of sigma
-    `zupt.stance_velocity_sigma_mps` common to each stance, and a constant gyro scale-factor /
-    misalignment matrix M with entries N(0, `filter.gyro_scale_sigma`^2) (the 30-s loop turns
-    by 360 deg). Horizontal position NEES after 30 s."""
+def _default_model_nees(seed: int, scale: str) -> float:
+    """The final horizontal NEES of one 30-s loop (turning by 360 deg) drawn from the default
+    filter's model: biases from the configured prior, bias random walks, ARW / VRW, a stance
+    velocity of sigma w held for the correlation time (the filter's correlated-ZUPT model) plus
+    one of sigma `zupt.stance_velocity_sigma_mps` common to each stance, and a gyro scale error
+    of s = `filter.gyro_scale_sigma`: ``scale`` "heading" as the filter models it (a scale
+    error of the rate about the vertical: one constant e ~ N(0, s^2) plus one e_k ~ N(0, s^2)
+    per stride), "matrix" as a physical sensor has it (a constant scale / misalignment matrix M
+    with entries N(0, s^2))."""
     cfg = NavConfig()
-    imu, runs, rate = cfg.imu, 50, 100.0
+    imu, rate, s = cfg.imu, 100.0, cfg.filter.gyro_scale_sigma
     hold = max(1, int(round(cfg.zupt.correlation_s * rate)))
-    nees = []
-    for seed in range(runs):
-        rng = np.random.default_rng(2000 + seed)
-        noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
-                         gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
-                         accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
-                         gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
-                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
-                         gyro_scale_misalignment=tuple(
-                             rng.normal(0.0, cfg.filter.gyro_scale_sigma, 9)))
-        walk = simulate_walk(30, rate_hz=rate, noise=noise, seed=seed,
-                             mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
-        n = len(walk.t_s)
-        blocks = rng.normal(0.0, cfg.zupt.sigma_mps, (n // hold + 1, 3))
-        zupt_noise = np.repeat(blocks, hold, axis=0)[:n]
-        stance_index = np.cumsum(np.diff(walk.stance.astype(int), prepend=0) == 1)
-        common = rng.normal(0.0, cfg.zupt.stance_velocity_sigma_mps, (n, 3))
-        zupt_noise += common[stance_index]
-        res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
-                                 stance=walk.stance, stance_velocity_mps=zupt_noise)
-        e = res.position[-1, :2] - walk.position_m[-1, :2]
-        nees.append(float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e)))
+    rng = np.random.default_rng(2000 + seed)
+    m = rng.normal(0.0, s, 9)
+    heading = np.random.default_rng(3000 + seed)
+    scale_error = ({"gyro_scale_misalignment": tuple(m)} if scale == "matrix" else
+                   {"heading_rate_scale": heading.normal(0.0, s),
+                    "heading_rate_scale_per_stride": tuple(heading.normal(0.0, s, 40))})
+    noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
+                     gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
+                     accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
+                     gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
+                     accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
+                     **scale_error)
+    walk = simulate_walk(30, rate_hz=rate, noise=noise, seed=seed,
+                         mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
+    n = len(walk.t_s)
+    blocks = rng.normal(0.0, cfg.zupt.sigma_mps, (n // hold + 1, 3))
+    zupt_noise = np.repeat(blocks, hold, axis=0)[:n]
+    stance_index = np.cumsum(np.diff(walk.stance.astype(int), prepend=0) == 1)
+    common = rng.normal(0.0, cfg.zupt.stance_velocity_sigma_mps, (n, 3))
+    zupt_noise += common[stance_index]
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                             stance=walk.stance, stance_velocity_mps=zupt_noise)
+    e = res.position[-1, :2] - walk.position_m[-1, :2]
+    return float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e))
+
+
+def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
+    """The default filter (invariant, 15 states) on walks drawn from its own model
+    (`_default_model_nees`): the mean horizontal position NEES after 30 s is in its band."""
+    runs = 50
+    nees = [_default_model_nees(seed, "heading") for seed in range(runs)]
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * runs) / runs
     assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
+
+
+def test_default_filter_is_not_overconfident_with_a_scale_misalignment_matrix():
+    """With a physical gyro error, a constant 3x3 scale / misalignment matrix M of 1 % per
+    entry, the filter's scale term (the rate about the vertical) is a bound on this walk, not
+    a match: the heading error of M is sum_ij M_ij A_ij (A = int u w^T dt, u the vertical in
+    the sensor frame), whose variance s^2 ||A||_F^2 is 0.77 s^2 D^2 here (the foot turns while
+    pitched by up to 30 deg). Before the net-turn term the mean NEES was 3.7 (over-confident);
+    asserted: not above the band."""
+    runs = 50
+    nees = [_default_model_nees(seed, "matrix") for seed in range(runs)]
+    hi = stats.chi2.ppf(0.975, 2 * runs) / runs
+    assert np.mean(nees) < hi, (np.mean(nees), hi)
 
 
 def test_fifteen_states_estimate_biases():

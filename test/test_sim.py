@@ -120,6 +120,33 @@ def test_gyro_scale_misalignment_turns_the_heading_by_its_first_order_transfer()
     assert err[2] == pytest.approx(predicted, rel=0.05)
 
 
+def test_heading_rate_scale_scales_the_turn_about_the_vertical_only():
+    """`ImuNoise.heading_rate_scale` e (and e_k per stride) is the filter's scale model: the
+    gyro reads w + e (u . w) u (u the vertical in the sensor frame), so the rate about the
+    vertical is (1 + e) times the truth and the rest is unchanged; a loop's net turn D is
+    read as D + e D + sum_k e_k D_k (D_k the turn of stride k)."""
+    e, e_k = 0.02, (0.0, 0.01, -0.03)
+    kw = dict(path="loop", n_strides=12, mounting_rpy_rad=(0.1, -0.2, 0.0))
+    clean = _walk(**kw)
+    noisy = _walk(noise=sim.ImuNoise(heading_rate_scale=e, heading_rate_scale_per_stride=e_k),
+                  **kw)
+    w, up = clean.true_gyro_rad_s, clean.attitude_dcm[:, 2, :]
+    vertical = np.einsum("ni,ni->n", up, w)
+    t_walk = clean.t_s - 2.0  # the default initial rest
+    stride = np.floor(t_walk / clean.gait.stride_period_s + 1e-9).astype(int)
+    scale = e + np.where((stride >= 0) & (stride < 3), np.take(e_k, np.clip(stride, 0, 2)), 0.0)
+    np.testing.assert_allclose(np.einsum("ni,ni->n", up, noisy.gyro_rad_s),
+                               (1.0 + scale) * vertical, atol=1e-12)
+    across = noisy.gyro_rad_s - up * np.einsum("ni,ni->n", up, noisy.gyro_rad_s)[:, None]
+    np.testing.assert_allclose(across, w - up * vertical[:, None], atol=1e-12)
+    turn = np.sum(vertical) / clean.rate_hz
+    assert abs(turn) > 5.0  # the loop's turn (12 strides: 330 deg)
+    noisy_turn = np.sum(np.einsum("ni,ni->n", up, noisy.gyro_rad_s)) / clean.rate_hz
+    assert noisy_turn - turn == pytest.approx(
+        e * turn + sum(np.sum(vertical[stride == k]) / clean.rate_hz * e_k[k]
+                       for k in range(3)), abs=1e-9)
+
+
 def test_gait_cycle_profile_is_one_cycle_starting_in_stance():
     gait = sim.GaitSpec()
     t, f, stance = sim.gait_cycle_profile(100.0, gait)

@@ -104,6 +104,15 @@ class ImuNoise:
     #: errors, off-diagonal = misalignment / cross-axis sensitivity (datasheets: 0.1-3 % and
     #: 1-2 % for consumer MEMS before calibration). Empty = none.
     gyro_scale_misalignment: tuple = ()
+    #: e: a scale error of the rate about the NED vertical alone, as `ekf.ZuptEkf` models the
+    #: gyro scale error (a turn of dpsi is measured as (1 + e) dpsi, whatever the sensor's tilt
+    #: during the turn): the gyro reads w + e (u . w) u, u the vertical in the sensor frame.
+    #: Unitless; 0 = none.
+    heading_rate_scale: float = 0.0
+    #: e_k, one per stride (gait cycle k: its stance then its swing, where the foot turns):
+    #: added to ``heading_rate_scale`` within that stride (the filter's stride-to-stride part).
+    #: Empty = none; strides beyond its length get none.
+    heading_rate_scale_per_stride: tuple = ()
 
 
 @dataclass
@@ -396,6 +405,13 @@ def simulate_walk(
     gyro = omega_sensor.copy()
     if len(noise.gyro_scale_misalignment):
         gyro += omega_sensor @ np.asarray(noise.gyro_scale_misalignment, float).reshape(3, 3).T
+    if noise.heading_rate_scale or len(noise.heading_rate_scale_per_stride):
+        scale = np.full(n_samples, float(noise.heading_rate_scale))
+        per_stride = np.asarray(noise.heading_rate_scale_per_stride, float)
+        inside = (cycle >= 0) & (cycle < len(per_stride))
+        scale[inside] += per_stride[cycle[inside]]
+        up = c_sensor[:, 2, :]  # the NED vertical in the sensor frame (row 3 of C_bn)
+        gyro += (scale * np.einsum("ni,ni->n", up, omega_sensor))[:, None] * up
     accel = f_sensor.copy()
     root_rate = math.sqrt(rate_hz)
     if noise.arw_rad_per_sqrt_s > 0:
