@@ -511,7 +511,9 @@ def gait_class_lines(rows) -> list[str]:
            "Consistency fit: the same after the rigid fit most consistent with the covariance "
            "(module docstring); per recording: the mean of the recordings' containments. Start "
            "fit: the same with the track's start pinned to the truth's and only its initial "
-           "heading fitted (the frame the covariance is stated in; loops: the end point).", "",
+           "heading fitted, the frame the covariance is stated in (as in the tables below: "
+           "mocap from the first 8 s of walking, foot-prints from the whole track; loops: the "
+           "end point).", "",
            "| class | recordings | mean RMSE | worst | containment | containment (consistency "
            "fit) | per recording (consistency fit) | containment (start fit) | targets "
            "(issue 10) |",
