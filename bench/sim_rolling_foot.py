@@ -40,7 +40,7 @@ import numpy as np
 from scipy import stats
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.core.sim import GAITS, ImuNoise, simulate_walk
+from zupt_ros.core.sim import GAITS, ImuNoise, noise_from_model, simulate_walk
 
 RATE_HZ = 200.0
 MOUNT = (0.05, -0.1, 0.0)
@@ -52,15 +52,9 @@ def rolling_walk(gait: str, lever_m: float, seed: int, seconds: float, path: str
     """One seeded simulated walk of ``gait`` with the IMU ``lever_m`` above the rolling point,
     its IMU errors drawn from the default configuration's own model (``scale_error`` False:
     without the gyro scale / misalignment matrix)."""
-    imu, filt = NavConfig().imu, NavConfig().filter
-    rng = np.random.default_rng(3000 + seed)
-    noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
-                     gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
-                     accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
-                     gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
-                     accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
-                     gyro_scale_misalignment=tuple(rng.normal(0.0, filt.gyro_scale_sigma, 9))
-                     if scale_error else ())
+    cfg = NavConfig()
+    noise = noise_from_model(cfg.imu, np.random.default_rng(3000 + seed),
+                             cfg.filter.gyro_scale_sigma if scale_error else 0.0)
     spec = dataclasses.replace(GAITS[gait], roll_lever_m=lever_m)
     return simulate_walk(seconds, rate_hz=RATE_HZ, gait=spec, noise=noise, seed=seed, path=path,
                          mounting_rpy_rad=MOUNT)

@@ -244,22 +244,15 @@ def test_the_rolling_foot_term_covers_an_imu_above_the_rolling_point():
     binomial margin at 0.1 %); with the term off the shortfall lies far outside it."""
     import dataclasses
 
-    from zupt_ros.core.sim import GAITS
+    from zupt_ros.core.sim import GAITS, noise_from_model
 
     cfg, runs = NavConfig(), 30
-    imu = cfg.imu
     assert cfg.zupt.roll_lever_sigma_m == 0.1
     gait = dataclasses.replace(GAITS["jog"], roll_lever_m=0.1)
     inside = {0.1: 0, 0.0: 0}
     for seed in range(runs):
         rng = np.random.default_rng(100 + seed)
-        noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
-                         gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
-                         accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
-                         gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
-                         accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
-                         gyro_scale_misalignment=tuple(
-                             rng.normal(0.0, cfg.filter.gyro_scale_sigma, 9)))
+        noise = noise_from_model(cfg.imu, rng, cfg.filter.gyro_scale_sigma)
         w = simulate_walk(30, rate_hz=200.0, gait=gait, noise=noise, seed=seed,
                           mounting_rpy_rad=(0.05, -0.1, 0.0))
         for sigma_m in inside:

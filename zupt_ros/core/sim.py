@@ -122,6 +122,21 @@ class ImuNoise:
     heading_rate_scale_per_stride: tuple = ()
 
 
+def noise_from_model(imu, rng, gyro_scale_sigma: float = 0.0) -> ImuNoise:
+    """IMU errors drawn from a configured model (``imu``: an `ImuConfig`, SI attributes): ARW
+    and VRW, constant biases drawn from their priors (gyro rad/s, then accelerometer m/s^2,
+    three each, from ``rng``), the bias random walks and, for ``gyro_scale_sigma`` > 0, a
+    constant gyro scale / misalignment matrix M of entries N(0, sigma^2) drawn after them."""
+    return ImuNoise(
+        imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s,
+        gyro_bias_rad_s=tuple(rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)),
+        accel_bias_m_s2=tuple(rng.normal(0, imu.accel_bias_sigma_m_s2, 3)),
+        gyro_bias_rw_rad_s_per_sqrt_s=imu.gyro_bias_rw_rad_s_per_sqrt_s,
+        accel_bias_rw_m_s2_per_sqrt_s=imu.accel_bias_rw_m_s2_per_sqrt_s,
+        gyro_scale_misalignment=(tuple(rng.normal(0.0, gyro_scale_sigma, 9))
+                                 if gyro_scale_sigma > 0.0 else ()))
+
+
 @dataclass
 class SimulatedWalk:
     """Samples and exact truth. Arrays have N rows, one per sample time ``t_s``.
