@@ -170,7 +170,8 @@ def _consistency(row, est, ref, cov):
     _, d, _ = consistency_fit(est, ref, cov)
     row.update({"truth_inside_cfit": int(np.sum(d <= D_MAX)),
                 "containment_cfit": float(np.mean(d <= D_MAX)),
-                "median_d_cfit": float(np.median(d))})
+                "median_d_cfit": float(np.median(d)),
+                "nees_cfit": float(np.mean(d**2) / 2.0)})  # per dof; 1 when consistent
 
 
 def fit_errors(est, truth, cov, **fit_kw):
@@ -186,7 +187,12 @@ def fit_errors(est, truth, cov, **fit_kw):
 # ---------------------------------------------------------------------------------------------
 
 
-def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig) -> dict:
+def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig,
+             transform=None, name: str | None = None) -> dict:
+    """One recording's row. ``transform`` (rec -> (t_s, gyro, accel) arrays, e.g. a decimated or
+    re-stamped copy, bench/rate_robustness.py) replaces the samples written to the bag; the
+    truth is compared in the recording's own time base. ``name``: the output folder (default
+    the key)."""
     row = {"key": entry.key, "truth": entry.truth, "description": entry.description,
            "gait_class": gait_class(entry.key)}
     try:
@@ -194,8 +200,12 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
     except (OSError, ValueError) as err:
         row["error"] = f"load failed: {err}"
         return row
-    bag = bagio.write_recording_bag(work / entry.key, rec)
-    out = out_root / entry.key
+    name = name or entry.key
+    if transform is None:
+        bag = bagio.write_recording_bag(work / name, rec)
+    else:
+        bag = bagio.write_imu_bag(work / name, *transform(rec))
+    out = out_root / name
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
