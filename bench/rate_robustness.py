@@ -13,8 +13,16 @@ once per variant of its samples:
   so the clip detector sees a rounded top: hence also
 - ``pickK``: every K-th sample (no anti-alias filter; clipped tops stay flat);
 - ``jitter20``: native samples, stamps moved by a uniform +-20 % of the period (sample 0 kept);
-- ``ms_dup``: native samples, stamps floored to 1 ms (a host clock in ms; at 820 Hz two
-  samples share a stamp) and 0.5 % of the messages delivered twice (same stamp and values).
+- ``ms_dup``: native samples, stamps floored to 1 ms (a host clock in ms) and 0.5 % of the
+  messages delivered twice (same stamp and values; the gate rejects the repeat, counted);
+- ``burst``: native samples delivered in packets of 10 ms (a driver that reads its serial / USB
+  buffer at 100 Hz and stamps on arrival; max(2, round(rate x 10 ms)) samples: 2 at 60 and
+  200 Hz, 4 at 400 Hz, 8 at 820 Hz): a packet's samples get the true time of its last sample
+  plus 1 us steps, so the steps read ~0, ..., 0, one packet while the sensor sampled
+  uniformly (the sum of the steps keeps the total time right, each step is off).
+
+Stamp variants (``jitter20``, ``ms_dup``, ``burst``) run ``--stamp-seeds`` times (different
+draws; ``burst`` differs only by its packet phase), the class table pools them.
 
 UMN (60 Hz) is below 100 Hz: native and the stamp variants only. Per recording and variant it
 prints the rate, strides detected (and for foot-prints, the share of surveyed footsteps with a
@@ -46,7 +54,9 @@ from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
 DEFAULT_OUT = Path("/tmp/rate_robustness")
-VARIANTS = ("native", "avg100", "pick100", "avg200", "pick200", "jitter20", "ms_dup")
+VARIANTS = ("native", "avg100", "pick100", "avg200", "pick200", "jitter20", "ms_dup", "burst")
+STAMP_VARIANTS = ("jitter20", "ms_dup", "burst")
+BURST_S = 0.01  # packet period of the burst variant, s
 JITTER_FRACTION = 0.2  # of the sample period, uniform +-
 STAMP_QUANTUM_S = 1e-3
 DUPLICATE_FRACTION = 0.005
@@ -73,12 +83,12 @@ def decimate(rec, k: int, average: bool):
     return blocks(rec.t_s), blocks(rec.gyro_rad_s), blocks(rec.accel_m_s2)
 
 
-def jitter(rec, seed: int):
-    """Native samples with stamps moved by U(-f, f) periods, f = JITTER_FRACTION (< 0.5: the
+def jitter(rec, seed: int, fraction: float = JITTER_FRACTION):
+    """Native samples with stamps moved by U(-f, f) periods, f = ``fraction`` (< 0.5: the
     order is kept); sample 0 unmoved (stamps stay >= 0)."""
     rng = np.random.default_rng(seed)
     dt = 1.0 / rec.rate_hz
-    t = rec.t_s + rng.uniform(-JITTER_FRACTION, JITTER_FRACTION, rec.t_s.size) * dt
+    t = rec.t_s + rng.uniform(-fraction, fraction, rec.t_s.size) * dt
     t[0] = rec.t_s[0]
     return t, rec.gyro_rad_s, rec.accel_m_s2
 
@@ -92,14 +102,32 @@ def ms_dup(rec, seed: int):
         rec.accel_m_s2, reps, 0)
 
 
+def burst(rec, seed: int, size: int | None = None):
+    """Native samples stamped on arrival in packets of ``size``: each packet's samples get the
+    true time of its last sample, + 1 us per sample (strictly increasing); the first packet
+    phase from ``seed``; sample 0 kept."""
+    size = size or max(2, int(round(rec.rate_hz * BURST_S)))
+    phase = int(np.random.default_rng(seed).integers(size))
+    n = rec.t_s.size
+    last = np.minimum((np.arange(n) + phase) // size * size + size - 1 - phase, n - 1)
+    t = rec.t_s[last] + 1e-6 * (np.arange(n) - (last - size + 1))
+    t = np.maximum.accumulate(np.maximum(t, rec.t_s))  # arrival is never before sampling
+    t[0] = rec.t_s[0]
+    return t, rec.gyro_rad_s, rec.accel_m_s2
+
+
 def transform_for(variant: str, rate_hz: float, seed: int):
     """The transform of ``variant`` at ``rate_hz`` (None: native), or False when the variant
     does not apply to the recording."""
     if variant == "native":
         return None
-    if variant in ("jitter20", "ms_dup"):
-        fn = jitter if variant == "jitter20" else ms_dup
-        return lambda rec: fn(rec, seed)
+    if variant == "ms_dup":
+        return lambda rec: ms_dup(rec, seed)
+    if variant == "burst":
+        return lambda rec: burst(rec, seed)
+    if variant.startswith("jitter"):  # jitterN: +-N % of the period
+        fraction = float(variant[6:]) / 100.0
+        return lambda rec: jitter(rec, seed, fraction)
     target = float(variant[-3:])
     k = factor(rate_hz, target)
     if not k or (target == 200.0 and rate_hz < 300.0):
@@ -112,7 +140,7 @@ def run_variant(entry, variant, args, cfg, work, rate_hz, seed):
     tf = transform_for(variant, rate_hz, seed)
     if tf is False:
         return None
-    name = f"{entry.key}__{variant}"
+    name = f"{entry.key}__{variant}_{seed}"
     t0 = time.perf_counter()
     try:
         row = acc.evaluate(entry, args.data_root, args.out, work, cfg, transform=tf, name=name)
@@ -149,7 +177,8 @@ def table(rows) -> str:
         ratio = err / base_err if (err is not None and base_err) else None
         rej = ", ".join(f"{k} {v}" for k, v in (r.get("rejected") or {}).items()) or "0"
         lines.append(
-            f"| {r['key']} | {r['variant']} | {_f(r.get('rate_hz'), '{:.1f}')} | "
+            f"| {r['key']} | {r['variant']}{'' if not r.get('draw') else ' #' + str(r['draw'])} | "
+            f"{_f(r.get('rate_hz'), '{:.1f}')} | "
             f"{r.get('strides')} | {acc._pct(r.get('footsteps_with_stance'))} | {_f(err)} | "
             f"{_f(ratio, '{:.2f}')} | {acc._pct(r.get('containment'))} | "
             f"{acc._pct(r.get('containment_start_fit', r.get('containment')))} | "
@@ -162,8 +191,9 @@ def table(rows) -> str:
 
 def class_table(rows) -> str:
     """Per gait class and variant: mean / worst error and pooled containments."""
-    lines = ["| class | variant | recordings | mean RMSE / closure | worst | inside (whole) | "
-             "inside (start) | inside (cfit) |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| class | variant | recordings x draws | mean RMSE / closure m | worst m | inside "
+             "(whole) | inside (start) | inside (cfit) | native, same recordings: mean / inside "
+             "(whole) |", "|---|---|---|---|---|---|---|---|---|"]
     variants = [v for v in VARIANTS if any(r.get("variant") == v for r in rows)]
     for cls in ("walk", "fast walk", "run"):
         for v in variants:
@@ -176,8 +206,17 @@ def class_table(rows) -> str:
             n = sum(r["truth_points"] for r in rs)
             pool = [sum(r.get(k, 0) for r in rs) / n for k in
                     ("truth_inside", "truth_inside_start", "truth_inside_cfit")]
-            lines.append(f"| {cls} | {v} | {len(rs)} | {_f(float(np.mean(errs)))} | "
-                         f"{_f(max(errs))} | " + " | ".join(acc._pct(p) for p in pool) + " |")
+            keys = {r["key"] for r in rs}
+            nat = [r for r in rows if r.get("variant") == "native" and r["key"] in keys
+                   and r.get("truth_points")]
+            nat_errs = [r.get("rmse_m", r.get("closure_h_m")) for r in nat]
+            nat_n = sum(r["truth_points"] for r in nat)
+            nat_in = (sum(r.get("truth_inside", 0) for r in nat) / nat_n) if nat_n else None
+            lines.append(f"| {cls} | {v} | {len(keys)} x {len(rs) // max(1, len(keys))} | "
+                         f"{_f(float(np.mean(errs)))} | {_f(max(errs))} | "
+                         + " | ".join(acc._pct(p) for p in pool)
+                         + f" | {_f(float(np.mean(nat_errs)) if nat_errs else None)} / "
+                         f"{acc._pct(nat_in)} |")
     return "\n".join(lines)
 
 
@@ -189,6 +228,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--seed", type=int, default=SEED)
+    ap.add_argument("--stamp-seeds", type=int, default=3,
+                    help="draws of each stamp variant (jitter20, ms_dup, burst)")
     args = ap.parse_args(argv)
     if not args.data_root.is_dir():
         print(f"rate_robustness: recordings not found at {args.data_root}", file=sys.stderr)
@@ -203,19 +244,27 @@ def main(argv=None) -> int:
     cfg = NavConfig().replace(**overrides)
     only = set(filter(None, args.only.split(",")))
     variants = [v for v in args.variants.split(",") if v]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        print(f"rate_robustness: unknown variants {unknown} (known: {VARIANTS})", file=sys.stderr)
+        return 2
     rows = []
     with tempfile.TemporaryDirectory(prefix="rate_bags_") as work:
         for entry in datasets.DATASETS:
             if entry.truth == "none" or (only and entry.key not in only):
                 continue
             rate = entry.load(args.data_root).rate_hz
-            for i, v in enumerate(variants):
-                row = run_variant(entry, v, args, cfg, Path(work), rate, args.seed + i)
+            runs = [(v, s) for v in variants
+                    for s in range(args.stamp_seeds if v in STAMP_VARIANTS else 1)]
+            for v, s in runs:
+                row = run_variant(entry, v, args, cfg, Path(work), rate,
+                                  args.seed + 1000 * s + VARIANTS.index(v))
                 if row is None:
                     continue
+                row["draw"] = s
                 rows.append(row)
                 err = row.get("rmse_m", row.get("closure_h_m"))
-                print(f"{entry.key} {v}: " + (row["error"] if "error" in row else
+                print(f"{entry.key} {v} ({s}): " + (row["error"] if "error" in row else
                       f"{_f(row.get('rate_hz'), '{:.1f}')} Hz, {row.get('strides')} strides, "
                       f"err {_f(err)} m, inside {acc._pct(row.get('containment'))} / start "
                       f"{acc._pct(row.get('containment_start_fit'))} / cfit "
