@@ -104,10 +104,10 @@ def ms_dup(rec, seed: int):
 
 def burst(rec, seed: int, size: int | None = None):
     """Native samples stamped on arrival in packets of ``size``: each packet's samples get the
-    true time of its last sample, + 1 us per sample (strictly increasing); the first packet
-    phase from ``seed``; sample 0 kept."""
+    true time of its last sample, + 1 us per sample (strictly increasing); packet phase
+    ``seed`` mod ``size``; sample 0 kept."""
     size = size or max(2, int(round(rec.rate_hz * BURST_S)))
-    phase = int(np.random.default_rng(seed).integers(size))
+    phase = seed % size
     n = rec.t_s.size
     last = np.minimum((np.arange(n) + phase) // size * size + size - 1 - phase, n - 1)
     t = rec.t_s[last] + 1e-6 * (np.arange(n) - (last - size + 1))
@@ -257,8 +257,8 @@ def main(argv=None) -> int:
             runs = [(v, s) for v in variants
                     for s in range(args.stamp_seeds if v in STAMP_VARIANTS else 1)]
             for v, s in runs:
-                row = run_variant(entry, v, args, cfg, Path(work), rate,
-                                  args.seed + 1000 * s + VARIANTS.index(v))
+                seed = s if v == "burst" else args.seed + 1000 * s + VARIANTS.index(v)
+                row = run_variant(entry, v, args, cfg, Path(work), rate, seed)
                 if row is None:
                     continue
                 row["draw"] = s

@@ -1,7 +1,8 @@
 """Specification of `zupt_ros.ros.diagnostics.ratio_check`: the node's filter / analytic ratio
-WARN, suppressed (and said so) while the bound's validity flags are raised; and
+WARN, suppressed (and said so) while the bound's validity flags are raised;
 `validity_report`, what ~/analytic_validity carries (level OK / WARN, the reasons, the
-ratios)."""
+ratios); and `assess`'s WARN on bunched stamps (`InputGate.short_step_fraction` above
+`input_gate.STAMP_BUNCHING_WARN`: stamps taken on delivery, in packets)."""
 
 import math
 
@@ -41,3 +42,28 @@ def test_validity_report_is_ok_while_the_model_applies_and_warn_with_the_reasons
     assert (level, message) == (WARN, 'VRW not negligible (ratio 0.46 > 0.1)')
     assert values['analytic_valid'] is False
     assert validity_report(None) is None  # gait unknown: no bound, nothing to say
+
+
+def _snapshot(short_step_fraction):
+    from zupt_ros.ros.diagnostics import DiagnosticSnapshot
+
+    return DiagnosticSnapshot(
+        state=None, gait={}, input_rate_hz=400.0, nominal_rate_hz=0.0, navigator_rate_hz=400.0,
+        imu_publishers=1, messages_received=4000, samples_accepted=4000, poses_published=0,
+        rejections={}, clipped={}, gaps=0, realignments=0, internal_errors=0, latency={},
+        wall_s=10.0, last_arrival_s=10.0, rate_known=True, last_stance_t_s=None,
+        short_step_fraction=short_step_fraction)
+
+
+def test_bunched_stamps_warn_and_a_sensor_s_own_jittered_ones_do_not():
+    from zupt_ros.core.input_gate import STAMP_BUNCHING_WARN
+    from zupt_ros.ros.diagnostics import DiagnosticMark, assess, diagnostic_values
+
+    mark = DiagnosticMark(wall_s=9.0, messages_received=3600, samples_accepted=3600)
+    for fraction, warned in ((0.75, True), (STAMP_BUNCHING_WARN + 0.01, True),
+                             (0.125, False), (0.0, False), (math.nan, False)):
+        snap = _snapshot(fraction)
+        values = diagnostic_values(snap)
+        assert values['short_step_fraction'] == fraction or math.isnan(fraction)
+        verdict = assess(snap, values, mark)
+        assert any('stamps bunched' in w for w in verdict.warnings) is warned

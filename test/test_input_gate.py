@@ -21,6 +21,10 @@
 - the batch path (`check_headers`, `check_batch`) gives the decisions, counters and clip flags
   of the sample-by-sample path (`check_header`, `check`), in any chunking;
 - `estimate_rate_hz`: 1 / median positive step, unmoved by gaps, outlier stamps, repeats;
+- `short_step_fraction`: the share of steps below half a period: 0 for a sensor's own stamps,
+  even jittered by +-20 % of the period or floored to 1 ms, (n - 1) / n for packets of n
+  stamped on arrival (the gate's, over its accepted times alike); the diagnostics warn above
+  `STAMP_BUNCHING_WARN`;
 - `restart` forgets the stream (time order, frame id), not the counters;
 - time line: a stamp more than max(1 s, 100 periods) from the last accepted one is a
   ``time_outlier``, rejected alone; `JUMP_CONFIRM_SAMPLES` consecutive ones that follow each
@@ -47,10 +51,12 @@ from zupt_ros.core.input_gate import (
     INTERLEAVE_BLOCK,
     JUMP_CONFIRM_SAMPLES,
     REJECTION_REASONS,
+    STAMP_BUNCHING_WARN,
     InputGate,
     estimate_rate_hz,
     plausible_rate_hz,
     reason_of,
+    short_step_fraction,
 )
 
 IMU = NavConfig().imu  # full scale 34.9 rad/s, 156.9 m/s^2; hard limits 69.8 rad/s, 490.3 m/s^2
@@ -146,6 +152,39 @@ def test_rate_estimate_is_robust_to_gaps_outliers_and_repeats():
     for tk in repeats:
         gate.check(float(tk), *REST)
     assert gate.rate_hz == pytest.approx(400.0, rel=1e-9)
+
+
+def _arrival_stamps(t, packet):
+    """Stamps of samples ``t`` delivered in packets of ``packet``, each stamped on arrival: the
+    packet's last sample time, + 1 us per message."""
+    last = np.minimum(np.arange(t.size) // packet * packet + packet - 1, t.size - 1)
+    return t[last] + 1e-6 * (np.arange(t.size) % packet)
+
+
+def test_stamps_taken_on_delivery_in_packets_are_told_from_a_sensor_s_own_jittered_ones():
+    rng = np.random.default_rng(7)
+    for rate in (60.0, 100.0, 400.0, 820.0):
+        t = 1.0 + np.arange(4000) / rate
+        assert short_step_fraction(t) == 0.0
+        jittered = t + rng.uniform(-0.2, 0.2, t.size) / rate
+        assert short_step_fraction(jittered) == 0.0
+        assert short_step_fraction(np.unique(np.floor(t * 1e3) / 1e3)) < 0.01  # ms clock
+        assert short_step_fraction(t + rng.uniform(-0.5, 0.5, t.size) / rate) == \
+            pytest.approx(0.125, abs=0.02)  # +-half-period jitter: 1/8 of the steps
+        for packet in (2, 4, 8):
+            assert short_step_fraction(_arrival_stamps(t, packet), rate) == pytest.approx(
+                (packet - 1) / packet, abs=1e-3)
+        assert short_step_fraction(_arrival_stamps(t, 2)) > STAMP_BUNCHING_WARN
+    assert math.isnan(short_step_fraction([1.0]))
+    gate = InputGate(IMU)
+    assert math.isnan(gate.short_step_fraction)
+    t = 1.0 + np.arange(3000) / 400.0
+    gate.check_batch(t[:1500], np.zeros((1500, 3)), np.tile(REST[1], (1500, 1)))
+    assert gate.short_step_fraction == 0.0
+    late = _arrival_stamps(t, 4)[1500:]
+    for tk in late:  # the per-sample path keeps the same window
+        gate.check(float(tk), *REST)
+    assert gate.short_step_fraction == pytest.approx(0.75, abs=1e-2)
 
 
 def _feed(gate, times):

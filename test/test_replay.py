@@ -202,6 +202,28 @@ def test_chunked_replay_equals_batch_navigator(sample):
                                atol=1e-10, rtol=1e-6)
 
 
+def test_stamps_taken_on_delivery_in_packets_are_reported_and_cost_accuracy(sample, tmp_path):
+    """The same samples stamped as a driver that reads its buffer every 10 ms (packets of 4
+    at 400 Hz) and stamps each message on arrival: ``short_step_fraction`` (steps below half
+    a period, `input_gate.short_step_fraction`) reads 3/4 against the sample bag's 0, and the
+    loop closes several times worse (each step is integrated as stamped;
+    bench/rate_robustness.py, variant burst)."""
+    s = json.loads((sample['out'] / 'summary.json').read_text())
+    assert s['short_step_fraction'] == 0.0
+    rec = sample['rec']
+    t = nav_time_s(rec) + 1.0
+    last = np.minimum(np.arange(t.size) // 4 * 4 + 3, t.size - 1)
+    stamps = t[last] + 1e-6 * (np.arange(t.size) % 4)
+    bag = bagio.write_imu_bag(tmp_path / 'packets', stamps, rec.gyro_rad_s, rec.accel_m_s2)
+    out = tmp_path / 'out'
+    out.mkdir()
+    packets = replay.replay_bag(bag, out, write_report=False).summary
+    assert packets['short_step_fraction'] == pytest.approx(0.75, abs=1e-3)
+    assert sum(packets['rejections'].values()) == 0 and packets['samples'] == s['samples']
+    assert (packets['loop_closure_m']['horizontal']
+            > 3.0 * s['loop_closure_m']['horizontal'])
+
+
 def test_summary_json(sample):
     """summary.json is strict JSON (no NaN) holding every key of SUMMARY_KEYS, consistent with
     the navigator: samples, duration, rate, gait, strides, final position (ENU), final sigmas

@@ -48,7 +48,7 @@ import numpy as np
 
 from zupt_ros.core import kernel
 from zupt_ros.core.config import NavConfig
-from zupt_ros.core.input_gate import CLIP_KEYS
+from zupt_ros.core.input_gate import CLIP_KEYS, short_steps
 from zupt_ros.core.monitor import CovarianceMonitor, monitor_columns
 from zupt_ros.core.pipeline import Navigator, RateUnknownError
 from zupt_ros.io import bagio, cdr
@@ -96,8 +96,8 @@ SUMMARY_KEYS = (
     "strides", "distance_m", "stance_fraction", "gait", "final_position_m", "final_sigma_m",
     "final_sigma_ratio_filter_to_analytic", "loop_closure_m", "samples_per_s", "wall_time_s",
     "timings_s", "rejections", "clipped", "saturated_samples", "time_jumps", "time_jump_resets",
-    "interleaving_detections", "gaps", "realignments", "alignment_refusals", "tilt_rejections",
-    "publish_rate_hz",
+    "interleaving_detections", "short_step_fraction", "gaps", "realignments",
+    "alignment_refusals", "tilt_rejections", "publish_rate_hz",
     "output_messages", "exact_predictor", "walk_start_s", "frame", "config", "monitor",
     "kernel",
 )
@@ -442,6 +442,7 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
     n_done = 0
     duration_s = 0.0  # over accepted samples: the sum of their steps, less the time jumps
     prev_accepted_ns = None
+    short_steps_n = [0, 0]  # accepted steps below half a period, positive steps (bunching)
     last_stamp = None
     aligned_at_s = walk_start_s = None
     last = {}
@@ -477,6 +478,10 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
                                     else prev_accepted_ns)
                     steps[np.isin(acc_idx, [k for k, _ in jumps])] = 0
                     duration_s += float(steps.sum()) / 1e9
+                    short, total = short_steps(np.concatenate(([0], np.cumsum(steps))) / 1e9,
+                                               nav.sample_rate_hz)
+                    short_steps_n[0] += short
+                    short_steps_n[1] += total
                     prev_accepted_ns = int(acc_ns[-1])
                     last_stamp = prev_accepted_ns
                 t2 = time.perf_counter()
@@ -558,6 +563,9 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
     summary = _summary(bag, stream, cfg, nav, n_done, duration_s, aligned_at_s,
                        walk_start_s, gait_values, last, exact, exact_status, counts, rate_pub)
     summary["monitor"] = _monitor_summary(monitor, levels_seen, worst)
+    # Steps below half a period (`input_gate.short_step_fraction`): stamps taken on delivery.
+    summary["short_step_fraction"] = (short_steps_n[0] / short_steps_n[1]
+                                      if short_steps_n[1] else None)
     if write_report and report_data:
         reporter.draw(out_dir / "report.png", report_data, title=_report_title(bag, summary))
     timings["report"] = time.perf_counter() - t_rep

@@ -92,6 +92,15 @@ Entries into that state are counted in ``interleaving_detections``.
 
 Sample rate: `estimate_rate_hz`, the reciprocal of the median positive time step, everywhere a
 rate is inferred from stamps (robust to gaps, outlier stamps and dropped repeats).
+
+Bunched stamps (`short_step_fraction`, a diagnostic, not a rejection): an IMU samples on its own
+clock, so two samples are never closer than a period; a step below `SHORT_STEP_PERIODS` of the
+period is a stamp taken at delivery, not at sampling (a driver that reads its serial / USB
+buffer in packets and stamps each message on arrival: steps of ~0, ..., 0, one packet). The
+navigation integrates every step as stamped, so such stamps cost accuracy even though their
+sum is right: packets of 10 ms cost the x-io walks 0.07 -> 0.66 m closure, UMN right 0.03 ->
+1.3 m (`bench/rate_robustness.py`, variant ``burst``). Above `STAMP_BUNCHING_WARN` of the
+steps the node's diagnostics warn and the replay summary says so (``short_step_fraction``).
 """
 
 from __future__ import annotations
@@ -127,6 +136,13 @@ INTERLEAVE_BLOCK = 400
 INTERLEAVE_BACK_FRACTION = 0.1
 INTERLEAVE_RATE_RATIO = 1.5
 
+#: A step shorter than this many periods is not a sampling step (`short_step_fraction`).
+SHORT_STEP_PERIODS = 0.5
+#: Share of short steps from which the stamps count as bunched: a quarter lies between the
+#: share of uniform +-half-period jitter (1/8 of the steps) and that of packets of two
+#: samples stamped on arrival (1/2; packets of n: (n - 1) / n).
+STAMP_BUNCHING_WARN = 0.25
+
 _NS_PER_S = 1_000_000_000
 _KERNEL_MIN_ROWS = 16  # high-rate rows from which `_ceiling_flags` calls the kernel
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -153,6 +169,27 @@ def estimate_rate_hz(t_s, span_samples: int = 10) -> float:
     if steps.size == 0:
         return math.nan
     return float(1.0 / np.median(steps))
+
+
+def short_steps(t_s, rate_hz: float) -> tuple[int, int]:
+    """(steps shorter than `SHORT_STEP_PERIODS` / ``rate_hz``, positive steps) between
+    consecutive times ``t_s`` (s); (0, 0) without a finite positive rate."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    if t.size < 2 or not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+        return 0, 0
+    steps = np.diff(t)
+    steps = steps[steps > 0.0]
+    return int(np.count_nonzero(steps < SHORT_STEP_PERIODS / rate_hz)), int(steps.size)
+
+
+def short_step_fraction(t_s, rate_hz: float | None = None) -> float:
+    """Share of the positive steps between consecutive times ``t_s`` (s) shorter than
+    `SHORT_STEP_PERIODS` sample periods (``rate_hz``; default `estimate_rate_hz` of the
+    times): stamps taken at delivery rather than at sampling (module docstring). NaN without
+    two increasing times."""
+    rate = estimate_rate_hz(t_s) if rate_hz is None else rate_hz
+    short, total = short_steps(t_s, rate)
+    return short / total if total else math.nan
 
 
 def relative_time_s(stamp_ns: int, epoch_ns: int) -> float:
@@ -474,6 +511,12 @@ class InputGate:
         """`estimate_rate_hz` over the last `RATE_WINDOW_SAMPLES` accepted times (NaN before
         two)."""
         return estimate_rate_hz(self._recent) if len(self._recent) > 1 else math.nan
+
+    @property
+    def short_step_fraction(self) -> float:
+        """`short_step_fraction` of the last `RATE_WINDOW_SAMPLES` accepted times (NaN before
+        two)."""
+        return short_step_fraction(self._recent) if len(self._recent) > 1 else math.nan
 
     # -- header rules (ROS stamps and frame ids) ----------------------------------------------
     def check_header(self, sec: int, nanosec: int, frame_id: str) -> str | None:

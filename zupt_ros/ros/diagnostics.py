@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zupt_ros.core.analytic import HIGH_ARW_FLAG_RATIO, VRW_FLAG_RATIO, cep50_m
+from zupt_ros.core.input_gate import SHORT_STEP_PERIODS, STAMP_BUNCHING_WARN
 from zupt_ros.ros import frames
 
 OK, WARN, ERROR = 0, 1, 2
@@ -69,6 +70,8 @@ class DiagnosticSnapshot:
     stale_timeout_s: float = INPUT_STALE_S
     last_stamp_ns: int | None = None  # stamp of the last accepted sample
     degraded: bool = False  # `Navigator.degraded`: a gap's unknown motion, until a stance
+    #: `InputGate.short_step_fraction`: recent steps below half a period (stamps bunched)
+    short_step_fraction: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,7 @@ def diagnostic_values(snap: DiagnosticSnapshot) -> dict:
         'time_jumps': snap.time_jumps,
         'time_jump_resets': snap.time_jump_resets,
         'interleaving_detections': snap.interleaving_detections,
+        'short_step_fraction': snap.short_step_fraction,
         'internal_errors': snap.internal_errors,
         **snap.latency,
     }
@@ -198,6 +202,11 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
         warnings.append(f'{new_rejected} IMU message(s) rejected')
     if new_gaps:
         warnings.append(f'{new_gaps} gap(s) in IMU stamps')
+    bunched = values['short_step_fraction']
+    if math.isfinite(bunched) and bunched > STAMP_BUNCHING_WARN:
+        warnings.append(f'IMU stamps bunched: {100 * bunched:.0f} % of the steps below '
+                        f'{SHORT_STEP_PERIODS:g} sample period (stamped on delivery, in '
+                        'packets?); each step is integrated as stamped: stamp at sampling')
     if snap.degraded and values['aligned']:
         warnings.append('degraded: position covariance grown over a gap '
                         '(input.gap_velocity_bound_mps), until the next stance')

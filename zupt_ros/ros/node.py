@@ -935,7 +935,8 @@ class ZuptNode(Node):
             analytic_validity=nav.analytic_validity() if nav is not None else None,
             stale_timeout_s=self.cfg.node.stale_timeout_s,
             last_stamp_ns=self.last_stamp_ns,
-            degraded=bool(nav is not None and nav.degraded))
+            degraded=bool(nav is not None and nav.degraded),
+            short_step_fraction=self.gate.short_step_fraction)
 
     def diagnostic_values(self) -> dict:
         """The numeric diagnostics (NaN where unknown); reading them changes nothing."""
