@@ -220,6 +220,11 @@ def class_table(rows) -> str:
     return "\n".join(lines)
 
 
+def report(rows) -> str:
+    return ("# Rate and stamp robustness, `NavConfig()` for every variant\n\n"
+            + class_table(rows) + "\n\n" + table(rows) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", dest="data_root", type=Path, default=acc.DEFAULT_DATA)
@@ -227,10 +232,27 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma list of dataset keys")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--tabulate", nargs="+", type=Path, metavar="JSON",
+                    help="only print the tables of earlier runs' rate_robustness.json (a later "
+                         "file's rows replace the earlier ones of the same recording and "
+                         "variant)")
     ap.add_argument("--seed", type=int, default=SEED)
     ap.add_argument("--stamp-seeds", type=int, default=3,
                     help="draws of each stamp variant (jitter20, ms_dup, burst)")
     args = ap.parse_args(argv)
+    if args.tabulate:
+        merged = {}
+        for path in args.tabulate:
+            rows = json.loads(path.read_text())
+            for key_variant in {(r["key"], r["variant"]) for r in rows}:
+                merged[key_variant] = [r for r in rows
+                                       if (r["key"], r["variant"]) == key_variant]
+        order = {e.key: i for i, e in enumerate(datasets.DATASETS)}
+        rows = [r for kv in sorted(merged, key=lambda kv: (order.get(kv[0], 99),
+                                                          VARIANTS.index(kv[1])))
+                for r in merged[kv]]
+        print(report(rows))
+        return 0
     if not args.data_root.is_dir():
         print(f"rate_robustness: recordings not found at {args.data_root}", file=sys.stderr)
         return 2
@@ -270,8 +292,7 @@ def main(argv=None) -> int:
                       f"{acc._pct(row.get('containment_start_fit'))} / cfit "
                       f"{acc._pct(row.get('containment_cfit'))}, rejected "
                       f"{row.get('rejected')}"), flush=True)
-    text = ("# Rate and stamp robustness, `NavConfig()` for every variant\n\n"
-            + class_table(rows) + "\n\n" + table(rows) + "\n")
+    text = report(rows)
     (args.out / "rate_robustness.md").write_text(text)
     with open(args.out / "rate_robustness.json", "w") as fh:
         json.dump(rows, fh, indent=1, default=str)
