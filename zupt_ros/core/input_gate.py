@@ -98,8 +98,9 @@ clock, so two samples are never closer than a period; a step below `SHORT_STEP_P
 period is a stamp taken at delivery, not at sampling (a driver that reads its serial / USB
 buffer in packets and stamps each message on arrival: steps of ~0, ..., 0, one packet). The
 navigation integrates every step as stamped, so such stamps cost accuracy even though their
-sum is right: packets of 10 ms cost the x-io walks 0.07 -> 0.66 m closure, UMN right 0.03 ->
-1.3 m (`bench/rate_robustness.py`, variant ``burst``). Above `STAMP_BUNCHING_WARN` of the
+sum is right: packets of 10 ms cost the x-io short walk 0.07 -> 0.17-0.68 m closure (packets
+of 4 at 400 Hz, by the packet phase), OpenShoe 0.50 -> 2.6-7.7 m (8 at 820 Hz)
+(`bench/rate_robustness.py`, variant ``burst``). Above `STAMP_BUNCHING_WARN` of the
 steps the node's diagnostics warn and the replay summary says so (``short_step_fraction``).
 """
 
