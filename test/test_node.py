@@ -340,7 +340,7 @@ def test_walk_north_diagnostics(harness, walk_north):
     assert v['input_rate_hz'] == pytest.approx(RATE_HZ, rel=1e-9)
     assert v['samples_accepted'] == n
     assert v['rejected_total'] == 0 and v['gaps'] == 0 and v['internal_errors'] == 0
-    assert v['aligned'] is True
+    assert v['aligned'] is True and v['short_step_fraction'] == 0.0
     # CEP50 lies between the smaller and larger principal sigma times 1.1774.
     small, large = sorted([v['sigma_parallel_m'], v['sigma_perpendicular_m']])
     assert 0.67 * large <= v['cep50_m'] <= 1.1775 * large
@@ -359,6 +359,25 @@ def test_no_pose_before_alignment_and_diagnostics_say_waiting_for_rest(harness, 
     assert v['aligned'] is False
     assert math.isnan(v['sigma_parallel_m'])
     assert harness.out['stance'] and harness.out['stance'][-1].data is True
+
+
+def test_stamps_taken_on_delivery_in_packets_put_the_diagnostics_at_warn(harness, walk_north):
+    """The walk delivered in packets of 4 (40 ms) and stamped on arrival (the packet's last
+    sample time, + 1 us per message): 3/4 of the steps are below half a period
+    (``short_step_fraction``, `InputGate.short_step_fraction`) and the diagnostics WARN; the
+    walk's own stamps read 0 (test_walk_north_... publishes those)."""
+    stamps, _ = walk_messages(walk_north)
+    n = len(stamps)
+    last = np.minimum(np.arange(n) // 4 * 4 + 3, n - 1)
+    late = [stamps[j] + 1000 * (k % 4) for k, j in enumerate(last)]
+    harness.publish([imu_msg(s, g, a) for s, g, a in
+                     zip(late, walk_north.gyro_rad_s, walk_north.accel_m_s2, strict=True)])
+    node = harness.node
+    v = node.diagnostic_values()
+    assert v['rejected_total'] == 0 and node.samples_accepted == n
+    assert v['short_step_fraction'] == pytest.approx(0.75, abs=0.01)
+    status = node.diagnostic_status()
+    assert status.level == DiagnosticStatus.WARN and 'IMU stamps bunched' in status.message
 
 
 def test_reading_diagnostics_changes_nothing_publishing_starts_a_new_window(context,
