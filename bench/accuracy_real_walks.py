@@ -616,6 +616,22 @@ def _target_text(by, key):
     return f"{r['closure_h_m']:.3f} m, {'met' if ok else 'NOT met'}"
 
 
+def parse_overrides(items) -> dict:
+    """``--set`` items ``section.key=value`` -> {key: value} (YAML values; "1e5", a string to
+    YAML 1.1, as a float)."""
+    overrides = {}
+    for item in items:
+        key, _, text = item.partition("=")
+        value = yaml.safe_load(text)
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        overrides[key] = value
+    return overrides
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", "--data-root", dest="data_root", type=Path, default=DEFAULT_DATA,
@@ -632,18 +648,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        value = yaml.safe_load(text)
-        if isinstance(value, str):
-            try:
-                value = float(value)  # YAML 1.1 reads "1e5" as a string
-            except ValueError:
-                pass
-        overrides[key] = value
     try:
-        cfg = NavConfig().replace(**overrides)
+        cfg = NavConfig().replace(**parse_overrides(args.set))
     except ConfigError as err:
         print(f"accuracy_real_walks: {err}", file=sys.stderr)
         return 2

@@ -50,6 +50,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import accuracy_real_walks as acc  # noqa: E402
 
+from zupt_ros import ConfigError  # noqa: E402
 from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
@@ -61,6 +62,18 @@ JITTER_FRACTION = 0.2  # of the sample period, uniform +-
 STAMP_QUANTUM_S = 1e-3
 DUPLICATE_FRACTION = 0.005
 SEED = 20261218
+
+
+def _is_jitter(variant: str) -> bool:
+    """``jitterN``: +-N % of the period (e.g. jitter0.1, a noise floor for the others)."""
+    try:
+        return variant.startswith("jitter") and 0.0 <= float(variant[6:]) < 50.0
+    except ValueError:
+        return False
+
+
+def _order(variant: str) -> int:
+    return VARIANTS.index(variant) if variant in VARIANTS else len(VARIANTS)
 
 
 def factor(rate_hz: float, target_hz: float) -> int:
@@ -194,7 +207,7 @@ def class_table(rows) -> str:
     lines = ["| class | variant | recordings x draws | mean RMSE / closure m | worst m | inside "
              "(whole) | inside (start) | inside (cfit) | native, same recordings: mean / inside "
              "(whole) |", "|---|---|---|---|---|---|---|---|---|"]
-    variants = [v for v in VARIANTS if any(r.get("variant") == v for r in rows)]
+    variants = sorted({r["variant"] for r in rows if "variant" in r}, key=_order)
     for cls in ("walk", "fast walk", "run"):
         for v in variants:
             rs = [r for r in rows if r.get("variant") == v and r.get("gait_class") == cls
@@ -237,7 +250,7 @@ def main(argv=None) -> int:
                          "file's rows replace the earlier ones of the same recording and "
                          "variant)")
     ap.add_argument("--seed", type=int, default=SEED)
-    ap.add_argument("--stamp-seeds", type=int, default=3,
+    ap.add_argument("--stamp-seeds", type=int, default=2,
                     help="draws of each stamp variant (jitter20, ms_dup, burst)")
     args = ap.parse_args(argv)
     if args.tabulate:
@@ -249,7 +262,7 @@ def main(argv=None) -> int:
                                        if (r["key"], r["variant"]) == key_variant]
         order = {e.key: i for i, e in enumerate(datasets.DATASETS)}
         rows = [r for kv in sorted(merged, key=lambda kv: (order.get(kv[0], 99),
-                                                          VARIANTS.index(kv[1])))
+                                                          _order(kv[1])))
                 for r in merged[kv]]
         print(report(rows))
         return 0
@@ -257,16 +270,14 @@ def main(argv=None) -> int:
         print(f"rate_robustness: recordings not found at {args.data_root}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        import yaml
-
-        overrides[key] = yaml.safe_load(text)
-    cfg = NavConfig().replace(**overrides)
+    try:
+        cfg = NavConfig().replace(**acc.parse_overrides(args.set))
+    except ConfigError as err:
+        print(f"rate_robustness: {err}", file=sys.stderr)
+        return 2
     only = set(filter(None, args.only.split(",")))
     variants = [v for v in args.variants.split(",") if v]
-    unknown = [v for v in variants if v not in VARIANTS]
+    unknown = [v for v in variants if v not in VARIANTS and not _is_jitter(v)]
     if unknown:
         print(f"rate_robustness: unknown variants {unknown} (known: {VARIANTS})", file=sys.stderr)
         return 2
@@ -277,9 +288,10 @@ def main(argv=None) -> int:
                 continue
             rate = entry.load(args.data_root).rate_hz
             runs = [(v, s) for v in variants
-                    for s in range(args.stamp_seeds if v in STAMP_VARIANTS else 1)]
+                    for s in range(args.stamp_seeds if v in STAMP_VARIANTS or _is_jitter(v)
+                                   else 1)]
             for v, s in runs:
-                seed = s if v == "burst" else args.seed + 1000 * s + VARIANTS.index(v)
+                seed = s if v == "burst" else args.seed + 1000 * s + _order(v)
                 row = run_variant(entry, v, args, cfg, Path(work), rate, seed)
                 if row is None:
                     continue
