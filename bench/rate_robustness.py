@@ -22,7 +22,9 @@ once per variant of its samples:
   uniformly (the sum of the steps keeps the total time right, each step is off).
 
 Stamp variants (``jitter20``, ``ms_dup``, ``burst``) run ``--stamp-seeds`` times (different
-draws; ``burst`` differs only by its packet phase), the class table pools them.
+draws; ``burst`` differs only by its packet phase), the class table pools them. Not run by
+default: ``burst_retimed`` / ``native_retimed``, the burst's or the recording's own stamps
+re-timed by `retime` (a causal sensor clock: an experiment for a re-timing rule).
 
 UMN (60 Hz) is below 100 Hz: native and the stamp variants only. Per recording and variant it
 prints the rate, strides detected (and for foot-prints, the share of surveyed footsteps with a
@@ -55,8 +57,10 @@ from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
 DEFAULT_OUT = Path("/tmp/rate_robustness")
-VARIANTS = ("native", "avg100", "pick100", "avg200", "pick200", "jitter20", "ms_dup", "burst")
-STAMP_VARIANTS = ("jitter20", "ms_dup", "burst")
+VARIANTS = ("native", "avg100", "pick100", "avg200", "pick200", "jitter20", "ms_dup", "burst",
+            "burst_retimed", "native_retimed")
+DEFAULT_VARIANTS = VARIANTS[:8]
+STAMP_VARIANTS = ("jitter20", "ms_dup", "burst", "burst_retimed")
 BURST_S = 0.01  # packet period of the burst variant, s
 JITTER_FRACTION = 0.2  # of the sample period, uniform +-
 STAMP_QUANTUM_S = 1e-3
@@ -129,6 +133,39 @@ def burst(rec, seed: int, size: int | None = None):
     return t, rec.gyro_rad_s, rec.accel_m_s2
 
 
+def retime(t_s, max_gap_s: float = 0.1, window_s: float = 0.5):
+    """A causal sensor clock from stamps that may be late (taken on delivery): an experiment
+    for the ``*_retimed`` variants, not the navigator's rule. The sensor samples uniformly, a
+    stamp is never before its sample, so the sample time is the lower envelope of the stamps:
+    s_k = min(t_k, s_{k-1} + T) + the smallest lateness t_j - s_j of the last ``window_s``
+    (catch-up after a drop), T = (t_k - t_0) / k since the last gap (a step over
+    ``max_gap_s``: s_k = t_k, T restarts)."""
+    t = np.asarray(t_s, dtype=float)
+    out = np.empty_like(t)
+    out[0] = t[0]
+    t0, k0 = t[0], 0
+    period = math.nan
+    late = []  # (t_j, lateness t_j - s_j) of the window
+    for k in range(1, t.size):
+        if t[k] - out[k - 1] > max_gap_s or not math.isfinite(period) and k - k0 < 2:
+            if t[k] - out[k - 1] > max_gap_s:
+                t0, k0 = t[k], k
+                late.clear()
+            out[k] = t[k]
+            if k - k0 >= 1:
+                period = (t[k] - t0) / (k - k0)
+            continue
+        s_k = min(t[k], out[k - 1] + period)
+        late.append((t[k], t[k] - s_k))
+        while late and late[0][0] < t[k] - window_s:
+            late.pop(0)
+        if t[k] - t0 > window_s:  # a full window: catch up by its smallest lateness
+            s_k += min(x for _, x in late)
+        out[k] = max(s_k, out[k - 1] + 1e-9)
+        period = (t[k] - t0) / (k - k0)
+    return out
+
+
 def transform_for(variant: str, rate_hz: float, seed: int):
     """The transform of ``variant`` at ``rate_hz`` (None: native), or False when the variant
     does not apply to the recording."""
@@ -138,6 +175,10 @@ def transform_for(variant: str, rate_hz: float, seed: int):
         return lambda rec: ms_dup(rec, seed)
     if variant == "burst":
         return lambda rec: burst(rec, seed)
+    if variant == "burst_retimed":
+        return lambda rec: (retime(burst(rec, seed)[0]), rec.gyro_rad_s, rec.accel_m_s2)
+    if variant == "native_retimed":
+        return lambda rec: (retime(rec.t_s), rec.gyro_rad_s, rec.accel_m_s2)
     if variant.startswith("jitter"):  # jitterN: +-N % of the period
         fraction = float(variant[6:]) / 100.0
         return lambda rec: jitter(rec, seed, fraction)
@@ -243,7 +284,8 @@ def main(argv=None) -> int:
     ap.add_argument("--data", dest="data_root", type=Path, default=acc.DEFAULT_DATA)
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--only", default="", help="comma list of dataset keys")
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
+                    help=f"comma list of {', '.join(VARIANTS)}, jitterN")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--tabulate", nargs="+", type=Path, metavar="JSON",
                     help="only print the tables of earlier runs' rate_robustness.json (a later "
@@ -256,7 +298,11 @@ def main(argv=None) -> int:
     if args.tabulate:
         merged = {}
         for path in args.tabulate:
-            rows = json.loads(path.read_text())
+            try:
+                rows = json.loads(path.read_text())
+            except (OSError, ValueError) as err:
+                print(f"rate_robustness: cannot read {path}: {err}", file=sys.stderr)
+                return 2
             for key_variant in {(r["key"], r["variant"]) for r in rows}:
                 merged[key_variant] = [r for r in rows
                                        if (r["key"], r["variant"]) == key_variant]
@@ -291,7 +337,7 @@ def main(argv=None) -> int:
                     for s in range(args.stamp_seeds if v in STAMP_VARIANTS or _is_jitter(v)
                                    else 1)]
             for v, s in runs:
-                seed = s if v == "burst" else args.seed + 1000 * s + _order(v)
+                seed = s if v.startswith("burst") else args.seed + 1000 * s + _order(v)
                 row = run_variant(entry, v, args, cfg, Path(work), rate, seed)
                 if row is None:
                     continue
