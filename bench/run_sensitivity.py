@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import accuracy_real_walks as acc  # noqa: E402  (bench/: the metric functions)
 
-from zupt_ros.core.config import NavConfig  # noqa: E402
+from zupt_ros.core.config import ConfigError, NavConfig  # noqa: E402
 from zupt_ros.core.pipeline import Navigator  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
@@ -116,11 +116,11 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", default="", metavar="A,B",
                     help="print where draws A and B part instead of the figures")
     args = ap.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        key, _, text = item.partition("=")
-        overrides[key] = float(text) if text.replace(".", "", 1).isdigit() else text
-    cfg = NavConfig().replace(**overrides)
+    try:
+        cfg = NavConfig().replace(**acc.parse_overrides(args.set))
+    except ConfigError as err:
+        print(f"run_sensitivity: {err}", file=sys.stderr)
+        return 2
     entries = {e.key: e for e in datasets.DATASETS}
     runs_rmse, runs_in, runs_n = [], [], []
     what = (f"dither {args.dither:g} rad/s, seeds 0..{args.offsets - 1}" if args.dither > 0
