@@ -237,6 +237,7 @@ def evaluate(entry, data_root: Path, out_root: Path, work: Path, cfg: NavConfig)
 
 
 def _mocap(entry, data_root, arrays, row, out):
+    """Metrics of a mocap / UMN walk into ``row``; ``out`` None: no truth_fit.png."""
     load = datasets.load_umn_mocap if entry.truth == "umn_mocap" else datasets.load_gaitmap_mocap
     truth = load(entry.truth_path(data_root), entry.kwargs["foot"])
     seen = np.isfinite(truth.position_m).all(axis=1)
@@ -259,11 +260,13 @@ def _mocap(entry, data_root, arrays, row, out):
     row.update({"rmse_start_fit_m": _rms(e2n), "max_err_start_fit_m": float(e2n.max()),
                 "containment_start_fit": float(np.mean(d2 <= D_MAX)),
                 "truth_inside_start": int(np.sum(d2 <= D_MAX))})
-    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, f"reference ({truth.marker})",
-              cov)
+    if out is not None:
+        _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, f"reference ({truth.marker})",
+                  cov)
 
 
 def _gcp(entry, data_root, arrays, row, out):
+    """Metrics of a footprint (GCP) walk into ``row``; ``out`` None: no truth_fit.png."""
     if entry.truth == "gcp_wcf":
         gcp = datasets.load_koroglu_running_gcp(entry.truth_path(data_root))
     else:
@@ -293,8 +296,9 @@ def _gcp(entry, data_root, arrays, row, out):
         "stride_period_truth_s": float(np.median(np.diff(gcp.t_s[1:]))),
     })
     _consistency(row, est, ref, cov)
-    _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "surveyed footsteps (GCP)",
-              cov)
+    if out is not None:
+        _plot_fit(out / "truth_fit.png", entry.key, est, ref, fit, "surveyed footsteps (GCP)",
+                  cov)
 
 
 def _rms(err) -> float:

@@ -11,6 +11,9 @@ Specification:
 - a ZUPT of the invariant filter cannot touch the direction of a rotation about gravity, for any
   estimate; the standard EKF's ZUPT does, and its heading sigma shrinks on a walk while the
   invariant filter's never decreases from one stance to the next;
+- the gyro scale error's per-step heading noise takes the step's turn as the foot's rotation
+  about the vertical between stances, for any mounting of the sensor (x up included): a roll
+  of the foot about a horizontal axis is no turn;
 - clipped gyro samples add rotation noise about the clipped body axis, growing with the length
   of the clipped run as (2k - 1) dt^2 W^2 / 3 (the per-sample model; the navigator now rebuilds
   clipped peaks instead and adds one noise per clip: body-axis variances rotated into NED).
@@ -348,6 +351,50 @@ def test_each_stance_adds_heading_noise_for_the_steps_turn():
         e.zero_velocity_update()
         e.kick = e.cov[2, 2] - before
     assert ekf.kick - ref.kick == pytest.approx((s * turn) ** 2, rel=0.01)
+
+
+def _swing_kick(mounting_dcm, axis_ned, angle_rad, s=0.01, dt=0.01):
+    """Heading variance the scale error adds at the stance after a swing that rotates the foot
+    by ``angle_rad`` about the NED unit vector ``axis_ned`` (foot still at both stances), the
+    sensor mounted with C_bn = ``mounting_dcm`` at the first: the kick over a filter without
+    the scale error."""
+    kicks = []
+    for var in (s, 0.0):
+        e = _ekf(15, "invariant", gyro_scale_sigma=var)
+        c = np.asarray(mounting_dcm, float)
+        e.initialize(dcm_to_quaternion(c), G, [0, 0, 0], c.T @ [0, 0, -G], np.eye(15) * 1e-6)
+        rate_n = np.asarray(axis_ned, float) * angle_rad  # 1 s swing at a constant rate
+        for _ in range(100):
+            cb = quaternion_to_dcm_tuple(e.q)
+            e.propagate(dt, cb.T @ rate_n, cb.T @ [0.0, 0.0, -G])
+        cb = quaternion_to_dcm_tuple(e.q)
+        e.propagate(dt, [0.0, 0.0, 0.0], cb.T @ [0.0, 0.0, -G])
+        e.cov[BG, :] = e.cov[:, BG] = 0.0  # isolate the kick from the bias's heading drift
+        before = e.cov[2, 2]
+        e.zero_velocity_update()
+        kicks.append(e.cov[2, 2] - before)
+    return kicks[0] - kicks[1]
+
+
+# Sensor x along the foot (level), x 2 deg from vertical (strapped to the heel's side, x up),
+# and a tilted mounting: C_bn of each (sensor -> NED).
+_MOUNTINGS = {"x forward": np.eye(3), "x up": euler_to_dcm(0.3, math.radians(-88.0), 0.7),
+              "tilted": euler_to_dcm(2.0, 0.5, -1.0)}
+
+
+@pytest.mark.parametrize("mounting", sorted(_MOUNTINGS))
+def test_the_steps_turn_is_the_rotation_about_the_vertical_for_any_mounting(mounting):
+    """The scale error's heading noise at a stance, (s dpsi)^2, takes dpsi as the foot's
+    rotation about the vertical since the last stance, whichever sensor axis points where: a
+    turn of 90 deg about the vertical gives (s pi/2)^2, a 10 deg roll of the foot about a
+    horizontal axis (no turn) gives nothing. (The Euler yaw of the sensor x axis, near
+    vertical when the IMU is strapped x up, swings by tens of degrees in that roll.)"""
+    s = 0.01
+    c = _MOUNTINGS[mounting]
+    assert _swing_kick(c, (0.0, 0.0, 1.0), math.radians(90.0), s) == pytest.approx(
+        (s * math.radians(90.0)) ** 2, rel=0.01)
+    assert abs(_swing_kick(c, (1.0, 0.0, 0.0), math.radians(10.0), s)) < 1e-3 * (s * 0.1) ** 2
+    assert abs(_swing_kick(c, (0.6, 0.8, 0.0), math.radians(-10.0), s)) < 1e-3 * (s * 0.1) ** 2
 
 
 def test_a_constant_scale_error_is_carried_as_the_net_turns_consider_term():

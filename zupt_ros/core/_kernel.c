@@ -32,10 +32,10 @@
 enum {
     S_Q = 0, S_V = 4, S_P = 7, S_BG = 10, S_BA = 13, S_WPREV = 16, S_FBPREV = 19,
     S_FNPREV = 22, S_ZUPTS = 25, S_ZUPTED = 26, S_STRIDE = 27, S_STRIDE_OK = 28,
-    S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
-    S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
-    S_TREJ = 56, S_TURNS = 57, S_HEADM = 60, S_CLIPH = 63, S_ROLL = 64, S_ROLLU = 67,
-    S_LEN = 69
+    S_LASTDT = 29, S_QTURN = 30, S_QTURN_OK = 34, S_TLAST = 35, S_STEPS = 36, S_STANCE = 37,
+    S_LASTSF = 38, S_GRAVITY = 41, S_SINCEZ = 42, S_KICKS = 43, S_KICKCOV = 49, S_TILT = 52,
+    S_TREJ = 59, S_TURNS = 60, S_HEADM = 63, S_CLIPH = 66, S_ROLL = 67, S_ROLLU = 70,
+    S_LEN = 72
 };
 /* parameters (float64) */
 enum {
@@ -697,17 +697,22 @@ static int zupt(filt_t *F, const double *z)
     }
     if (k == 1.0 && pr->scale_var > 0.0) {
         const double *q = s + S_Q;
-        double w = q[0], x = q[1], y = q[2], z = q[3];
-        double yaw = atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z));
-        if (s[S_YAW_OK] != 0.0) {
-            double turn = remainder(yaw - s[S_YAW], 2.0 * M_PI);
+        double *q0 = s + S_QTURN;
+        if (s[S_QTURN_OK] != 0.0) {
+            /* ekf._turn_about_vertical: the twist about the NED vertical of q * conj(q0) */
+            double dw = q[0] * q0[0] + q[1] * q0[1] + q[2] * q0[2] + q[3] * q0[3];
+            double dz = q0[0] * q[3] - q[0] * q0[3] - q[1] * q0[2] + q[2] * q0[1];
+            double turn = remainder(2.0 * atan2(dz, dw), 2.0 * M_PI);
             cov[2 * n + 2] += pr->scale_var * turn * turn;
             s[S_TURNS] += turn;
             s[S_TURNS + 1] += turn * s[S_P];
             s[S_TURNS + 2] += turn * s[S_P + 1];
         }
-        s[S_YAW] = yaw;
-        s[S_YAW_OK] = 1.0;
+        q0[0] = q[0];
+        q0[1] = q[1];
+        q0[2] = q[2];
+        q0[3] = q[3];
+        s[S_QTURN_OK] = 1.0;
     }
     double innov[3] = {-s[S_V], -s[S_V + 1], -s[S_V + 2]};
     if (z) {

@@ -88,6 +88,20 @@ def _rotate(q, vx, vy, vz):
             vz + w * tz + (x * ty - y * tx))
 
 
+def _turn_about_vertical(q, q_then) -> float:
+    """The rotation about the NED vertical (rad, in [-pi, pi]) from attitude ``q_then`` to
+    ``q`` (unit quaternions (w, x, y, z) of C_bn): the twist about z of the nav-frame change
+    d = q * conj(q_then) (C_bn C_bn_then^T), 2 atan2(d_z, d_w). It reads no body axis: the
+    same for any mounting of the sensor (b' = R b leaves d unchanged), and a tilt of the foot
+    about a horizontal axis is no turn (the yaw of one sensor axis swings in a tilt when that
+    axis is near vertical). For a pure rotation about the vertical it is the yaw change."""
+    w1, x1, y1, z1 = q
+    w0, x0, y0, z0 = q_then
+    dw = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0
+    dz = w0 * z1 - w1 * z0 - x1 * y0 + y1 * x0
+    return math.remainder(2.0 * math.atan2(dz, dw), 2.0 * math.pi)
+
+
 def _small_rotation(rx: float, ry: float, rz: float, u) -> tuple:
     """Exp(r) u (r a rotation vector, rad): u + r x u + (r x (r x u)) / 2 for |r| < 1e-2 (a
     filter correction; the neglected term is below 2e-7 |u|), else exactly."""
@@ -307,7 +321,7 @@ class ZuptEkf:
         self._zupted = False
         self._stride_s = None  # time since the last stance began (None before a first one)
         self._last_dt_s = 0.0
-        self._yaw_at_last_stance = None
+        self._q_at_last_stance = None  # attitude at the last stance's first ZUPT (C_bn, w x y z)
         # The scale error's consider term (`zero_velocity_update`): the net turn D (rad) and
         # sum_k dpsi_k p_k (rad m, north / east) over the stances k since alignment.
         self._turns = [0.0, 0.0, 0.0]
@@ -399,7 +413,7 @@ class ZuptEkf:
         self.cov = np.array(cov0, dtype=float)
         self._clip_run = [0, 0, 0]
         self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
-        self._yaw_at_last_stance = self.yaw_rad
+        self._q_at_last_stance = self.q
         self._turns = [0.0, 0.0, 0.0]
         self._roll = [0.0, 0.0, 0.0]
         un, ue = self._roll_u if same_track else (0.0, 0.0)
@@ -626,8 +640,9 @@ class ZuptEkf:
 
         Gyro scale factor: a scale-factor / misalignment error e about the vertical (sigma s,
         datasheet) measures a turn of dpsi as (1 + e) dpsi. Its stride-to-stride part: at the
-        first ZUPT of a stance, heading noise of variance (s * dpsi)^2, dpsi the heading change
-        since the previous stance began. Its constant part (one e for the whole walk) turns the
+        first ZUPT of a stance, heading noise of variance (s * dpsi)^2, dpsi the foot's rotation
+        about the vertical since the previous stance's first ZUPT (`_turn_about_vertical`: no
+        sensor axis is read, so any mounting gives the same dpsi). Its constant part (one e for the whole walk) turns the
         heading by e D after a net turn D = sum_k dpsi_k (signed; a foot's wobble cancels in
         it), linear in D (a 360 deg loop: s * 6.3 rad), and each turn rotates the track after
         it about the place p_k where it was made: the position is off by e u, u = e_z x
@@ -679,15 +694,14 @@ class ZuptEkf:
                 roll[1] += re
                 roll[2] += 1.0
         if k == 1 and self.gyro_scale_var > 0.0:
-            yaw = self.yaw_rad
-            if self._yaw_at_last_stance is not None:
-                turn = math.remainder(yaw - self._yaw_at_last_stance, 2.0 * math.pi)
+            if self._q_at_last_stance is not None:
+                turn = _turn_about_vertical(self.q, self._q_at_last_stance)
                 self.add_heading_noise(self.gyro_scale_var * turn * turn)
                 d = self._turns
                 d[0] += turn
                 d[1] += turn * self.pos[0]
                 d[2] += turn * self.pos[1]
-            self._yaw_at_last_stance = yaw
+            self._q_at_last_stance = self.q
         v = self.vel
         if stance_velocity_mps is None or not any(stance_velocity_mps):
             innovation = (-v[0], -v[1], -v[2])

@@ -63,11 +63,11 @@ __all__ = ["BACKEND", "CEILING_BACKEND", "FOOTFALL_BACKEND", "REASON", "SIGMAS_B
 
 # State vector layout, as in _kernel.c (S_*).
 _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
-_ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
-_TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
-_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS, _HEADM = 39, 40, 46, 49, 56, 57, 60
-_CLIPH, _ROLL, _ROLLU = 63, 64, 67
-_STATE_LEN = 69
+_ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _QTURN, _QTURN_OK = 25, 26, 27, 28, 29, 30, 34
+_TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 35, 36, 37, 38, 41
+_SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS, _HEADM = 42, 43, 49, 52, 59, 60, 63
+_CLIPH, _ROLL, _ROLLU = 66, 67, 70
+_STATE_LEN = 72
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S, _P_ROLL_VAR = 28, 24, 25, 26, 27
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CG_LEN, _CL_MAX = 9, 7, 6, 8
@@ -86,7 +86,7 @@ MIRRORED = (
         "_rotated_quaternion", "_qnormalize", "_rotate", "_small_rotation",
         "_left_jacobian_apply", "_dcm_entries", "ZuptEkf.__init__", "ZuptEkf.propagate",
         "ZuptEkf.add_rotation_noise", "ZuptEkf.add_position_noise", "ZuptEkf.add_heading_noise",
-        "ZuptEkf.zero_velocity_update", "ZuptEkf._grow_kick_cov",
+        "ZuptEkf.zero_velocity_update", "_turn_about_vertical", "ZuptEkf._grow_kick_cov",
         "heading_position_moment", "_psd_part", "ZuptEkf._grow_heading_moment",
         "ZuptEkf.zero_angular_rate_update", "ZuptEkf._to_invariant", "ZuptEkf._to_ned",
         "ZuptEkf._apply")),
@@ -113,7 +113,7 @@ MIRRORED_SIGMAS = (
     ("path_bound.py", "PathBound.moment_batch"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "8d28c911d2f8830e"
+REFERENCE_FINGERPRINT = "6efbb7cb6217d01a"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "36e59c769c491824"  # the same for `MIRRORED_CEILING`
 SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
@@ -305,8 +305,8 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_STRIDE_OK] = 0.0 if ekf._stride_s is None else 1.0
     s[_STRIDE] = 0.0 if ekf._stride_s is None else ekf._stride_s
     s[_LASTDT] = ekf._last_dt_s
-    s[_YAW_OK] = 0.0 if ekf._yaw_at_last_stance is None else 1.0
-    s[_YAW] = 0.0 if ekf._yaw_at_last_stance is None else ekf._yaw_at_last_stance
+    s[_QTURN_OK] = 0.0 if ekf._q_at_last_stance is None else 1.0
+    s[_QTURN:_QTURN + 4] = (0.0,) * 4 if ekf._q_at_last_stance is None else ekf._q_at_last_stance
     s[_TLAST], s[_STEPS], s[_STANCE] = t_last, 0.0, 1.0 if stance else 0.0
     s[_LASTSF:_LASTSF + 3] = ekf.last_specific_force_nav_m_s2
     s[_GRAVITY] = ekf.gravity_m_s2
@@ -332,7 +332,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf._zupts_in_stance, ekf._zupted = int(v[_ZUPTS]), v[_ZUPTED] != 0.0
     ekf._stride_s = v[_STRIDE] if v[_STRIDE_OK] else None
     ekf._last_dt_s = v[_LASTDT]
-    ekf._yaw_at_last_stance = v[_YAW] if v[_YAW_OK] else None
+    ekf._q_at_last_stance = tuple(v[_QTURN:_QTURN + 4]) if v[_QTURN_OK] else None
     ekf.last_specific_force_nav_m_s2 = tuple(v[_LASTSF:_LASTSF + 3])
     ekf._since_zupt_s = v[_SINCEZ]
     ekf._kick_cov = tuple(v[_KICKCOV:_KICKCOV + 3])  # the kicks themselves: booked in Python
