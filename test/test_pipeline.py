@@ -16,6 +16,9 @@ Specification:
   navigated, flagged clipped on its axes; a gap pauses navigation and re-aligns at the next
   rest, growing the position covariance by what the walker may have moved meanwhile
   (`input.gap_velocity_bound_mps`), and ``degraded`` holds until the next stance;
+- the horizontal track, its covariance and the strides do not depend on which sensor axis
+  points where (a walk and a clipped jog re-expressed in permuted sensor axes: the same track
+  up to a rotation about the vertical, to rounding);
 - with the default configuration (footfall detector) simulated walks, fast walks, jogs and runs
   navigate (end error < 0.5 % of distance), through the API and through the real replay path
   (a bag written by bagio, replayed by `replay_bag`, same stance decisions); with the gyro
@@ -598,6 +601,81 @@ def test_every_gait_navigates_with_the_default_configuration(gait):
         rmse = float(np.sqrt(np.mean(err**2)))
         assert rmse <= 0.002 * w.distance_m() and err[-1] <= 0.005 * w.distance_m(), (
             f"{gait} seed {seed}: {rmse:.3f} / {err[-1]:.3f} m over {w.distance_m():.0f} m")
+
+
+def _axes(spec: str) -> np.ndarray:
+    """The signed axis permutation b' = R b named by ``spec`` ('+z+x+y': x' = z, y' = x,
+    z' = y)."""
+    r = np.zeros((3, 3))
+    for i in range(3):
+        r[i, "xyz".index(spec[2 * i + 1])] = 1.0 if spec[2 * i] == "+" else -1.0
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    return r
+
+
+@pytest.mark.parametrize(("gait", "clip_deg_s"), [("walk", None), ("jog", 800.0)])
+def test_the_horizontal_track_does_not_depend_on_which_sensor_axis_points_where(gait,
+                                                                                clip_deg_s):
+    """The same walk re-expressed in a permuted sensor frame (gyro' = R gyro, accel' = R accel,
+    R a signed axis permutation with det +1: x up, x across, upside down) navigates to the same
+    horizontal track up to one rotation about the vertical (the start heading is the sensor
+    x axis's, `alignment.initial_yaw_deg`), with the same covariance eigenvalues and strides,
+    to rounding: no detector, clip ceiling, alignment or noise term reads a particular axis.
+    With clipped gyros the flat tops stay on an axis (their sign may flip). (The gyro scale
+    error's per-step turn read as the Euler yaw of the sensor x axis: the jog's tracks 4 mm
+    apart, the walk's covariance 1 % off; on the real recordings the RMSE moved by up to 7 mm
+    on walks and 0.44 m on a run; bench/mounting_robustness.py.)"""
+    clip = None if clip_deg_s is None else math.radians(clip_deg_s)
+    w = simulate_walk(30, rate_hz=200.0, gait=gait, noise=GAIT_NOISE, seed=4, path="loop",
+                      gyro_range_rad_s=clip, mounting_rpy_rad=(0.05, -0.1, 0.0))
+    runs = {}
+    for spec in ("+x+y+z", "+z+x+y", "-y+x+z", "+x-y-z"):
+        r = _axes(spec)
+        nav = Navigator(NavConfig())
+        res = nav.run(w.t_s, w.gyro_rad_s @ r.T, w.accel_m_s2 @ r.T)
+        clips = np.abs(r).T @ [res.clipped[f"clipped_gyro_{a}"] for a in "xyz"]
+        runs[spec] = (res, nav.gait.strides, clips)
+    ref, strides, clips = runs["+x+y+z"]
+    assert strides > 10 and (clip is None) == (clips.sum() == 0)
+    p_ref = ref.position[ref.aligned, :2]
+    for spec, (res, n, c) in runs.items():
+        assert n == strides and np.array_equal(c, clips), spec
+        np.testing.assert_array_equal(res.aligned, ref.aligned)
+        p = res.position[res.aligned, :2]
+        u, _, vt = np.linalg.svd(p_ref.T @ p)  # the rotation about the vertical, p ~ p_ref R^T
+        rot = (u @ vt).T
+        assert np.linalg.det(rot) > 0
+        assert np.abs(p - p_ref @ rot.T).max() < 1e-6, spec
+        for k in (len(ref) // 2, -1):
+            np.testing.assert_allclose(np.linalg.eigvalsh(res.position_covariance[k][:2, :2]),
+                                       np.linalg.eigvalsh(ref.position_covariance[k][:2, :2]),
+                                       rtol=1e-6, err_msg=spec)
+
+
+@pytest.mark.parametrize("bag", ["koroglu-running/SensorConnectData_51_bag",
+                                 "umn-dual-foot-mocap/imuMeasRight_bag"])
+def test_a_real_recording_in_permuted_sensor_axes_navigates_the_same_track(data_dir, bag):
+    """The same on two whole real recordings (a clipped run, a walk with turns), whose feet,
+    unlike the simulator's, land at a different tilt every stance: the track with the sensor x
+    axis made vertical, or y made x, is the native one rotated about the vertical, to rounding
+    (while the scale error's turn was the Euler yaw of the sensor x axis, the tracks were up to
+    0.11 m apart on run 51 and 12 mm on the UMN walk)."""
+    from zupt_ros.io import bagio
+
+    rec = bagio.read_imu_bag(data_dir / bag)
+    tracks = {}
+    for spec in ("+x+y+z", "+z+x+y", "-y+x+z"):
+        r = _axes(spec)
+        res = Navigator(NavConfig()).run(rec.t_s, rec.gyro_rad_s @ r.T, rec.accel_m_s2 @ r.T)
+        tracks[spec] = (res.position[res.aligned, :2], res.position_covariance[-1][:2, :2])
+    p_ref, cov_ref = tracks["+x+y+z"]
+    for spec, (p, cov) in tracks.items():
+        assert p.shape == p_ref.shape, spec
+        u, _, vt = np.linalg.svd(p_ref.T @ p)
+        rot = (u @ vt).T
+        assert np.abs(p - p_ref @ rot.T).max() < 1e-6, spec
+        np.testing.assert_allclose(np.linalg.eigvalsh(cov), np.linalg.eigvalsh(cov_ref),
+                                   rtol=1e-6, err_msg=spec)
 
 
 @pytest.mark.parametrize(("gait", "clip_deg_s"), [("jog", 800.0), ("run", 1000.0)])
