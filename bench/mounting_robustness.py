@@ -47,6 +47,7 @@ from zupt_ros.core.config import NavConfig  # noqa: E402
 from zupt_ros.core.pipeline import Navigator  # noqa: E402
 from zupt_ros.io import datasets  # noqa: E402
 
+
 def signed_permutations() -> list[np.ndarray]:
     """The 24 signed 3x3 permutation matrices with det +1, the identity first."""
     out = []

@@ -642,15 +642,15 @@ class ZuptEkf:
         datasheet) measures a turn of dpsi as (1 + e) dpsi. Its stride-to-stride part: at the
         first ZUPT of a stance, heading noise of variance (s * dpsi)^2, dpsi the foot's rotation
         about the vertical since the previous stance's first ZUPT (`_turn_about_vertical`: no
-        sensor axis is read, so any mounting gives the same dpsi). Its constant part (one e for the whole walk) turns the
-        heading by e D after a net turn D = sum_k dpsi_k (signed; a foot's wobble cancels in
-        it), linear in D (a 360 deg loop: s * 6.3 rad), and each turn rotates the track after
-        it about the place p_k where it was made: the position is off by e u, u = e_z x
-        sum_k dpsi_k (p - p_k) = e_z x (D p - sum_k dpsi_k p_k). That is carried as a consider
-        term s^2 u u^T of the horizontal position covariance (`_grow_kick_cov`; the sums D and
-        sum_k dpsi_k p_k are kept), not in the attitude block: no gain reads it, the estimates
-        are those of the per-step model alone; its heading part s^2 D^2 is
-        `heading_scale_variance_rad2`.
+        sensor axis is read, so any mounting gives the same dpsi). Its constant part (one e for
+        the whole walk) turns the heading by e D after a net turn D = sum_k dpsi_k (signed; a
+        foot's wobble cancels in it), linear in D (a 360 deg loop: s * 6.3 rad), and each turn
+        rotates the track after it about the place p_k where it was made: the position is off
+        by e u, u = e_z x sum_k dpsi_k (p - p_k) = e_z x (D p - sum_k dpsi_k p_k). That is
+        carried as a consider term s^2 u u^T of the horizontal position covariance
+        (`_grow_kick_cov`; the sums D and sum_k dpsi_k p_k are kept), not in the attitude block:
+        no gain reads it, the estimates are those of the per-step model alone; its heading part
+        s^2 D^2 is `heading_scale_variance_rad2`.
 
         Impossible innovations (NIS above ``innovation_gate``): the update is still made (the
         velocity reset, the tilt corrected) but, with 15 states, holds the bias estimates
