@@ -12,13 +12,19 @@ frame b' = R b: gyro' = R gyro, accel' = R accel (rad/s, m/s^2), the time stamps
   the rigid-fit RMSE, the loop closure and the containment must agree to rounding;
 - (b) ``--random N`` uniformly random rotations (seeded), on the recordings whose native
   navigation flags no clipped gyro sample only (the Koroglu runs' flat tops are flat on no
-  axis once mixed): equal only statistically (the per-axis rounding of the
-  original samples is mixed, and the filter's per-axis noise model meets a different split).
+  axis once mixed): expected equal statistically (the samples' rounding is mixed); measured
+  equal to rounding too.
 
 Per recording it prints the native RMSE (loops: horizontal end - start) and containment, the
-worst and median over each set of rotations, the largest |RMSE - native| over the
-permutations, strides detected (native, min-max), and the clipped samples per gyro axis
-(native; the permutations' counts mapped back to the native axes must be the native ones).
+worst and median over each set of rotations, the largest |RMSE - native| over each set,
+strides detected (native, min-max), and the clipped samples per gyro axis (native; the
+permutations' counts mapped back to the native axes must be the native ones).
+
+Measured (19 recordings, 1536 s on a loaded 2-core machine): |RMSE - native| <= 5e-10 m over the
+permutations, <= 6e-13 m over the random rotations, containment, strides and clip counts
+identical. Before the gyro scale error's per-step turn was taken about the vertical (it was the
+Euler yaw of the sensor x axis): up to 7 mm on the walks and 0.44 m on run 53 with x vertical,
+6 mm on a random rotation.
 
 Navigation is `Navigator.run` on the whole arrays (the replay tool's pipeline without the bag;
 the same numbers to rounding), so the native column can differ from
@@ -195,9 +201,10 @@ def main(argv=None) -> int:
     print(f"Mounting robustness, NavConfig() defaults, {len(perms)} signed permutations, "
           f"{args.random} random rotations (seed {args.seed}); {time.perf_counter() - t0:.0f} s")
     print("RMSE m (loops: horizontal closure), containment % (3-sigma); 'worst/median' over the "
-          "rotations; max|dRMSE|: largest change from native over the permutations")
+          "rotations; max|dRMSE|: largest change from native over the set")
     hdr = (f"{'recording':22s} {'native':>14s} {'perm worst/median':>22s} {'max|dRMSE|':>10s} "
-           f"{'perm cont w/med':>15s} {'random worst/median':>22s} {'rand cont w/med':>15s} "
+           f"{'perm cont w/med':>15s} {'random worst/median':>22s} {'max|dRMSE|':>10s} "
+           f"{'rand cont w/med':>15s} "
            f"{'strides nat / perm / rand':>26s} {'gyro clips x/y/z':>18s} {'perm clips':>10s}")
     print(hdr)
     for ln in table:
@@ -210,7 +217,7 @@ def main(argv=None) -> int:
         print(f"{ln['key']:22s} {ln['rmse']:7.3f} {100 * ln['cont']:4.0f} % "
               f"{pair(p['rmse_worst'], p['rmse_median']):>22s} {p['d_rmse_max']:10.1e} "
               f"{pair(100 * p['cont_worst'], 100 * p['cont_median'], pct):>15s} "
-              f"{pair(r['rmse_worst'], r['rmse_median']):>22s} "
+              f"{pair(r['rmse_worst'], r['rmse_median']):>22s} {r['d_rmse_max']:10.1e} "
               f"{pair(100 * r['cont_worst'], 100 * r['cont_median'], pct):>15s} "
               f"{str(ln['strides']) + ' / ' + str(p['strides']) + ' / ' + str(r['strides']):>26s}"
               f" {'/'.join(map(str, ln['clips'])):>18s} {str(p['clips_same']):>10s}")
