@@ -29,6 +29,12 @@ of both shows whether its pairing is what moves the NEES.
 
     python bench/nees_monte_carlo.py [--seeds 50] [--seconds 30] [--cases default,default-M]
         [--stance true,detector] [--sim-off scale --set filter.gyro_scale_sigma=0]
+        [--velocity truth]
+
+``--velocity truth``: the default cases' stance velocity (w, s) is the foot's own motion
+(`sim.with_stance_velocity`), the ZUPT measuring zero as in real use, instead of the ZUPT's
+measurement z (whose heading reference through the invariant H = [-[z x] I 0] is the bench's,
+not the world's; README); the detector then sees the foot move, so ``--stance true`` only.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ import numpy as np
 from scipy import stats
 
 from zupt_ros import NavConfig, Navigator
-from zupt_ros.core.sim import GaitSpec, ImuNoise, simulate_walk
+from zupt_ros.core.sim import GAITS, GaitSpec, ImuNoise, simulate_walk, with_stance_velocity
 
 PAPER = NavConfig().replace(**{"filter.states": 9, "zupt.sigma_mps": 0.01,
                                "zupt.correlation_s": 0.0, "filter.gyro_scale_sigma": 0.0,
@@ -60,19 +66,33 @@ def _value(text: str):
 
 
 def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset(),
-             overrides=None) -> tuple:
-    """(final horizontal error (2,), its covariance (2, 2)) of one seeded walk."""
-    rate = 100.0
+             overrides=None, rate_hz: float = 100.0, gait=None, imu_keys=None,
+             velocity: str = "z") -> tuple:
+    """(final horizontal error (2,), its covariance (2, 2), heading sigma drops) of one seeded
+    walk.
+
+    ``rate_hz``, ``gait`` (a `sim.GAITS` name; None: `GaitSpec()`) and ``imu_keys`` (imu.*
+    datasheet values, of the model the walk is drawn from and so of the filter too; then
+    ``overrides`` on the filter) vary the walk (`bench/nees_grid.py`). ``velocity``: how the
+    default cases' stance velocity is made real: ``z`` handed to the ZUPT as its measurement
+    (truth still; the invariant ZUPT reads z as a heading reference, README), ``truth`` the
+    foot moves at it (`sim.with_stance_velocity`; the ZUPT measures zero, as in real use).
+    Heading sigma drops: the largest relative decrease of the filter's heading sigma from one
+    sample to the next after alignment, and from one stance's last sample to the next's."""
+    rate = rate_hz
     model = PAPER if case == "paper" else NavConfig()  # the model the walk is drawn from
+    if imu_keys:
+        model = model.replace(**imu_keys)
     cfg = model.replace(**overrides) if overrides else model
     imu, s = model.imu, model.filter.gyro_scale_sigma
+    spec = GAITS[gait] if gait else GaitSpec()
     rng = np.random.default_rng(2000 + seed)
     svel = None
     if case in ("default", "default-M"):
         m = rng.normal(0.0, s, 9)
         gb = rng.normal(0, imu.gyro_bias_sigma_rad_s, 3)
         ab = rng.normal(0, imu.accel_bias_sigma_m_s2, 3)
-        strides = int(seconds / GaitSpec().stride_period_s) + 2
+        strides = int(seconds / spec.stride_period_s) + 2
         heading = np.random.default_rng(3000 + seed)  # apart: the other draws as before
         e = heading.normal(0.0, s)
         e_k = heading.normal(0.0, s, strides)
@@ -94,10 +114,14 @@ def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset
     else:
         noise = ImuNoise(imu.arw_rad_per_sqrt_s, imu.vrw_m_s_per_sqrt_s)
     walk = simulate_walk(seconds, rate_hz=rate, noise=noise, seed=seed, mounting_rpy_rad=MOUNT,
-                         path="loop")
+                         path="loop", gait=spec)
     n = len(walk.t_s)
     if case == "paper":
         svel = rng.normal(0.0, model.zupt.sigma_mps, (n, 3))
+    elif case in ("default", "default-M") and velocity == "truth":
+        walk = with_stance_velocity(
+            walk, rng, 0.0 if "w" in off else model.zupt.sigma_mps, model.zupt.correlation_s,
+            0.0 if "s" in off else model.zupt.stance_velocity_sigma_mps)
     elif case in ("default", "default-M"):
         hold = max(1, int(round(model.zupt.correlation_s * rate)))
         svel = np.repeat(rng.normal(0.0, model.zupt.sigma_mps, (n // hold + 1, 3)), hold,
@@ -111,7 +135,23 @@ def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset
     res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
                              stance=None if detector else walk.stance, stance_velocity_mps=svel)
     err = res.position[-1, :2] - walk.position_m[-1, :2]
-    return err, res.position_covariance[-1, :2, :2]
+    return err, res.position_covariance[-1, :2, :2], heading_sigma_drops(res)
+
+
+def heading_sigma_drops(res) -> tuple:
+    """(sample to sample, stance end to stance end): the largest relative decrease of the
+    heading sigma (NED yaw block of the attitude covariance) after the first aligned sample;
+    0 when it never decreases."""
+    first = int(np.argmax(res.aligned))
+    sig = np.sqrt(np.maximum(res.attitude_covariance[first + 1:, 2, 2], 0.0))
+    stance = res.stance[first + 1:]
+
+    def worst(x):
+        x = x[x > 0.0]
+        return float(np.max((x[:-1] - x[1:]) / x[1:], initial=0.0))
+
+    ends = np.flatnonzero(stance & ~np.append(stance[1:], False))
+    return worst(sig), worst(sig[ends])
 
 
 def _walk(job):
@@ -126,6 +166,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stance", default="true,detector", help="true and / or detector")
     ap.add_argument("--sim-off", default="", help=f"sources not drawn: {','.join(SOURCES)}")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--velocity", choices=("z", "truth"), default="z",
+                    help="default cases' stance velocity: the ZUPT's z, or the foot's motion")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     off = frozenset(x for x in args.sim_off.split(",") if x)
@@ -137,11 +179,12 @@ def main(argv=None) -> int:
     print(f"{args.seeds} seeds, {args.seconds:g}-s loops at 100 Hz; chi-square 95 % band of the "
           f"mean NEES (2 dof): [{lo:.2f}, {hi:.2f}]"
           + (f"; not drawn: {','.join(sorted(off))}" if off else "")
-          + (f"; filter: {overrides}" if overrides else ""))
+          + (f"; filter: {overrides}" if overrides else "")
+          + ("; stance velocity in the truth" if args.velocity == "truth" else ""))
     for case in cases:
         for stance in args.stance.split(","):
-            jobs = [(case, seed, args.seconds, stance == "detector", off, overrides)
-                    for seed in range(args.seeds)]
+            jobs = [(case, seed, args.seconds, stance == "detector", off, overrides, 100.0,
+                     None, None, args.velocity) for seed in range(args.seeds)]
             with ProcessPoolExecutor(args.workers) as pool:
                 out = list(pool.map(_walk, jobs, chunksize=2))
             err = np.array([o[0] for o in out])

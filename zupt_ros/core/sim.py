@@ -34,7 +34,7 @@ sigmas density * sqrt(rate_hz); optional constant biases and bias random walks.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -514,3 +514,66 @@ def gait_cycle_profile(rate_hz: float, gait: GaitSpec | None = None, gravity_m_s
     start = int(round(gait.stride_period_s * rate_hz))  # second cycle: away from the ends
     sl = slice(start, start + m)
     return walk.t_s[sl] - walk.t_s[start], walk.specific_force_nav_m_s2[sl], walk.stance[sl]
+
+
+def with_stance_velocity(walk: SimulatedWalk, rng, sigma_mps: float, correlation_s: float,
+                         common_sigma_mps: float = 0.0) -> SimulatedWalk:
+    """A copy of ``walk`` whose foot is not still in stance: the residual stance velocity the
+    15-state filter models (`ekf.ZuptEkf.zero_velocity_update`), made real in the truth, so a
+    ZUPT that measures zero sees it (no measurement z handed to the filter).
+
+    Per stance (a run of ``walk.stance`` after the initial rest, which stays still for the
+    alignment): knots at its first sample and every m-th after, m = round(correlation_s *
+    rate) >= 2 (the filter's ZUPT decimation), each of velocity (NED, m/s) N(0, sigma^2) per
+    axis plus one N(0, common^2) per axis common to the stance (from ``rng``: the knots'
+    draws, then the common one, stance by stance). The velocity ramps from 0 over the m
+    samples before the stance, from knot to knot, holds after the last knot to the stance's
+    end, and ramps back to 0 over the m samples after it. Realised as specific force: the
+    velocity change between two neighbouring anchors (knots, or zero ends) is a constant
+    acceleration on the samples strictly between them, so the trapezoid of the samples, as
+    the filter integrates them, meets every anchor exactly; truth velocity and position are
+    that trapezoid (and of it). The accelerometer readings get C_bn^T a (noise unchanged)."""
+    rate = walk.rate_hz
+    m = int(round(correlation_s * rate))
+    if m < 2:
+        raise ValueError(f"correlation_s * rate_hz must round to >= 2 samples, got {m}")
+    n = len(walk.t_s)
+    dt = 1.0 / rate
+    st = walk.stance.astype(int)
+    starts = np.flatnonzero(np.diff(st, prepend=0) == 1)
+    ends = np.flatnonzero(np.diff(st, append=0) == -1)  # inclusive
+    anchors_k, anchors_v = [], []
+    for a, b in zip(starts, ends, strict=True):
+        if a == 0:
+            continue  # the initial rest: the alignment's, the foot still
+        knots = np.arange(a, b + 1, m)
+        v = rng.normal(0.0, sigma_mps, (len(knots), 3)) if sigma_mps > 0 else np.zeros(
+            (len(knots), 3))
+        if common_sigma_mps > 0:
+            v = v + rng.normal(0.0, common_sigma_mps, 3)
+        ks = [max(a - m, 0), *knots.tolist()]
+        vs = [np.zeros(3), *v]
+        if b > knots[-1]:
+            ks.append(b)
+            vs.append(v[-1])
+        if b + m < n:
+            ks.append(b + m)
+            vs.append(np.zeros(3))
+        anchors_k.extend(ks)
+        anchors_v.extend(vs)
+    acc = np.zeros((n, 3))
+    for (k0, v0), (k1, v1) in zip(zip(anchors_k[:-1], anchors_v[:-1], strict=True),
+                                  zip(anchors_k[1:], anchors_v[1:], strict=True), strict=True):
+        if k1 - k0 >= 2:
+            acc[k0 + 1:k1] = (v1 - v0) / ((k1 - k0 - 1) * dt)
+    vel = np.zeros((n, 3))
+    vel[1:] = np.cumsum(0.5 * (acc[1:] + acc[:-1]) * dt, axis=0)
+    pos = np.zeros((n, 3))
+    pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)
+    c = walk.attitude_dcm
+    if np.any(np.diff(anchors_k) <= 0):
+        raise ValueError("stances closer than 2 m samples: the velocity ramps would overlap")
+    return replace(
+        walk, accel_m_s2=walk.accel_m_s2 + np.einsum("nji,nj->ni", c, acc),
+        velocity_mps=walk.velocity_mps + vel, position_m=walk.position_m + pos,
+        specific_force_nav_m_s2=walk.specific_force_nav_m_s2 + acc)
