@@ -40,6 +40,7 @@ not the world's; README); the detector then sees the foot move, so ``--stance tr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -67,7 +68,7 @@ def _value(text: str):
 
 def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset(),
              overrides=None, rate_hz: float = 100.0, gait=None, imu_keys=None,
-             velocity: str = "z") -> tuple:
+             velocity: str = "z", impact_s: float | None = None) -> tuple:
     """(final horizontal error (2,), its covariance (2, 2), heading sigma drops) of one seeded
     walk.
 
@@ -86,6 +87,8 @@ def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset
     cfg = model.replace(**overrides) if overrides else model
     imu, s = model.imu, model.filter.gyro_scale_sigma
     spec = GAITS[gait] if gait else GaitSpec()
+    if impact_s is not None:
+        spec = dataclasses.replace(spec, impact_s=impact_s)
     rng = np.random.default_rng(2000 + seed)
     svel = None
     if case in ("default", "default-M"):
@@ -132,10 +135,12 @@ def one_walk(case: str, seed: int, seconds: float, detector: bool, off=frozenset
         common = rng.normal(0.0, model.zupt.stance_velocity_sigma_mps, (n, 3))[stance_index]
         if "s" not in off:
             svel += common
-    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
-                             stance=None if detector else walk.stance, stance_velocity_mps=svel)
+    nav = Navigator(cfg)
+    res = nav.run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2,
+                  stance=None if detector else walk.stance, stance_velocity_mps=svel)
     err = res.position[-1, :2] - walk.position_m[-1, :2]
-    return err, res.position_covariance[-1, :2, :2], heading_sigma_drops(res)
+    return err, res.position_covariance[-1, :2, :2], (*heading_sigma_drops(res),
+                                                       nav.ekf.gated_zupts)
 
 
 def heading_sigma_drops(res) -> tuple:
