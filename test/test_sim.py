@@ -332,3 +332,40 @@ def test_the_imu_on_a_lever_moves_forward_while_the_foot_rolls_in_stance(name):
         nxt = int(np.searchsorted(w.t_s, t0 + g.stride_period_s - 1e-9))
         assert w.position_m[nxt, 0] - w.position_m[a, 0] == pytest.approx(g.stride_length_m,
                                                                           abs=1e-9)
+
+
+def test_stance_velocity_in_the_truth_meets_its_knots_and_keeps_the_trapezoid():
+    """`sim.with_stance_velocity`: the foot moves in every stance after the initial rest at
+    knots of the filter's ZUPT decimation (first stance sample, then every m-th, m = round(tau
+    rate)) drawn N(0, w^2) plus one N(0, s^2) common to the stance; the added velocity is the
+    trapezoid of the added specific force (what the filter integrates) and its position the
+    trapezoid of it; the initial rest and the swings away from the ramps keep the plain truth.
+    Over many knots the per-axis variance is w^2 + s^2 and two knots of one stance share s^2."""
+    w_mps, s_mps, tau, rate = 0.05, 0.03, 0.02, 200.0
+    plain = sim.simulate_walk(n_strides=200, rate_hz=rate, gait="walk", seed=None)
+    walk = sim.with_stance_velocity(plain, np.random.default_rng(5), w_mps, tau, s_mps)
+    dt, m = 1.0 / rate, 4
+    dv = walk.velocity_mps - plain.velocity_mps
+    acc = walk.specific_force_nav_m_s2 - plain.specific_force_nav_m_s2
+    np.testing.assert_allclose(np.diff(dv, axis=0), 0.5 * (acc[1:] + acc[:-1]) * dt,
+                               atol=1e-12)
+    dp = walk.position_m - plain.position_m
+    np.testing.assert_allclose(np.diff(dp, axis=0), 0.5 * (dv[1:] + dv[:-1]) * dt, atol=1e-12)
+    f_body = np.einsum("nji,nj->ni", walk.attitude_dcm, acc)
+    np.testing.assert_allclose(walk.accel_m_s2 - plain.accel_m_s2, f_body, atol=1e-12)
+    starts = np.flatnonzero(np.diff(plain.stance.astype(int), prepend=0) == 1)
+    ends = np.flatnonzero(np.diff(plain.stance.astype(int), append=0) == -1)
+    assert starts[0] == 0 and np.all(dv[:ends[0] - m + 1] == 0.0)  # the initial rest is still
+    firsts, seconds = [], []
+    for a, b, nxt in zip(starts[1:-1], ends[1:-1], starts[2:], strict=True):
+        assert np.abs(dv[b + m:nxt - m]).max() < 1e-12  # the swing between the ramps
+        firsts.append(dv[a])
+        seconds.append(dv[a + m])
+    firsts, seconds = np.array(firsts), np.array(seconds)
+    var = np.var(np.concatenate([firsts, seconds]), axis=0)
+    cov = np.mean(firsts * seconds, axis=0)
+    # 199 stances x 3 axes: the sample variance's relative sigma ~ sqrt(2 / 1194) = 4 %
+    assert np.all(np.abs(var / (w_mps**2 + s_mps**2) - 1.0) < 0.2), var
+    assert np.all(np.abs(cov / s_mps**2 - 1.0) < 0.5), cov
+    with pytest.raises(ValueError, match=">= 2 samples"):
+        sim.with_stance_velocity(plain, np.random.default_rng(0), w_mps, 0.005, s_mps)
