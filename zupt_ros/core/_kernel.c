@@ -35,7 +35,7 @@ enum {
     S_LASTDT = 29, S_YAW = 30, S_YAW_OK = 31, S_TLAST = 32, S_STEPS = 33, S_STANCE = 34,
     S_LASTSF = 35, S_GRAVITY = 38, S_SINCEZ = 39, S_KICKS = 40, S_KICKCOV = 46, S_TILT = 49,
     S_TREJ = 56, S_TURNS = 57, S_HEADM = 60, S_CLIPH = 63, S_ROLL = 64, S_ROLLU = 67,
-    S_LEN = 69
+    S_HBDROP = 69, S_LEN = 70
 };
 /* parameters (float64) */
 enum {
@@ -666,6 +666,8 @@ static int zupt(filt_t *F, const double *z)
     if (every > 1.0 && fmod(k - 1.0, every) != 0.0)
         return 0;
     if (k == 1.0) {
+        if (s[S_STRIDE_OK] != 0.0 && s[S_HBDROP] > 0.0) /* ZuptEkf._heading_bias_dropped */
+            cov[2 * n + 2] += 2.0 * s[S_HBDROP] * s[S_STRIDE];
         if (s[S_STRIDE_OK] != 0.0 && pr->stance_vel_var > 0.0) {
             double stride = s[S_STRIDE] < MAX_STRIDE_S ? s[S_STRIDE] : MAX_STRIDE_S;
             double add = pr->stance_vel_var * stride * stride;

@@ -230,7 +230,8 @@ def _bias_held_update(cov, h, var, innovation):
     (I - K H) P (I - K H)^T + K R K^T, exact for any gain (a Schmidt consider update: the bias
     block is unchanged), then the cross-covariance between the navigation states and the
     biases set to zero (the block-diagonal of a PSD matrix is PSD; no variance changes).
-    Returns (dx, P_posterior).
+    Returns (dx, P_posterior, the dropped covariance of the heading (rad) with the gyro biases
+    (rad/s), (3,) rad^2/s; `ZuptEkf.zero_velocity_update` books its part about the vertical).
 
     Why: an innovation beyond the gate is an error the model does not carry (a clipped swing
     the gate did not flag yet: its hidden rotation, hundreds of degrees per second over tens
@@ -258,9 +259,11 @@ def _bias_held_update(cov, h, var, innovation):
     k[kalman.BA] = 0.0
     i_kh = np.eye(n) - k @ h
     p_new = i_kh @ cov @ i_kh.T + k @ r @ k.T
+    p_new = 0.5 * (p_new + p_new.T)
+    dropped = p_new[2, kalman.BG].copy()
     p_new[:9, 9:] = 0.0
     p_new[9:, :9] = 0.0
-    return k @ y, 0.5 * (p_new + p_new.T)
+    return k @ y, p_new, dropped
 
 
 class ZuptEkf:
@@ -311,6 +314,9 @@ class ZuptEkf:
         # The scale error's consider term (`zero_velocity_update`): the net turn D (rad) and
         # sum_k dpsi_k p_k (rad m, north / east) over the stances k since alignment.
         self._turns = [0.0, 0.0, 0.0]
+        # The heading's covariance with the vertical gyro bias that gated ZUPTs dropped (rad^2/s,
+        # summed; `zero_velocity_update`): booked as heading growth 2 C T per stride T.
+        self._heading_bias_dropped = 0.0
         self.zaru_var = zaru_sigma_rad_s**2
         self.innovation_gate = float(innovation_gate)
         self.gated_zupts = 0  # ZUPTs whose NIS exceeded the gate
@@ -401,6 +407,8 @@ class ZuptEkf:
         self._zupts_in_stance, self._zupted, self._stride_s = 0, False, None
         self._yaw_at_last_stance = self.yaw_rad
         self._turns = [0.0, 0.0, 0.0]
+        if not same_track:  # after a gap the bias error dropped goes on turning the heading
+            self._heading_bias_dropped = 0.0
         self._roll = [0.0, 0.0, 0.0]
         un, ue = self._roll_u if same_track else (0.0, 0.0)
         self._roll_u = [un, ue]
@@ -640,7 +648,13 @@ class ZuptEkf:
         Impossible innovations (NIS above ``innovation_gate``): the update is still made (the
         velocity reset, the tilt corrected) but, with 15 states, holds the bias estimates
         (`_bias_held_update`), and the error the model did not carry is booked
-        (`_book_unexplained`).
+        (`_book_unexplained`). The held update drops the heading's covariance C with the
+        vertical gyro bias (rad^2/s), which would have grown the heading variance by -2 C t
+        over the time t after it (psi - b t; C < 0, the heading error being the integral of
+        -b): the dropped -C's are summed and each stride of length T (stance start to stance
+        start, not capped: a stand drifts too) adds heading noise -2 C T at its first ZUPT, about the vertical, which no ZUPT reads (z = 0: H = [0 I 0]),
+        so the estimates are unchanged. Measured (`bench/nees_grid.py`, 300-s loops, 20 seeds):
+        without it the default grade's NEES was 4.8-5.1 on walks, the innovation gate off 2.0.
         """
         k = self._zupts_in_stance = self._zupts_in_stance + 1
         self._zupted = True
@@ -656,6 +670,8 @@ class ZuptEkf:
         if k == 1:
             clip_var, self._clip_heading_var = self._clip_heading_var, 0.0
             stride = self._stride_s
+            if stride is not None and self._heading_bias_dropped > 0.0:
+                self.add_heading_noise(2.0 * self._heading_bias_dropped * stride)
             if stride is not None and self.stance_velocity_var > 0.0:
                 stride = min(stride, MAX_STRIDE_S)
                 self.add_position_noise(self.stance_velocity_var * stride * stride)
@@ -706,10 +722,10 @@ class ZuptEkf:
         else:
             dx, cov_post, nis = kalman.velocity_update(cov, innovation, var)
         gate = self.innovation_gate
-        unexplained = 0.0
+        unexplained, dropped = 0.0, None
         if gate > 0.0 and nis > gate:
             if self.n == 15:
-                dx, cov_post = _bias_held_update(cov, h, var, innovation)
+                dx, cov_post, dropped = _bias_held_update(cov, h, var, innovation)
             hph = cov[kalman.VEL, kalman.VEL] if h is None else h @ cov @ h.T
             # the stance-common velocity s is in every innovation of the stance (modelled,
             # though in the position only): the gate tests against r + s^2
@@ -717,6 +733,15 @@ class ZuptEkf:
                                                 var + self.stance_velocity_var, gate)
         self._apply(dx.tolist())
         self.cov = self._to_ned(cov_post) if self._invariant else cov_post
+        if dropped is not None:
+            # the heading's covariance C with the vertical gyro bias b (u . b_g, u the vertical
+            # in the sensor frame; the same in xi and NED) was dropped with the rest: the
+            # heading error after it, psi - b t (F[ATT, BG] = -C_bn), then has variance
+            # A + B t^2, not A - 2 C t + B t^2; the part -2 C t is booked as heading growth at
+            # each stride (C < 0: the heading error is the integral of -b; C > 0 would shrink
+            # it, and dropping that is conservative)
+            c = self.c_bn[2]
+            self._heading_bias_dropped += max(-float(dropped @ c), 0.0)
         swing_s, self._since_zupt_s = self._since_zupt_s, 0.0
         if unexplained > 0.0:
             self.gated_zupts += 1

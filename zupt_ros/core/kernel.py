@@ -66,8 +66,8 @@ _Q, _V, _P, _BG, _BA, _WPREV, _FBPREV, _FNPREV = 0, 4, 7, 10, 13, 16, 19, 22
 _ZUPTS, _ZUPTED, _STRIDE, _STRIDE_OK, _LASTDT, _YAW, _YAW_OK = 25, 26, 27, 28, 29, 30, 31
 _TLAST, _STEPS, _STANCE, _LASTSF, _GRAVITY = 32, 33, 34, 35, 38
 _SINCEZ, _KICKS, _KICKCOV, _TILT, _TREJ, _TURNS, _HEADM = 39, 40, 46, 49, 56, 57, 60
-_CLIPH, _ROLL, _ROLLU = 63, 64, 67
-_STATE_LEN = 69
+_CLIPH, _ROLL, _ROLLU, _HBDROP = 63, 64, 67, 69
+_STATE_LEN = 70
 _PARAMS_LEN, _P_GATE, _P_TILT_COS, _P_TILT_MAX_S, _P_ROLL_VAR = 28, 24, 25, 26, 27
 # Gyro ceiling state layout, as in _kernel.c (CI_*, CF_*, CL_MAX).
 _CI_LEN, _CF_LEN, _CG_LEN, _CL_MAX = 9, 7, 6, 8
@@ -113,7 +113,7 @@ MIRRORED_SIGMAS = (
     ("path_bound.py", "PathBound.moment_batch"))
 #: `reference_fingerprint()` of the code the kernel was written against. A change to that code
 #: (not to its comments, docstrings or layout) turns the kernel off until _kernel.c follows it.
-REFERENCE_FINGERPRINT = "8d28c911d2f8830e"
+REFERENCE_FINGERPRINT = "4d349c11a4551201"
 FOOTFALL_FINGERPRINT = "09ccc302742cad93"  # the same for `MIRRORED_FOOTFALL`
 CEILING_FINGERPRINT = "36e59c769c491824"  # the same for `MIRRORED_CEILING`
 SIGMAS_FINGERPRINT = "21f47cf0e3582731"  # the same for `MIRRORED_SIGMAS`
@@ -319,6 +319,7 @@ def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
     s[_CLIPH] = ekf._clip_heading_var
     s[_ROLL:_ROLL + 3] = ekf._roll
     s[_ROLLU:_ROLLU + 2] = ekf._roll_u
+    s[_HBDROP] = ekf._heading_bias_dropped
     return s
 
 
@@ -340,6 +341,7 @@ def _unpack(ekf, s: np.ndarray, cov: np.ndarray) -> None:
     ekf._heading_moment = tuple(v[_HEADM:_HEADM + 3])
     ekf._clip_heading_var = v[_CLIPH]
     ekf._roll, ekf._roll_u = v[_ROLL:_ROLL + 3], v[_ROLLU:_ROLLU + 2]
+    ekf._heading_bias_dropped = v[_HBDROP]
     ekf.cov = cov  # a new array: callers may hold the previous one
 
 
