@@ -234,6 +234,44 @@ def test_default_filter_nees_is_chi_square_consistent_over_50_walks():
     assert lo < np.mean(nees) < hi, (np.mean(nees), lo, hi)
 
 
+def _five_minute_nees(seed: int) -> float:
+    """The final horizontal NEES of one 300-s loop of the simulator's walk gait at 100 Hz,
+    drawn from the default filter's model as `_default_model_nees` (biases from the prior,
+    bias random walks, ARW / VRW, the heading-rate scale error) but with the stance velocity
+    made real in the truth (`sim.with_stance_velocity`: the foot moves, the ZUPT measures
+    zero, as in real use)."""
+    import dataclasses
+
+    from zupt_ros.core.sim import noise_from_model, with_stance_velocity
+
+    cfg = NavConfig()
+    s = cfg.filter.gyro_scale_sigma
+    rng = np.random.default_rng(4000 + seed)
+    heading = np.random.default_rng(5000 + seed)
+    noise = dataclasses.replace(noise_from_model(cfg.imu, rng),
+                                heading_rate_scale=heading.normal(0.0, s),
+                                heading_rate_scale_per_stride=tuple(heading.normal(0.0, s, 300)))
+    walk = simulate_walk(300, rate_hz=100.0, gait="walk", noise=noise, seed=seed,
+                         mounting_rpy_rad=(0.1, -0.2, 0.0), path="loop")
+    walk = with_stance_velocity(walk, rng, cfg.zupt.sigma_mps, cfg.zupt.correlation_s,
+                                cfg.zupt.stance_velocity_sigma_mps)
+    res = Navigator(cfg).run(walk.t_s, walk.gyro_rad_s, walk.accel_m_s2, stance=walk.stance)
+    e = res.position[-1, :2] - walk.position_m[-1, :2]
+    return float(e @ np.linalg.solve(res.position_covariance[-1, :2, :2], e))
+
+
+def test_default_filter_is_not_overconfident_on_five_minute_loops():
+    """Over 5 minutes a few ZUPTs exceed the innovation gate (its 1-in-1000 rate: about 5 per
+    walk); each holds the biases and drops the heading's covariance with the vertical gyro
+    bias, whose heading growth the filter then books per stride (`ekf.ZuptEkf`). Without that
+    booking the mean NEES of these walks was 5.1 (`bench/nees_grid.py`, 20 seeds, band
+    [1.22, 2.97]); asserted: not above the band."""
+    runs = 20
+    nees = [_five_minute_nees(seed) for seed in range(runs)]
+    hi = stats.chi2.ppf(0.975, 2 * runs) / runs
+    assert np.mean(nees) < hi, (np.mean(nees), hi)
+
+
 def test_the_rolling_foot_term_covers_an_imu_above_the_rolling_point():
     """A simulated jog whose IMU sits h = 0.1 m above the point the foot rolls about in stance
     (`GaitSpec.roll_lever_m`; the preset rolls at 20 deg/s, strides come out about 1.8 % short),
