@@ -136,7 +136,8 @@ def main(argv=None) -> int:
         print(f"{c[0]:4g} {c[1]:4g} {c[2]:9s} {c[3]:4g} {row['seeds']:3d} "
               f"[{lo:.2f}, {hi:.2f}] {row['nees']:6.2f} {row['verdict']:4s} "
               f"{row['median']:6.2f} {100 * row['inside3']:4.0f}% {row['ratio']:5.2f} "
-              f"{row['err_rms_m']:6.2f} {row['drop_sample']:11.1e} {row['drop_stance']:11.1e} {row['gated']:6.1f}",
+              f"{row['err_rms_m']:6.2f} {row['drop_sample']:11.1e} {row['drop_stance']:11.1e} "
+              f"{row['gated']:6.1f}",
               flush=True)
         if args.out:
             with open(args.out, "a") as fh:

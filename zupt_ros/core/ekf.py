@@ -652,10 +652,12 @@ class ZuptEkf:
         vertical gyro bias (rad^2/s), which would have grown the heading variance by -2 C t
         over the time t after it (psi - b t; C < 0, the heading error being the integral of
         -b): the dropped -C's are summed and each stride of length T (stance start to stance
-        start, not capped: a stand drifts too) adds heading noise -2 C T at its first ZUPT, about the vertical, which no ZUPT reads (z = 0: H = [0 I 0]),
-        so the estimates are unchanged. Measured (`bench/nees_grid.py`, 300-s loops, 20 seeds):
-        without it the default grade's NEES was 4.8-5.1 on walks, the innovation gate off 2.0.
-        """
+        start, not capped: a stand drifts too) adds heading noise -2 C T at its first ZUPT,
+        about the vertical, which a z = 0 ZUPT reads only through the touchdown velocity
+        (H = [0 I 0] on xi): the estimates barely move (real runs 1.700 -> 1.698 m mean RMSE).
+        Measured (`bench/nees_grid.py`, 300-s loops, 20 seeds): without it the default grade's
+        NEES was 4.8-5.1 on walks (heading NEES 20), the innovation gate off 2.0; with it 0.85
+        (heading NEES 1.2), conservative: a random walk where the lost term is a ramp."""
         k = self._zupts_in_stance = self._zupts_in_stance + 1
         self._zupted = True
         dt_s = self._last_dt_s
