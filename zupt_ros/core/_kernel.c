@@ -35,7 +35,7 @@ enum {
     S_LASTDT = 29, S_QTURN = 30, S_QTURN_OK = 34, S_TLAST = 35, S_STEPS = 36, S_STANCE = 37,
     S_LASTSF = 38, S_GRAVITY = 41, S_SINCEZ = 42, S_KICKS = 43, S_KICKCOV = 49, S_TILT = 52,
     S_TREJ = 59, S_TURNS = 60, S_HEADM = 63, S_CLIPH = 66, S_ROLL = 67, S_ROLLU = 70,
-    S_LEN = 72
+    S_HBDROP = 72, S_LEN = 73
 };
 /* parameters (float64) */
 enum {
@@ -666,6 +666,8 @@ static int zupt(filt_t *F, const double *z)
     if (every > 1.0 && fmod(k - 1.0, every) != 0.0)
         return 0;
     if (k == 1.0) {
+        if (s[S_STRIDE_OK] != 0.0 && s[S_HBDROP] > 0.0) /* ZuptEkf._heading_bias_dropped */
+            cov[2 * n + 2] += 2.0 * s[S_HBDROP] * s[S_STRIDE];
         if (s[S_STRIDE_OK] != 0.0 && pr->stance_vel_var > 0.0) {
             double stride = s[S_STRIDE] < MAX_STRIDE_S ? s[S_STRIDE] : MAX_STRIDE_S;
             double add = pr->stance_vel_var * stride * stride;
