@@ -292,7 +292,7 @@ def strapdown_velocities(ekf, t_last: float, max_gap_s: float, t, gyros, accels,
 
 
 def _pack(ekf, t_last: float, stance: bool, tilt) -> np.ndarray:
-    s = np.empty(_STATE_LEN)
+    s = np.zeros(_STATE_LEN)  # every slot set (slot 71 is unused: zero, not stale memory)
     s[_Q:_Q + 4] = ekf.q
     s[_V:_V + 3] = ekf.vel
     s[_P:_P + 3] = ekf.pos
