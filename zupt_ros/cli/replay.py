@@ -478,8 +478,7 @@ def _replay(bag, out_dir, cfg, *, topic, publish_rate_hz, chunk_samples, progres
                                     else prev_accepted_ns)
                     steps[np.isin(acc_idx, [k for k, _ in jumps])] = 0
                     duration_s += float(steps.sum()) / 1e9
-                    short, total = short_steps(np.concatenate(([0], np.cumsum(steps))) / 1e9,
-                                               nav.sample_rate_hz)
+                    short, total = short_steps(steps / 1e9, nav.sample_rate_hz)
                     short_steps_n[0] += short
                     short_steps_n[1] += total
                     prev_accepted_ns = int(acc_ns[-1])

@@ -50,7 +50,7 @@ import time
 from pathlib import Path
 
 from zupt_ros.core.config import ConfigError, NavConfig
-from zupt_ros.core.input_gate import SHORT_STEP_PERIODS, STAMP_BUNCHING_WARN
+from zupt_ros.core.input_gate import bunched_stamps_warning
 from zupt_ros.io import bagio
 
 PROG = "zupt_replay"
@@ -586,11 +586,9 @@ def _print_line(args, name: str, summary: dict) -> None:
     print(f"{name}: {summary['samples']} samples, {summary['duration_s']:.2f} s, "
           f"{summary['strides']} strides, {summary['distance_m']:.2f} m, end - start "
           f"(horizontal) {closure_text}, {summary['samples_per_s']:.0f} samples/s")
-    bunched = summary.get("short_step_fraction")
-    if bunched is not None and bunched > STAMP_BUNCHING_WARN:
-        print(f"{PROG}: warning: {name}: {100 * bunched:.0f} % of the IMU stamp steps are "
-              f"below {SHORT_STEP_PERIODS:g} sample period: stamps taken on delivery (in "
-              "packets?), each step integrated as stamped costs accuracy", file=sys.stderr)
+    bunched = bunched_stamps_warning(summary.get("short_step_fraction"))
+    if bunched:
+        print(f"{PROG}: warning: {name}: {bunched}", file=sys.stderr)
 
 
 class _Interrupted(Exception):

@@ -172,13 +172,13 @@ def estimate_rate_hz(t_s, span_samples: int = 10) -> float:
     return float(1.0 / np.median(steps))
 
 
-def short_steps(t_s, rate_hz: float) -> tuple[int, int]:
-    """(steps shorter than `SHORT_STEP_PERIODS` / ``rate_hz``, positive steps) between
-    consecutive times ``t_s`` (s); (0, 0) without a finite positive rate."""
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    if t.size < 2 or not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+def short_steps(steps_s, rate_hz: float) -> tuple[int, int]:
+    """(steps shorter than `SHORT_STEP_PERIODS` / ``rate_hz``, positive steps) among the time
+    steps ``steps_s`` (s; zero or negative ones are not counted); (0, 0) without a finite
+    positive rate."""
+    steps = np.asarray(steps_s, dtype=float).reshape(-1)
+    if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
         return 0, 0
-    steps = np.diff(t)
     steps = steps[steps > 0.0]
     return int(np.count_nonzero(steps < SHORT_STEP_PERIODS / rate_hz)), int(steps.size)
 
@@ -188,9 +188,22 @@ def short_step_fraction(t_s, rate_hz: float | None = None) -> float:
     `SHORT_STEP_PERIODS` sample periods (``rate_hz``; default `estimate_rate_hz` of the
     times): stamps taken at delivery rather than at sampling (module docstring). NaN without
     two increasing times."""
-    rate = estimate_rate_hz(t_s) if rate_hz is None else rate_hz
-    short, total = short_steps(t_s, rate)
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    if t.size < 2:
+        return math.nan
+    rate = estimate_rate_hz(t) if rate_hz is None else rate_hz
+    short, total = short_steps(np.diff(t), rate)
     return short / total if total else math.nan
+
+
+def bunched_stamps_warning(fraction) -> str | None:
+    """The warning for a `short_step_fraction` above `STAMP_BUNCHING_WARN` (None below it,
+    or when unknown: None / NaN): the one rule the node's diagnostics and the replay use."""
+    if fraction is None or not math.isfinite(fraction) or fraction <= STAMP_BUNCHING_WARN:
+        return None
+    return (f'IMU stamps bunched: {100 * fraction:.0f} % of the steps below '
+            f'{SHORT_STEP_PERIODS:g} sample period (stamped on delivery, in packets?); each '
+            'step is integrated as stamped: stamp at sampling')
 
 
 def relative_time_s(stamp_ns: int, epoch_ns: int) -> float:

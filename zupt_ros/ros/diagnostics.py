@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zupt_ros.core.analytic import HIGH_ARW_FLAG_RATIO, VRW_FLAG_RATIO, cep50_m
-from zupt_ros.core.input_gate import SHORT_STEP_PERIODS, STAMP_BUNCHING_WARN
+from zupt_ros.core.input_gate import bunched_stamps_warning
 from zupt_ros.ros import frames
 
 OK, WARN, ERROR = 0, 1, 2
@@ -202,11 +202,9 @@ def assess(snap: DiagnosticSnapshot, values: dict, mark: DiagnosticMark) -> Asse
         warnings.append(f'{new_rejected} IMU message(s) rejected')
     if new_gaps:
         warnings.append(f'{new_gaps} gap(s) in IMU stamps')
-    bunched = values['short_step_fraction']
-    if math.isfinite(bunched) and bunched > STAMP_BUNCHING_WARN:
-        warnings.append(f'IMU stamps bunched: {100 * bunched:.0f} % of the steps below '
-                        f'{SHORT_STEP_PERIODS:g} sample period (stamped on delivery, in '
-                        'packets?); each step is integrated as stamped: stamp at sampling')
+    bunched = bunched_stamps_warning(values['short_step_fraction'])
+    if bunched:
+        warnings.append(bunched)
     if snap.degraded and values['aligned']:
         warnings.append('degraded: position covariance grown over a gap '
                         '(input.gap_velocity_bound_mps), until the next stance')
